@@ -8,6 +8,8 @@ PACKAGES=(
   g++ make cmake libgtest-dev nlohmann-json3-dev          # host tests of C code
   clang libclang-rt-14-dev                                # libFuzzer
   python3 python3-venv                                    # the .venv
+  libegl1 libegl-mesa0 libgl1-mesa-dri                    # headless OpenGL (EGL) for the rig's renderer
+  chromium                                                # the real browser of the dashboard tests (Playwright)
 )
 missing=()
 for p in "${PACKAGES[@]}"; do
