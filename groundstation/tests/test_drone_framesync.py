@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from groundstation.drone.framesync import ClockOffset, FrameSelector
+from groundstation.drone.framesync import FrameSelector, PaveClock
 from groundstation.drone.video import FrameBuffer
 
 PERIOD = 1 / 30
@@ -77,7 +77,7 @@ def test_a_wrong_latency_estimate_shifts_the_choice_by_that_much():
 
 
 def test_min_delay_filter_ignores_late_frames():
-    clock = ClockOffset(window_s=10.0)
+    clock = PaveClock(window_s=10.0)
     rng = np.random.default_rng(3)
     for k in range(300):
         arrival = 100.0 + k / 30
@@ -88,13 +88,13 @@ def test_min_delay_filter_ignores_late_frames():
 
 
 def test_timestamp_wrap_and_drone_restart():
-    clock = ClockOffset()
+    clock = PaveClock()
     clock.observe((1 << 32) - 10, 50.0)
     assert clock.unwrap(20) == (1 << 32) + 20  # 30 ms later, across the wrap
     clock.observe(20, 50.03)
     assert clock.to_local(20) == pytest.approx(50.03, abs=1e-6)
     # The drone rebooted: its clock is back near zero; the old offset must go.
-    clock = ClockOffset()
+    clock = PaveClock()
     clock.observe(5_000_000, 50.0)
     clock.observe(1000, 80.0)
     assert clock.restarts == 1
@@ -102,7 +102,7 @@ def test_timestamp_wrap_and_drone_restart():
 
 
 def test_window_forgets_old_samples_so_drift_is_followed():
-    clock = ClockOffset(window_s=2.0)
+    clock = PaveClock(window_s=2.0)
     clock.observe(0, 10.0)          # a lucky early sample with a small delay
     for k in range(1, 200):
         clock.observe(k * 33, 10.05 + k * 0.033)  # later ones all 50 ms slower (clock drift, path change)

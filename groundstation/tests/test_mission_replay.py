@@ -134,13 +134,6 @@ def test_replay_of_a_folder_with_frames_but_a_missing_picture(tmp_path, capsys):
     assert "the frame of trigger 1 (trigger1.png) is missing" in capsys.readouterr().err
 
 
-def test_sim_without_the_rig_is_a_clear_error(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "hilrig.closedloop", None)
-    assert main(["sim", "--out", "/nonexistent/never"]) == 1
-    err = capsys.readouterr().err
-    assert "needs the test rig (hilrig" in err and "make venv" in err
-
-
 def test_fly_refuses_a_bad_port_and_a_bad_detector(capsys):
     assert main(["fly", "--port", "/dev/does-not-exist", "--yes"]) == 1
     assert "cannot open /dev/does-not-exist" in capsys.readouterr().err
@@ -174,9 +167,10 @@ def test_fly_without_a_drone_is_one_line_and_never_takes_off(capsys):
     assert err.count("\n") == 1 and "no navdata from 127.0.9.251" in err and "Wi-Fi" in err
 
 
-def test_fly_and_sim_refuse_a_folder_that_holds_a_flight(tmp_path, capsys):
+def test_fly_refuses_a_folder_that_holds_a_flight(tmp_path, capsys):
+    # (the rig's hilrig-sim the same: hil_tests/tests/test_mission_cli.py)
     (tmp_path / "flight.jsonl").write_text('{"kind": "header"}\n')
-    for argv in (["fly", "--port", "loop://", "--yes", "--out", str(tmp_path)], ["sim", "--out", str(tmp_path)]):
+    for argv in (["fly", "--port", "loop://", "--yes", "--out", str(tmp_path)],):
         assert main(argv) == 1
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "already holds a flight (flight.jsonl): choose another --out folder" in err

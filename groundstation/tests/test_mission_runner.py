@@ -1,4 +1,5 @@
-"""Pieces of the runner that need no drone: navdata conversion, the clocks of a slowed simulation."""
+"""The runner without a drone or a Nano: navdata conversion, the clocks of a slowed simulation, submit and
+subscribe on fakes."""
 
 from __future__ import annotations
 
@@ -6,8 +7,11 @@ import pytest
 
 from groundstation.drone.navdata import ControlState, DroneState, Navdata, NavdataDemo
 from groundstation.errors import LinkError, VideoError
-from groundstation.mission.runner import ScaledClocks, frame_name, nav_sample
-from groundstation.protocol import Health, OpMode
+from groundstation.drone.client import match_frame
+from groundstation.drone.framesync import FrameSelector
+from groundstation.link import Session
+from groundstation.mission.runner import frame_name, nav_sample
+from groundstation.protocol import Encoder, Health, OpMode
 
 
 class _Frame:
@@ -22,6 +26,9 @@ class _Buffer:
     def snapshot(self):
         return list(self.frames)
 
+    def wait_for(self, predicate, timeout):
+        return predicate(self.snapshot())
+
 
 def test_nav_sample_from_navdata():
     demo = NavdataDemo(ctrl_state=int(ControlState.HOVERING) << 16, battery_percent=55, theta_deg=0.0,
@@ -33,25 +40,207 @@ def test_nav_sample_from_navdata():
     assert nav_sample(Navdata(state=DroneState.EMERGENCY, sequence=1, vision_flag=0, demo=None), 0.0) is None
 
 
-def test_scaled_clocks_match_frames_of_a_half_speed_simulation():
-    # both simulators at half speed: their clocks advance 0.5 s per wall second
-    scale, latency_wall, wall0 = 0.5, 0.8, 1000.0
-    clocks = ScaledClocks(scale, latency_wall)
+def test_a_half_speed_simulation_matches_frames_through_the_one_clock_estimator():
+    # both simulators at half speed: their clocks advance 0.5 s per wall second; the session and the
+    # frame selector take that rate from the clock the rig injects (nothing else is scaled)
+    rate, latency_wall, wall0 = 0.5, 0.8, 1000.0
+    session = Session(clock_rate=rate)
+    selector = FrameSelector(latency_wall, rate=rate)
     with pytest.raises(LinkError):
-        clocks.nano_to_local(0)
+        session.nano_to_local(0)
     # a Nano message stamped 2000 ms arrives 10 ms (wall) after the moment its time was wall0 + 4 s
-    clocks.observe_nano(Health(time_ms=2000, i2c_errors=0, sensor_resets=0, invalid_readings=0, measure_rate_hz=100,
-                               tx_dropped=0, rx_rejected=0, mode=OpMode.ACTIVE, flags=1), wall0 + 4.0 + 0.010)
-    assert clocks.nano_to_local(2500) == pytest.approx(wall0 + 5.010)
+    health = Health(time_ms=2000, i2c_errors=0, sensor_resets=0, invalid_readings=0, measure_rate_hz=100,
+                    tx_dropped=0, rx_rejected=0, mode=OpMode.ACTIVE, flags=1)
+    session.feed(Encoder().encode(health), wall0 + 4.0 + 0.010)
+    local = session.nano_to_local(2500)
+    assert local == pytest.approx(wall0 + 5.010)
     # frames every 50 ms of simulated time (100 ms wall), arriving latency_wall after their capture
     frames = [_Frame(n, n * 50, wall0 + n * 0.1 + latency_wall) for n in range(120)]
-    match = clocks.match(_Buffer(frames), 2500, timeout=0.1, max_error=0.2)
+    for f in frames:
+        selector.observe(f.timestamp_ms, f.arrival)
+    match = match_frame(_Buffer(frames), selector, local, timeout=0.1, max_error=0.2)
     # the trigger at Nano 2500 ms is wall0 + 5.0 (+10 ms: the estimate is late by the smallest delay)
     assert match.frame.frame_number == 50        # captured at sim 2500 ms = wall0 + 5 s
     assert match.error_s == pytest.approx(-0.010, abs=1e-6)
     with pytest.raises(VideoError, match="video stalled"):
-        clocks.match(_Buffer(frames[:20]), 2500, timeout=0.05, max_error=0.2)
+        match_frame(_Buffer(frames[:20]), selector, local, timeout=0.05, max_error=0.2)
 
 
 def test_frame_names():
     assert frame_name(1, 2) == "trigger2.png" and frame_name(2, 3) == "cycle2_trigger3.png"
+
+
+# --- the runner on fakes: submit, subscribe, the worker deciding after frame 3, Nano commands ---------
+import queue  # noqa: E402
+import threading  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from groundstation.clock import FlightClock  # noqa: E402
+from groundstation.link import CommandOutcome, Received  # noqa: E402
+from groundstation.mission.events import Abort, CommandResult, DecisionResult, FrameResult, NanoCommand, RequestFrame  # noqa: E402
+from groundstation.mission.runner import FrameJob, Runner  # noqa: E402
+from groundstation.protocol import Ack, GetConfig, Trigger  # noqa: E402
+
+
+class _ImageFrame(_Frame):
+    def __init__(self, n, ts, arrival):
+        super().__init__(n, ts, arrival)
+        self.image = np.full((8, 8, 3), n, np.uint8)
+
+
+class _FakeVideo(_Buffer):
+    total = 0
+
+    def latest(self):
+        return self.frames[-1] if self.frames else None
+
+
+class _FakeCommander:
+    def __init__(self):
+        self.sent = []
+
+    def send(self, message, timeout=0.5, retries=3):
+        self.sent.append(message)
+        ack = Ack(time_ms=0, cmd_msgid=message.ID, cmd_seq=len(self.sent) - 1)
+        return CommandOutcome(message.NAME, True, ack, 1, f"ack seq {ack.cmd_seq}")
+
+
+class _FakeLink:
+    def __init__(self):
+        self.inbox = []
+        self.commander = _FakeCommander()
+        self.stats = {}
+
+    def drain(self):
+        out, self.inbox = self.inbox, []
+        return out
+
+
+class _FakeDrone:
+    navdata = None
+
+    def __init__(self, frames=()):
+        self.selector = FrameSelector(0.0)
+        for f in frames:
+            self.selector.observe(f.timestamp_ms, f.arrival)
+        self.video = _FakeVideo(list(frames))
+        self.calls = []
+
+    def land(self, wait=False):
+        self.calls.append("land")
+
+    def hover(self):
+        pass
+
+
+class _Decision:
+    side, bearing_deg, confidence, reason = "right", 12.0, 0.8, "free on the right"
+
+    def as_dict(self, points=False):
+        return {"side": self.side, "confidence": self.confidence}
+
+    def to_json(self, indent=None):
+        return '{"side": "right"}'
+
+
+class _Analyzer:
+    def __init__(self):
+        self.added, self.decided = [], 0
+
+    def add(self, image, index):
+        self.added.append(index)
+
+    def decide(self):
+        self.decided += 1
+        return _Decision()
+
+
+def test_subscribers_see_every_record_and_frame_and_a_failing_one_is_only_counted(tmp_path):
+    import time
+
+    now = time.monotonic()
+    frames = [_ImageFrame(n, n * 50, now - 1.0 + n * 0.05) for n in range(5)]
+    drone = _FakeDrone(frames)
+    runner = Runner(_FakeLink(), drone, _Analyzer(), tmp_path / "f", clock=FlightClock())
+    records, seen = [], []
+
+    def broken(record):
+        raise RuntimeError("a dashboard bug")
+
+    runner.subscribe(records.append)
+    runner.subscribe(broken)
+    runner.subscribe(on_frame=lambda image, t: seen.append((int(image[0, 0, 0]), t)))
+    threading.Timer(0.3, runner.submit, args=(Abort(123.0, "operator: land"),)).start()
+    finished = runner.run(max_seconds=5)
+    assert finished.outcome == "aborted" and "operator: land" in finished.reason
+    kinds = [r["kind"] for r in records]
+    assert kinds[0] == "header" and "summary" in kinds
+    abort_in = next(r for r in records if r["kind"] == "in" and r.get("event") == "Abort")
+    assert abort_in["t"] < 5.0                       # re-stamped with the mission time of its tick
+    assert runner.subscriber_errors == len(records)  # every call of the broken one, none of them fatal
+    assert [n for n, _ in seen] == [0, 1, 2, 3, 4]
+    assert seen[0][1] == pytest.approx(-1.0, abs=0.05)   # captured a second before the mission began
+    with pytest.raises(ValueError, match="on_record"):
+        runner.subscribe()
+
+
+def test_the_worker_decides_at_once_after_frame_3_with_the_local_time_it_was_given(tmp_path):
+    t0 = 100.0
+    frames = [_ImageFrame(n, n * 50, t0 + n * 0.05) for n in range(40)]
+    analyzer = _Analyzer()
+    runner = Runner(_FakeLink(), _FakeDrone(frames), analyzer, tmp_path / "f")
+    runner.clock.start()
+    for index, n in ((1, 10), (2, 20), (3, 30)):
+        runner._vision_jobs.put(FrameJob(RequestFrame(index, 0, 150 - 15 * index, 1), t0 + n * 0.05))
+    runner._vision_jobs.put(None)
+    runner._vision_worker()
+    results = []
+    while not runner._results.empty():
+        results.append(runner._results.get_nowait())
+    assert [type(r).__name__ for r in results] == ["FrameResult"] * 3 + ["DecisionResult"]
+    assert [r.frame_number for r in results[:3]] == [10, 20, 30] and all(r.ok for r in results[:3])
+    assert results[3].side == "right" and analyzer.added == [1, 2, 3] and analyzer.decided == 1
+    assert (tmp_path / "f" / "trigger3.png").is_file()
+    runner.log.close()
+    log = (tmp_path / "f" / "flight.jsonl").read_text()
+    assert '"kind": "decision", "cycle": 1' in log
+
+
+def test_a_frame_without_the_nano_clock_fails_cleanly(tmp_path):
+    runner = Runner(_FakeLink(), _FakeDrone(), _Analyzer(), tmp_path / "f")
+    runner.clock.start()
+    runner._vision_jobs.put(FrameJob(RequestFrame(1, 0, 150, 1), None))
+    runner._vision_jobs.put(None)
+    runner._vision_worker()
+    result = runner._results.get_nowait()
+    assert isinstance(result, FrameResult) and not result.ok and "clock is unknown" in result.reason
+    runner.log.close()
+
+
+def test_get_config_goes_through_the_commander_and_comes_back_as_a_result(tmp_path):
+    link = _FakeLink()
+    runner = Runner(link, _FakeDrone(), _Analyzer(), tmp_path / "f")
+    runner.clock.start()
+    runner._nano_command(NanoCommand("GET_CONFIG"))
+    runner._nano_command(NanoCommand("SELF_DESTRUCT"))
+    ok, bad = runner._results.get_nowait(), runner._results.get_nowait()
+    assert link.commander.sent == [GetConfig()]
+    assert isinstance(ok, CommandResult) and ok.ok and ok.command == "GET_CONFIG"
+    assert not bad.ok and "SELF_DESTRUCT" in bad.detail
+    runner.log.close()
+
+
+def test_a_trigger_carries_its_local_time_into_the_frame_request(tmp_path):
+    link = _FakeLink()
+    runner = Runner(link, _FakeDrone(), _Analyzer(), tmp_path / "f")
+    runner.clock.start()
+    trig = Trigger(time_ms=4242, index=1, threshold_cm=150, measured_cm=150)
+    link.inbox.append(Received(trig, 50.0, 49.99))
+    runner._tick()
+    runner._act(1.0, RequestFrame(1, 4242, 150, 1))
+    jobs = []
+    while not runner._vision_jobs.empty():
+        jobs.append(runner._vision_jobs.get_nowait())
+    assert jobs == [FrameJob(RequestFrame(1, 4242, 150, 1), 49.99)]
+    runner.log.close()

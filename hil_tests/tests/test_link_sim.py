@@ -38,7 +38,7 @@ def test_port_vanishing_and_coming_back(nano_flight):
     deadline = time.monotonic() + 5
     while flight.link.status != LinkStatus.CONNECTED and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert flight.link.status == LinkStatus.CONNECTED and flight.link.counters["reopens"] == 1
+    assert flight.link.status == LinkStatus.CONNECTED and flight.link.stats["reopens"] == 1
     ack = flight.command(Ping(), timeout=0.5, retries=3)
     assert ack.cmd_msgid == Ping.ID
     flight.run(2.5)
@@ -64,7 +64,7 @@ def test_impaired_link_accepts_no_corrupted_message(nano_flight, tmp_path, impai
     flight.sim.resume()
     acks = 0
     while flight.sim.time < profile.end:
-        ack = flight.link.send_command(Ping(), timeout=0.3, retries=8)
+        ack = flight.link.commander.send(Ping(), timeout=0.3, retries=8).check()
         assert ack.cmd_msgid == Ping.ID
         acks += 1
         time.sleep(0.02)

@@ -1,4 +1,5 @@
-"""groundstation.link without the simulator: a scripted fake port and pyserial's loop:// URL."""
+"""groundstation.link's parts joined by Link, without the simulator: a scripted fake port and pyserial's
+loop:// URL."""
 
 from __future__ import annotations
 
@@ -133,13 +134,13 @@ def test_trigger_copies_are_handed_out_once():
         assert link.get(timeout=0.1) is None
         assert [type(m).__name__ for m in seen] == ["Boot", "Trigger", "Trigger", "Boot", "Trigger"]
         assert [m.time_ms for m in seen if isinstance(m, Trigger)] == [3000, 9000, 3000]
-        assert link.counters["trigger_copies"] == 2
+        assert link.stats["trigger_copies"] == 2
 
 
 def test_send_command_returns_the_ack():
     port = FakePort("ack")
     with Link("fake", open_port=opener(port)) as link:
-        ack = link.send_command(SetMode(mode=OpMode.ACTIVE))
+        ack = link.commander.send(SetMode(mode=OpMode.ACTIVE)).check()
         assert isinstance(ack, Ack) and ack.cmd_msgid == SetMode.ID
         assert port.commands == [SetMode(mode=OpMode.ACTIVE)]
 
@@ -147,17 +148,17 @@ def test_send_command_returns_the_ack():
 def test_send_command_retries_with_new_sequence_numbers():
     port = FakePort("ack", drop_first=2)
     with Link("fake", open_port=opener(port)) as link:
-        ack = link.send_command(Ping(), timeout=0.1, retries=3)
+        ack = link.commander.send(Ping(), timeout=0.1, retries=3).check()
         assert ack.cmd_seq == port.commands[2].seq
         assert [c.seq for c in port.commands] == [0, 1, 2]
-        assert link.counters["retries"] == 2
+        assert link.stats["retries"] == 2
 
 
 def test_nack_raises_command_refused_with_the_reason():
     port = FakePort("nack")
     with Link("fake", open_port=opener(port)) as link:
         with pytest.raises(CommandRefused, match="BAD_STATE") as refused:
-            link.send_command(SetMode(mode=OpMode.PASSIVE), timeout=0.2)
+            link.commander.send(SetMode(mode=OpMode.PASSIVE), timeout=0.2).check()
         assert refused.value.nack.reason == NackReason.BAD_STATE
         assert len(port.commands) == 1  # a NACK is an answer: no retry
 
@@ -167,7 +168,7 @@ def test_no_answer_raises_link_error_after_the_retries():
     with Link("fake", open_port=opener(port)) as link:
         t0 = time.monotonic()
         with pytest.raises(LinkError, match="no ACK for PING after 3 attempts"):
-            link.send_command(Ping(), timeout=0.05, retries=2)
+            link.commander.send(Ping(), timeout=0.05, retries=2).check()
         assert len(port.commands) == 3
         assert time.monotonic() - t0 >= 0.15
 
@@ -177,7 +178,7 @@ def test_an_ack_for_another_sequence_number_is_not_an_answer():
     with Link("fake", open_port=opener(port)) as link:
         port.send(Ack(time_ms=5, cmd_msgid=Ping.ID, cmd_seq=77))
         with pytest.raises(LinkError):
-            link.send_command(Ping(), timeout=0.05, retries=0)
+            link.commander.send(Ping(), timeout=0.05, retries=0).check()
 
 
 @pytest.mark.parametrize("bad", [dict(protocol_version=PROTOCOL_VERSION + 1), dict(layout_hash=LAYOUT_HASH ^ 0x5A5A)])
@@ -190,7 +191,7 @@ def test_a_firmware_of_another_protocol_is_a_clear_protocol_error(bad):
             while time.monotonic() < deadline:
                 link.get(timeout=0.1)
         with pytest.raises(ProtocolError):
-            link.send_command(Ping(), timeout=0.05)
+            link.commander.send(Ping(), timeout=0.05).check()
 
 
 def test_frames_of_another_version_are_a_protocol_error():
@@ -214,14 +215,14 @@ def test_nano_clock_estimate_uses_the_smallest_delay():
     port = FakePort()
     with Link("fake", open_port=opener(port)) as link:
         with pytest.raises(LinkError):
-            link.nano_to_local(0)
+            link.session.nano_to_local(0)
         port.send(boot(time_ms=0))
         first = link.get(timeout=2)
         time.sleep(0.05)
         port.send(Distance(time_ms=10, distance_cm=200, raw_cm=201, signal=90, flags=DistFlag.VALID))
         late = link.get(timeout=2)
         # the BOOT (time 0) arrived with the smaller delay: it anchors the estimate
-        est = link.nano_to_local(10)
+        est = link.session.nano_to_local(10)
         assert est == pytest.approx(first.arrival + 0.010, abs=1e-6)
         assert est <= late.arrival
 
@@ -246,15 +247,15 @@ def test_lost_port_is_reopened_with_a_status():
         assert link.get(timeout=2) is not None
         ports[0].fail_reads = True
         deadline = time.monotonic() + 3
-        while link.counters["reopens"] == 0 and time.monotonic() < deadline:
+        while link.stats["reopens"] == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert link.counters["reopens"] == 1 and len(attempts) == 4
+        assert link.stats["reopens"] == 1 and len(attempts) == 4
         assert link.status == LinkStatus.CONNECTED
         assert ports[0].closed
         ports[1].send(boot(reset_cause=ResetCause.EXTERNAL))
         item = link.wait_for(Boot, timeout=2)
         assert item.message.reset_cause == ResetCause.EXTERNAL
-        assert link.send_command(Ping(), timeout=0.5).cmd_msgid == Ping.ID
+        assert link.commander.send(Ping(), timeout=0.5).check().cmd_msgid == Ping.ID
     assert statuses[0] == LinkStatus.CONNECTED and LinkStatus.LOST in statuses
     assert statuses[-1] == LinkStatus.CLOSED
 
@@ -265,22 +266,22 @@ def test_missing_port_is_a_clear_link_error(tmp_path):
 
 
 def test_bad_arguments_name_the_parameter():
-    with pytest.raises(ValueError, match="url_or_port"):
+    with pytest.raises(ValueError, match="port"):
         Link("")
     with pytest.raises(ValueError, match="baudrate"):
         Link("loop://", baudrate=0)
     port = FakePort()
     with Link("fake", open_port=opener(port)) as link:
         with pytest.raises(ValueError, match="timeout"):
-            link.send_command(Ping(), timeout=0)
+            link.commander.send(Ping(), timeout=0).check()
         with pytest.raises(ValueError, match="retries"):
-            link.send_command(Ping(), retries=-1)
+            link.commander.send(Ping(), retries=-1).check()
 
 
 def test_loop_url_decodes_what_is_written():
     with Link("loop://") as link:
-        link.send(Ping())
-        link.send(SetMode(mode=OpMode.PASSIVE))
+        link.commander.post(Ping())
+        link.commander.post(SetMode(mode=OpMode.PASSIVE))
         got = [link.get(timeout=2).message for _ in range(2)]
     assert got == [Ping(), SetMode(mode=OpMode.PASSIVE)]
     assert [m.seq for m in got] == [0, 1]

@@ -14,7 +14,7 @@ import pytest
 
 from groundstation.drone.framesync import FrameSelector
 from groundstation.drone.navdata import ControlState, DroneState
-from groundstation.link import Received
+from groundstation.link import CommandOutcome, Received
 from groundstation.mission import MissionConfig
 from groundstation.mission.replay import replay
 from groundstation.mission.runner import Runner
@@ -159,30 +159,39 @@ class FakeWorld:
                 and self.runner.mission.state.value == self.inject_safety_in and self.mode == OpMode.PASSIVE):
             self.safety_sent += 1
             out.append(Safety(time_ms=ms, distance_cm=55, safety_cm=60))
-        return [Received(m, now) for m in out]
+        return [Received(m, now, self.nano_ms0 + m.time_ms / 1000.0) for m in out]
 
     def image_for(self):
         d = self.lidar_cm()
         return self.images[min(self.images, key=lambda k: abs(k - d))]
 
 
-class FakeLink:
+class FakeCommander:
+    """``groundstation.link.Commander``'s interface: every command acknowledged at once."""
+
     def __init__(self, world):
         self.world = world
         self.commands = []
+
+    def send(self, message, timeout=0.5, retries=3):
+        self.commands.append(message)
+        if message.NAME == "SET_MODE":
+            self.world.mode, self.world.fired = OpMode(message.mode), 0
+        ack = Ack(time_ms=0, cmd_msgid=message.ID, cmd_seq=len(self.commands) - 1)
+        return CommandOutcome(message.NAME, True, ack, 1, f"ack seq {ack.cmd_seq}")
+
+
+class FakeLink:
+    """A Link's interface to the runner: ``drain`` (Received, with the local time of each Nano
+    time) and ``commander``."""
+
+    def __init__(self, world):
+        self.world = world
+        self.commander = FakeCommander(world)
         self.stats = {}
 
     def drain(self):
         return self.world.nano_messages()
-
-    def nano_to_local(self, time_ms):
-        return self.world.nano_ms0 + time_ms / 1000.0
-
-    def send_command(self, message, timeout=0.5, retries=3):
-        self.commands.append(message)
-        if message.NAME == "SET_MODE":
-            self.world.mode, self.world.fired = OpMode(message.mode), 0
-        return Ack(time_ms=0, cmd_msgid=message.ID, cmd_seq=len(self.commands) - 1)
 
 
 class _Frame:
@@ -370,7 +379,7 @@ def test_runner_stale_lidar_hovers_and_lands(tmp_path, approach_images):
         if runner.mission.state.value in ("CRUISE", "HOLD") and world.x > 0.5:
             out = [Received(Distance(time_ms=m.message.time_ms, distance_cm=m.message.distance_cm,
                                      raw_cm=m.message.raw_cm, signal=0,
-                                     flags=DistFlag.VALID | DistFlag.STALE), m.arrival)
+                                     flags=DistFlag.VALID | DistFlag.STALE), m.arrival, m.local_time)
                    if isinstance(m.message, Distance) else m for m in out]
         return out
 

@@ -74,4 +74,4 @@ def test_ping_is_acknowledged(nano_flight):
     for _ in range(3):
         ack = flight.command(Ping())
         assert ack.cmd_msgid == Ping.ID
-    assert flight.link.counters["retries"] == 0
+    assert flight.link.stats["retries"] == 0

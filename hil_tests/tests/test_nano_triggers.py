@@ -53,7 +53,7 @@ def test_clean_approach_gives_three_triggers_then_passive(nano_flight, speed_cm_
     triggers = flight.messages(Trigger)
     assert_three_triggers(triggers, profile)
     # every trigger went out TRIGGER_REPEAT times; the link kept the first of each
-    assert flight.link.counters["trigger_copies"] == 3 * (TRIGGER_REPEAT - 1)
+    assert flight.link.stats["trigger_copies"] == 3 * (TRIGGER_REPEAT - 1)
     modes = flight.messages(Mode)
     assert [(m.mode, m.reason) for m in modes] == [(OpMode.ACTIVE, ModeReason.BOOT),
                                                    (OpMode.PASSIVE, ModeReason.THIRD_TRIGGER)]

@@ -45,3 +45,14 @@ def check_choice(value, name: str, choices):
     if value not in choices:
         raise ValueError(f"{name}: {value!r} is not one of {', '.join(map(str, choices))}")
     return value
+
+
+def check_positive(value, name: str) -> float:
+    """Return ``value`` as a float when it is a finite number > 0, or raise ``ValueError`` naming ``name``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: {value!r} is not a number") from None
+    if not (number == number and number > 0 and number != float("inf")):
+        raise ValueError(f"{name}: {value!r} must be a finite number > 0")
+    return number

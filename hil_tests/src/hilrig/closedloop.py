@@ -1,5 +1,6 @@
 """The whole rig for a closed-loop flight: the simulated Nano (the real firmware on simavr) fed live
-by the simulated AR.Drone 2.0's LIDAR, both on the same clock.
+by the simulated AR.Drone 2.0's LIDAR, both on the same clock, and :func:`fly`, which flies the
+ground station's mission in it.
 
 ::
 
@@ -11,9 +12,13 @@ by the simulated AR.Drone 2.0's LIDAR, both on the same clock.
 - the drone listens on a free 127.0.6.x address (``hilrig.ardrone.testing.free_address``), so that
   several rigs run side by side;
 - its ``--lidar-udp`` datagrams go to a free UDP port that simnano reads with ``--live-udp``;
-- both run in real time times ``speed`` (< 1 slows the world for a loaded machine; the ground
-  station then scales its mission clock by the same factor: ``Runner(time_scale=speed)``);
+- both run in real time times ``speed`` (< 1 slows the world for a loaded machine); the rig's
+  :class:`ScaledClock` then gives the ground station mission seconds at that rate -- time
+  scaling is the rig's, the ground station only sees a clock with a ``rate``;
 - the drone's pose log (50 Hz, true position and LIDAR distance) goes to ``workdir/sim_drone.jsonl``.
+
+:func:`fly` builds the ground station's flight with ``groundstation.app.build_flight``, the same
+function ``groundstation fly`` uses, with the rig's devices and clock plugged in.
 """
 
 from __future__ import annotations
@@ -23,10 +28,25 @@ import pathlib
 import socket
 import tempfile
 
+from groundstation.clock import FlightClock
+
 from .ardrone import SimDrone
 from .ardrone.testing import free_address
 from .nano import SimNano
 from .world import load_scenario
+
+SPEED_RANGE = (0.05, 4.0)   # simulated seconds per wall second the simulators are run at
+
+
+class ScaledClock(FlightClock):
+    """The mission clock of a simulation run at ``speed`` x real time: mission seconds are
+    simulated seconds, and the Nano's and the drone's clocks run at that rate too."""
+
+    def __init__(self, speed: float, **kw):
+        if not (isinstance(speed, (int, float)) and SPEED_RANGE[0] <= speed <= SPEED_RANGE[1]):
+            raise ValueError(f"speed: {speed!r} is outside [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}]")
+        self.rate = float(speed)
+        super().__init__(**kw)
 
 
 def free_udp_port() -> int:
@@ -57,18 +77,17 @@ class ClosedLoop:
 
     def __init__(self, scenario: str, *, latency_ms: float = 400.0, speed: float = 1.0, workdir=None,
                  address: str | None = None, seed: int = 1, nano_options=None, drone_options=None):
-        if not 0.05 <= speed <= 4.0:
-            raise ValueError(f"speed: {speed!r} is outside [0.05, 4]")
+        if not (isinstance(speed, (int, float)) and SPEED_RANGE[0] <= speed <= SPEED_RANGE[1]):
+            raise ValueError(f"speed: {speed!r} is outside [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}]")
+        if not (isinstance(latency_ms, (int, float)) and 0.0 <= latency_ms < 5000.0):
+            raise ValueError(f"latency_ms: {latency_ms!r} is outside [0, 5000) ms")
         self.scenario_name = scenario
         self.scenario = load_scenario(scenario)
         self.latency_ms = float(latency_ms)
         self.speed = float(speed)
         self._tmp = None
-        if workdir is None:
-            self._tmp = tempfile.TemporaryDirectory(prefix="closedloop-")
-            workdir = self._tmp.name
-        self.workdir = pathlib.Path(workdir)
-        self.workdir.mkdir(parents=True, exist_ok=True)
+        # nothing is created until start(): a refused argument leaves no folder behind
+        self.workdir = None if workdir is None else pathlib.Path(workdir)
         self.address = address
         self.seed = seed
         self.nano_options = dict(nano_options or {})
@@ -76,7 +95,7 @@ class ClosedLoop:
         self.nano: SimNano | None = None
         self.drone: SimDrone | None = None
         self.lidar_port = None
-        self.drone_log = self.workdir / "sim_drone.jsonl"
+        self.drone_log = None if self.workdir is None else self.workdir / "sim_drone.jsonl"
 
     @property
     def latency_s(self) -> float:
@@ -89,6 +108,11 @@ class ClosedLoop:
 
     def start(self) -> "ClosedLoop":
         try:
+            if self.workdir is None:
+                self._tmp = tempfile.TemporaryDirectory(prefix="closedloop-")
+                self.workdir = pathlib.Path(self._tmp.name)
+            self.workdir.mkdir(parents=True, exist_ok=True)
+            self.drone_log = self.workdir / "sim_drone.jsonl"
             self.lidar_port = free_udp_port()
             self.nano = SimNano(fast=False, speed=self.speed, paused=True, live_udp=self.lidar_port,
                                 workdir=self.workdir / "nano", seed=self.seed, **self.nano_options).start()
@@ -217,54 +241,52 @@ class FlightResult:
 
 def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0, config=None, on_log=None,
         max_seconds: float = 240.0, vision_options=None, nano_options=None, drone_options=None,
-        on_runner=None) -> FlightResult:
+        on_runner=None, on_ready=None) -> FlightResult:
     """Fly ``scenario`` in the rig with the ground station's runner; write the flight folder ``out_dir``.
 
     ``config``: a ``MissionConfig`` (its ``goal_m`` is set from the scenario); ``on_log(t, LogEvent)``
     for progress; ``on_runner(runner, rig)`` is called before the flight starts (tests use it to
-    inject faults). Raises ``GroundStationError`` when the rig or the ground station cannot start.
+    inject faults); ``on_ready()`` once every argument is checked, before anything starts (the
+    command line prints its first lines there). A bad argument is a ``ValueError`` (or
+    ``GroundStationError``) before any folder is created; ``GroundStationError`` when the rig or
+    the ground station cannot start.
     """
     import dataclasses
 
-    from groundstation.drone import ARDrone
-    from groundstation.link import Link
+    from groundstation.app import Devices, FlightConfig, build_flight, check_flight_config
+    from groundstation.checks import check_positive
     from groundstation.mission.config import MissionConfig
-    from groundstation.mission.runner import Runner
-    from groundstation.vision import Analyzer
 
-    from groundstation.mission.flightlog import check_new_flight_folder
-
-    out = check_new_flight_folder(out_dir)
-    rig = ClosedLoop(scenario, latency_ms=latency_ms, speed=speed, workdir=out / "rig",
+    check_positive(max_seconds, "max_seconds")
+    clock = ScaledClock(speed)
+    rig_dir = pathlib.Path(out_dir) / "rig"
+    rig = ClosedLoop(scenario, latency_ms=latency_ms, speed=speed, workdir=rig_dir,
                      nano_options=nano_options, drone_options=drone_options)
     sc = rig.scenario
-    cfg = config or MissionConfig()
-    cfg = dataclasses.replace(cfg, goal_m=round(sc.goal - sc.start.x, 3)).validate()
+    cfg = dataclasses.replace(config or MissionConfig(), goal_m=round(sc.goal - sc.start.x, 3))
     vision_options = dict(vision_options or {})
+    world = rig.world_for_picture()
+    flight_config = FlightConfig(mission=cfg, out_dir=out_dir, vision=vision_options, on_log=on_log,
+                                 header={"where": "simulation", "scenario": scenario, "latency_ms": latency_ms,
+                                         "speed": speed, "world": world})
+    out = check_flight_config(flight_config)   # before the rig creates its folder inside it
+    if on_ready is not None:
+        on_ready()
     with rig:
-        link = Link(rig.port).open()
-        try:
-            rig.resume()
-            drone = ARDrone(rig.address, video_latency=rig.latency_s, connect_timeout=5.0 / max(speed, 0.2))
-            drone.connect()
-            try:
-                drone.wait_frame(timeout=5.0 / speed)
-                runner = Runner(link, drone, Analyzer(**vision_options), out, config=cfg, time_scale=speed,
-                                truth=rig.truth, world=rig.world_for_picture(), on_log=on_log,
-                                vision_options=vision_options,
-                                header={"where": "simulation", "scenario": scenario, "latency_ms": latency_ms,
-                                        "speed": speed, "drone_address": rig.address, "nano_port": rig.port,
-                                        "world": rig.world_for_picture()})
-                if on_runner is not None:
-                    on_runner(runner, rig)
-                finished = runner.run(max_seconds=max_seconds)
-                truth_end = rig.truth()
-                collisions = rig.collisions()
-            finally:
-                drone.close()
-        finally:
-            link.close()
-    checks = evaluate(sc, runner, truth_end, collisions, rig.pose_log())
+        flight_config.header.update(drone_address=rig.address, nano_port=rig.port)
+        flight = build_flight(flight_config, Devices(
+            port=rig.port, drone_address=rig.address, video_latency_s=rig.latency_s,
+            connect_timeout_s=5.0 / max(speed, 0.2), first_frame_timeout_s=5.0 / speed,
+            on_link_open=rig.resume, truth=rig.truth, world=world), clock)
+        with flight.open():
+            runner = flight.runner
+            if on_runner is not None:
+                on_runner(runner, rig)
+            finished = flight.run(max_seconds=max_seconds)
+            truth_end = rig.truth()
+            collisions = rig.collisions()
+    pose_log = rig.pose_log()   # complete once the simulated drone has stopped
+    checks = evaluate(sc, runner, truth_end, collisions, pose_log)
     summary = dict(runner.summary)
     summary["simulation"] = checks
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))

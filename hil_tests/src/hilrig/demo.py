@@ -4,7 +4,8 @@ The real firmware on the simulated Nano, fed live by the simulated AR.Drone 2.0'
 station's runner flies the drone: take-off, cruise, three triggers and their frames, the vision's
 decision, the avoidance manoeuvre, re-arm, the goal, landing. At the end a summary against the
 simulator's ground truth; exit status 0 only when the drone reached the goal without a collision,
-on a free side.
+on a free side. ``hilrig-sim`` (``hilrig.sim``) is the same flight with all of ``groundstation fly``'s
+mission options.
 
     .venv/bin/python -m hilrig.demo [--scenario side-1-left-d0] [--out DIR] [--speed 1.0]
 """
@@ -92,10 +93,13 @@ def main(argv=None) -> int:
     from .nano import SimNanoError
 
     out = pathlib.Path(args.out or f"flights/demo-{pathlib.Path(args.scenario).stem}-{time.strftime('%Y%m%d-%H%M%S')}")
-    print(f"closed-loop flight: scenario {args.scenario}, video latency {args.latency_ms:g} ms, "
-          f"speed x{args.speed:g}; flight folder {out}", flush=True)
-    print("  (the lines below: mission seconds; x, y in metres from the take-off point, the ground station's "
-          "navdata estimate; the summary gives the simulator's true world positions)", flush=True)
+
+    def ready():   # every argument checked: nothing is printed or created for a refused one
+        print(f"closed-loop flight: scenario {args.scenario}, video latency {args.latency_ms:g} ms, "
+              f"speed x{args.speed:g}; flight folder {out}", flush=True)
+        print("  (the lines below: mission seconds; x, y in metres from the take-off point, the ground station's "
+              "navdata estimate; the summary gives the simulator's true world positions)", flush=True)
+
     t0 = time.monotonic()
     try:
         hook = None
@@ -104,7 +108,7 @@ def main(argv=None) -> int:
 
             hook = blind_lidar(args.lidar_blind)
         result = fly(args.scenario, out, latency_ms=args.latency_ms, speed=args.speed, on_log=Progress(),
-                     max_seconds=args.max_seconds, on_runner=hook)
+                     max_seconds=args.max_seconds, on_runner=hook, on_ready=ready)
     except (GroundStationError, SimNanoError, ValueError, OSError) as exc:
         print(f"hilrig.demo: error: {exc}", file=sys.stderr)
         return 1

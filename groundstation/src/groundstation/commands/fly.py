@@ -1,5 +1,6 @@
-"""``groundstation fly`` (a real flight), ``groundstation sim`` (the same in the rig) and
-``groundstation replay`` (a flight folder again, offline). See docs/flying.md and docs/demo.md."""
+"""``groundstation fly`` (a real flight) and ``groundstation replay`` (a flight folder again,
+offline). See docs/flying.md. The simulated flight is the rig's own command, ``hilrig-sim``
+(docs/demo.md): it builds the same flight through ``groundstation.app.build_flight``."""
 
 from __future__ import annotations
 
@@ -9,9 +10,6 @@ import sys
 import time
 
 from ..errors import GroundStationError
-
-DEFAULT_SCENARIO = "side-1-left-d0"
-
 
 def _mission_options(p) -> None:
     p.add_argument("--out", metavar="DIR", help="flight folder (default flights/<kind>-<date>-<time>)")
@@ -39,17 +37,6 @@ def register(subparsers) -> None:
     fly.add_argument("--yes", action="store_true", help="do not ask for confirmation before take-off")
     _mission_options(fly)
     fly.set_defaults(func=_fly)
-
-    sim = subparsers.add_parser(
-        "sim", help="fly the simulated drone with the real firmware on the simulated Nano (needs hilrig)",
-        description="The same runner as 'fly', against the rig: simnano (firmware.elf on simavr) fed live by "
-                    "the simulated AR.Drone 2.0's LIDAR. See docs/demo.md.")
-    sim.add_argument("--scenario", default=DEFAULT_SCENARIO, help="catalogue name or file (default %(default)s)")
-    sim.add_argument("--latency-ms", type=float, default=400.0, help="simulated video latency (default %(default)s)")
-    sim.add_argument("--speed", type=float, default=0.5,
-                     help="simulated seconds per wall second, both simulators (default %(default)s)")
-    _mission_options(sim)
-    sim.set_defaults(func=_sim)
 
     rp = subparsers.add_parser("replay", help="run the vision and the state machine again on a flight folder",
                                description="Offline: same decision? same flight? Exit status 0 when both.")
@@ -87,71 +74,37 @@ def _print_log(t, ev) -> None:
 
 # --- fly ------------------------------------------------------------------------------------------
 def _fly(args) -> int:
-    from ..drone import ARDrone
-    from ..link import Link
-    from ..mission.flightlog import check_new_flight_folder
-    from ..mission.runner import Runner
-    from ..vision import Analyzer
+    from ..app import Devices, FlightConfig, build_flight
+    from ..checks import check_positive
+    from ..clock import FlightClock
 
+    check_positive(args.max_seconds, "--max-seconds")
     cfg = _config(args, goal_m=args.goal_m)
-    analyzer = Analyzer(detector=args.detector)   # bad detector: ValueError before anything flies
-    out = check_new_flight_folder(_out(args, "flight"))   # before anything connects, let alone flies
-    with Link(args.port).open() as link:
-        with ARDrone(args.address, video_latency=args.latency_ms / 1000.0) as drone:
-            try:
-                drone.wait_frame(timeout=3.0)
-            except GroundStationError as exc:
-                print(f"warning: {exc} (the preflight will wait for it)", file=sys.stderr)
-            nav = drone.navdata
-            battery = nav.demo.battery_percent if nav is not None and nav.demo is not None else "?"
-            print(f"link {args.port}: {link.status_text}; drone {args.address}: battery {battery} %; "
-                  f"goal {cfg.goal_m:g} m ahead at {cfg.cruise_speed:g} m/s; flight folder {out}")
-            if not args.yes:
-                if not sys.stdin.isatty():
-                    raise GroundStationError("not a terminal: confirm the take-off with --yes")
-                answer = input("Clear area, drone on level ground, ready to take off? [y/N] ").strip().lower()
-                if answer not in ("y", "yes"):
-                    print("not flying")
-                    return 1
-            runner = Runner(link, drone, analyzer, out, config=cfg, on_log=_print_log,
-                            vision_options={"detector": args.detector},
-                            header={"where": "real flight", "port": args.port, "drone_address": args.address,
-                                    "latency_ms": args.latency_ms})
-            finished = runner.run(max_seconds=args.max_seconds)
+    flight = build_flight(   # every check (folder, detector, numbers) before anything connects
+        FlightConfig(mission=cfg, out_dir=_out(args, "flight"), vision={"detector": args.detector},
+                     on_log=_print_log, header={"where": "real flight", "port": args.port,
+                                                "drone_address": args.address, "latency_ms": args.latency_ms}),
+        Devices(port=args.port, drone_address=args.address, video_latency_s=args.latency_ms / 1000.0),
+        FlightClock())
+    with flight.open():
+        nav = flight.drone.navdata
+        battery = nav.demo.battery_percent if nav is not None and nav.demo is not None else "?"
+        print(f"link {args.port}: {flight.link.status_text}; drone {args.address}: battery {battery} %; "
+              f"goal {cfg.goal_m:g} m ahead at {cfg.cruise_speed:g} m/s; flight folder {flight.folder}")
+        if not args.yes:
+            if not sys.stdin.isatty():
+                raise GroundStationError("not a terminal: confirm the take-off with --yes")
+            answer = input("Clear area, drone on level ground, ready to take off? [y/N] ").strip().lower()
+            if answer not in ("y", "yes"):
+                print("not flying")
+                return 1
+        finished = flight.run(max_seconds=args.max_seconds)
     if finished.outcome == "preflight failed":
         print(f"groundstation fly: refusing to take off: {finished.reason}", file=sys.stderr)
         return 1
-    print(f"{finished.outcome}: {finished.reason}\nflight folder {out} (replay: groundstation replay {out})")
+    print(f"{finished.outcome}: {finished.reason}\nflight folder {flight.folder} "
+          f"(replay: groundstation replay {flight.folder})")
     return 0 if finished.success else 1
-
-
-# --- sim ------------------------------------------------------------------------------------------
-def _sim(args) -> int:
-    from ..mission.flightlog import check_new_flight_folder
-
-    try:
-        from hilrig.closedloop import fly
-        from hilrig.demo import summary_lines
-        from hilrig.nano import SimNanoError
-    except ModuleNotFoundError as exc:
-        if not (exc.name or "").startswith("hilrig"):
-            raise
-        raise GroundStationError("'groundstation sim' needs the test rig (hilrig, in hil_tests/ of this "
-                                 "repository): run 'make venv' from the repository, which installs it") from None
-    cfg = _config(args)
-    out = check_new_flight_folder(_out(args, "sim"))
-    print(f"simulated flight: scenario {args.scenario}, video latency {args.latency_ms:g} ms, speed "
-          f"x{args.speed:g}; flight folder {out}", flush=True)
-    print("  (mission seconds; x, y in metres from the take-off point, the ground station's estimate; the summary "
-          "gives the simulator's true world positions)", flush=True)
-    try:
-        result = fly(args.scenario, out, latency_ms=args.latency_ms, speed=args.speed, config=cfg,
-                     on_log=_print_log, max_seconds=args.max_seconds, vision_options={"detector": args.detector})
-    except SimNanoError as exc:
-        raise GroundStationError(f"the simulated Nano: {exc} (make -C hil_tests build)") from None
-    for line in summary_lines(result):
-        print(line)
-    return 0 if result.ok else 1
 
 
 # --- replay ---------------------------------------------------------------------------------------
@@ -162,3 +115,8 @@ def _replay(args) -> int:
     for line in report.lines():
         print(line)
     return 0 if report.ok else 1
+
+
+# The rig's ``hilrig-sim`` offers the same mission options and reads them the same way.
+mission_options = _mission_options
+mission_config = _config

@@ -114,7 +114,7 @@ def _ping(args) -> int:
     with _open(args.port) as link:
         for _ in range(args.count):
             t0 = time.monotonic()
-            ack = link.send_command(Ping(), timeout=args.timeout)
+            ack = link.commander.send(Ping(), timeout=args.timeout).check()
             rtt = (time.monotonic() - t0) * 1000
             print(f"ACK from the Nano: {rtt:.1f} ms (Nano time {ack.time_ms} ms)")
     return 0
@@ -123,7 +123,7 @@ def _ping(args) -> int:
 def _get_config(link, timeout):
     from ..protocol import Config, GetConfig
 
-    ack = link.send_command(GetConfig(), timeout=timeout)
+    ack = link.commander.send(GetConfig(), timeout=timeout).check()
     item = link.wait_for(Config, timeout=max(2.0, 4 * timeout), predicate=lambda m: m.time_ms >= ack.time_ms)
     return item.message
 
@@ -192,7 +192,7 @@ def _config(args) -> int:
                 "distance_rate_hz")}
             fields.update(changes)
             check_config(fields)  # with the Nano's other fields, e.g. the new T3 under its safety distance
-            link.send_command(SetConfig(**fields), timeout=args.timeout)  # ValueError names a bad field
+            link.commander.send(SetConfig(**fields), timeout=args.timeout).check()  # ValueError names a bad field
             current = _get_config(link, args.timeout)
         _print_config(current)
     return 0
@@ -204,7 +204,7 @@ def _mode(args) -> int:
     wanted = OpMode.ACTIVE if args.mode == "active" else OpMode.PASSIVE
     _check_timeout(args)
     with _open(args.port) as link:
-        ack = link.send_command(SetMode(mode=wanted), timeout=args.timeout)
+        ack = link.commander.send(SetMode(mode=wanted), timeout=args.timeout).check()
         try:
             item = link.wait_for(Mode, timeout=2.0, predicate=lambda m: m.time_ms >= ack.time_ms)
             m = item.message

@@ -6,13 +6,13 @@ together. See docs/drone.md.
 """
 
 from .client import ARDrone
-from .framesync import ClockOffset, FrameMatch, FrameSelector
+from .framesync import FrameMatch, FrameSelector, PaveClock
 from .navdata import ControlState, DroneState, Navdata, NavdataDemo, NavdataError, parse_navdata, state_names
 from .pave import FrameType, PaveFrame, PaveParser
 from .video import DecodedFrame, FrameBuffer, VideoClient, VideoPipeline, decode_file
 
 __all__ = [
-    "ARDrone", "ClockOffset", "FrameMatch", "FrameSelector", "ControlState", "DroneState", "Navdata",
+    "ARDrone", "PaveClock", "FrameMatch", "FrameSelector", "ControlState", "DroneState", "Navdata",
     "NavdataDemo", "NavdataError", "parse_navdata", "state_names", "FrameType", "PaveFrame", "PaveParser",
     "DecodedFrame", "FrameBuffer", "VideoClient", "VideoPipeline", "decode_file",
 ]

@@ -61,14 +61,15 @@ class ARDrone:
     5 s), then closes. ``close()`` alone does not land.
 
     ``video_latency`` is the shortest capture-to-arrival delay of the video stream in seconds;
-    :meth:`frame_for` uses it to turn PaVE timestamps into laptop times.
+    :meth:`frame_for` uses it to turn PaVE timestamps into laptop times. ``clock_rate`` is the
+    drone's seconds per laptop second (1 for a real drone; see ``groundstation.clock``).
     """
 
     def __init__(self, address: str = DEFAULT_ADDRESS, *, at_port: int = 5556, navdata_port: int = 5554,
                  video_port: int = 5555, video: bool = True, video_latency: float = DEFAULT_VIDEO_LATENCY_S,
                  command_timeout: float = 0.5, connect_timeout: float = 3.0,
                  config_ids: tuple[str, str, str] | None = None, at_local_port: int | None = None,
-                 record=None) -> None:
+                 record=None, clock_rate: float = 1.0) -> None:
         for name, port in (("at_port", at_port), ("navdata_port", navdata_port), ("video_port", video_port)):
             if not isinstance(port, int) or not 0 < port < 65536:
                 raise ValueError(f"{name}: {port!r} is not a port number")
@@ -78,7 +79,7 @@ class ARDrone:
         self.ports = {"at": at_port, "navdata": navdata_port, "video": video_port}
         self.connect_timeout = connect_timeout
         self.commands = CommandState(command_timeout=command_timeout)
-        self.selector = FrameSelector(video_latency)
+        self.selector = FrameSelector(video_latency, rate=clock_rate)
         self.handshake = ConfigHandshake(ids=config_ids)
         self._want_video = video
         self._record = record
@@ -249,7 +250,7 @@ class ARDrone:
     def frame_for(self, local_time: float, *, timeout: float = 1.0, max_error: float = 0.1) -> FrameMatch:
         """The buffered frame captured nearest ``local_time`` (a ``time.monotonic`` value).
 
-        For a Nano trigger pass ``link.nano_to_local(trigger.time_ms)``. Waits until a frame captured
+        For a Nano trigger pass its local time (``Received.local_time`` from ``groundstation.link``). Waits until a frame captured
         after ``local_time`` has arrived (about ``video_latency`` after it), at most ``timeout``
         seconds; :class:`VideoError` when no frame is within ``max_error`` seconds of the time.
         """

@@ -2,7 +2,8 @@
 
 Three clocks are involved: the Nano's (trigger ``time_ms``), the laptop's ``time.monotonic`` and the
 drone's (PaVE ``timestamp``, milliseconds). ``groundstation.link`` maps Nano times to laptop times
-(``nano_to_local``); this module maps drone times to laptop times.
+(``Session.nano_to_local``); this module maps drone times to laptop times, both with the one
+estimator of ``groundstation.clock``.
 
 A frame's arrival time is ``capture + offset + delay``, where ``offset`` is the unknown difference
 between the drone's clock and the laptop's, and ``delay`` (encoding, Wi-Fi, TCP) varies from frame to
@@ -18,22 +19,30 @@ as the first paper did, is wrong by the whole latency: about 400 ms, 12 frames a
 from __future__ import annotations
 
 import threading
-from collections import deque
 from dataclasses import dataclass
+
+from ..clock import ClockOffset
 
 WRAP_MS = 1 << 32
 RESTART_BACKWARDS_MS = 1000   # a timestamp this far behind the newest one: the drone restarted
 WINDOW_S = 30.0               # long enough to contain lucky frames, short against clock drift
 
 
-class ClockOffset:
-    """Minimum of ``arrival - timestamp`` over a sliding window: drone time -> laptop time + latency."""
+class PaveClock:
+    """The drone's PaVE clock on the laptop's: uint32 milliseconds made continuous across their
+    wrap, a reboot of the drone detected, then :class:`groundstation.clock.ClockOffset` (the one
+    minimum-delay estimator of the ground station) does the mapping.
 
-    def __init__(self, window_s: float = WINDOW_S) -> None:
-        if not window_s > 0:
-            raise ValueError(f"window_s: {window_s!r} must be > 0")
-        self.window_s = window_s
-        self._samples: deque[tuple[float, float]] = deque()  # (arrival, arrival - drone_s), increasing values
+    Parameters
+    ----------
+    window_s : float
+        Length of the minimum-delay filter's window, laptop seconds.
+    rate : float
+        Drone seconds per laptop second (1 for a real drone).
+    """
+
+    def __init__(self, window_s: float = WINDOW_S, *, rate: float = 1.0) -> None:
+        self.estimator = ClockOffset(window_s, rate=rate)
         self._newest_ms: int | None = None
         self.restarts = 0
         self._lock = threading.Lock()
@@ -56,32 +65,23 @@ class ClockOffset:
             stamp = self.unwrap(timestamp_ms)
             if newest is not None and stamp < newest - RESTART_BACKWARDS_MS:
                 # Rebooted drone: its clock started again, the old offset means nothing.
-                self._samples.clear()
+                self.estimator.reset()
                 newest = None
                 self.restarts += 1
                 stamp = int(timestamp_ms)
-            value = arrival - stamp / 1000.0
-            samples = self._samples
-            while samples and samples[-1][1] >= value:
-                samples.pop()
-            samples.append((arrival, value))
-            oldest = arrival - self.window_s
-            while samples[0][0] < oldest:
-                samples.popleft()
+            self.estimator.observe(stamp / 1000.0, arrival)
             self._newest_ms = stamp if newest is None or stamp > newest else newest
 
     @property
     def offset(self) -> float | None:
-        """``min(arrival - timestamp)`` in seconds, or None before the first frame."""
-        with self._lock:
-            return self._samples[0][1] if self._samples else None
+        """``min(arrival - timestamp / rate)`` in seconds, or None before the first frame."""
+        return self.estimator.offset
 
     def to_local(self, timestamp_ms: int) -> float | None:
         """The laptop time at which a frame stamped ``timestamp_ms`` would arrive with the least delay."""
         with self._lock:
-            if not self._samples:
-                return None
-            return self.unwrap(timestamp_ms) / 1000.0 + self._samples[0][1]
+            stamp = self.unwrap(timestamp_ms)
+        return self.estimator.to_local(stamp / 1000.0)
 
 
 @dataclass(frozen=True)
@@ -103,10 +103,12 @@ class FrameSelector:
         Shortest delay in seconds from the camera capture to the arrival of a frame's last byte.
     window_s : float
         Length of the minimum-delay filter's window.
+    rate : float
+        Drone seconds per laptop second (1 for a real drone; the rig's slowed simulator passes its own).
     """
 
-    def __init__(self, latency: float = 0.0, *, window_s: float = WINDOW_S) -> None:
-        self.clock = ClockOffset(window_s)
+    def __init__(self, latency: float = 0.0, *, window_s: float = WINDOW_S, rate: float = 1.0) -> None:
+        self.clock = PaveClock(window_s, rate=rate)
         self.latency = latency
 
     @property

@@ -53,9 +53,11 @@ def check_new_flight_folder(folder) -> pathlib.Path:
 
 class FlightLog:
     """Appends JSON lines to ``folder/flight.jsonl``; thread-safe, flushed line by line. The folder
-    must not hold a flight already (:func:`check_new_flight_folder`)."""
+    must not hold a flight already (:func:`check_new_flight_folder`). ``on_record(record)``, when
+    given, is called with each record (a dict) once it is written, on the writer's thread."""
 
-    def __init__(self, folder):
+    def __init__(self, folder, *, on_record=None):
+        self.on_record = on_record
         self.folder = check_new_flight_folder(folder)
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
@@ -68,9 +70,12 @@ class FlightLog:
         record = {"t": t, "kind": kind, **_clean(fields)}
         line = json.dumps(record, allow_nan=False)
         with self._lock:
-            if self._file is not None:
-                self._file.write(line + "\n")
-                self._file.flush()
+            if self._file is None:
+                return
+            self._file.write(line + "\n")
+            self._file.flush()
+        if self.on_record is not None:
+            self.on_record(record)
 
     def close(self) -> None:
         with self._lock:

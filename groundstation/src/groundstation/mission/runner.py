@@ -1,40 +1,62 @@
-"""The runner: real I/O around the pure state machine, on a fixed-rate control loop.
+"""The runner: threads and I/O around the pure state machine, on a fixed-rate control loop.
 
-Each tick (25 Hz by default) the runner turns what arrived into events -- the Nano's messages
-(``Link.drain``), a new navdata packet, the results of its two workers -- gives them to
+Each tick (25 Hz by default) the runner turns what arrived into events -- events submitted from
+other threads (:meth:`Runner.submit`: the operator, Ctrl-C), the Nano's messages (``Link.drain``),
+a new navdata packet, the results of the vision worker and of Nano commands -- gives them to
 :class:`~groundstation.mission.machine.Mission` with a ``Tick``, and carries out the actions:
-drone commands at once (``ARDrone`` repeats the last one every 30 ms), a Nano command and the
-frame/vision work on worker threads so that the loop never waits (the frame of a trigger arrives
-~400 ms after it; the vision takes a second or two).
 
-Clock: the mission clock is ``(time.monotonic() - start) * time_scale`` seconds. ``time_scale`` is
-1 in a real flight; a simulation slowed to ``--speed 0.5`` runs with 0.5, so that every timeout
-of the mission is in simulated seconds.
+- ``DroneCommand`` at once (``ARDrone`` repeats the last one every 30 ms);
+- ``NanoCommand`` on a short-lived thread through ``link.commander`` (its ``CommandResult`` comes
+  back as an event; a GET_CONFIG's CONFIG arrives like any message of the Nano);
+- ``RequestFrame`` on the vision worker, with the local capture time of its TRIGGER (the session
+  estimated it when the TRIGGER arrived): the worker picks the frame (``frame_for``), adds it to
+  the analyzer and, after frame 3, decides at once and posts the ``DecisionResult``.
+
+Clock: injected (``groundstation.clock.FlightClock`` in a real flight). Its ``rate`` is 1 for real
+hardware; the rig injects a clock of its own for a slowed simulation, and every timeout of the
+mission is then in simulated seconds. The runner itself knows nothing of simulation.
 
 Everything goes into the flight folder (``flightlog.py``): the log, the three trigger frames, the
-decision (JSON and annotated picture), the trajectory picture and ``summary.json``.
+decision (JSON and annotated picture), the trajectory picture and ``summary.json``. Subscribers
+(:meth:`Runner.subscribe`) see every log record and, if they ask, every decoded video frame.
 """
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import json
+import logging
 import pathlib
 import queue
 import threading
 import time
 
+from ..clock import FlightClock
 from ..errors import GroundStationError, LinkError, VideoError
-from ..protocol import OpMode, SetMode
+from ..protocol import GetConfig, OpMode, SetMode, Trigger
+from . import events as _events
 from . import pictures
 from .config import MissionConfig
 from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
-                     NanoCommand, NanoMessage, NavSample, RequestDecision, RequestFrame, Tick, action_to_dict,
-                     event_to_dict)
+                     NanoCommand, NanoMessage, NavSample, RequestFrame, Tick, action_to_dict, event_to_dict)
 from .flightlog import FlightLog
 from .machine import Mission, State
 
 CONTROL_HZ = 25.0
-FRAME_MAX_ERROR_S = 0.12   # simulated seconds: more than this from the trigger is a stalled video
+FRAME_MAX_ERROR_S = 0.12   # mission seconds: more than this from the trigger is a stalled video
+FRAME_WAIT_S = 2.0         # mission seconds beyond the video latency to wait for a trigger's frame
+# The mission of the other half of issue 9 no longer asks for the decision (the worker decides
+# after frame 3); an older mission still does, and its request is then answered or ignored.
+_REQUEST_DECISION = getattr(_events, "RequestDecision", None)
+
+_log = logging.getLogger(__name__)
+
+# The Nano commands the mission may ask for: NanoCommand.command -> the downlink message.
+NANO_COMMANDS = {
+    "SET_MODE": lambda c: SetMode(mode=OpMode[c.mode]),
+    "GET_CONFIG": lambda c: GetConfig(),
+}
 
 
 def frame_name(cycle: int, index: int) -> str:
@@ -61,9 +83,18 @@ def nav_sample(nav, t: float) -> NavSample | None:
                      battery_low=bool(nav.has(DroneState.BATTERY_LOW)))
 
 
+@dataclasses.dataclass(frozen=True)
+class FrameJob:
+    """A ``RequestFrame`` for the vision worker, with its TRIGGER's local capture time
+    (``time.monotonic``; None when the Nano's clock was unknown)."""
+
+    request: RequestFrame
+    local_time: float | None
+
+
 class Runner:
     """Fly one mission with a ``groundstation.link.Link``, a ``groundstation.drone.ARDrone`` and a
-    ``groundstation.vision.Analyzer``.
+    ``groundstation.vision.Analyzer``. Built by ``groundstation.app.build_flight``.
 
     Parameters
     ----------
@@ -72,8 +103,9 @@ class Runner:
     out_dir : path
         The flight folder (created).
     config : MissionConfig
-    time_scale : float
-        Simulated seconds per wall second (1 for a real flight).
+    clock : FlightClock, optional
+        The mission clock (``rate``, ``start``, ``now``, ``to_mission``, ``local_seconds``);
+        a real-time :class:`~groundstation.clock.FlightClock` by default.
     truth : callable, optional
         ``truth() -> dict`` with the simulated drone's true ``x``, ``y`` (simulation only); logged.
     world : dict, optional
@@ -85,58 +117,103 @@ class Runner:
         Extra fields for the log's header (where the flight ran).
     """
 
-    def __init__(self, link, drone, analyzer, out_dir, *, config: MissionConfig | None = None,
-                 time_scale: float = 1.0, truth=None, world=None, on_log=None, header=None,
-                 rate_hz: float = CONTROL_HZ, vision_options=None):
-        if not time_scale > 0:
-            raise ValueError(f"time_scale: {time_scale!r} must be > 0")
+    def __init__(self, link, drone, analyzer, out_dir, *, config: MissionConfig | None = None, clock=None,
+                 truth=None, world=None, on_log=None, header=None, rate_hz: float = CONTROL_HZ,
+                 vision_options=None):
         self.link, self.drone, self.analyzer = link, drone, analyzer
+        self.clock = clock if clock is not None else FlightClock()
         self.out = pathlib.Path(out_dir)
         self.config = (config or MissionConfig()).validate()
         self.mission = Mission(self.config)
-        self.scale = time_scale
         self.truth, self.world, self.on_log = truth, world, on_log
         self.period = 1.0 / rate_hz
-        self.log = FlightLog(self.out)
+        self._record_subscribers: list = []
+        self._frame_subscribers: list = []
+        self._pending_records: collections.deque = collections.deque()
+        self.subscriber_errors = 0
+        self.log = FlightLog(self.out, on_record=self._note_record)
         self.log.write("header", None, program="groundstation", config=self.config.as_dict(),
-                       time_scale=time_scale, vision=vision_options or {}, **(header or {}))
+                       time_scale=self.clock.rate, vision=vision_options or {}, **(header or {}))
         self._results: queue.Queue = queue.Queue()
+        self._submitted: queue.Queue = queue.Queue()
         self._vision_jobs: queue.Queue = queue.Queue()
         self._stop = threading.Event()
-        self._t0 = None
-        self._last_nav_seq = None
         self._last_nav_obj = None
-        self.frames: dict = {}       # (cycle, index) -> frame record
-        self.decisions: dict = {}    # cycle -> Decision
+        self._last_frame_number = None
+        self._trigger_local: dict = {}   # TRIGGER time_ms -> its local capture time (runner thread)
+        self._added: dict = {}           # cycle -> indexes of the frames the analyzer holds (worker)
+        self._decided: set = set()       # cycles the worker decided (worker)
+        self.frames: dict = {}           # (cycle, index) -> frame record
+        self.decisions: dict = {}        # cycle -> Decision
         self.truth_path: list = []
-        self._scaled = ScaledClocks(time_scale, drone.selector.latency) if time_scale != 1.0 else None
         self.finished: Finished | None = None
-        self._abort_requested = None
 
     # -- clock --------------------------------------------------------------------------------
     def now(self) -> float:
-        return (time.monotonic() - self._t0) * self.scale
+        """Mission seconds."""
+        return self.clock.now()
 
     def to_mission(self, local: float) -> float:
-        return (local - self._t0) * self.scale
+        return self.clock.to_mission(local)
 
     # -- public ---------------------------------------------------------------------------------
+    def submit(self, event) -> None:
+        """Feed ``event`` (``Abort``, ``Operator``, ...) to the mission at the next tick; thread-safe.
+
+        Its time is set to the mission time of that tick (whatever ``t`` it carries), so that the
+        log, and a replay of it, see events in the order the mission did."""
+        self._submitted.put(event)
+
     def abort(self, reason: str = "operator abort") -> None:
         """Ask the mission to land (thread-safe; Ctrl-C in ``run``)."""
-        self._abort_requested = reason
+        self.submit(Abort(0.0, reason))
+
+    def subscribe(self, on_record=None, *, on_frame=None):
+        """Watch the flight: ``on_record(record)`` with every flight-log record (a dict, to be read,
+        not changed) as it is written, starting with the header; ``on_frame(image, capture_t)``
+        with each decoded video frame (``numpy`` BGR (H, W, 3) uint8; its capture time in mission
+        seconds, None before the video's clock is known).
+
+        Both are called on the runner's thread, between ticks: they must return quickly. An
+        exception from one is caught, counted (``subscriber_errors``) and logged, never raised
+        into the runner. Returns a function that ends the subscription. Nothing is decoded for
+        frames while nobody subscribes to them.
+        """
+        if on_record is None and on_frame is None:
+            raise ValueError("on_record: give on_record, on_frame or both")
+        for name, fn in (("on_record", on_record), ("on_frame", on_frame)):
+            if fn is not None and not callable(fn):
+                raise ValueError(f"{name}: {fn!r} is not callable")
+        if on_record is not None:
+            header = self._header_record()
+            if header is not None:
+                self._pending_records.append((on_record, header))
+            self._record_subscribers.append(on_record)
+        if on_frame is not None:
+            self._frame_subscribers.append(on_frame)
+
+        def unsubscribe():
+            for subs, fn in ((self._record_subscribers, on_record), (self._frame_subscribers, on_frame)):
+                if fn is not None and fn in subs:
+                    subs.remove(fn)
+
+        return unsubscribe
 
     def run(self, *, max_seconds: float | None = None) -> Finished:
         """Fly until the mission finishes; returns its :class:`Finished`. Ctrl-C lands the drone."""
-        self._t0 = time.monotonic()
+        self.clock.start()
         worker = threading.Thread(target=self._vision_worker, name="mission-vision", daemon=True)
         worker.start()
         interrupts = 0
+        overtime = False
         next_tick = time.monotonic()
         try:
             while self.finished is None:
                 try:
                     self._tick()
-                    if max_seconds is not None and self.now() > max_seconds and self._abort_requested is None:
+                    self._deliver_to_subscribers()
+                    if max_seconds is not None and not overtime and self.now() > max_seconds:
+                        overtime = True
                         self.abort(f"mission longer than {max_seconds:g} s")
                     next_tick += self.period
                     delay = next_tick - time.monotonic()
@@ -167,6 +244,7 @@ class Runner:
             worker.join(timeout=5.0)
             self._write_outputs()
             self.log.close()
+            self._deliver_to_subscribers()
         return self.finished
 
     # -- the loop ---------------------------------------------------------------------------------
@@ -178,12 +256,15 @@ class Runner:
             self._act(event.t, action)
 
     def _tick(self) -> None:
-        if self._abort_requested is not None:
-            reason, self._abort_requested = self._abort_requested, None
-            self._feed(Abort(self.now(), reason))
+        while True:
+            try:
+                event = self._submitted.get_nowait()
+            except queue.Empty:
+                break
+            self._feed(dataclasses.replace(event, t=self.now()) if dataclasses.is_dataclass(event) else event)
         for item in self.link.drain():
-            if self._scaled is not None:
-                self._scaled.observe_nano(item.message, item.arrival)
+            if isinstance(item.message, Trigger):
+                self._remember_trigger(item)
             self._feed(NanoMessage(self.to_mission(item.arrival), item.message))
         nav = self.drone.navdata
         if nav is not None and nav is not self._last_nav_obj:
@@ -207,6 +288,12 @@ class Runner:
                 self.log.write("truth", t, pose=pose)
         self._feed(Tick(t, self.drone.video.total, age))
 
+    def _remember_trigger(self, item) -> None:
+        local = item.local_time
+        self._trigger_local[item.message.time_ms] = local
+        while len(self._trigger_local) > 16:
+            self._trigger_local.pop(next(iter(self._trigger_local)))
+
     def _say(self, t, ev: LogEvent) -> None:
         if self.on_log is not None:
             self.on_log(t, ev)
@@ -225,7 +312,9 @@ class Runner:
             self._drone_command(action)
         elif isinstance(action, NanoCommand):
             threading.Thread(target=self._nano_command, args=(action,), name="mission-nano", daemon=True).start()
-        elif isinstance(action, (RequestFrame, RequestDecision)):
+        elif isinstance(action, RequestFrame):
+            self._vision_jobs.put(FrameJob(action, self._trigger_local.get(action.time_ms)))
+        elif _REQUEST_DECISION is not None and isinstance(action, _REQUEST_DECISION):
             self._vision_jobs.put(action)
         elif isinstance(action, Finished):
             self.finished = action
@@ -249,71 +338,140 @@ class Runner:
             self.log.write("error", self.now(), what="drone", text=str(exc))
 
     def _nano_command(self, c: NanoCommand) -> None:
+        make = NANO_COMMANDS.get(c.command)
         try:
-            ack = self.link.send_command(SetMode(mode=OpMode[c.mode]), timeout=0.5, retries=3)
-            result = CommandResult(0.0, c.command, True, f"ack seq {ack.cmd_seq}")
-        except GroundStationError as exc:
-            result = CommandResult(0.0, c.command, False, str(exc))
-        self._results.put(CommandResult(self.now(), result.command, result.ok, result.detail))
+            if make is None:
+                raise ValueError(f"command: {c.command!r} is not one of {', '.join(NANO_COMMANDS)}")
+            outcome = self.link.commander.send(make(c), timeout=0.5, retries=3)
+            ok, detail = outcome.ok, outcome.detail
+        except (GroundStationError, ValueError, KeyError) as exc:
+            ok, detail = False, str(exc)
+        self._results.put(CommandResult(self.now(), c.command, ok, detail))
+
+    # -- subscribers (runner thread) -----------------------------------------------------------
+    def _header_record(self):
+        try:
+            with open(self.out / "flight.jsonl", encoding="utf-8") as f:
+                return json.loads(f.readline())
+        except (OSError, ValueError):
+            return None
+
+    def _note_record(self, record) -> None:
+        # any thread (the worker writes frame and decision records): handed to the runner's thread
+        if self._record_subscribers:
+            for fn in list(self._record_subscribers):
+                self._pending_records.append((fn, record))
+
+    def _deliver_to_subscribers(self) -> None:
+        pending = self._pending_records
+        while pending:
+            fn, record = pending.popleft()
+            self._call_subscriber(fn, record)
+        if self._frame_subscribers:
+            self._deliver_frames()
+
+    def _deliver_frames(self) -> None:
+        selector = getattr(self.drone, "selector", None)
+        for frame in self.drone.video.snapshot():
+            if self._last_frame_number is not None and frame.frame_number <= self._last_frame_number:
+                continue
+            self._last_frame_number = frame.frame_number
+            try:
+                image = frame.image
+            except GroundStationError as exc:
+                self.log.write("error", self.now(), what="video", text=str(exc))
+                continue
+            capture = None if selector is None else selector.capture_time(frame.timestamp_ms)
+            t = None if capture is None else self.to_mission(capture)
+            for fn in list(self._frame_subscribers):
+                self._call_subscriber(fn, image, t)
+
+    def _call_subscriber(self, fn, *args) -> None:
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - a watcher's bug must not reach the flight
+            self.subscriber_errors += 1
+            if self.subscriber_errors <= 3:
+                _log.warning("a subscriber of the runner failed (%s: %s); the flight goes on",
+                             type(exc).__name__, exc)
 
     # -- frames and vision (worker thread) --------------------------------------------------------
     def _vision_worker(self) -> None:
-        from ..drone.client import match_frame
-
         while True:
             job = self._vision_jobs.get()
             if job is None or self._stop.is_set():
                 return
-            if isinstance(job, RequestFrame):
-                try:
-                    latency = self.drone.selector.latency
-                    if self._scaled is None:
-                        local = self.link.nano_to_local(job.time_ms)
-                        match = match_frame(self.drone.video, self.drone.selector, local,
-                                            timeout=latency + 2.0, max_error=FRAME_MAX_ERROR_S)
-                    else:
-                        match = self._scaled.match(self.drone.video, job.time_ms, timeout=latency + 2.0 / self.scale,
-                                                   max_error=FRAME_MAX_ERROR_S / self.scale)
-                    frame = match.frame
-                    image = frame.image
-                    self.analyzer.add(image, job.index)
-                    name = frame_name(job.cycle, job.index)
-                    pictures.write_png(self.out / name, image)
-                    error_ms = match.error_s * 1000.0 * self.scale
-                    record = {"cycle": job.cycle, "index": job.index, "trigger_time_ms": job.time_ms,
-                              "measured_cm": job.measured_cm, "frame_number": frame.frame_number,
-                              "timestamp_ms": frame.timestamp_ms, "error_ms": error_ms,
-                              "candidates": match.candidates, "file": name}
-                    self.frames[(job.cycle, job.index)] = record
-                    self.log.write("frame", self.now(), **record)
-                    self._results.put(FrameResult(self.now(), job.index, True, error_ms, frame.frame_number))
-                except (GroundStationError, ValueError) as exc:
-                    self.log.write("error", self.now(), what="frame", index=job.index, text=str(exc))
-                    self._results.put(FrameResult(self.now(), job.index, False, reason=str(exc)))
-            elif isinstance(job, RequestDecision):
-                try:
-                    decision = self.analyzer.decide()
-                except (GroundStationError, ValueError) as exc:
-                    self.log.write("error", self.now(), what="vision", text=str(exc))
-                    self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {exc}"))
-                    continue
-                self.decisions[job.cycle] = decision
-                self.log.write("decision", self.now(), cycle=job.cycle, **decision.as_dict(points=False))
-                try:
-                    from ..vision import write_annotation
-                    frame3 = self.frames.get((job.cycle, 3))
-                    if frame3 is not None:
-                        image = pictures.read_png(self.out / frame3["file"])
-                        write_annotation(self.out / decision_name(job.cycle, "png"), image, decision)
-                    (self.out / decision_name(job.cycle, "json")).write_text(decision.to_json(indent=1))
-                except (GroundStationError, ValueError, OSError) as exc:
-                    self.log.write("error", self.now(), what="annotation", text=str(exc))
-                self._results.put(DecisionResult(self.now(), decision.side, decision.bearing_deg,
-                                                 float(decision.confidence), decision.reason))
+            if isinstance(job, FrameJob):
+                ok = self._frame_job(job)
+                request = job.request
+                added = self._added.setdefault(request.cycle, set())
+                if ok:
+                    added.add(request.index)
+                if ok and request.index == 3 and added >= {1, 2, 3}:
+                    self._decide(request.cycle)   # at once: no round trip through the mission
+            elif job.cycle not in self._decided:
+                self._decide(job.cycle)           # an older mission's RequestDecision
+
+    def _frame_job(self, job: FrameJob) -> bool:
+        from ..drone.client import match_frame
+
+        request = job.request
+        clock = self.clock
+        try:
+            if job.local_time is None:
+                raise LinkError(f"TRIGGER {request.index}: the Nano's clock is unknown, no frame can be matched")
+            latency = self.drone.selector.latency
+            match = match_frame(self.drone.video, self.drone.selector, job.local_time,
+                                timeout=latency + clock.local_seconds(FRAME_WAIT_S),
+                                max_error=clock.local_seconds(FRAME_MAX_ERROR_S))
+            frame = match.frame
+            image = frame.image
+            if request.index == 1:
+                self._added[request.cycle] = set()
+            self.analyzer.add(image, request.index)
+            name = frame_name(request.cycle, request.index)
+            pictures.write_png(self.out / name, image)
+            error_ms = match.error_s * 1000.0 * clock.rate
+            record = {"cycle": request.cycle, "index": request.index, "trigger_time_ms": request.time_ms,
+                      "measured_cm": request.measured_cm, "frame_number": frame.frame_number,
+                      "timestamp_ms": frame.timestamp_ms, "error_ms": error_ms,
+                      "candidates": match.candidates, "file": name}
+            self.frames[(request.cycle, request.index)] = record
+            self.log.write("frame", self.now(), **record)
+            self._results.put(FrameResult(self.now(), request.index, True, error_ms, frame.frame_number))
+            return True
+        except (GroundStationError, ValueError) as exc:
+            self.log.write("error", self.now(), what="frame", index=request.index, text=str(exc))
+            self._results.put(FrameResult(self.now(), request.index, False, reason=str(exc)))
+            return False
+
+    def _decide(self, cycle: int) -> None:
+        try:
+            decision = self.analyzer.decide()
+        except (GroundStationError, ValueError) as exc:
+            self.log.write("error", self.now(), what="vision", text=str(exc))
+            self._decided.add(cycle)
+            self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {exc}"))
+            return
+        self._decided.add(cycle)
+        self.decisions[cycle] = decision
+        self.log.write("decision", self.now(), cycle=cycle, **decision.as_dict(points=False))
+        try:
+            from ..vision import write_annotation
+            frame3 = self.frames.get((cycle, 3))
+            if frame3 is not None:
+                image = pictures.read_png(self.out / frame3["file"])
+                write_annotation(self.out / decision_name(cycle, "png"), image, decision)
+            (self.out / decision_name(cycle, "json")).write_text(decision.to_json(indent=1))
+        except (GroundStationError, ValueError, OSError) as exc:
+            self.log.write("error", self.now(), what="annotation", text=str(exc))
+        self._results.put(DecisionResult(self.now(), decision.side, decision.bearing_deg,
+                                         float(decision.confidence), decision.reason))
 
     # -- outputs -------------------------------------------------------------------------------
     def _write_outputs(self) -> None:
         m = self.mission
+        decisions = self.decisions
         summary = {
             "outcome": self.finished.outcome if self.finished else "unfinished",
             "success": bool(self.finished and self.finished.success),
@@ -323,8 +481,9 @@ class Runner:
             "cycles": m.cycle,
             "frames": list(self.frames.values()),
             "decisions": {str(c): {"side": d.side, "bearing_deg": d.bearing_deg, "confidence": float(d.confidence),
-                                   "reason": d.reason} for c, d in self.decisions.items()},
+                                   "reason": d.reason} for c, d in decisions.items()},
             "link": self.link.stats if hasattr(self.link, "stats") else {},
+            "subscriber_errors": self.subscriber_errors,
         }
         self.summary = summary
         try:
@@ -336,78 +495,6 @@ class Runner:
                                 events=_events_for_picture(self.out), config=self.config)
         except Exception as exc:  # noqa: BLE001 - a picture that fails is not a failed flight
             self.log.write("error", None, what="trajectory", text=f"{type(exc).__name__}: {exc}")
-
-
-class ScaledClocks:
-    """Trigger-to-frame matching when the simulators run at ``scale`` x real time (``sim --speed``).
-
-    ``Link.nano_to_local`` and the drone's ``FrameSelector`` assume that the Nano's and the drone's
-    clocks run at the laptop's rate, which a slowed simulation breaks (both then run at ``scale``).
-    Dividing their times by ``scale`` makes them run at the laptop's rate again; the same
-    minimum-delay estimates (the link's and ``groundstation.drone.framesync``'s) then apply.
-    """
-
-    def __init__(self, scale: float, latency_wall_s: float):
-        from ..drone.framesync import FrameSelector
-
-        self.scale = scale
-        self.selector = FrameSelector(latency_wall_s)
-        self._nano_offset = None
-        self._seen = set()
-        self._lock = threading.Lock()
-
-    def observe_nano(self, message, arrival: float) -> None:
-        from ..protocol import Boot
-
-        time_ms = getattr(message, "time_ms", None)
-        if time_ms is None:
-            return
-        with self._lock:
-            if isinstance(message, Boot):
-                self._nano_offset = None
-            d = arrival - time_ms / 1000.0 / self.scale
-            self._nano_offset = d if self._nano_offset is None else min(self._nano_offset, d)
-
-    def nano_to_local(self, time_ms: int) -> float:
-        with self._lock:
-            if self._nano_offset is None:
-                raise LinkError("no message from the Nano yet: its clock is unknown")
-            return time_ms / 1000.0 / self.scale + self._nano_offset
-
-    def _proxies(self, buffer):
-        out = []
-        for f in buffer.snapshot():
-            p = _ScaledFrame(f, int(round(f.timestamp_ms / self.scale)))
-            if f.frame_number not in self._seen:
-                self._seen.add(f.frame_number)
-                self.selector.observe(p.timestamp_ms, f.arrival)
-            out.append(p)
-        return out
-
-    def match(self, buffer, time_ms: int, *, timeout: float, max_error: float):
-        from ..drone.framesync import FrameMatch
-
-        local = self.nano_to_local(time_ms)
-        deadline = time.monotonic() + timeout
-        while True:
-            frames = self._proxies(buffer)
-            if self.selector.is_final(frames, local) or time.monotonic() > deadline:
-                break
-            time.sleep(0.02)
-        m = self.selector.select(frames, local)
-        if m is None:
-            raise VideoError(f"no video frame to match time {local:.3f}")
-        if abs(m.error_s) > max_error:
-            raise VideoError(f"the nearest video frame was captured {m.error_s * 1000 * self.scale:+.0f} ms (simulated) "
-                             "from the trigger: video stalled or the time is outside the buffer")
-        return FrameMatch(m.frame.frame, m.capture_time, m.error_s, m.candidates)
-
-
-class _ScaledFrame:
-    __slots__ = ("frame", "timestamp_ms")
-
-    def __init__(self, frame, timestamp_ms):
-        self.frame, self.timestamp_ms = frame, timestamp_ms
 
 
 def _events_for_picture(folder) -> list[dict]:
@@ -423,4 +510,5 @@ def _events_for_picture(folder) -> list[dict]:
     return events
 
 
-__all__ = ["Runner", "nav_sample", "frame_name", "CONTROL_HZ", "State", "LinkError", "VideoError"]
+__all__ = ["Runner", "FrameJob", "NANO_COMMANDS", "nav_sample", "frame_name", "CONTROL_HZ", "State", "LinkError",
+           "VideoError"]

@@ -53,10 +53,10 @@ class Flight:
         deadline = time.monotonic() + timeout
         while True:
             delivered = self.sim.stats()["link"]["up_delivered"]
-            if self.link.counters["bytes_in"] >= delivered:
+            if self.link.session.counters["bytes_in"] >= delivered:
                 break
             if time.monotonic() > deadline:
-                raise SimNanoError(f"the link read {self.link.counters['bytes_in']} of {delivered} bytes")
+                raise SimNanoError(f"the link read {self.link.session.counters['bytes_in']} of {delivered} bytes")
             time.sleep(0.01)
         self.received.extend(self.link.drain())
 
@@ -65,9 +65,10 @@ class Flight:
         return [r.message for r in self.received if not kinds or isinstance(r.message, kinds)]
 
     def command(self, message, **kw):
-        """``link.send_command`` while the simulation runs (a paused Nano cannot answer)."""
+        """``link.commander.send(...).check()`` while the simulation runs (a paused Nano cannot answer):
+        the ACK, or ``CommandRefused`` / ``LinkError``."""
         self.sim.resume()
         try:
-            return self.link.send_command(message, **kw)
+            return self.link.commander.send(message, **kw).check()
         finally:
             self.sim.pause()
