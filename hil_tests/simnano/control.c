@@ -43,6 +43,334 @@ static int fail(const char *origin, const char *fmt, const char *a, const char *
 	return -1;
 }
 
+/* One command being run: the sim (NULL: only check the shape, while a profile loads), the words,
+ * where the line came from (for messages), and whether it is a profile's timed command. */
+typedef struct cmd_ctx_t {
+	sim_t *s;
+	int argc;
+	char **argv;
+	const char *origin;
+	int in_profile;
+} cmd_ctx_t;
+
+/* argv[i] as a number in [lo, hi]; prints the error and returns -1 otherwise. */
+static int arg_number(const cmd_ctx_t *c, int i, double lo, double hi, double *out, const char *what)
+{
+	if (number(c->argv[i], lo, hi, out) < 0)
+		return fail(c->origin, "%s: not a number in range: %s", what, c->argv[i]);
+	return 0;
+}
+
+static int cmd_distance(cmd_ctx_t *c)
+{
+	double cm;
+	if (arg_number(c, 1, 0, 100000, &cm, "distance") < 0)
+		return -1;
+	if (c->s) {
+		double now = sim_time(c->s);
+		c->s->truth.live = 0;
+		truth_cut(&c->s->truth, now);
+		truth_add_key(&c->s->truth, now, cm);
+	}
+	return 0;
+}
+
+static int cmd_ramp(cmd_ctx_t *c)
+{
+	double cm, seconds;
+	if (c->in_profile)
+		return fail(c->origin, "%s: use distance keypoints in a profile%s", c->argv[0], "");
+	if (arg_number(c, 1, 0, 100000, &cm, "distance") < 0 || arg_number(c, 2, 0, 1e6, &seconds, "duration") < 0)
+		return -1;
+	if (c->s) {
+		double now = sim_time(c->s);
+		c->s->truth.live = 0;
+		truth_cut(&c->s->truth, now);
+		truth_add_key(&c->s->truth, now + seconds, cm);
+	}
+	return 0;
+}
+
+static int cmd_noise(cmd_ctx_t *c)
+{
+	double sigma;
+	if (arg_number(c, 1, 0, 1000, &sigma, "noise") < 0)
+		return -1;
+	if (c->s)
+		c->s->lidar.noise_sigma_cm = sigma;
+	return 0;
+}
+
+static int cmd_outliers(cmd_ctx_t *c)
+{
+	double p, cm;
+	if (arg_number(c, 1, 0, 1, &p, "probability") < 0 || arg_number(c, 2, 0, 10000, &cm, "amplitude") < 0)
+		return -1;
+	if (c->s) {
+		c->s->lidar.outlier_prob = p;
+		c->s->lidar.outlier_cm = cm;
+	}
+	return 0;
+}
+
+/* fault NAME on|off, or fault clear */
+static int cmd_fault(cmd_ctx_t *c)
+{
+	if (c->argc == 2 && !strcmp(c->argv[1], "clear")) {
+		if (c->s)
+			c->s->lidar.faults = 0;
+		return 0;
+	}
+	if (c->argc != 3 || (strcmp(c->argv[2], "on") && strcmp(c->argv[2], "off")))
+		return fail(c->origin, "usage: fault NAME on|off, or fault clear (names: %s)%s", lidar_fault_names(), "");
+	unsigned bit = lidar_fault_by_name(c->argv[1]);
+	if (!bit)
+		return fail(c->origin, "unknown fault %s (names: %s)", c->argv[1], lidar_fault_names());
+	if (c->s)
+		lidar_set_fault(&c->s->lidar, bit, !strcmp(c->argv[2], "on"));
+	return 0;
+}
+
+/* lidar reset|power, or lidar set REGISTER VALUE */
+static int cmd_lidar(cmd_ctx_t *c)
+{
+	if (c->argc == 4 && !strcmp(c->argv[1], "set")) {
+		/* the sensor's register changes under the driver (a glitch): the driver should notice */
+		double reg, value;
+		if (arg_number(c, 2, 0, 255, &reg, "register") < 0 || arg_number(c, 3, 0, 255, &value, "value") < 0)
+			return -1;
+		if (c->s)
+			c->s->lidar.reg[(uint8_t)reg] = (uint8_t)value;
+		return 0;
+	}
+	if (c->argc != 2 || (strcmp(c->argv[1], "reset") && strcmp(c->argv[1], "power")))
+		return fail(c->origin, "usage: lidar reset|power, or lidar set REGISTER VALUE%s%s", "", "");
+	if (c->s) {
+		if (!strcmp(c->argv[1], "reset"))
+			c->s->lidar.stats.resets++;
+		lidar_power_on(&c->s->lidar);
+	}
+	return 0;
+}
+
+static int cmd_reset(cmd_ctx_t *c)
+{
+	if (c->s)
+		sim_reset_avr(c->s, MCUSR_EXTRF, "external");
+	return 0;
+}
+
+static int cmd_power(cmd_ctx_t *c)
+{
+	sim_t *s = c->s;
+	if (s) {
+		/* the whole board loses power: SRAM forgets, the sensor restarts too */
+		for (uint32_t i = s->avr->ioend + 1; i <= s->avr->ramend; i++)
+			s->avr->data[i] = 0;
+		lidar_power_on(&s->lidar);
+		sim_reset_avr(s, MCUSR_PORF, "power_on");
+	}
+	return 0;
+}
+
+static int cmd_hang(cmd_ctx_t *c)
+{
+	sim_t *s = c->s;
+	if (s) {
+		/* a lockup with interrupts off: only the watchdog gets the AVR out of this loop */
+		avr_t *avr = s->avr;
+		uint32_t at = (avr->flashend - 3) & ~1u;
+		avr->flash[at] = 0xff;	/* rjmp .-2 (0xcfff) */
+		avr->flash[at + 1] = 0xcf;
+		avr->pc = at;
+		avr->sreg[S_I] = 0;
+		printf("event hang t=%.6f\n", sim_time(s));
+	}
+	return 0;
+}
+
+static int cmd_ber(cmd_ctx_t *c)
+{
+	double rate;
+	if (arg_number(c, 1, 0, 0.5, &rate, "bit error rate") < 0)
+		return -1;
+	if (c->s)
+		c->s->bridge.impair.ber = rate;
+	return 0;
+}
+
+static int cmd_drop(cmd_ctx_t *c)
+{
+	double p;
+	if (arg_number(c, 1, 0, 1, &p, "drop probability") < 0)
+		return -1;
+	if (c->s)
+		c->s->bridge.impair.drop = p;
+	return 0;
+}
+
+static int cmd_burst(cmd_ctx_t *c)
+{
+	double p, len;
+	if (arg_number(c, 1, 0, 1, &p, "burst probability") < 0 || arg_number(c, 2, 1, 1000, &len, "burst length") < 0)
+		return -1;
+	if (c->s) {
+		c->s->bridge.impair.burst = p;
+		c->s->bridge.impair.burst_len = (int)len;
+	}
+	return 0;
+}
+
+static int cmd_latency(cmd_ctx_t *c)
+{
+	double ms;
+	if (arg_number(c, 1, 0, 10000, &ms, "latency") < 0)
+		return -1;
+	if (c->s)
+		c->s->bridge.latency_cycles = (uint64_t)(ms * 1e-3 * c->s->avr->frequency);
+	return 0;
+}
+
+static int cmd_unplug(cmd_ctx_t *c)
+{
+	if (c->s) {
+		bridge_unplug(&c->s->bridge);
+		printf("event unplugged t=%.6f\n", sim_time(c->s));
+	}
+	return 0;
+}
+
+static int cmd_replug(cmd_ctx_t *c)
+{
+	if (c->s) {
+		if (bridge_plug(&c->s->bridge) < 0)
+			return fail(c->origin, "cannot open a pty: %s%s", strerror(errno), "");
+		printf("event plugged pty=%s t=%.6f\n", c->s->bridge.slave_name, sim_time(c->s));
+	}
+	return 0;
+}
+
+static int cmd_pause(cmd_ctx_t *c)
+{
+	if (c->s)
+		c->s->paused = 1;
+	return 0;
+}
+
+static int cmd_resume(cmd_ctx_t *c)
+{
+	if (c->s) {
+		c->s->paused = 0;
+		c->s->run_until = -1;
+	}
+	return 0;
+}
+
+static int cmd_run(cmd_ctx_t *c)
+{
+	double seconds;
+	if (arg_number(c, 1, 0, 1e7, &seconds, "duration") < 0)
+		return -1;
+	if (c->s) {
+		c->s->paused = 0;
+		c->s->run_until = sim_time(c->s) + seconds;
+	}
+	return 0;
+}
+
+static int cmd_speed(cmd_ctx_t *c)
+{
+	double factor;
+	if (arg_number(c, 1, 0, 1000, &factor, "speed") < 0)
+		return -1;
+	if (c->s)
+		c->s->speed = factor;
+	return 0;
+}
+
+static int cmd_time(cmd_ctx_t *c)
+{
+	if (c->s)
+		printf("time t=%.6f\n", sim_time(c->s));
+	return 0;
+}
+
+static int cmd_stats(cmd_ctx_t *c)
+{
+	sim_t *s = c->s;
+	if (s) {
+		printf("sim t=%.6f boots=%llu cycles=%llu true_cm=%.2f\n", sim_time(s),
+			(unsigned long long)s->boots, (unsigned long long)s->avr->cycle, truth_at(&s->truth, sim_time(s)));
+		lidar_print_stats(&s->lidar, stdout);
+		bridge_print_stats(&s->bridge, stdout);
+	}
+	return 0;
+}
+
+static int cmd_regs(cmd_ctx_t *c)
+{
+	if (c->s)
+		lidar_print_regs(&c->s->lidar, stdout);
+	return 0;
+}
+
+static int cmd_quit(cmd_ctx_t *c)
+{
+	if (c->s)
+		c->s->quit = 1;
+	return 0;
+}
+
+/* The command language (docs/hil.md), one row a command. `args`: the number of words after the
+ * name, or ARGS_ANY when the handler checks them itself (its usage line is then its own). */
+#define ARGS_ANY (-1)
+typedef struct cmd_t {
+	const char *name;
+	int args;
+	const char *usage;
+	int (*handler)(cmd_ctx_t *c);
+} cmd_t;
+
+static const cmd_t commands[] = {
+	/* the true distance and the sensor */
+	{"distance", 1, "distance CM", cmd_distance},
+	{"ramp", 2, "ramp CM SECONDS", cmd_ramp},
+	{"noise", 1, "noise SIGMA_CM", cmd_noise},
+	{"outliers", 2, "outliers PROBABILITY CM", cmd_outliers},
+	{"fault", ARGS_ANY, NULL, cmd_fault},
+	{"lidar", ARGS_ANY, NULL, cmd_lidar},
+	/* the board */
+	{"reset", 0, "reset", cmd_reset},
+	{"power", 0, "power", cmd_power},
+	{"hang", 0, "hang", cmd_hang},
+	/* the radio link */
+	{"ber", 1, "ber RATE", cmd_ber},
+	{"drop", 1, "drop PROBABILITY", cmd_drop},
+	{"burst", 2, "burst PROBABILITY LENGTH", cmd_burst},
+	{"latency", 1, "latency MS", cmd_latency},
+	{"unplug", 0, "unplug", cmd_unplug},
+	{"replug", 0, "replug", cmd_replug},
+	/* time */
+	{"pause", 0, "pause", cmd_pause},
+	{"resume", 0, "resume", cmd_resume},
+	{"run", 1, "run SECONDS", cmd_run},
+	{"speed", 1, "speed FACTOR (0: as fast as possible)", cmd_speed},
+	/* queries and the end */
+	{"time", 0, "time", cmd_time},
+	{"stats", 0, "stats", cmd_stats},
+	{"regs", 0, "regs", cmd_regs},
+	{"quit", 0, "quit", cmd_quit},
+	{"end", 0, "end", cmd_quit},
+};
+
+static const cmd_t *find_command(const char *name)
+{
+	for (size_t i = 0; i < sizeof(commands) / sizeof(commands[0]); i++)
+		if (!strcmp(commands[i].name, name))
+			return &commands[i];
+	return NULL;
+}
+
 /* Checks a command's shape; with s == NULL nothing is applied (profile loading). */
 static int run(sim_t *s, char *line, const char *origin, int in_profile)
 {
@@ -52,191 +380,16 @@ static int run(sim_t *s, char *line, const char *origin, int in_profile)
 	int argc = split(copy, argv);
 	if (argc == 0)
 		return 0;
-	const char *cmd = argv[0];
-	double a = 0, b = 0;
-
-#define NEED(n, usage) \
-	do { \
-		if (argc != (n) + 1) \
-			return fail(origin, "usage: %s%s", usage, ""); \
-	} while (0)
-#define NUM(i, lo, hi, out, what) \
-	do { \
-		if (number(argv[i], lo, hi, out) < 0) \
-			return fail(origin, "%s: not a number in range: %s", what, argv[i]); \
-	} while (0)
-
-	if (!strcmp(cmd, "distance")) {
-		NEED(1, "distance CM");
-		NUM(1, 0, 100000, &a, "distance");
-		if (s) {
-			double now = sim_time(s);
-			s->truth.live = 0;
-			truth_cut(&s->truth, now);
-			truth_add_key(&s->truth, now, a);
-		}
-	} else if (!strcmp(cmd, "ramp")) {
-		NEED(2, "ramp CM SECONDS");
-		if (in_profile)
-			return fail(origin, "%s: use distance keypoints in a profile%s", cmd, "");
-		NUM(1, 0, 100000, &a, "distance");
-		NUM(2, 0, 1e6, &b, "duration");
-		if (s) {
-			double now = sim_time(s);
-			s->truth.live = 0;
-			truth_cut(&s->truth, now);
-			truth_add_key(&s->truth, now + b, a);
-		}
-	} else if (!strcmp(cmd, "noise")) {
-		NEED(1, "noise SIGMA_CM");
-		NUM(1, 0, 1000, &a, "noise");
-		if (s)
-			s->lidar.noise_sigma_cm = a;
-	} else if (!strcmp(cmd, "outliers")) {
-		NEED(2, "outliers PROBABILITY CM");
-		NUM(1, 0, 1, &a, "probability");
-		NUM(2, 0, 10000, &b, "amplitude");
-		if (s) {
-			s->lidar.outlier_prob = a;
-			s->lidar.outlier_cm = b;
-		}
-	} else if (!strcmp(cmd, "fault")) {
-		if (argc == 2 && !strcmp(argv[1], "clear")) {
-			if (s)
-				s->lidar.faults = 0;
-		} else {
-			if (argc != 3 || (strcmp(argv[2], "on") && strcmp(argv[2], "off")))
-				return fail(origin, "usage: fault NAME on|off, or fault clear (names: %s)%s",
-					lidar_fault_names(), "");
-			unsigned bit = lidar_fault_by_name(argv[1]);
-			if (!bit)
-				return fail(origin, "unknown fault %s (names: %s)", argv[1], lidar_fault_names());
-			if (s)
-				lidar_set_fault(&s->lidar, bit, !strcmp(argv[2], "on"));
-		}
-	} else if (!strcmp(cmd, "lidar") && argc == 4 && !strcmp(argv[1], "set")) {
-		/* the sensor's register changes under the driver (a glitch): the driver should notice */
-		NUM(2, 0, 255, &a, "register");
-		NUM(3, 0, 255, &b, "value");
-		if (s)
-			s->lidar.reg[(uint8_t)a] = (uint8_t)b;
-	} else if (!strcmp(cmd, "lidar")) {
-		if (argc != 2 || (strcmp(argv[1], "reset") && strcmp(argv[1], "power")))
-			return fail(origin, "usage: lidar reset|power, or lidar set REGISTER VALUE%s%s", "", "");
-		if (s) {
-			if (!strcmp(argv[1], "reset"))
-				s->lidar.stats.resets++;
-			lidar_power_on(&s->lidar);
-		}
-	} else if (!strcmp(cmd, "reset")) {
-		NEED(0, "reset");
-		if (s)
-			sim_reset_avr(s, MCUSR_EXTRF, "external");
-	} else if (!strcmp(cmd, "power")) {
-		NEED(0, "power");
-		if (s) {
-			/* the whole board loses power: SRAM forgets, the sensor restarts too */
-			for (uint32_t i = s->avr->ioend + 1; i <= s->avr->ramend; i++)
-				s->avr->data[i] = 0;
-			lidar_power_on(&s->lidar);
-			sim_reset_avr(s, MCUSR_PORF, "power_on");
-		}
-	} else if (!strcmp(cmd, "hang")) {
-		NEED(0, "hang");
-		if (s) {
-			/* a lockup with interrupts off: only the watchdog gets the AVR out of this loop */
-			avr_t *avr = s->avr;
-			uint32_t at = (avr->flashend - 3) & ~1u;
-			avr->flash[at] = 0xff;	/* rjmp .-2 (0xcfff) */
-			avr->flash[at + 1] = 0xcf;
-			avr->pc = at;
-			avr->sreg[S_I] = 0;
-			printf("event hang t=%.6f\n", sim_time(s));
-		}
-	} else if (!strcmp(cmd, "ber")) {
-		NEED(1, "ber RATE");
-		NUM(1, 0, 0.5, &a, "bit error rate");
-		if (s)
-			s->bridge.impair.ber = a;
-	} else if (!strcmp(cmd, "drop")) {
-		NEED(1, "drop PROBABILITY");
-		NUM(1, 0, 1, &a, "drop probability");
-		if (s)
-			s->bridge.impair.drop = a;
-	} else if (!strcmp(cmd, "burst")) {
-		NEED(2, "burst PROBABILITY LENGTH");
-		NUM(1, 0, 1, &a, "burst probability");
-		NUM(2, 1, 1000, &b, "burst length");
-		if (s) {
-			s->bridge.impair.burst = a;
-			s->bridge.impair.burst_len = (int)b;
-		}
-	} else if (!strcmp(cmd, "latency")) {
-		NEED(1, "latency MS");
-		NUM(1, 0, 10000, &a, "latency");
-		if (s)
-			s->bridge.latency_cycles = (uint64_t)(a * 1e-3 * s->avr->frequency);
-	} else if (!strcmp(cmd, "unplug")) {
-		NEED(0, "unplug");
-		if (s) {
-			bridge_unplug(&s->bridge);
-			printf("event unplugged t=%.6f\n", sim_time(s));
-		}
-	} else if (!strcmp(cmd, "replug")) {
-		NEED(0, "replug");
-		if (s) {
-			if (bridge_plug(&s->bridge) < 0)
-				return fail(origin, "cannot open a pty: %s%s", strerror(errno), "");
-			printf("event plugged pty=%s t=%.6f\n", s->bridge.slave_name, sim_time(s));
-		}
-	} else if (!strcmp(cmd, "pause")) {
-		NEED(0, "pause");
-		if (s)
-			s->paused = 1;
-	} else if (!strcmp(cmd, "resume")) {
-		NEED(0, "resume");
-		if (s) {
-			s->paused = 0;
-			s->run_until = -1;
-		}
-	} else if (!strcmp(cmd, "run")) {
-		NEED(1, "run SECONDS");
-		NUM(1, 0, 1e7, &a, "duration");
-		if (s) {
-			s->paused = 0;
-			s->run_until = sim_time(s) + a;
-		}
-	} else if (!strcmp(cmd, "speed")) {
-		NEED(1, "speed FACTOR (0: as fast as possible)");
-		NUM(1, 0, 1000, &a, "speed");
-		if (s)
-			s->speed = a;
-	} else if (!strcmp(cmd, "time")) {
-		NEED(0, "time");
-		if (s)
-			printf("time t=%.6f\n", sim_time(s));
-	} else if (!strcmp(cmd, "stats")) {
-		NEED(0, "stats");
-		if (s) {
-			printf("sim t=%.6f boots=%llu cycles=%llu true_cm=%.2f\n", sim_time(s),
-				(unsigned long long)s->boots, (unsigned long long)s->avr->cycle,
-				truth_at(&s->truth, sim_time(s)));
-			lidar_print_stats(&s->lidar, stdout);
-			bridge_print_stats(&s->bridge, stdout);
-		}
-	} else if (!strcmp(cmd, "regs")) {
-		NEED(0, "regs");
-		if (s)
-			lidar_print_regs(&s->lidar, stdout);
-	} else if (!strcmp(cmd, "quit") || !strcmp(cmd, "end")) {
-		NEED(0, cmd);
-		if (s)
-			s->quit = 1;
-	} else {
-		return fail(origin, "unknown command %s (see docs/hil.md)%s", cmd, "");
-	}
+	const cmd_t *cmd = find_command(argv[0]);
+	if (!cmd)
+		return fail(origin, "unknown command %s (see docs/hil.md)%s", argv[0], "");
+	if (cmd->args != ARGS_ANY && argc != cmd->args + 1)
+		return fail(origin, "usage: %s%s", cmd->usage, "");
+	cmd_ctx_t ctx = {.s = s, .argc = argc, .argv = argv, .origin = origin, .in_profile = in_profile};
+	if (cmd->handler(&ctx) < 0)
+		return -1;
 	if (s && !in_profile)
-		printf("ok %s\n", cmd);
+		printf("ok %s\n", cmd->name);
 	else if (s && in_profile)
 		printf("profile t=%.6f %s\n", sim_time(s), line);
 	return 0;

@@ -251,7 +251,17 @@ static int read_stdin(sim_t *s)
 	}
 }
 
-int main(int argc, char **argv)
+/* The command line, as given. */
+typedef struct options_t {
+	const char *pty_path, *profile, *uart_log;
+	int live_port, use_stdin, start_paused, burst_len;
+	double speed, until, noise, ber, drop, burst, latency_ms, report;
+	uint64_t seed;
+	char elf_path[PATH_MAX];
+} options_t;
+
+/* Returns -1 to go on, else the exit status (0 after --help, 2 for a bad option). */
+static int parse_options(int argc, char **argv, options_t *o)
 {
 	static const struct option opts[] = {
 		{"pty", required_argument, 0, 'p'}, {"profile", required_argument, 0, 'P'},
@@ -264,62 +274,61 @@ int main(int argc, char **argv)
 		{"report", required_argument, 0, 'r'}, {"uart-log", required_argument, 0, 'L'},
 		{"no-stdin", no_argument, 0, 'N'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0},
 	};
-	const char *pty_path = NULL, *profile = NULL, *uart_log = NULL;
-	int live_port = 0, use_stdin = 1, start_paused = 0;
-	double speed = 1.0, until = -1, noise = 1.0, ber = 0, drop = 0, burst = 0, latency_ms = 0, report = 0.1;
-	int burst_len = 0;
-	uint64_t seed = 1;
-	setvbuf(stdout, NULL, _IOLBF, 0);
+	*o = (options_t){.use_stdin = 1, .speed = 1.0, .until = -1, .noise = 1.0, .report = 0.1, .seed = 1};
 	for (int c; (c = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
 		switch (c) {
-		case 'p': pty_path = optarg; break;
-		case 'P': profile = optarg; break;
-		case 'u': live_port = atoi(optarg); break;
-		case 'f': speed = 0; break;
-		case 's': speed = atof(optarg); break;
-		case 'U': until = atof(optarg); break;
-		case 'z': start_paused = 1; break;
+		case 'p': o->pty_path = optarg; break;
+		case 'P': o->profile = optarg; break;
+		case 'u': o->live_port = atoi(optarg); break;
+		case 'f': o->speed = 0; break;
+		case 's': o->speed = atof(optarg); break;
+		case 'U': o->until = atof(optarg); break;
+		case 'z': o->start_paused = 1; break;
 		case 'e': sim.eeprom_path = optarg; break;
-		case 'S': seed = strtoull(optarg, NULL, 0); break;
-		case 'n': noise = atof(optarg); break;
-		case 'b': ber = atof(optarg); break;
-		case 'd': drop = atof(optarg); break;
+		case 'S': o->seed = strtoull(optarg, NULL, 0); break;
+		case 'n': o->noise = atof(optarg); break;
+		case 'b': o->ber = atof(optarg); break;
+		case 'd': o->drop = atof(optarg); break;
 		case 'B':
-			if (parse_burst(optarg, &burst, &burst_len) < 0) {
+			if (parse_burst(optarg, &o->burst, &o->burst_len) < 0) {
 				fprintf(stderr, "simnano: --burst: expected PROBABILITY:LENGTH, got %s\n", optarg);
 				return 2;
 			}
 			break;
-		case 'l': latency_ms = atof(optarg); break;
-		case 'r': report = atof(optarg); break;
-		case 'L': uart_log = optarg; break;
-		case 'N': use_stdin = 0; break;
+		case 'l': o->latency_ms = atof(optarg); break;
+		case 'r': o->report = atof(optarg); break;
+		case 'L': o->uart_log = optarg; break;
+		case 'N': o->use_stdin = 0; break;
 		case 'h': usage(stdout); return 0;
 		default: usage(stderr); return 2;
 		}
 	}
-	if (live_port < 0 || live_port > 65535 || speed < 0 || noise < 0 || ber < 0 || ber > 0.5 || drop < 0 ||
-		drop > 1 || latency_ms < 0 || report < 0) {
+	if (o->live_port < 0 || o->live_port > 65535 || o->speed < 0 || o->noise < 0 || o->ber < 0 || o->ber > 0.5 ||
+		o->drop < 0 || o->drop > 1 || o->latency_ms < 0 || o->report < 0) {
 		fprintf(stderr, "simnano: an option is out of range (see --help)\n");
 		return 2;
 	}
-	char elf_path[PATH_MAX];
 	if (optind < argc)
-		snprintf(elf_path, sizeof(elf_path), "%s", argv[optind]);
+		snprintf(o->elf_path, sizeof(o->elf_path), "%s", argv[optind]);
 	else
-		default_elf(elf_path, sizeof(elf_path));
+		default_elf(o->elf_path, sizeof(o->elf_path));
+	return -1;
+}
+
+/* The ATmega328P at 16 MHz with the firmware loaded; 0, or -1 after saying why on stderr. */
+static int make_avr(const char *elf_path)
+{
 	if (access(elf_path, R_OK) < 0) {
 		fprintf(stderr, "simnano: cannot read the firmware %s: %s (build it: make -C firmware/arduino_nano)\n",
 			elf_path, strerror(errno));
-		return 1;
+		return -1;
 	}
-
 	avr_global_logger_set(logger);
 	elf_firmware_t fw;
 	memset(&fw, 0, sizeof(fw));
 	if (elf_read_firmware(elf_path, &fw) < 0) {
 		fprintf(stderr, "simnano: %s is not an AVR ELF file simavr can load\n", elf_path);
-		return 1;
+		return -1;
 	}
 	/* an Arduino build carries no .mmcu section: the Nano's chip and crystal */
 	snprintf(fw.mmcu, sizeof(fw.mmcu), "atmega328p");
@@ -327,7 +336,7 @@ int main(int argc, char **argv)
 	sim.avr = avr_make_mcu_by_name(fw.mmcu);
 	if (!sim.avr) {
 		fprintf(stderr, "simnano: this simavr has no atmega328p core\n");
-		return 1;
+		return -1;
 	}
 	avr_init(sim.avr);
 	avr_load_firmware(sim.avr, &fw);
@@ -338,115 +347,165 @@ int main(int argc, char **argv)
 	sim.eeprom_size = 1024;
 	sim.avr->data[MCUSR_ADDR] |= 1;	/* PORF: this simavr leaves it to the board */
 	avr_register_io(sim.avr, &reset_watch);
+	return 0;
+}
 
+/* The board around the AVR: the true distance, the sensor, the UART bridge, the EEPROM file and
+ * the profile; 0, or -1 after saying why. */
+static int make_board(const options_t *o)
+{
 	truth_init(&sim.truth);
-	if (lidar_init(&sim.lidar, sim.avr, &sim.truth, seed) < 0 ||
-		bridge_init(&sim.bridge, sim.avr, pty_path, seed) < 0) {
+	if (lidar_init(&sim.lidar, sim.avr, &sim.truth, o->seed) < 0 ||
+		bridge_init(&sim.bridge, sim.avr, o->pty_path, o->seed) < 0) {
 		fprintf(stderr, "simnano: the atmega328p core lacks its TWI or UART\n");
-		return 1;
+		return -1;
 	}
-	sim.lidar.noise_sigma_cm = noise;
-	sim.bridge.impair = (bridge_impair_t){.ber = ber, .drop = drop, .burst = burst, .burst_len = burst_len};
-	sim.bridge.latency_cycles = (uint64_t)(latency_ms * 1e-3 * SIM_FREQUENCY);
-	if (uart_log) {
-		sim.bridge.uart_log = fopen(uart_log, "w");
+	sim.lidar.noise_sigma_cm = o->noise;
+	sim.bridge.impair = (bridge_impair_t){.ber = o->ber, .drop = o->drop, .burst = o->burst,
+		.burst_len = o->burst_len};
+	sim.bridge.latency_cycles = (uint64_t)(o->latency_ms * 1e-3 * SIM_FREQUENCY);
+	if (o->uart_log) {
+		sim.bridge.uart_log = fopen(o->uart_log, "w");
 		if (!sim.bridge.uart_log) {
-			fprintf(stderr, "simnano: --uart-log %s: %s\n", uart_log, strerror(errno));
-			return 1;
+			fprintf(stderr, "simnano: --uart-log %s: %s\n", o->uart_log, strerror(errno));
+			return -1;
 		}
 		sim.lidar.log = sim.bridge.uart_log;
 	}
 	if (load_eeprom(&sim) < 0)
-		return 1;
-	if (profile && sim_load_profile(&sim, profile) < 0)
-		return 1;
+		return -1;
+	if (o->profile && sim_load_profile(&sim, o->profile) < 0)
+		return -1;
+	return 0;
+}
 
-	int udp = -1;
-	if (live_port) {
-		udp = socket(AF_INET, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
-		struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)live_port),
-			.sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
-		if (udp < 0 || bind(udp, (struct sockaddr *)&a, sizeof(a)) < 0) {
-			fprintf(stderr, "simnano: --live-udp %d: %s\n", live_port, strerror(errno));
-			return 1;
+/* A non-blocking UDP socket on 127.0.0.1:port for --live-udp; -1 after saying why. */
+static int open_live_udp(int port)
+{
+	int udp = socket(AF_INET, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+	struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+		.sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	if (udp < 0 || bind(udp, (struct sockaddr *)&a, sizeof(a)) < 0) {
+		fprintf(stderr, "simnano: --live-udp %d: %s\n", port, strerror(errno));
+		if (udp >= 0)
+			close(udp);
+		return -1;
+	}
+	return udp;
+}
+
+/* What is due at simulated time `now`: the end of a `run`, the profile's commands, a time report. */
+static void do_timed(double now)
+{
+	if (sim.run_until >= 0 && now >= sim.run_until) {
+		sim.run_until = -1;
+		sim.paused = 1;
+		printf("paused t=%.6f\n", now);
+	}
+	while (sim.next_event < sim.n_events && sim.event[sim.next_event].t <= now) {
+		sim_command(&sim, sim.event[sim.next_event].line, "profile");
+		sim.next_event++;
+	}
+	if (sim.report_interval > 0 && now >= sim.next_report) {
+		printf("t %.6f\n", now);
+		while (sim.next_report <= now)
+			sim.next_report += sim.report_interval;
+	}
+}
+
+/* Runs the AVR for one chunk, cut short at the next timed command or stop so those happen on time. */
+static void run_chunk(uint64_t chunk, int *halted)
+{
+	uint64_t target = sim.avr->cycle + chunk;
+	double limits[3] = {sim.next_event < sim.n_events ? sim.event[sim.next_event].t : -1, sim.run_until,
+		sim.quit_at};
+	for (int i = 0; i < 3; i++)
+		if (limits[i] >= 0) {
+			uint64_t c = (uint64_t)(limits[i] * SIM_FREQUENCY + 0.5);
+			if (c > sim.avr->cycle && c < target)
+				target = c;
+		}
+	while (sim.avr->cycle < target) {
+		int state = avr_run(sim.avr);
+		if (sim.pending_reset)
+			report_self_reset(&sim);
+		if (state == cpu_Done || state == cpu_Crashed) {
+			if (!*halted)
+				printf("event %s t=%.6f\n", state == cpu_Done ? "halted" : "crashed", sim_time(&sim));
+			*halted = 1;
+			/* time goes on for the board (the sensor, the link); the CPU waits for a reset */
+			sim.avr->cycle = target;
+		} else {
+			*halted = 0;
 		}
 	}
-	if (bridge_plug(&sim.bridge) < 0) {
-		fprintf(stderr, "simnano: cannot make the pty%s%s: %s\n", pty_path ? " at " : "",
-			pty_path ? pty_path : "", strerror(errno));
-		return 1;
+}
+
+/* Real-time pacing: where simulated and wall time were last lined up. */
+typedef struct pacer_t {
+	double wall0, sim0, last_speed;
+	int was_paused;
+} pacer_t;
+
+/* Wall seconds to wait before the next chunk (0: go on at once). */
+static double pacing_wait(pacer_t *p, int blocked)
+{
+	if (sim.paused != p->was_paused || sim.speed != p->last_speed) {
+		p->wall0 = wall_now();
+		p->sim0 = sim_time(&sim);
+		p->was_paused = sim.paused;
+		p->last_speed = sim.speed;
 	}
+	if (sim.paused) {
+		if (sim.bridge.uart_log)
+			fflush(sim.bridge.uart_log);	/* a paused run's log is complete for its reader */
+		return 0.02;
+	}
+	if (blocked && sim.speed == 0)
+		return 0.01;	/* as fast as the reader takes the bytes, like a flow-controlled port */
+	if (sim.speed <= 0)
+		return 0;
+	double wait = p->wall0 + (sim_time(&sim) - p->sim0) / sim.speed - wall_now();
+	if (wait < -0.5) {
+		/* too far behind real time to catch up: start counting again from here */
+		p->wall0 = wall_now();
+		p->sim0 = sim_time(&sim);
+		return 0;
+	}
+	return wait;
+}
+
+/* Sleeps up to `wait` seconds, waking early for input on stdin, the UDP socket or the pty. */
+static void wait_for_input(double wait, int use_stdin, int udp, int blocked)
+{
+	struct pollfd p[3];
+	int n = 0;
 	if (use_stdin)
-		fcntl(0, F_SETFL, fcntl(0, F_GETFL) | O_NONBLOCK);
-	signal(SIGINT, on_signal);
-	signal(SIGTERM, on_signal);
-	signal(SIGHUP, on_signal);
-	signal(SIGPIPE, SIG_IGN);
+		p[n++] = (struct pollfd){.fd = 0, .events = POLLIN};
+	if (udp >= 0)
+		p[n++] = (struct pollfd){.fd = udp, .events = POLLIN};
+	/* with no client the master reports POLLHUP at once and for good: polling it then would
+	 * return immediately and let the simulation run ahead of real time; a new client is noticed
+	 * by the next bridge_service, one chunk later */
+	if (bridge_fd(&sim.bridge) >= 0 && sim.bridge.client)
+		p[n++] = (struct pollfd){.fd = bridge_fd(&sim.bridge), .events = blocked ? POLLOUT : POLLIN};
+	struct timespec ts = {.tv_sec = (time_t)wait, .tv_nsec = (long)((wait - (time_t)wait) * 1e9)};
+	ppoll(p, (nfds_t)n, &ts, NULL);
+}
 
-	sim.speed = speed;
-	sim.paused = start_paused;
-	sim.run_until = -1;
-	sim.quit_at = until;
-	sim.report_interval = report;
-	sim.next_report = report;
-	sim.boots = 1;
-	printf("pty %s\n", sim.bridge.slave_name);
-	if (pty_path)
-		printf("link %s\n", pty_path);
-	printf("ready elf=%s t=%.6f\n", elf_path, sim_time(&sim));
-
+/* The main loop: timed work, one chunk of AVR time, the inputs, the pacing; until told to stop. */
+static void run_loop(int use_stdin, int udp)
+{
 	const uint64_t chunk = (uint64_t)(CHUNK_S * SIM_FREQUENCY);
-	double wall0 = wall_now(), sim0 = 0, last_speed = speed;
-	int was_paused = sim.paused, eeprom_check = 0, halted = 0;
+	pacer_t pacer = {.wall0 = wall_now(), .sim0 = 0, .last_speed = sim.speed, .was_paused = sim.paused};
+	int eeprom_check = 0, halted = 0;
 	while (!sim.quit && !stop_signal) {
 		double now = sim_time(&sim);
 		if (sim.quit_at >= 0 && now >= sim.quit_at)
 			break;
-		if (sim.run_until >= 0 && now >= sim.run_until) {
-			sim.run_until = -1;
-			sim.paused = 1;
-			printf("paused t=%.6f\n", now);
-		}
-		while (sim.next_event < sim.n_events && sim.event[sim.next_event].t <= now) {
-			sim_command(&sim, sim.event[sim.next_event].line, "profile");
-			sim.next_event++;
-		}
-		if (sim.report_interval > 0 && now >= sim.next_report) {
-			printf("t %.6f\n", now);
-			while (sim.next_report <= now)
-				sim.next_report += sim.report_interval;
-		}
-
-		int running = !sim.paused;
-		if (running) {
-			/* one chunk, cut short at the next timed command or stop so those happen on time */
-			uint64_t target = sim.avr->cycle + chunk;
-			double limits[3] = {
-				sim.next_event < sim.n_events ? sim.event[sim.next_event].t : -1,
-				sim.run_until, sim.quit_at};
-			for (int i = 0; i < 3; i++)
-				if (limits[i] >= 0) {
-					uint64_t c = (uint64_t)(limits[i] * SIM_FREQUENCY + 0.5);
-					if (c > sim.avr->cycle && c < target)
-						target = c;
-				}
-			while (sim.avr->cycle < target) {
-				int state = avr_run(sim.avr);
-				if (sim.pending_reset)
-					report_self_reset(&sim);
-				if (state == cpu_Done || state == cpu_Crashed) {
-					if (!halted)
-						printf("event %s t=%.6f\n", state == cpu_Done ? "halted" : "crashed",
-							sim_time(&sim));
-					halted = 1;
-					/* time goes on for the board (the sensor, the link); the CPU waits for a reset */
-					sim.avr->cycle = target;
-				} else {
-					halted = 0;
-				}
-			}
-		}
-
+		do_timed(now);
+		if (!sim.paused)
+			run_chunk(chunk, &halted);
 		int blocked = bridge_service(&sim.bridge);
 		if (udp >= 0)
 			read_live_udp(&sim, udp);
@@ -456,47 +515,50 @@ int main(int argc, char **argv)
 			eeprom_check = 0;
 			sim_save_eeprom(&sim);
 		}
-
-		/* pacing */
-		if (sim.paused != was_paused || sim.speed != last_speed) {
-			wall0 = wall_now();
-			sim0 = sim_time(&sim);
-			was_paused = sim.paused;
-			last_speed = sim.speed;
-		}
-		double wait = 0;
-		if (sim.paused) {
-			wait = 0.02;
-			if (sim.bridge.uart_log)
-				fflush(sim.bridge.uart_log);	/* a paused run's log is complete for its reader */
-		}
-		else if (blocked && sim.speed == 0)
-			wait = 0.01;	/* as fast as the reader takes the bytes, like a flow-controlled port */
-		else if (sim.speed > 0) {
-			wait = wall0 + (sim_time(&sim) - sim0) / sim.speed - wall_now();
-			if (wait < -0.5) {
-				/* too far behind real time to catch up: start counting again from here */
-				wall0 = wall_now();
-				sim0 = sim_time(&sim);
-				wait = 0;
-			}
-		}
-		if (wait > 0) {
-			struct pollfd p[3];
-			int n = 0;
-			if (use_stdin)
-				p[n++] = (struct pollfd){.fd = 0, .events = POLLIN};
-			if (udp >= 0)
-				p[n++] = (struct pollfd){.fd = udp, .events = POLLIN};
-			/* with no client the master reports POLLHUP at once and for good: polling it then
-			 * would return immediately and let the simulation run ahead of real time; a new
-			 * client is noticed by the next bridge_service, one chunk later */
-			if (bridge_fd(&sim.bridge) >= 0 && sim.bridge.client)
-				p[n++] = (struct pollfd){.fd = bridge_fd(&sim.bridge), .events = blocked ? POLLOUT : POLLIN};
-			struct timespec ts = {.tv_sec = (time_t)wait, .tv_nsec = (long)((wait - (time_t)wait) * 1e9)};
-			ppoll(p, (nfds_t)n, &ts, NULL);
-		}
+		double wait = pacing_wait(&pacer, blocked);
+		if (wait > 0)
+			wait_for_input(wait, use_stdin, udp, blocked);
 	}
+}
+
+int main(int argc, char **argv)
+{
+	options_t o;
+	setvbuf(stdout, NULL, _IOLBF, 0);
+	int status = parse_options(argc, argv, &o);
+	if (status >= 0)
+		return status;
+	if (make_avr(o.elf_path) < 0 || make_board(&o) < 0)
+		return 1;
+	int udp = -1;
+	if (o.live_port && (udp = open_live_udp(o.live_port)) < 0)
+		return 1;
+	if (bridge_plug(&sim.bridge) < 0) {
+		fprintf(stderr, "simnano: cannot make the pty%s%s: %s\n", o.pty_path ? " at " : "",
+			o.pty_path ? o.pty_path : "", strerror(errno));
+		return 1;
+	}
+	if (o.use_stdin)
+		fcntl(0, F_SETFL, fcntl(0, F_GETFL) | O_NONBLOCK);
+	signal(SIGINT, on_signal);
+	signal(SIGTERM, on_signal);
+	signal(SIGHUP, on_signal);
+	signal(SIGPIPE, SIG_IGN);
+
+	sim.speed = o.speed;
+	sim.paused = o.start_paused;
+	sim.run_until = -1;
+	sim.quit_at = o.until;
+	sim.report_interval = o.report;
+	sim.next_report = o.report;
+	sim.boots = 1;
+	printf("pty %s\n", sim.bridge.slave_name);
+	if (o.pty_path)
+		printf("link %s\n", o.pty_path);
+	printf("ready elf=%s t=%.6f\n", o.elf_path, sim_time(&sim));
+
+	run_loop(o.use_stdin, udp);
+
 	sim_save_eeprom(&sim);
 	bridge_close(&sim.bridge);
 	if (sim.bridge.uart_log)
