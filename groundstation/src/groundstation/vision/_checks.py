@@ -54,18 +54,6 @@ def as_gray(frame, name: str = "frame") -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
-def check_same_size(shapes, names) -> tuple[int, int]:
-    """Return the common (H, W) of frames, or raise ``VisionError`` naming the odd one."""
-    first = shapes[0][:2]
-    for shape, name in zip(shapes[1:], names[1:]):
-        if shape[:2] != first:
-            raise VisionError(
-                f"{name} is {shape[1]}x{shape[0]} but {names[0]} is {first[1]}x{first[0]}: "
-                "the three frames must have the same size"
-            )
-    return first
-
-
 def read_frame(path) -> np.ndarray:
     """Read an image file as a BGR uint8 array, or raise ``VisionError`` saying why not."""
     p = pathlib.Path(path)

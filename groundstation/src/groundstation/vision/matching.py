@@ -178,14 +178,6 @@ def _distances(da: np.ndarray, db: np.ndarray) -> np.ndarray:
     return d
 
 
-def _pair_distances(da: np.ndarray, db: np.ndarray) -> np.ndarray:
-    """Distance of each row pair: squared L2 for float descriptors, Hamming for binary ones."""
-    if da.dtype == np.uint8:
-        return np.bitwise_count(np.bitwise_xor(da, db)).sum(1, dtype=np.int64).astype(np.float64)
-    diff = da.astype(np.float32) - db.astype(np.float32)
-    return np.einsum("ij,ij->i", diff, diff).astype(np.float64)
-
-
 def geometric_inliers(pa: np.ndarray, pb: np.ndarray, *, threshold: float = RANSAC_THRESHOLD_PX,
                       seed: int = 0) -> np.ndarray:
     """Inliers of a RANSAC fundamental matrix between matched points.

@@ -192,10 +192,47 @@ class Analyzer:
 
     # -- the paper's method ----------------------------------------------------------------
     def _decide_paper(self) -> Decision:
-        f1, f2, f3 = self._features[1], self._features[2], self._features[3]
         timings = dict(self._timings)
         h, w = self._shape
+        f1, f2, f3 = self._features[1], self._features[2], self._features[3]
         t0 = time.perf_counter()
+        p1, p2, p3, details = self._tracks()
+        timings["match23"] = 1e3 * (time.perf_counter() - t0)
+        sections = assign_sections(p3[:, 0], w, middle_fraction=self.middle_fraction)
+        if len(p3) < MIN_TRACKS:
+            return self._paper_decision(
+                timings, details, p3, sections,
+                reason=f"only {len(p3)} points could be tracked across the three frames (keypoints "
+                       f"{len(f1)}/{len(f2)}/{len(f3)}; at least {MIN_TRACKS} needed): too little texture, "
+                       "too much motion, or frames of different scenes")
+        t0 = time.perf_counter()
+        separations = self._separations(p1, p2, p3, sections, details)
+        timings["classify"] = 1e3 * (time.perf_counter() - t0)
+        if isinstance(separations, str):
+            return self._paper_decision(timings, details, p3, sections, reason=separations)
+        r15, r30, fusion = separations
+        if fusion.side is None:
+            return self._paper_decision(timings, details, p3, sections, labels=fusion.labels,
+                                        reason=f"no side has free evidence: {fusion.reason}")
+        t0 = time.perf_counter()
+        labels, target, members, path_reason = self._path(p3, sections, fusion, details)
+        timings["path"] = 1e3 * (time.perf_counter() - t0)
+
+        chosen = r30 if fusion.source != "15cm" else r15
+        # A score, not a probability: agreement of the two separations, how clearly the sides
+        # differed, and how many free points the path rests on (docs/vision.md).
+        mode = BASIS_SCORE.get(chosen.basis, 0.0)
+        confidence = (0.5 if fusion.agree else 0.3) + mode + 0.2 * min(1.0, len(members) / 10.0)
+        confidence *= min(1.0, len(p3) / FULL_EVIDENCE_TRACKS)
+        if chosen.basis == "unseen":
+            confidence = min(confidence, 0.3)
+        return self._paper_decision(
+            timings, details, p3, sections, labels=labels, side=fusion.side, target=target,
+            confidence=min(1.0, confidence), reason=f"{fusion.reason}; {path_reason}")
+
+    def _tracks(self):
+        """Points tracked over the three frames (frame 1, 2, 3 positions) and the match details."""
+        f1, f2, f3 = self._features[1], self._features[2], self._features[3]
         i1, i2, stats12 = self._link12
         # The paper matches the frame-2 points already matched to frame 1 onto frame 3.
         j2, j3, stats23 = match_link(f2, f3, rows=i2, ratio=self.ratio, min_scale_ratio=self.min_scale_ratio,
@@ -206,27 +243,16 @@ class Analyzer:
             keep = geometric_inliers(f1.points[t1], f3.points[t3], seed=self.random_state)
             keep &= scale_consistent(f1.sizes[t1], f3.sizes[t3], min_ratio=self.min_scale_ratio)
             t1, t2, t3 = t1[keep], t2[keep], t3[keep]
-        timings["match23"] = 1e3 * (time.perf_counter() - t0)
         details = {
             "keypoints": [len(f1), len(f2), len(f3)],
             "link12": vars(stats12), "link23": vars(stats23), "tracks": int(len(t3)),
             "template": self.template.name,
         }
-        p1, p2, p3 = f1.points[t1].astype(float), f2.points[t2].astype(float), f3.points[t3].astype(float)
-        sections = assign_sections(p3[:, 0], w, middle_fraction=self.middle_fraction)
+        return (f1.points[t1].astype(float), f2.points[t2].astype(float), f3.points[t3].astype(float),
+                details)
 
-        def none(reason, labels=None, conf=0.0):
-            timings["after_frame3"] = timings["features3"] + sum(
-                timings.get(k, 0.0) for k in ("match23", "classify", "path"))
-            lab = np.full(len(p3), -1, np.int8) if labels is None else labels
-            return Decision("none", None, None, conf, reason, self.detector, "paper", p3, lab,
-                            sections, timings, list(self._notes), details, (h, w))
-
-        if len(p3) < MIN_TRACKS:
-            return none(f"only {len(p3)} points could be tracked across the three frames (keypoints "
-                        f"{len(f1)}/{len(f2)}/{len(f3)}; at least {MIN_TRACKS} needed): too little texture, "
-                        "too much motion, or frames of different scenes")
-        t0 = time.perf_counter()
+    def _separations(self, p1, p2, p3, sections, details):
+        """The 15 cm and 30 cm side choices and their fusion, or the reason there is no motion."""
         ref15 = self.template.reference(15, self.reference_distance_cm)
         ref30 = self.template.reference(30, self.reference_distance_cm)
         opts = {"fraction": self.fraction, "pairing": self.pairing, "later_distances": {}}
@@ -235,19 +261,15 @@ class Analyzer:
         expansion = _median_ratio(sr30)
         details["expansion_30cm"] = expansion
         if not expansion >= MIN_EXPANSION:
-            timings["classify"] = 1e3 * (time.perf_counter() - t0)
             if expansion < 1.0:
-                why = (f"the scene contracts from frame 1 to frame 3 (median distance ratio "
-                       f"{expansion:.3f}): are the frames in capture order?")
-            else:
-                why = (f"the frames show no forward motion (median distance ratio {expansion:.3f} "
-                       f"from frame 1 to 3, at least {MIN_EXPANSION} expected even for a wall 10 m "
-                       "away): repeated or stale frames?")
-            return none(why)
+                return (f"the scene contracts from frame 1 to frame 3 (median distance ratio "
+                        f"{expansion:.3f}): are the frames in capture order?")
+            return (f"the frames show no forward motion (median distance ratio {expansion:.3f} "
+                    f"from frame 1 to 3, at least {MIN_EXPANSION} expected even for a wall 10 m "
+                    "away): repeated or stale frames?")
         r15 = choose_side(sr15, ref15, 15, fraction=self.fraction, tie_break=self.tie_break)
         r30 = choose_side(sr30, ref30, 30, fraction=self.fraction, tie_break=self.tie_break)
         fusion = fuse(r15, r30)
-        timings["classify"] = 1e3 * (time.perf_counter() - t0)
         details["separations"] = {
             f"{r.separation_cm}cm": {
                 "reference": r.reference, "reference_used": r.reference_used, "steps": r.steps,
@@ -256,10 +278,11 @@ class Analyzer:
             } for r in (r15, r30)
         }
         details["fusion"] = {"side": fusion.side, "agree": fusion.agree, "source": fusion.source}
-        if fusion.side is None:
-            return none(f"no side has free evidence: {fusion.reason}", fusion.labels)
+        return r15, r30, fusion
 
-        t0 = time.perf_counter()
+    def _path(self, p3, sections, fusion, details):
+        """Labels after the hull rule, the target pixel, the points it rests on and why."""
+        h, w = self._shape
         labels = fusion.labels.copy()
         side_code = LEFT if fusion.side == "left" else RIGHT
         hulls = {}
@@ -281,29 +304,26 @@ class Analyzer:
                 "centres": cl.centres.tolist(), "density": cl.density.tolist(), "chosen": cl.chosen,
                 "members": members.tolist(),
                 "assignment": {int(i): int(a) for i, a in zip(path_idx, cl.assignment)}}
-            path_reason = (f"path through the densest of {len(cl.centres)} free clusters "
-                           f"({len(members)} points)")
-        else:
-            # No free point survives in the chosen section: aim at its centre, with low confidence.
-            lo = w * (1 - self.middle_fraction) / 2
-            target = (lo / 2.0 if side_code == LEFT else w - lo / 2.0, h / 2.0)
-            members = np.zeros(0, int)
-            path_reason = "no free point left in the section after the hull rule: aiming at its centre"
-        timings["path"] = 1e3 * (time.perf_counter() - t0)
-        timings["after_frame3"] = timings["features3"] + timings["match23"] + timings["classify"] + timings["path"]
+            return labels, target, members, (f"path through the densest of {len(cl.centres)} free "
+                                             f"clusters ({len(members)} points)")
+        # No free point survives in the chosen section: aim at its centre, with low confidence.
+        lo = w * (1 - self.middle_fraction) / 2
+        target = (lo / 2.0 if side_code == LEFT else w - lo / 2.0, h / 2.0)
+        return (labels, target, np.zeros(0, int),
+                "no free point left in the section after the hull rule: aiming at its centre")
 
-        chosen = r30 if fusion.source != "15cm" else r15
-        # A score, not a probability: agreement of the two separations, how clearly the sides
-        # differed, and how many free points the path rests on (docs/vision.md).
-        mode = BASIS_SCORE.get(chosen.basis, 0.0)
-        confidence = (0.5 if fusion.agree else 0.3) + mode + 0.2 * min(1.0, len(members) / 10.0)
-        confidence *= min(1.0, len(p3) / FULL_EVIDENCE_TRACKS)
-        if chosen.basis == "unseen":
-            confidence = min(confidence, 0.3)
-        bearing = bearing_deg(target[0], w, self.hfov_deg)
-        reason = f"{fusion.reason}; {path_reason}"
-        return Decision(fusion.side, bearing, target, min(1.0, confidence), reason, self.detector,
-                        "paper", p3, labels, sections, timings, list(self._notes), details, (h, w))
+    def _paper_decision(self, timings, details, points, sections, *, reason, labels=None,
+                        side="none", target=None, confidence=0.0) -> Decision:
+        """The Decision of the paper's method; side "none" unless a side and target are given."""
+        timings["after_frame3"] = timings["features3"] + sum(
+            timings.get(k, 0.0) for k in ("match23", "classify", "path"))
+        if labels is None:
+            labels = np.full(len(points), -1, np.int8)
+        bearing = None if target is None else bearing_deg(target[0], self._shape[1], self.hfov_deg)
+        return Decision(side=side, bearing_deg=bearing, target_px=target, confidence=confidence,
+                        reason=reason, detector=self.detector, method="paper", points=points,
+                        labels=labels, sections=sections, timings_ms=timings, notes=list(self._notes),
+                        details=details, shape=self._shape)
 
 
 def _median_ratio(section_ratios) -> float:

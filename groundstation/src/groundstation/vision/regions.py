@@ -376,35 +376,35 @@ def choose_side(section_ratios: SectionRatios, reference: float, separation_cm: 
 
     def at(ref):
         lab = section_ratios.labels(ref)
-        return lab, None, section_ratios.region_ratios(lab)
+        return lab, section_ratios.region_ratios(lab)
 
-    lab, pct, rr = at(reference)
+    lab, rr = at(reference)
     initial = {k: region_class(v) for k, v in rr.items()}
 
-    def result(ref, k, lab, pct, rr, side, reason, basis=""):
+    def result(ref, k, lab, rr, side, reason, basis=""):
         return SeparationResult(separation_cm, reference, ref, k, lab, section_ratios.percent(ref), rr,
                                 initial, side, reason, basis if side else "")
 
     left, right = _free_evidence(rr["left"]), _free_evidence(rr["right"])
     if left == -1 and right == -1:
-        return result(reference, 0, lab, pct, rr, None,
+        return result(reference, 0, lab, rr, None,
                       "no usable point pairs in the left or right section")
     if left != right and left != -1 and right != -1:
         side = "left" if left == 1 else "right"
         other = "right" if side == "left" else "left"
-        return result(reference, 0, lab, pct, rr, side,
+        return result(reference, 0, lab, rr, side,
                       f"{side} section is a free region and {other} an obstacle region "
                       f"at reference {reference:.3f}", "opposite")
     if -1 in (left, right):
         known = "left" if left != -1 else "right"
         if max(left, right) == 1:
-            return result(reference, 0, lab, pct, rr, known,
+            return result(reference, 0, lab, rr, known,
                           f"{known} section is a free region; the other has no usable points", "one-sided")
         # Only one side has evidence, and it says obstacle. Raising the reference until it turns
         # free would send the drone into what it saw; the side without points may be a blank
         # wall or a texture-less obstacle: it is chosen, and the caller lowers the confidence.
         other = "right" if known == "left" else "left"
-        return result(reference, 0, lab, pct, rr, other,
+        return result(reference, 0, lab, rr, other,
                       f"{known} section is an obstacle region and {other} has no usable points: "
                       f"{other} is the only side not seen to be blocked", "unseen")
 
@@ -415,7 +415,7 @@ def choose_side(section_ratios: SectionRatios, reference: float, separation_cm: 
         n_right = int((lab[section_ratios.members[RIGHT]] == FREE).sum())
         if max(n_left, n_right) >= EVIDENCE_FACTOR * max(1, min(n_left, n_right)):
             side = "left" if n_left > n_right else "right"
-            return result(reference, 0, lab, pct, rr, side,
+            return result(reference, 0, lab, rr, side,
                           f"both sections are free regions; {side} has {max(n_left, n_right)} free "
                           f"points against {min(n_left, n_right)}: more evidence of free space", "evidence")
     direction = 1 if both_obstacle else -1
@@ -423,7 +423,7 @@ def choose_side(section_ratios: SectionRatios, reference: float, separation_cm: 
         ref = reference + direction * k * step
         if ref <= 1.0:
             break  # below 1 every approaching point is marked: the stepping has no more meaning
-        lab2, pct2, rr2 = at(ref)
+        lab2, rr2 = at(ref)
         cl, cr = region_class(rr2["left"]), region_class(rr2["right"])
         target = "free" if both_obstacle else "obstacle"
         flipped = [s for s, c in (("left", cl), ("right", cr)) if c == target]
@@ -434,12 +434,12 @@ def choose_side(section_ratios: SectionRatios, reference: float, separation_cm: 
             side = f if both_obstacle else ("right" if f == "left" else "left")
             verb = "becomes free first" if both_obstacle else "stays free longest"
             who = f if both_obstacle else side
-            return result(ref, direction * k, lab2, pct2, rr2, side,
+            return result(ref, direction * k, lab2, rr2, side,
                           f"both sections were {'obstacle' if both_obstacle else 'free'} regions; "
                           f"{who} {verb} (reference {ref:.3f})", "stepped")
         break  # both flipped at the same step: decided below by the ratios
     side = _lower_ratio_side(rr)
-    return result(reference, 0, lab, pct, rr, side,
+    return result(reference, 0, lab, rr, side,
                   f"both sections are {'obstacle' if both_obstacle else 'free'} regions at every "
                   f"reference tried; {side} has the lower obstacle/free ratio "
                   f"({rr[side]:.2f} against {rr['right' if side == 'left' else 'left']:.2f})", "ratio")
