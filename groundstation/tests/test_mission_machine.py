@@ -8,8 +8,9 @@ import pytest
 
 from groundstation.mission import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
                                    LogEvent, MissionConfig, Mission, NanoCommand, NanoMessage, NavSample,
-                                   RequestDecision, RequestFrame, State, Tick, max_cruise_speed)
-from groundstation.protocol import Boot, Distance, DistFlag, Health, LAYOUT_HASH, Mode, ModeReason, OpMode, \
+                                   Operator, RequestFrame, State, Tick, max_cruise_speed)
+from groundstation.mission.config import FACTORY_NANO_CONFIG
+from groundstation.protocol import Boot, Config, Distance, DistFlag, Health, LAYOUT_HASH, Mode, ModeReason, OpMode, \
     PROTOCOL_VERSION, Safety, Trigger
 
 DT = 0.04
@@ -19,9 +20,10 @@ SPEED_PER_TILT = 1 / 0.48   # the fake drone settles at this speed (m/s) per uni
 class Script:
     """The mission with a fake world around it: a point drone whose velocity follows the commanded
     tilt (first order, 0.2 s), a Nano that sends HEALTH each second and DISTANCE at 10 Hz, video
-    frames at 15 fps. Everything the test does not script is quiet and healthy."""
+    frames at 15 fps, and answers GET_CONFIG with ``nano_config`` (the factory configuration unless
+    told otherwise). Everything the test does not script is quiet and healthy."""
 
-    def __init__(self, config=None, **overrides):
+    def __init__(self, config=None, nano_config=None, **overrides):
         self.m = Mission(config or MissionConfig(goal_m=6.0, **overrides))
         self.t = 0.0
         self.actions: list = []
@@ -44,6 +46,9 @@ class Script:
         self.seq = 0
         self._next_health = 0.0
         self._next_distance = 0.0
+        self.nano_config = dict(FACTORY_NANO_CONFIG, **(nano_config or {}))
+        self.answer_get_config = True
+        self._pending = []
 
     # -- feeding ------------------------------------------------------------------------------
     def feed(self, event) -> list:
@@ -52,7 +57,12 @@ class Script:
         for a in out:
             if isinstance(a, DroneCommand):
                 self._command(a)
+            elif isinstance(a, NanoCommand) and a.command == "GET_CONFIG" and self.answer_get_config:
+                self._pending.append(self.config_message())
         return out
+
+    def config_message(self):
+        return Config(time_ms=int(self.t * 1000), **self.nano_config)
 
     def nano(self, message) -> list:
         return self.feed(NanoMessage(self.t, message))
@@ -80,6 +90,10 @@ class Script:
         if self.control == "LANDING" and self.t >= self._landed_at:
             self.control, self.altitude, self.vx, self.vy, self.target = "LANDED", 0.0, 0.0, 0.0, (0.0, 0.0)
         out = []
+        while self._pending and self.link_up:
+            message = self._pending.pop(0)
+            out += self.feed(CommandResult(self.t, "GET_CONFIG", True, "ack"))
+            out += self.nano(message)
         if self.nav_up:
             out += self.feed(NavSample(self.t, self.seq, self.control, self.battery, self.altitude,
                                        self.vx, self.vy, 0.0, emergency=self.emergency,
@@ -205,7 +219,7 @@ def test_preflight_rearms_a_passive_nano():
     s = Script()
     s.nano_mode = OpMode.PASSIVE
     s.run(0.2)
-    assert s.of(NanoCommand) == [NanoCommand("SET_MODE", "ACTIVE")]
+    assert [a for a in s.of(NanoCommand) if a.command == "SET_MODE"] == [NanoCommand("SET_MODE", "ACTIVE")]
     assert s.m.state == State.PREFLIGHT
     s.feed(CommandResult(s.t, "SET_MODE", True, "ack"))
     s.nano_mode = OpMode.ACTIVE
@@ -224,8 +238,7 @@ def test_nominal_flight_state_sequence_and_commands():
     s.approach_and_decide("right", 0.9, -25.0)
     frames = s.of(RequestFrame)
     assert [(f.index, f.measured_cm, f.cycle) for f in frames] == [(1, 150, 1), (2, 135, 1), (3, 120, 1)]
-    assert s.of(RequestDecision) == [RequestDecision(1)]
-    assert s.m.state == State.BRAKE
+    assert s.m.state == State.BRAKE_FOR_DECISION
     s.until_state(State.SIDESTEP, 5)
     assert s.m.obstacle_m == pytest.approx(1.10)
     s.run(0.5)
@@ -245,8 +258,8 @@ def test_nominal_flight_state_sequence_and_commands():
     s.feed(CommandResult(s.t, "SET_MODE", True, "ack seq 1"))
     assert s.m.state == State.CRUISE
     s.until_state(State.DONE, 40)
-    assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE", "DECIDE", "SIDESTEP", "PASS", "REARM", "CRUISE", "BRAKE",
-                          "LAND", "DONE"]
+    assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE_FOR_DECISION", "DECIDE", "SIDESTEP", "PASS", "REARM", "CRUISE",
+                          "BRAKE_FOR_GOAL", "LAND", "DONE"]
     fin = s.of(Finished)
     assert fin == [Finished("goal reached", True, "goal reached")]
     assert s.m.odo.x >= 6.0
@@ -281,12 +294,12 @@ def test_missed_triggers_brake_back_off_and_approach_again_then_land():
     s.distance_cm = 109
     s.run(0.2)
     why = "the LIDAR reads 109 cm with no TRIGGER of the three: triggers missed"
-    assert s.m.state == State.BRAKE and s.m.cycle_broken == why
-    s.until_state(State.BACKOFF, 5)
-    assert not s.of(RequestFrame) and not s.of(RequestDecision)
+    assert s.m.state == State.BRAKE_FOR_RETRY and s.m.cycle_broken == why
+    s.until_state(State.BACKOFF_RETRY, 5)
+    assert not s.of(RequestFrame)
     s.run(0.6)
     assert all(a.pitch > 0 for a in s.of(DroneCommand)[-5:] if a.command == "move")      # backwards
-    assert s.m.state == State.BACKOFF                   # the LIDAR still reads 109: no re-arm yet
+    assert s.m.state == State.BACKOFF_RETRY             # the LIDAR still reads 109: no re-arm yet
     s.distance_cm = 170                                  # beyond threshold 1 + hysteresis: the Nano can re-arm
     s.until_state(State.REARM, 5)
     assert s.of(NanoCommand)[-1] == NanoCommand("SET_MODE", "ACTIVE")
@@ -298,8 +311,8 @@ def test_missed_triggers_brake_back_off_and_approach_again_then_land():
     s.run(0.3)
     s.distance_cm = 105
     s.until_state(State.DONE, 20)
-    assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE", "BACKOFF", "REARM", "CRUISE", "BRAKE", "BACKOFF", "LAND",
-                          "DONE"]
+    assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE", "BRAKE_FOR_RETRY",
+                          "BACKOFF_TO_LAND", "LAND", "DONE"]
     assert s.of(Finished)[0] == Finished("landed", False, "no decision: the LIDAR reads 105 cm with only "
                                          "TRIGGER 1 of the three: triggers missed")
 
@@ -309,9 +322,9 @@ def test_safety_while_cruising_brakes():
     s.boot_and_fly()
     s.run(1.0)
     s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=55, safety_cm=60))
-    assert s.m.state == State.BRAKE
+    assert s.m.state == State.BRAKE_FOR_RETRY
     s.until_state(State.DONE, 10)
-    assert s.states()[-5:] == ["CRUISE", "BRAKE", "BACKOFF", "LAND", "DONE"]
+    assert s.states()[-5:] == ["CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_TO_LAND", "LAND", "DONE"]
     assert s.of(Finished)[0].reason == "no decision: SAFETY at 55 cm while cruising (the Nano is PASSIVE)"
 
 
@@ -324,9 +337,9 @@ def test_late_bunched_triggers_give_no_decision():
     s.nano(Trigger(time_ms=int(s.t * 1000), index=1, threshold_cm=150, measured_cm=124))
     s.nano(Trigger(time_ms=int(s.t * 1000) + 1, index=2, threshold_cm=135, measured_cm=124))
     assert [f.index for f in s.of(RequestFrame)] == [1]       # frame 2 would be 0 cm from frame 1
-    assert s.m.state == State.BRAKE
+    assert s.m.state == State.BRAKE_FOR_RETRY
     s.nano(Trigger(time_ms=int(s.t * 1000) + 300, index=3, threshold_cm=120, measured_cm=119))
-    assert [f.index for f in s.of(RequestFrame)] == [1] and not s.of(RequestDecision)
+    assert [f.index for f in s.of(RequestFrame)] == [1]
     s.until_state(State.DONE, 10)
     assert s.of(Finished)[0].reason == ("no decision: TRIGGER 1 and 2 measured 124 and 124 cm: frames 0 cm apart, "
                                         "the vision needs 10 to 20 cm")
@@ -358,7 +371,7 @@ def test_broken_approach_retried_then_decided():
     s.distance_cm = 124
     s.nano(Trigger(time_ms=int(s.t * 1000), index=1, threshold_cm=150, measured_cm=124))
     s.nano(Trigger(time_ms=int(s.t * 1000), index=2, threshold_cm=135, measured_cm=122))
-    s.until_state(State.BACKOFF, 5)
+    s.until_state(State.BACKOFF_RETRY, 5)
     s.run(0.5)
     s.distance_cm = 180
     s.until_state(State.REARM, 5)
@@ -366,9 +379,9 @@ def test_broken_approach_retried_then_decided():
     s.run(1.0)
     s.approach_and_decide("right", 0.9, -20.0)
     s.until_state(State.SIDESTEP, 5)
-    assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE", "BACKOFF", "REARM", "CRUISE", "BRAKE", "DECIDE", "SIDESTEP"]
+    assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE",
+                          "BRAKE_FOR_DECISION", "DECIDE", "SIDESTEP"]
     assert [(f.index, f.cycle) for f in s.of(RequestFrame)] == [(1, 1), (1, 2), (2, 2), (3, 2)]
-    assert s.of(RequestDecision) == [RequestDecision(2)]
 
 
 def test_retry_back_off_is_bounded():
@@ -376,11 +389,11 @@ def test_retry_back_off_is_bounded():
     s.boot_and_fly()
     s.run(1.0)
     s.distance_cm = 100                       # and it stays there (something follows, or a wall)
-    s.until_state(State.BACKOFF, 5)
+    s.until_state(State.BACKOFF_RETRY, 5)
     x0 = s.m.odo.x
     s.until_state(State.DONE, 20)
-    assert x0 - min(x for _, x, _, st in s.m.path if st == "BACKOFF") <= s.m.cfg.retry_backoff_max_m + 0.05
-    assert s.states()[-3:] == ["BACKOFF", "LAND", "DONE"]
+    assert x0 - min(x for _, x, _, st in s.m.path if st == "BACKOFF_RETRY") <= s.m.cfg.retry_backoff_max_m + 0.05
+    assert s.states()[-3:] == ["BACKOFF_RETRY", "LAND", "DONE"]
     assert "the LIDAR reads 100 cm" in s.of(Finished)[0].reason
 
 
@@ -391,7 +404,7 @@ def test_something_near_beyond_the_goal_still_stops_and_lands():
     s.trigger(1, 150)    # beyond the 6 m goal: ignored
     s.distance_cm = 70
     s.until_state(State.DONE, 10)
-    assert s.states()[-4:] == ["CRUISE", "BRAKE", "LAND", "DONE"]
+    assert s.states()[-4:] == ["CRUISE", "BRAKE_TO_LAND", "LAND", "DONE"]
     assert s.of(Finished)[0].reason == "70 cm from what lies beyond the goal"
 
 
@@ -403,14 +416,14 @@ def test_invalid_lidar_while_cruising_hovers_then_resumes(flags):
     s.run(1.0)
     s.dist_flags = flags
     s.run(0.15)
-    assert s.m.state == State.HOLD and s.m.hold_reason == "lidar"
+    assert s.m.state == State.HOLD_LIDAR_CRUISE
     s.run(0.5)
     assert s.of(DroneCommand)[-1].command == "hover"
     assert s.m.odo.speed < 0.1                          # no forward motion without a valid range
     s.dist_flags = DistFlag.VALID
     s.run(0.2)
     assert s.m.state == State.CRUISE
-    assert s.states()[-3:] == ["CRUISE", "HOLD", "CRUISE"]
+    assert s.states()[-3:] == ["CRUISE", "HOLD_LIDAR_CRUISE", "CRUISE"]
 
 
 def test_lidar_fault_that_persists_lands():
@@ -419,7 +432,7 @@ def test_lidar_fault_that_persists_lands():
     s.run(1.0)
     s.dist_flags = DistFlag.SENSOR_FAULT
     s.until_state(State.DONE, 10)
-    assert s.states()[-4:] == ["CRUISE", "HOLD", "LAND", "DONE"]
+    assert s.states()[-4:] == ["CRUISE", "HOLD_LIDAR_CRUISE", "LAND", "DONE"]
     hold = s.m.cfg.lidar_recover_s
     assert s.of(Finished)[0].reason.startswith("LIDAR not valid for ") and hold < 3.2
 
@@ -430,7 +443,7 @@ def test_distance_messages_stop_but_health_goes_on_holds():
     s.run(1.0)
     s.distance_up = False
     s.run(0.7)
-    assert s.m.state == State.HOLD and s.m.hold_reason == "lidar"
+    assert s.m.state == State.HOLD_LIDAR_CRUISE
 
 
 def test_health_reporting_a_stale_lidar_holds():
@@ -439,7 +452,7 @@ def test_health_reporting_a_stale_lidar_holds():
     s.run(1.0)
     s.nano(Health(time_ms=int(s.t * 1000), i2c_errors=3, sensor_resets=1, invalid_readings=5, measure_rate_hz=0,
                   tx_dropped=0, rx_rejected=0, mode=OpMode.ACTIVE, flags=DistFlag.STALE))
-    assert s.m.state == State.HOLD
+    assert s.m.state == State.HOLD_LIDAR_CRUISE
 
 
 def test_invalid_lidar_while_sidestepping_holds_and_resumes_the_same_side():
@@ -450,7 +463,7 @@ def test_invalid_lidar_while_sidestepping_holds_and_resumes_the_same_side():
     s.run(0.5)
     s.dist_flags = DistFlag.VALID | DistFlag.STALE
     s.run(0.15)
-    assert s.m.state == State.HOLD
+    assert s.m.state == State.HOLD_LIDAR_SIDESTEP
     s.dist_flags = DistFlag.VALID
     s.run(0.2)
     assert s.m.state == State.SIDESTEP and s.m.side == -1
@@ -502,11 +515,11 @@ def test_no_or_weak_decision_backs_off_then_lands(side, confidence):
     s = Script()
     s.boot_and_fly()
     s.approach_and_decide(side, confidence, None if side == "none" else -20.0)
-    s.until_state(State.BACKOFF, 5)
+    s.until_state(State.BACKOFF_TO_LAND, 5)
     x0 = s.m.odo.x
     s.until_state(State.DONE, 20)
-    assert s.states()[-4:] == ["DECIDE", "BACKOFF", "LAND", "DONE"]
-    assert x0 - min(x for _, x, _, st in s.m.path if st == "BACKOFF") >= s.m.cfg.backoff_m - 0.05
+    assert s.states()[-4:] == ["DECIDE", "BACKOFF_TO_LAND", "LAND", "DONE"]
+    assert x0 - min(x for _, x, _, st in s.m.path if st == "BACKOFF_TO_LAND") >= s.m.cfg.backoff_m - 0.05
     assert not [a for a in s.of(DroneCommand) if a.command == "move" and a.roll != 0 and abs(a.roll) > 0.05]
     assert "not guessing into an obstacle" in s.of(Finished)[0].reason
 
@@ -521,7 +534,6 @@ def test_missing_frame_means_no_decision():
     s.run(0.5)
     s.trigger(3)
     assert [f.index for f in s.of(RequestFrame)] == [1]     # no frames wasted after a broken approach
-    assert not s.of(RequestDecision)
     s.until_state(State.DONE, 20)
     assert "no decision: no frame for trigger 1: video stalled" == s.of(Finished)[0].reason
 
@@ -534,7 +546,7 @@ def test_missing_third_trigger_when_the_nano_goes_passive():
     s.trigger(2)
     s.run(0.5)
     s.nano(Mode(time_ms=int(s.t * 1000), mode=OpMode.PASSIVE, reason=ModeReason.THIRD_TRIGGER))
-    assert s.m.state == State.BRAKE
+    assert s.m.state == State.BRAKE_FOR_RETRY
     s.until_state(State.DONE, 20)
     assert s.of(Finished)[0].reason == "no decision: the Nano went PASSIVE but TRIGGER 3 never arrived"
 
@@ -547,14 +559,14 @@ def test_safety_during_sidestep_stops_and_backs_off_then_sidesteps_more():
     s.until_state(State.SIDESTEP, 5)
     s.run(0.4)
     s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=55, safety_cm=60))
-    assert s.m.state == State.BACKOFF
+    assert s.m.state == State.BACKOFF_SIDESTEP
     assert s.actions[-1] == DroneCommand("hover")                       # forward motion stopped at once
     x0 = s.m.odo.x
     s.run(0.5)
     assert all(a.pitch > 0 for a in s.of(DroneCommand)[-5:] if a.command == "move")   # backwards
     s.until_state(State.SIDESTEP, 10)
     assert x0 - s.m.odo.x >= s.m.cfg.backoff_m
-    assert s.states()[-3:] == ["SIDESTEP", "BACKOFF", "SIDESTEP"]
+    assert s.states()[-3:] == ["SIDESTEP", "BACKOFF_SIDESTEP", "SIDESTEP"]
     assert s.m.side == -1                                                   # still to the right
 
 
@@ -593,7 +605,7 @@ def test_rearm_failure_lands():
     s.until_state(State.REARM, 30)
     for _ in range(3):
         s.feed(CommandResult(s.t, "SET_MODE", False, "no ACK"))
-    assert len([a for a in s.of(NanoCommand)]) == 2    # the first and one more attempt (rearm_attempts=2)
+    assert len([a for a in s.of(NanoCommand) if a.command == "SET_MODE"]) == 2    # the first and one more attempt (rearm_attempts=2)
     assert s.m.state == State.LAND
     assert s.m.land_reason == "the Nano could not be re-armed: flying on would be blind"
 
@@ -605,11 +617,11 @@ def test_link_lost_hovers_then_lands():
     s.run(1.0)
     s.link_up = False
     lost_at = s.m.link_t
-    s.until_state(State.HOLD, 5)
+    s.until_state(State.HOLD_LIDAR_CRUISE, 5)
     # no DISTANCE either: the LIDAR is blind first (0.5 s), then the link is lost (1.5 s)
-    assert s.t - lost_at == pytest.approx(0.5, abs=DT + 0.001) and s.m.hold_reason == "lidar"
+    assert s.t - lost_at == pytest.approx(0.5, abs=DT + 0.001)
     assert s.actions[-1] == DroneCommand("hover")
-    s.run_until(lambda: s.m.hold_reason == "link", 5)
+    s.until_state(State.HOLD_LINK, 5)
     assert s.t - lost_at == pytest.approx(1.5, abs=DT + 0.001)
     assert s.actions[-1] == DroneCommand("hover")
     s.until_state(State.LAND, 5)
@@ -623,12 +635,12 @@ def test_video_stall_hovers_and_resumes():
     s.boot_and_fly()
     s.run(1.0)
     s.video_up = False
-    s.until_state(State.HOLD, 3)
+    s.until_state(State.HOLD_VIDEO, 3)
     s.run(1.0)
     assert all(a == DroneCommand("hover") for a in s.of(DroneCommand)[-20:])
     s.video_up = True
     s.until_state(State.CRUISE, 1)
-    assert s.states()[-2:] == ["HOLD", "CRUISE"]
+    assert s.states()[-2:] == ["HOLD_VIDEO", "CRUISE"]
 
 
 def test_video_stall_too_long_lands():
@@ -692,8 +704,7 @@ def test_a_frame_failure_while_braking_for_the_goal_still_lands_at_the_goal():
     s.run_until(lambda: s.m.odo.x > 4.8, 30)
     s.trigger(1, 150)           # an obstacle 4.8 + 0.15 + 1.5 m ahead: not beyond the goal (6 + 0.51 m)
     assert [f.index for f in s.of(RequestFrame)] == [1]
-    s.run_until(lambda: s.m.state == State.BRAKE, 10)
-    assert s.m.brake_next == "goal"
+    s.run_until(lambda: s.m.state == State.BRAKE_FOR_GOAL, 10)
     s.feed(FrameResult(s.t, 1, False, reason="video stalled"))
     s.until_state(State.DONE, 10)
     assert s.of(Finished)[0] == Finished("goal reached", True, "goal reached")
@@ -718,7 +729,7 @@ def test_no_decision_in_time_backs_off_and_lands():
             s.run(0.5)
     third = s.t
     s.distance_cm = 110
-    s.until_state(State.BACKOFF, 15)        # the vision never answers
+    s.until_state(State.BACKOFF_TO_LAND, 15)        # the vision never answers
     assert s.t - third == pytest.approx(s.m.cfg.decide_timeout_s, abs=2 * DT)
     s.until_state(State.DONE, 20)
     assert s.of(Finished)[0].reason == "no decision in time"
@@ -733,12 +744,12 @@ def test_too_many_safety_episodes_land():
     for episode in range(s.m.cfg.safety_limit + 1):
         s.run(0.3)
         s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=50, safety_cm=60))
-        assert s.m.state == State.BACKOFF
+        assert s.m.state == (State.BACKOFF_SIDESTEP if episode < s.m.cfg.safety_limit else State.BACKOFF_TO_LAND)
         if episode < s.m.cfg.safety_limit:
             s.until_state(State.SIDESTEP, 10)
     s.until_state(State.DONE, 20)
-    assert s.states().count("BACKOFF") == s.m.cfg.safety_limit + 1
-    assert s.states()[-3:] == ["BACKOFF", "LAND", "DONE"]
+    assert s.states().count("BACKOFF_SIDESTEP") == s.m.cfg.safety_limit
+    assert s.states()[-3:] == ["BACKOFF_TO_LAND", "LAND", "DONE"]
 
 
 def test_safety_that_follows_the_back_off_lands():
@@ -748,7 +759,7 @@ def test_safety_that_follows_the_back_off_lands():
     s.until_state(State.SIDESTEP, 5)
     s.run(0.3)
     start = s.m.odo.x
-    while s.m.state == State.BACKOFF or s.m.state == State.SIDESTEP:
+    while s.m.state in (State.BACKOFF_SIDESTEP, State.SIDESTEP):
         s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=50, safety_cm=60))   # every 100 ms, as the Nano does
         s.run(0.1)
         assert s.t < 60

@@ -55,7 +55,7 @@ def test_replay_reproduces_a_logged_flight_exactly(tmp_path):
     log.close()
     report = replay(tmp_path)
     assert report.same_flight, report.lines()
-    assert report.replayed_states == ["TAKEOFF", "CRUISE", "HOLD", "HOLD", "LAND", "DONE"]  # LIDAR blind, then link
+    assert report.replayed_states == ["TAKEOFF", "CRUISE", "HOLD_LIDAR_CRUISE", "HOLD_LINK", "LAND", "DONE"]  # LIDAR blind, then link
     assert report.logged_outcome == report.replayed_outcome == "landed"
     assert report.ok and report.logged_decisions == {}
 

@@ -98,16 +98,54 @@ class MissionConfig:
     # TRIGGERs must be spacing_min_m..spacing_max_m apart by their measured_cm, or no decision is taken.
     spacing_min_m: float = 0.10
     spacing_max_m: float = 0.20
-    last_threshold_cm: int = 120        # the Nano's third threshold (firmware default)
-    missed_trigger_margin_cm: int = 10  # in cruise, under last_threshold_cm minus this with < 3 TRIGGERs: brake
+    missed_trigger_margin_cm: int = 10  # in cruise, under the Nano's last threshold minus this with < 3 TRIGGERs: brake
     approach_retries: int = 1           # a broken approach: back off and approach again this many times, then land
-    retry_clear_cm: int = 165           # back off until the LIDAR reads this (threshold 1 + hysteresis re-arms the Nano)
     retry_backoff_max_m: float = 1.0    # ...but no farther than this (backwards along the path just flown)
     lidar_timeout_s: float = 0.5        # no valid DISTANCE for this long (they come at 10 Hz): the LIDAR is blind
     lidar_recover_s: float = 3.0        # a blind LIDAR this long ends the flight (land)
     # After an avoidance, fly back to the take-off line while cruising on (the LIDAR watching ahead).
     return_to_line: bool = True
     return_speed: float = 0.12          # sideways, m/s: with 0.3 m/s forward, 2.5 m forward per metre sideways
+
+    # --- what the mission derives from the Nano's CONFIG (the Nano's configuration is the truth) ---
+    # Preflight: the LIDAR must read beyond threshold 1 + hysteresis (where the Nano arms threshold 1)
+    # plus this margin, cm: 7 cm is the sensor's noise (+-2.5 cm) and the filter's lag at take-off;
+    # with the factory 150 cm and 3 cm: 160 cm.
+    preflight_margin_cm: int = 7
+    # A broken approach backs off until the LIDAR reads threshold 1 + hysteresis plus this, cm, so
+    # that the Nano's trend estimate is surely above the arming level when SET_MODE ACTIVE re-arms
+    # it: 12 cm is the noise plus the estimate's lag at the back-off speed; factory values: 165 cm.
+    retry_margin_cm: int = 12
+    # The configured spacing of consecutive thresholds, cm. The vision's distance ratios and the
+    # template's references are for 15 cm (and 30 cm) between the frames; the measured gap is
+    # judged against spacing_min_m..spacing_max_m (10..20 cm), and each TRIGGER's measured distance
+    # jitters by the sensor's +-2.5 cm, so the configured spacing keeps that much inside: 13..17 cm.
+    threshold_spacing_min_cm: int = 13
+    threshold_spacing_max_cm: int = 17
+    # DISTANCE reports per second, at least: the blind-LIDAR failsafe (lidar_timeout_s, 0.5 s) must
+    # see two reports in its window with one lost, and at the cruise speed 5 Hz is 6 cm between two
+    # readings of the stops that rely on DISTANCE (emergency_stop_m, pass_stop_m, the back-off).
+    min_distance_rate_hz: int = 5
+    # How long to wait for the Nano's CONFIG after GET_CONFIG before asking again (seconds): the
+    # ACK comes in ~30 ms over the XBee, the command's retries take ~1.5 s.
+    config_request_s: float = 2.0
+    # Only to replay logs written before the ground station read the Nano's CONFIG: assume the
+    # firmware's factory configuration. Never set for a flight (the preflight would trust a guess).
+    assume_factory_nano_config: bool = False
+
+    # --- other numbers of the states ---
+    # Assumed distance to the obstacle when the LIDAR gave none at the stop (metres): the third
+    # threshold (1.2 m), where the approach stopped.
+    default_obstacle_m: float = 1.2
+    rearm_timeout_s: float = 5.0        # no answer to SET_MODE ACTIVE for this long (3 tries of ~1.5 s): land
+    # While backing off after a SAFETY: one is repeated every 100 ms while something is under the
+    # safety distance, so none for this long means it has cleared (seconds).
+    safety_clear_s: float = 0.5
+    backoff_limit_factor: float = 3.0   # still SAFETY after backoff_m times this: something follows, land
+    line_tolerance_m: float = 0.05      # off the take-off line by less than this: on it (navdata drift)
+    # Operator HOVER: hold position for at most this long without a further command, then land
+    # (seconds): the battery lasts ~10 min, and an unattended hover drifts.
+    operator_hover_timeout_s: float = 30.0
 
     def validate(self) -> "MissionConfig":
         for f in dataclasses.fields(self):
@@ -119,12 +157,87 @@ class MissionConfig:
         check_range(self.avoid_speed, "avoid_speed", 0.05, 1.0)
         check_range(self.max_tilt, "max_tilt", 0.05, 1.0)
         check_range(self.min_confidence, "min_confidence", 0.0, 1.0)
+        check_range(self.threshold_spacing_min_cm, "threshold_spacing_min_cm", 1, self.threshold_spacing_max_cm)
+        check_range(self.min_distance_rate_hz, "min_distance_rate_hz", 1, 50)
         return self
 
     def as_dict(self) -> dict:
+        """Every setting by name (written into the flight log's header)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict) -> "MissionConfig":
+        """The settings logged by :meth:`as_dict`; names of older or newer versions are ignored."""
+        if not isinstance(data, dict):
+            raise ValueError(f"config: expected an object of settings, got {type(data).__name__}")
         names = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in data.items() if k in names}).validate()
+
+
+# --- the Nano's configuration ------------------------------------------------------------------
+NANO_FIELDS = ("threshold1_cm", "threshold2_cm", "threshold3_cm", "hysteresis_cm", "safety_cm",
+               "distance_rate_hz")
+# The firmware's factory configuration (firmware/arduino_nano/src/defaults.h), only for
+# MissionConfig.assume_factory_nano_config.
+FACTORY_NANO_CONFIG = {"threshold1_cm": 150, "threshold2_cm": 135, "threshold3_cm": 120, "hysteresis_cm": 3,
+                       "safety_cm": 60, "distance_rate_hz": 10}
+
+
+def nano_fields(nano) -> dict:
+    """The configuration fields of a CONFIG/SET_CONFIG message, or of a mapping (any subset of them)."""
+    if isinstance(nano, dict):
+        return {k: int(v) for k, v in nano.items() if k in NANO_FIELDS and v is not None}
+    return {k: int(getattr(nano, k)) for k in NANO_FIELDS if hasattr(nano, k)}
+
+
+def check_nano_config(cfg: MissionConfig, nano) -> list[str]:
+    """What makes the Nano's configuration unusable for the mission; empty when it can fly.
+
+    Parameters
+    ----------
+    cfg : MissionConfig
+        The accepted ranges (``threshold_spacing_min_cm`` .. ``_max_cm``, ``min_distance_rate_hz``).
+    nano : Config, SetConfig or dict
+        The Nano's configuration. A mapping may hold only some fields (the options of
+        ``groundstation config``): only the rules whose fields are all given are checked.
+
+    Returns
+    -------
+    list of str
+        One line per problem, each naming the setting (as ``groundstation config`` spells it).
+    """
+    f = nano_fields(nano)
+    problems = []
+    t = [f.get(f"threshold{i}_cm") for i in (1, 2, 3)]
+    lo, hi = cfg.threshold_spacing_min_cm, cfg.threshold_spacing_max_cm
+    for i in (0, 1):
+        if t[i] is not None and t[i + 1] is not None and not lo <= t[i] - t[i + 1] <= hi:
+            shown = " ".join("?" if v is None else str(v) for v in t)
+            problems.append(f"thresholds {shown} cm: T{i + 1}-T{i + 2} is {t[i] - t[i + 1]} cm apart, the vision's "
+                            f"distance ratios need {lo} to {hi} cm (they assume 15 cm)")
+    rate = f.get("distance_rate_hz")
+    if rate is not None and rate < cfg.min_distance_rate_hz:
+        problems.append(f"rate {rate} Hz: DISTANCE under {cfg.min_distance_rate_hz} Hz is too rare for the "
+                        "blind-LIDAR failsafe and the stops that rely on it")
+    safety = f.get("safety_cm")
+    if safety is not None and t[2] is not None and safety >= t[2]:
+        problems.append(f"safety {safety} cm: not under the last threshold T3 {t[2]} cm, the Nano would send "
+                        "SAFETY before the third frame")
+    return problems
+
+
+def preflight_clear_cm(cfg: MissionConfig, nano) -> int:
+    """The LIDAR must read beyond this at take-off (cm): threshold 1 + hysteresis + margin."""
+    f = nano_fields(nano)
+    return f["threshold1_cm"] + f["hysteresis_cm"] + cfg.preflight_margin_cm
+
+
+def retry_clear_cm(cfg: MissionConfig, nano) -> int:
+    """A broken approach backs off until the LIDAR reads this (cm), so the Nano re-arms threshold 1."""
+    f = nano_fields(nano)
+    return f["threshold1_cm"] + f["hysteresis_cm"] + cfg.retry_margin_cm
+
+
+def missed_trigger_cm(cfg: MissionConfig, nano) -> int:
+    """In cruise, nearer than this (cm) with fewer than three TRIGGERs: the triggers were missed."""
+    return nano_fields(nano)["threshold3_cm"] - cfg.missed_trigger_margin_cm

@@ -62,13 +62,15 @@ class FrameResult:
 
 @dataclasses.dataclass(frozen=True)
 class DecisionResult:
-    """The vision's decision (``side`` "left", "right" or "none")."""
+    """The vision's decision (``side`` "left", "right" or "none"), sent by the vision worker by itself
+    right after frame 3 of approach ``cycle`` (None in logs written before the field: the current one)."""
 
     t: float
     side: str
     bearing_deg: float | None
     confidence: float
     reason: str = ""
+    cycle: int | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,14 +85,31 @@ class CommandResult:
 
 @dataclasses.dataclass(frozen=True)
 class Abort:
-    """The operator asked to stop (Ctrl-C): land."""
+    """The operator asked to stop (Ctrl-C): land, as ``Operator("land")`` (kept: older logs hold it)."""
 
     t: float
     reason: str = "operator abort"
 
 
+OPERATOR_COMMANDS = ("hover", "land", "emergency")
+
+
+@dataclasses.dataclass(frozen=True)
+class Operator:
+    """A command from the operator (console, dashboard): ``command`` is one of
+    :data:`OPERATOR_COMMANDS`. "hover" holds position until the next command (or lands after
+    ``operator_hover_timeout_s``), "land" lands, "emergency" cuts the motors."""
+
+    t: float
+    command: str
+
+    def __post_init__(self):
+        if self.command not in OPERATOR_COMMANDS:
+            raise ValueError(f"command: {self.command!r} is not one of {', '.join(OPERATOR_COMMANDS)}")
+
+
 EVENTS = {cls.__name__: cls for cls in (Tick, NanoMessage, NavSample, FrameResult, DecisionResult,
-                                         CommandResult, Abort)}
+                                         CommandResult, Abort, Operator)}
 
 
 # --- actions (outputs) ---------------------------------------------------------------------------
@@ -107,7 +126,8 @@ class DroneCommand:
 
 @dataclasses.dataclass(frozen=True)
 class NanoCommand:
-    """``SET_MODE`` to ``mode`` ("ACTIVE" re-arms the triggers); answered by a CommandResult."""
+    """``SET_MODE`` to ``mode`` ("ACTIVE" re-arms the triggers), or ``GET_CONFIG`` (``mode`` unused:
+    the Nano answers with CONFIG, delivered as a NanoMessage); answered by a CommandResult."""
 
     command: str
     mode: str = "ACTIVE"
@@ -115,18 +135,12 @@ class NanoCommand:
 
 @dataclasses.dataclass(frozen=True)
 class RequestFrame:
-    """Find the video frame of trigger ``index`` (Nano time ``time_ms``) and give it to the vision."""
+    """Find the video frame of trigger ``index`` (Nano time ``time_ms``) and give it to the vision;
+    after frame 3 the vision decides by itself and sends a :class:`DecisionResult`."""
 
     index: int
     time_ms: int
     measured_cm: int
-    cycle: int
-
-
-@dataclasses.dataclass(frozen=True)
-class RequestDecision:
-    """All three frames are in: ask the vision for its decision."""
-
     cycle: int
 
 
@@ -148,8 +162,7 @@ class Finished:
     reason: str
 
 
-ACTIONS = {cls.__name__: cls for cls in (DroneCommand, NanoCommand, RequestFrame, RequestDecision,
-                                          LogEvent, Finished)}
+ACTIONS = {cls.__name__: cls for cls in (DroneCommand, NanoCommand, RequestFrame, LogEvent, Finished)}
 
 
 # --- JSON ---------------------------------------------------------------------------------------

@@ -24,14 +24,15 @@ import threading
 import time
 
 from ..errors import GroundStationError, LinkError, VideoError
-from ..protocol import OpMode, SetMode
+from ..protocol import GetConfig, OpMode, SetMode
 from . import pictures
 from .config import MissionConfig
 from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
-                     NanoCommand, NanoMessage, NavSample, RequestDecision, RequestFrame, Tick, action_to_dict,
+                     NanoCommand, NanoMessage, NavSample, RequestFrame, Tick, action_to_dict,
                      event_to_dict)
 from .flightlog import FlightLog
-from .machine import Mission, State
+from .machine import Mission
+from .table import State
 
 CONTROL_HZ = 25.0
 FRAME_MAX_ERROR_S = 0.12   # simulated seconds: more than this from the trigger is a stalled video
@@ -225,7 +226,7 @@ class Runner:
             self._drone_command(action)
         elif isinstance(action, NanoCommand):
             threading.Thread(target=self._nano_command, args=(action,), name="mission-nano", daemon=True).start()
-        elif isinstance(action, (RequestFrame, RequestDecision)):
+        elif isinstance(action, RequestFrame):
             self._vision_jobs.put(action)
         elif isinstance(action, Finished):
             self.finished = action
@@ -250,7 +251,9 @@ class Runner:
 
     def _nano_command(self, c: NanoCommand) -> None:
         try:
-            ack = self.link.send_command(SetMode(mode=OpMode[c.mode]), timeout=0.5, retries=3)
+            # GET_CONFIG: the Nano's CONFIG that answers it arrives as a NanoMessage like any other
+            command = GetConfig() if c.command == "GET_CONFIG" else SetMode(mode=OpMode[c.mode])
+            ack = self.link.send_command(command, timeout=0.5, retries=3)
             result = CommandResult(0.0, c.command, True, f"ack seq {ack.cmd_seq}")
         except GroundStationError as exc:
             result = CommandResult(0.0, c.command, False, str(exc))
@@ -287,29 +290,32 @@ class Runner:
                     self.frames[(job.cycle, job.index)] = record
                     self.log.write("frame", self.now(), **record)
                     self._results.put(FrameResult(self.now(), job.index, True, error_ms, frame.frame_number))
+                    if job.index == 3:
+                        self._decide(job.cycle)   # at once: the mission only waits for the DecisionResult
                 except (GroundStationError, ValueError) as exc:
                     self.log.write("error", self.now(), what="frame", index=job.index, text=str(exc))
                     self._results.put(FrameResult(self.now(), job.index, False, reason=str(exc)))
-            elif isinstance(job, RequestDecision):
-                try:
-                    decision = self.analyzer.decide()
-                except (GroundStationError, ValueError) as exc:
-                    self.log.write("error", self.now(), what="vision", text=str(exc))
-                    self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {exc}"))
-                    continue
-                self.decisions[job.cycle] = decision
-                self.log.write("decision", self.now(), cycle=job.cycle, **decision.as_dict(points=False))
-                try:
-                    from ..vision import write_annotation
-                    frame3 = self.frames.get((job.cycle, 3))
-                    if frame3 is not None:
-                        image = pictures.read_png(self.out / frame3["file"])
-                        write_annotation(self.out / decision_name(job.cycle, "png"), image, decision)
-                    (self.out / decision_name(job.cycle, "json")).write_text(decision.to_json(indent=1))
-                except (GroundStationError, ValueError, OSError) as exc:
-                    self.log.write("error", self.now(), what="annotation", text=str(exc))
-                self._results.put(DecisionResult(self.now(), decision.side, decision.bearing_deg,
-                                                 float(decision.confidence), decision.reason))
+
+    def _decide(self, cycle: int) -> None:
+        try:
+            decision = self.analyzer.decide()
+        except (GroundStationError, ValueError) as exc:
+            self.log.write("error", self.now(), what="vision", text=str(exc))
+            self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {exc}", cycle))
+            return
+        self.decisions[cycle] = decision
+        self.log.write("decision", self.now(), cycle=cycle, **decision.as_dict(points=False))
+        try:
+            from ..vision import write_annotation
+            frame3 = self.frames.get((cycle, 3))
+            if frame3 is not None:
+                image = pictures.read_png(self.out / frame3["file"])
+                write_annotation(self.out / decision_name(cycle, "png"), image, decision)
+            (self.out / decision_name(cycle, "json")).write_text(decision.to_json(indent=1))
+        except (GroundStationError, ValueError, OSError) as exc:
+            self.log.write("error", self.now(), what="annotation", text=str(exc))
+        self._results.put(DecisionResult(self.now(), decision.side, decision.bearing_deg,
+                                         float(decision.confidence), decision.reason, cycle))
 
     # -- outputs -------------------------------------------------------------------------------
     def _write_outputs(self) -> None:

@@ -1,0 +1,518 @@
+"""One handler per state (PX4's navigator modes, ArduPilot's flight modes): enter / on_event / on_tick / exit.
+
+A handler holds no data of its own: what the flight knows (odometry, the approach's triggers, the
+decision, the Nano's configuration) is on the :class:`~groundstation.mission.machine.Mission`
+given as ``m``; the handler decides what to command and where to go (``m.go``), and the table
+(``table.py``) says where it may go. The failsafes are not here: the machine checks them on every
+tick before the state's ``on_tick``, from the table's groups.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..protocol import Config, Distance, Mode, ModeReason, OpMode, Safety, Trigger
+from .events import CommandResult, DroneCommand, NanoCommand, RequestFrame
+from .table import HOLD_LIDAR, State
+
+AIRBORNE = ("FLYING", "HOVERING", "GOTO_FIX")   # navdata control states of a drone in the air
+
+
+class Handler:
+    """A state's behaviour; the defaults do nothing (a Nano message, a frame, a result only updates
+    what the machine knows)."""
+
+    state: State
+    takes_triggers = False   # a TRIGGER in any other state is logged and ignored
+    acts_on_safety = False   # a SAFETY in any other state is logged only
+
+    def enter(self, m, out: list) -> None:
+        pass
+
+    def on_event(self, m, event, out: list) -> None:
+        """A NanoMessage (DISTANCE only when valid), a FrameResult, a DecisionResult or a CommandResult,
+        after the machine has updated what it knows from it."""
+
+    def on_approach_broken(self, m, out: list) -> None:
+        """The approach cannot give a decision (``m.cycle_broken`` says why). Only the cruise stops for
+        it: a brake already under way ends in DECIDE, which sees the broken approach, or at the goal,
+        which a late frame failure must not turn into a retry."""
+
+    def on_tick(self, m, out: list) -> None:
+        pass
+
+    def exit(self, m, out: list) -> None:
+        pass
+
+
+class Preflight(Handler):
+    state = State.PREFLIGHT
+
+    def on_event(self, m, event, out):
+        msg = getattr(event, "message", None)
+        if isinstance(msg, Config):
+            problems = m.nano_problems()
+            if problems:
+                reason = "; ".join(problems)
+                m.go(State.DONE, f"preflight refused: {reason}", out)
+                m.finish("preflight failed", False, reason, out)
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        if m.nano_config is None and (m.config_asked_t is None or m.t - m.config_asked_t >= c.config_request_s):
+            m.config_asked_t = m.t
+            out.append(NanoCommand("GET_CONFIG"))
+        if m.nano_mode == OpMode.PASSIVE and not m.preflight_rearm_sent:
+            m.preflight_rearm_sent = True
+            out.append(NanoCommand("SET_MODE", "ACTIVE"))
+        problems = m.preflight_problems()
+        if not problems:
+            m.go(State.TAKEOFF, "preflight passed", out)
+        elif m.elapsed() > c.preflight_timeout_s:
+            reason = "; ".join(problems)
+            m.go(State.DONE, f"preflight failed: {reason}", out)
+            m.finish("preflight failed", False, reason, out)
+
+
+class Takeoff(Handler):
+    state = State.TAKEOFF
+
+    def enter(self, m, out):
+        m.odo.x = m.odo.y = 0.0
+        out.append(DroneCommand("takeoff"))
+
+    def on_tick(self, m, out):
+        c, nav = m.cfg, m.nav
+        if nav is not None and nav.control in AIRBORNE:
+            if m.airborne_t is None:
+                m.airborne_t = m.t
+            out.append(DroneCommand("hover"))
+            if m.t - m.airborne_t >= c.settle_s:
+                m.odo.x = m.odo.y = 0.0
+                m.go(State.CRUISE, f"airborne at {nav.altitude_m:.2f} m", out)
+        elif m.elapsed() > c.takeoff_timeout_s:
+            m.land("the drone did not take off", out)
+
+
+class Cruise(Handler):
+    """Forward toward the goal with the triggers armed; each approach is judged as it comes."""
+
+    state = State.CRUISE
+    takes_triggers = True
+    acts_on_safety = True
+
+    def enter(self, m, out):
+        m.side = 0
+        m.safety_count = 0
+
+    def on_event(self, m, event, out):
+        msg = getattr(event, "message", None)
+        c = m.cfg
+        if isinstance(msg, Trigger):
+            self._trigger(m, msg, out)
+        elif isinstance(msg, Safety):
+            m.approach_broken(f"SAFETY at {msg.distance_cm} cm while cruising (the Nano is PASSIVE)", out)
+        elif isinstance(msg, Mode):
+            if (int(msg.mode) == OpMode.PASSIVE and int(msg.reason) == ModeReason.THIRD_TRIGGER
+                    and not m.ignore_cycle and 3 not in m.triggers):
+                m.approach_broken("the Nano went PASSIVE but TRIGGER 3 never arrived", out)
+        elif isinstance(msg, Distance):
+            cm = m.distance_cm
+            limit = m.missed_trigger_cm()
+            if not m.ignore_cycle and len(m.triggers) < 3 and limit is not None and cm < limit:
+                got = sorted(m.triggers)
+                have = "only TRIGGER " + ", ".join(map(str, got)) if got else "no TRIGGER"
+                m.approach_broken(f"the LIDAR reads {cm} cm with {have} of the three: triggers missed", out)
+            elif cm / 100.0 < c.emergency_stop_m:
+                why = f"{cm} cm from what lies beyond the goal"
+                m.cycle_broken = m.cycle_broken or why
+                m.go(State.BRAKE_TO_LAND, why, out)
+
+    def on_approach_broken(self, m, out):
+        m.go(State.BRAKE_FOR_RETRY, f"{m.cycle_broken}: stop", out)
+
+    def _trigger(self, m, msg: Trigger, out):
+        c = m.cfg
+        index = int(msg.index)
+        ahead = m.odo.x + c.lidar_offset_m + msg.measured_cm / 100.0
+        if index == 1:
+            m.new_approach()
+            m.ignore_cycle = ahead > c.goal_m + c.hull_radius_m + c.lateral_margin_m
+        if m.ignore_cycle:
+            m.log(out, "trigger_ignored", f"TRIGGER {index} at {msg.measured_cm} cm: the obstacle is beyond "
+                  f"the goal ({ahead:.2f} m from the take-off point, goal {c.goal_m:.2f} m), ignored",
+                  index=index, measured_cm=msg.measured_cm, obstacle_x=ahead)
+            return
+        m.log(out, "trigger", f"TRIGGER {index} at {msg.measured_cm} cm (threshold {msg.threshold_cm}), "
+              f"x = {m.odo.x:.2f} m", index=index, time_ms=msg.time_ms, measured_cm=msg.measured_cm,
+              threshold_cm=msg.threshold_cm, x=m.odo.x, y=m.odo.y, cycle=m.cycle)
+        if index != len(m.triggers) + 1:
+            m.cycle_broken = m.cycle_broken or f"TRIGGER {len(m.triggers) + 1} never arrived (got {index})"
+        elif index > 1:
+            # The spacing the frames really have: the distances measured when the TRIGGERs were sent
+            # (a late TRIGGER carries the later distance, not its threshold).
+            prev = m.triggers[index - 1]
+            gap_m = (int(prev.measured_cm) - int(msg.measured_cm)) / 100.0
+            if not c.spacing_min_m <= gap_m <= c.spacing_max_m:
+                m.cycle_broken = m.cycle_broken or (
+                    f"TRIGGER {index - 1} and {index} measured {prev.measured_cm} and {msg.measured_cm} cm: frames "
+                    f"{gap_m * 100:.0f} cm apart, the vision needs {c.spacing_min_m * 100:.0f} to "
+                    f"{c.spacing_max_m * 100:.0f} cm")
+        m.triggers[index] = msg
+        if m.cycle_broken:
+            m.approach_broken(m.cycle_broken, out)
+            return
+        out.append(RequestFrame(index, int(msg.time_ms), int(msg.measured_cm), m.cycle))
+        if index == 3:
+            m.third_t = m.t
+            m.go(State.BRAKE_FOR_DECISION, "third trigger: the Nano is PASSIVE, stop and decide", out)
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        if m.odo.x >= c.goal_m:
+            m.go(State.BRAKE_FOR_GOAL, f"goal reached ({m.odo.x:.2f} m from the take-off point)", out)
+            return
+        lateral = 0.0
+        off = m.line_y - m.odo.y
+        # (not during an approach: the vision's three frames want a straight approach)
+        if c.return_to_line and abs(off) > c.line_tolerance_m and not m.triggers:
+            # back toward the take-off line after an avoidance, forward at once: the obstacle is
+            # behind (PASS flew past its assumed depth) and the LIDAR watches the way ahead
+            lateral = max(-c.return_speed, min(c.return_speed, off))
+        m.move(c.cruise_speed, lateral, out)
+
+
+class Brake(Handler):
+    """Hover until stopped; where next is the state's own (``stopped``)."""
+
+    def enter(self, m, out):
+        out.append(DroneCommand("hover"))
+
+    def on_tick(self, m, out):
+        out.append(DroneCommand("hover"))
+        if m.odo.speed < m.cfg.brake_speed or m.elapsed() > m.cfg.brake_timeout_s:
+            m.stop_x, m.stop_y = m.odo.x, m.odo.y
+            self.stopped(m, out)
+
+    def stopped(self, m, out):
+        raise NotImplementedError
+
+
+class BrakeForDecision(Brake):
+    state = State.BRAKE_FOR_DECISION
+
+    def stopped(self, m, out):
+        m.obstacle_m = m.distance_cm / 100.0 if m.distance_cm else None
+        m.go(State.DECIDE, f"stopped at x = {m.odo.x:.2f} m, obstacle at {m.distance_cm} cm", out)
+
+
+class BrakeForRetry(Brake):
+    state = State.BRAKE_FOR_RETRY
+
+    def stopped(self, m, out):
+        m.retry_or_land(m.cycle_broken, out)
+
+
+class BrakeForGoal(Brake):
+    state = State.BRAKE_FOR_GOAL
+
+    def stopped(self, m, out):
+        m.land("goal reached", out, success=True)
+
+
+class BrakeToLand(Brake):
+    state = State.BRAKE_TO_LAND
+
+    def stopped(self, m, out):
+        m.land(m.cycle_broken or "stopped", out)
+
+
+class Decide(Handler):
+    """Hover; the vision worker sends its DecisionResult by itself right after frame 3."""
+
+    state = State.DECIDE
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        out.append(DroneCommand("hover"))
+        if m.obstacle_m is None:
+            m.cycle_broken = m.cycle_broken or "no valid LIDAR distance at the stop"
+        if m.cycle_broken:
+            m.retry_or_land(m.cycle_broken, out)
+            return
+        d = m.decision
+        if d is None:
+            if m.t - (m.third_t or m.since) > c.decide_timeout_s:
+                m.land_reason = "no decision in time"
+                m.go(State.BACKOFF_TO_LAND, m.land_reason, out)
+            return
+        if d.side not in ("left", "right") or d.confidence < c.min_confidence:
+            m.land_reason = (f"decision {d.side} with confidence {d.confidence:.2f} "
+                             f"(< {c.min_confidence:.2f} or no side): not guessing into an obstacle")
+            m.go(State.BACKOFF_TO_LAND, m.land_reason, out)
+            return
+        m.side = 0
+        m.retries = 0   # the retry is per obstacle: the next one may need its own
+        m.go(State.SIDESTEP, f"avoid to the {d.side}", out)
+
+
+def _safety_while_avoiding(m, msg: Safety, out) -> None:
+    m.safety_count += 1
+    m.log(out, "safety", f"SAFETY: {msg.distance_cm} cm (< {msg.safety_cm}) during {m.state.value}",
+          distance_cm=msg.distance_cm, count=m.safety_count)
+    target = State.BACKOFF_TO_LAND if m.safety_count > m.cfg.safety_limit else State.BACKOFF_SIDESTEP
+    m.go(target, f"SAFETY at {msg.distance_cm} cm: stop forward motion, back off", out)
+
+
+class Sidestep(Handler):
+    state = State.SIDESTEP
+    acts_on_safety = True
+
+    def enter(self, m, out):
+        c = m.cfg
+        if m.side == 0:
+            m.side = 1 if m.decision.side == "left" else -1
+            m.side_y0 = m.odo.y
+            b = m.decision.bearing_deg
+            d = m.obstacle_m or c.default_obstacle_m
+            m.min_offset = min(c.max_sidestep_m, abs(d * math.tan(math.radians(b)))) if b is not None else 0.0
+        m.clear_from_y = None
+
+    def on_event(self, m, event, out):
+        msg = getattr(event, "message", None)
+        if isinstance(msg, Safety):
+            _safety_while_avoiding(m, msg, out)
+        elif isinstance(msg, Distance):
+            cm = m.distance_cm
+            if cm / 100.0 > (m.obstacle_m or 0.0) + m.cfg.clear_jump_m:
+                if m.clear_from_y is None:
+                    m.clear_from_y = m.odo.y
+                    m.log(out, "clear", f"LIDAR clear ({cm} cm) at y = {m.odo.y:+.2f} m", y=m.odo.y,
+                          distance_cm=cm)
+            elif m.clear_from_y is not None:
+                m.log(out, "blocked", f"LIDAR blocked again ({cm} cm) at y = {m.odo.y:+.2f} m",
+                      y=m.odo.y, distance_cm=cm)
+                m.clear_from_y = None
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        offset = m.side * (m.odo.y - m.side_y0)
+        if offset > c.max_sidestep_m:
+            m.land_reason = f"no clear lane within {c.max_sidestep_m:.1f} m to the side"
+            m.land(m.land_reason, out)
+            return
+        if (m.clear_from_y is not None and m.side * (m.odo.y - m.clear_from_y)
+                >= c.hull_radius_m + c.lateral_margin_m and offset >= m.min_offset):
+            m.go(State.PASS, f"lane clear {offset:.2f} m to the {'left' if m.side > 0 else 'right'}", out)
+            return
+        m.move(0.0, m.side * c.avoid_speed, out)
+
+
+class Pass(Handler):
+    state = State.PASS
+    acts_on_safety = True
+
+    def enter(self, m, out):
+        c = m.cfg
+        front = m.stop_x + c.lidar_offset_m + (m.obstacle_m or c.default_obstacle_m)
+        m.pass_target_x = front + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
+        m.log(out, "pass", f"forward past the obstacle to x = {m.pass_target_x:.2f} m", target_x=m.pass_target_x)
+
+    def on_event(self, m, event, out):
+        msg = getattr(event, "message", None)
+        if isinstance(msg, Safety):
+            _safety_while_avoiding(m, msg, out)
+        elif isinstance(msg, Distance) and m.distance_cm / 100.0 < m.cfg.pass_stop_m:
+            m.log(out, "blocked", f"{m.distance_cm} cm ahead while passing: sidestep more", distance_cm=m.distance_cm)
+            m.clear_from_y = None
+            m.go(State.SIDESTEP, f"lane ahead blocked at {m.distance_cm} cm", out)
+
+    def on_tick(self, m, out):
+        if m.odo.x >= m.pass_target_x:
+            m.go(State.REARM, f"past the obstacle (x = {m.odo.x:.2f} m): re-arm the triggers", out)
+            return
+        m.move(m.cfg.avoid_speed, 0.0, out)
+
+
+class Backoff(Handler):
+    """Backwards along the path just flown (known free)."""
+
+    def enter(self, m, out):
+        m.backoff_from_x = m.odo.x
+        out.append(DroneCommand("hover"))
+
+    def backed(self, m) -> float:
+        return m.backoff_from_x - m.odo.x
+
+
+class BackoffAfterSafety(Backoff):
+    """After a SAFETY (or before landing): back off ``backoff_m`` once SAFETY has stopped, then ``done``."""
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        backed = self.backed(m)
+        recent = m.last_safety_t is not None and m.t - m.last_safety_t < c.safety_clear_s
+        if backed >= c.backoff_m and not recent:
+            self.done(m, backed, out)
+            return
+        if backed > c.backoff_limit_factor * c.backoff_m:  # still SAFETY after this far: something follows us
+            m.land("SAFETY does not clear while backing off", out)
+            return
+        m.move(-c.backoff_speed, 0.0, out)
+
+    def done(self, m, backed, out):
+        raise NotImplementedError
+
+
+class BackoffSidestep(BackoffAfterSafety):
+    state = State.BACKOFF_SIDESTEP
+
+    def done(self, m, backed, out):
+        m.go(State.SIDESTEP, f"backed off {backed:.2f} m: sidestep more", out)
+
+
+class BackoffToLand(BackoffAfterSafety):
+    state = State.BACKOFF_TO_LAND
+
+    def done(self, m, backed, out):
+        m.land(m.land_reason or "backed off", out)
+
+
+class BackoffRetry(Backoff):
+    """Until the LIDAR reads where the Nano re-arms threshold 1 (from its CONFIG), then approach again."""
+
+    state = State.BACKOFF_RETRY
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        backed = self.backed(m)
+        clear = m.retry_clear_cm()
+        if backed >= c.backoff_m and m.lidar_fresh() and m.distance_cm >= clear:
+            m.go(State.REARM, f"backed off {backed:.2f} m, the LIDAR reads {m.distance_cm} cm: "
+                 "re-arm and approach again", out)
+        elif backed >= c.retry_backoff_max_m:
+            lidar = f"reads {m.distance_cm} cm" if m.lidar_fresh() else "is not valid"
+            m.land(f"no decision: {m.cycle_broken}; backed off {backed:.2f} m and the LIDAR {lidar}", out)
+        else:
+            m.move(-c.backoff_speed, 0.0, out)
+
+
+class Rearm(Handler):
+    state = State.REARM
+
+    def enter(self, m, out):
+        m.rearm_tries = 1
+        out.append(DroneCommand("hover"))
+        out.append(NanoCommand("SET_MODE", "ACTIVE"))
+
+    def on_event(self, m, event, out):
+        if not isinstance(event, CommandResult) or event.command != "SET_MODE":
+            return
+        if event.ok:
+            m.nano_mode = int(OpMode.ACTIVE)
+            m.new_approach(count=False)
+            m.go(State.CRUISE, "re-armed (ACK): on toward the goal", out)
+        elif m.rearm_tries < m.cfg.rearm_attempts:
+            m.rearm_tries += 1
+            out.append(NanoCommand("SET_MODE", "ACTIVE"))
+        else:
+            m.land("the Nano could not be re-armed: flying on would be blind", out)
+
+    def on_tick(self, m, out):
+        out.append(DroneCommand("hover"))
+        if m.elapsed() > m.cfg.rearm_timeout_s:
+            m.land("no answer to SET_MODE ACTIVE: flying on would be blind", out)
+
+
+class HoldLidar(Handler):
+    """Hover while the LIDAR is not valid; back to ``resume`` when it is, land after lidar_recover_s."""
+
+    def __init__(self, resume: State):
+        self.resume = resume
+        self.state = HOLD_LIDAR[resume]
+
+    def enter(self, m, out):
+        out.append(DroneCommand("hover"))
+
+    def on_tick(self, m, out):
+        out.append(DroneCommand("hover"))
+        if m.lidar_fresh():
+            m.go(self.resume, f"LIDAR valid again ({m.distance_cm} cm)", out)
+        elif m.elapsed() > m.cfg.lidar_recover_s:
+            m.land(f"LIDAR not valid for {m.elapsed():.1f} s", out)
+
+
+class HoldVideo(Handler):
+    state = State.HOLD_VIDEO
+
+    def enter(self, m, out):
+        out.append(DroneCommand("hover"))
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        out.append(DroneCommand("hover"))
+        if m.video_age is not None and m.video_age <= c.video_stall_s:
+            m.go(State.CRUISE, "video back", out)
+        elif m.elapsed() > c.video_recover_s:
+            m.land("video stalled for too long", out)
+
+
+class HoldLink(Handler):
+    state = State.HOLD_LINK
+
+    def enter(self, m, out):
+        out.append(DroneCommand("hover"))
+
+    def on_tick(self, m, out):
+        out.append(DroneCommand("hover"))
+        if m.elapsed() >= m.cfg.failsafe_hover_s:
+            m.land("link lost", out)
+
+
+class Hover(Handler):
+    """The operator said hover: hold position until the next operator command, land after a timeout."""
+
+    state = State.HOVER
+
+    def enter(self, m, out):
+        out.append(DroneCommand("hover"))
+
+    def on_tick(self, m, out):
+        out.append(DroneCommand("hover"))
+        if m.elapsed() > m.cfg.operator_hover_timeout_s:
+            m.land(f"no operator command for {m.cfg.operator_hover_timeout_s:.0f} s in HOVER", out)
+
+
+class Land(Handler):
+    state = State.LAND
+
+    def enter(self, m, out):
+        out.append(DroneCommand("land"))
+
+    def on_tick(self, m, out):
+        nav = m.nav
+        if nav is not None and nav.control == "LANDED":
+            m.go(State.DONE, "landed", out)
+            ok = m.success_on_landing
+            m.finish("goal reached" if ok else "landed", ok, m.land_reason, out)
+        elif m.elapsed() > m.cfg.land_timeout_s:
+            m.go(State.DONE, "no LANDED state from the drone", out)
+            m.finish("landing not confirmed", False, m.land_reason, out)
+
+
+class Done(Handler):
+    state = State.DONE
+
+
+class Emergency(Handler):
+    state = State.EMERGENCY
+
+    def enter(self, m, out):
+        m.finish("emergency", False, m.emergency_reason, out)
+
+
+HANDLERS = {h.state: h for h in (
+    Preflight(), Takeoff(), Cruise(), BrakeForDecision(), BrakeForRetry(), BrakeForGoal(), BrakeToLand(),
+    Decide(), Sidestep(), Pass(), BackoffSidestep(), BackoffRetry(), BackoffToLand(), Rearm(),
+    *(HoldLidar(s) for s in HOLD_LIDAR), HoldVideo(), HoldLink(), Hover(), Land(), Done(), Emergency())}
+assert set(HANDLERS) == set(State), "every state has its handler"
