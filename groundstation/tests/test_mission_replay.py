@@ -75,7 +75,7 @@ def test_replay_reports_a_different_flight(tmp_path):
             continue
         kept.append(line)
     path.write_text("\n".join(kept) + "\n")
-    report = replay(tmp_path)
+    report = replay(tmp_path, partial=True)      # 6 s of a flight: no summary
     assert not report.same_flight
     assert "LAND" in report.replayed_states and "LAND" not in report.logged_states
     assert report.lines()[-1] == "RESULT          DIFFERENT"
@@ -100,24 +100,65 @@ def test_replay_of_a_truncated_log_is_partial_with_a_warning(tmp_path, capsys):
     path = tmp_path / "flight.jsonl"
     text = path.read_text()
     path.write_text(text[:len(text) // 2 + 7])        # cut in the middle of a line, as a crash would
-    report = replay(tmp_path)
+    # without --partial: refused, one line naming the file, the line and the field
+    assert main(["replay", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "flight.jsonl:" in err and "field summary: the log is cut short" in err
+    report = replay(tmp_path, partial=True)
     assert report.partial and report.ok
     assert report.replayed_states == report.logged_states and report.logged_states[:1] == ["TAKEOFF"]
-    assert main(["replay", str(tmp_path)]) == 0
+    assert main(["replay", "--partial", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "WARNING: the log has no summary: the flight was cut short; partial replay" in out
     assert "same flight as far as the log goes (it was cut short)" in out
 
 
-@pytest.mark.parametrize("lines, message", [
-    (b'{"kind": "frame", "index": 1}\n', "record 2 of the flight log (frame) is not valid: KeyError 'file'"),
-    (b'{"kind": "decision", "cycle": 1}\n', "record 2 of the flight log (decision) is not valid: KeyError 'side'"),
-    (b'{"kind": "in", "event": "Tick", "t": "soon"}\n', "logged event 2 (Tick) cannot be replayed: TypeError"),
-    (b'{"kind": "in", "event": "Warp", "t": 1}\n', "logged event 2 (Warp) cannot be replayed: ValueError"),
+HEADER = b'{"kind": "header", "config": {}}\n'
+SUMMARY = b'{"kind": "summary", "t": 9, "outcome": "landed"}\n'
+TICK = b'{"kind": "in", "event": "Tick", "t": 1.0}\n'
+
+
+@pytest.mark.parametrize("content, message", [
+    (HEADER + b'{"kind": "frame", "index": 1}\n' + SUMMARY, "flight.jsonl:2: field cycle: missing from the frame"),
+    (HEADER + b'{"kind": "decision", "cycle": 1}\n' + SUMMARY, "flight.jsonl:2: field side: missing from the decision"),
+    (HEADER + b'{"kind": "in", "event": "Tick", "t": "soon"}\n' + SUMMARY, "flight.jsonl:2: field t: 'soon' is not a"),
+    (HEADER + b'{"kind": "in", "event": "Warp", "t": 1}\n' + SUMMARY, "flight.jsonl:2: field event: event: unknown event"),
+    (HEADER + b'{"kind": "in", "event": "DecisionResult", "t": 1, "side": "left"}\n' + SUMMARY,
+     "flight.jsonl:2: field bearing_deg: bearing_deg: missing from DecisionResult"),
+    (HEADER + b'{"kind": "in", "event": "NanoMessage", "t": 1, "message": {"name": "SAFETY", "time_ms": 1}}\n'
+     + SUMMARY, "flight.jsonl:2: field message.distance_cm: message.distance_cm: missing from SAFETY"),
+    (HEADER + b'{"kind": "in", "event": "NanoMessage", "t": 1, "message": "SAFETY"}\n' + SUMMARY,
+     "flight.jsonl:2: field message: message: expected an object"),
     (b'\xff\xfe\x00 binary\n', "flight.jsonl: not a text file"),
+    # the header: a newer version's vision option, vision or config not an object, a bad setting
+    (b'{"kind": "header", "config": {}, "vision": {"warp_drive": 3}}\n' + TICK + SUMMARY,
+     "flight.jsonl:1: field vision.warp_drive: not an option of this ground station's vision"),
+    (b'{"kind": "header", "config": {}, "vision": [1, 2]}\n' + TICK + SUMMARY,
+     "flight.jsonl:1: field vision: expected an object of vision options, got list"),
+    (b'{"kind": "header", "config": {}, "vision": {"detector": "nope"}}\n' + TICK + SUMMARY,
+     "flight.jsonl:1: field vision.detector:"),
+    (b'{"kind": "header", "config": "fast"}\n' + TICK + SUMMARY,
+     "flight.jsonl:1: field config: expected an object of mission settings, got str"),
+    (b'{"kind": "header", "config": {"goal_m": "far"}}\n' + TICK + SUMMARY,
+     "flight.jsonl:1: field config.goal_m: goal_m: 'far' is not a float"),
+    (b'{"kind": "header", "config": {"cruise_speed": 9.0}}\n' + TICK + SUMMARY,
+     "flight.jsonl:1: field config.cruise_speed:"),
+    # a record: data not an object, a state record without its target, bad JSON before the end
+    (HEADER + TICK + b'{"kind": "log", "t": 1, "what": "state", "data": [1]}\n' + SUMMARY,
+     "flight.jsonl:3: field data: expected an object, got list"),
+    (HEADER + TICK + b'{"kind": "log", "t": 1, "what": "state", "data": {}}\n' + SUMMARY,
+     "flight.jsonl:3: field data.to: missing from the state record"),
+    (HEADER + TICK + b'{"kind": "in", "event": \n' + SUMMARY, "flight.jsonl:3: not JSON"),
+    (HEADER + TICK + b'{"kind": "in"\n', "flight.jsonl:3: not JSON"),
+    (HEADER + TICK + b'[1, 2]\n' + SUMMARY, "flight.jsonl:3: field kind: missing"),
+    # cut short: no summary, or a half-written last line
+    (HEADER + TICK, "flight.jsonl:2: field summary: the log is cut short"),
+    (HEADER + TICK + b'{"kind": "in", "ev', "flight.jsonl:3: field summary: the log is cut short (line 3 is half"),
+    # nothing to compare
+    (HEADER, "nothing to compare: the log holds no event and no state change (1 record, the header only)"),
 ])
-def test_replay_of_a_corrupt_log_is_one_clear_line(tmp_path, capsys, lines, message):
-    (tmp_path / "flight.jsonl").write_bytes(b'{"kind": "header", "config": {}}\n' + lines)
+def test_replay_of_a_corrupt_log_is_one_clear_line(tmp_path, capsys, content, message):
+    (tmp_path / "flight.jsonl").write_bytes(content)
     assert main(["replay", str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err and "Traceback" not in err
@@ -129,6 +170,7 @@ def test_replay_of_a_folder_with_frames_but_a_missing_picture(tmp_path, capsys):
     for i in (1, 2, 3):
         log.write("frame", 1.0, cycle=1, index=i, file=f"trigger{i}.png")
     log.write("decision", 2.0, cycle=1, side="left", confidence=0.9)
+    log.write("summary", 3.0, outcome="landed", success=False, reason="")
     log.close()
     assert main(["replay", str(tmp_path)]) == 1
     assert "the frame of trigger 1 (trigger1.png) is missing" in capsys.readouterr().err

@@ -117,9 +117,9 @@ def test_cli_listen_ping_config_mode(nano_flight, capsys):
 
     assert cli.main(["config", port]) == 0
     assert "thresholds   150 135 120 cm" in capsys.readouterr().out
-    assert cli.main(["config", port, "--thresholds", "160", "140", "125", "--safety", "55"]) == 0
+    assert cli.main(["config", port, "--thresholds", "165", "150", "135", "--safety", "55"]) == 0
     out = capsys.readouterr().out
-    assert "thresholds   160 140 125 cm" in out and "safety       55 cm" in out
+    assert "thresholds   165 150 135 cm" in out and "safety       55 cm" in out
 
     assert cli.main(["mode", port, "passive"]) == 0
     assert "mode PASSIVE (COMMAND)" in capsys.readouterr().out

@@ -54,6 +54,8 @@ def register(subparsers) -> None:
     rp = subparsers.add_parser("replay", help="run the vision and the state machine again on a flight folder",
                                description="Offline: same decision? same flight? Exit status 0 when both.")
     rp.add_argument("folder", help="a flight folder (with flight.jsonl)")
+    rp.add_argument("--partial", action="store_true",
+                    help="replay a log cut short (no summary: the flight ended abruptly) as far as it goes")
     rp.set_defaults(func=_replay)
 
 
@@ -158,7 +160,7 @@ def _sim(args) -> int:
 def _replay(args) -> int:
     from ..mission.replay import replay
 
-    report = replay(args.folder)
+    report = replay(args.folder, partial=args.partial)
     for line in report.lines():
         print(line)
     return 0 if report.ok else 1

@@ -142,13 +142,18 @@ _OPTION = {"threshold1_cm": "--thresholds T1", "threshold2_cm": "--thresholds T2
 
 
 def check_config(fields: dict) -> None:
-    """Raises ValueError naming the rule a (partial) configuration breaks, as the Nano would refuse it.
+    """Raises ValueError naming the rule a (partial) configuration breaks.
 
-    The rules are SET_CONFIG's (protocol/messages.json): every field within its range, then
-    threshold1 > threshold2 > threshold3 > safety with each gap between thresholds more than twice
-    the hysteresis. Only the rules whose fields are all given are checked, so that the options of a
-    command line can be checked before the port is opened and the merged configuration after.
+    First the rules of SET_CONFIG, as the Nano would refuse it (protocol/messages.json): every
+    field within its range, then threshold1 > threshold2 > threshold3 > safety with each gap
+    between thresholds more than twice the hysteresis. Then the mission's own
+    (:func:`groundstation.mission.config.check_nano_config`): a configuration the Nano accepts but
+    the ground station would refuse to fly with (thresholds not ~15 cm apart, a DISTANCE rate
+    under 5 Hz) is refused here too, rather than saved to the EEPROM. Only the rules whose fields
+    are all given are checked, so that the options of a command line can be checked before the
+    port is opened and the merged configuration after.
     """
+    from ..mission.config import MissionConfig, check_nano_config
     from ..protocol import SetConfig
 
     for name, _wire, _code, lo, hi, _enum in SetConfig.FIELDS:
@@ -167,6 +172,9 @@ def check_config(fields: dict) -> None:
             if t[i] is not None and t[i + 1] is not None and not t[i] - t[i + 1] > 2 * h:
                 raise ValueError(f"--thresholds: the gap T{i + 1}-T{i + 2} ({t[i] - t[i + 1]} cm) must be more "
                                  f"than twice the hysteresis ({h} cm)")
+    problems = check_nano_config(MissionConfig(), fields)
+    if problems:
+        raise ValueError(f"--{problems[0]} (the mission would refuse to take off)")
 
 
 def _config(args) -> int:

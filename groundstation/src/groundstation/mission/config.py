@@ -170,8 +170,17 @@ class MissionConfig:
         """The settings logged by :meth:`as_dict`; names of older or newer versions are ignored."""
         if not isinstance(data, dict):
             raise ValueError(f"config: expected an object of settings, got {type(data).__name__}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names}).validate()
+        kw = {}
+        for f in dataclasses.fields(cls):
+            if f.name not in data:
+                continue
+            v, kind = data[f.name], type(f.default)
+            number = isinstance(v, (int, float)) and not isinstance(v, bool)
+            if kind is bool and not isinstance(v, bool) or kind is int and not (number and float(v).is_integer()) \
+                    or kind is float and not number:
+                raise ValueError(f"{f.name}: {v!r} is not a {kind.__name__}")
+            kw[f.name] = v
+        return cls(**kw).validate()
 
 
 # --- the Nano's configuration ------------------------------------------------------------------

@@ -179,12 +179,39 @@ def message_to_dict(message) -> dict:
     return out
 
 
+def _check_value(name: str, annotation: str, value) -> None:
+    """ValueError naming ``name`` when ``value`` is not of the (simple) annotated type."""
+    optional = annotation.endswith("| None")
+    base = annotation.split("|")[0].strip()
+    if value is None:
+        if not optional:
+            raise ValueError(f"{name}: null, expected {base}")
+        return
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if base == "float" and not number or base == "int" and not (number and float(value).is_integer()):
+        raise ValueError(f"{name}: {value!r} is not a number ({base})")
+    if base == "str" and not isinstance(value, str) or base == "bool" and not isinstance(value, bool):
+        raise ValueError(f"{name}: {value!r} is not a {base}")
+
+
 def message_from_dict(data: dict):
+    """The Nano message logged by :func:`message_to_dict`; ValueError naming the bad field."""
+    if not isinstance(data, dict):
+        raise ValueError(f"message: expected an object, got {type(data).__name__}")
     cls = MESSAGES_BY_NAME.get(data.get("name"))
     if cls is None:
-        raise ValueError(f"message: unknown Nano message {data.get('name')!r}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: v for k, v in data.items() if k in names})
+        raise ValueError(f"message.name: unknown Nano message {data.get('name')!r}")
+    kw = {}
+    for name, _wire, _code, lo, hi, _enum in cls.FIELDS:
+        if name not in data:
+            raise ValueError(f"message.{name}: missing from {cls.NAME}")
+        v = data[name]
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise ValueError(f"message.{name}: {v!r} is not an integer in {lo}..{hi}")
+        kw[name] = v
+    if "seq" in data:
+        kw["seq"] = data["seq"]
+    return cls(**kw)
 
 
 def event_to_dict(event) -> dict:
@@ -196,13 +223,21 @@ def event_to_dict(event) -> dict:
 
 
 def event_from_dict(data: dict):
+    """The event logged by :func:`event_to_dict`; ValueError naming the bad or missing field."""
     cls = EVENTS.get(data.get("event"))
     if cls is None:
         raise ValueError(f"event: unknown event {data.get('event')!r}")
     kw = {}
     for f in dataclasses.fields(cls):
-        if f.name in data:
-            kw[f.name] = message_from_dict(data[f.name]) if f.name == "message" else data[f.name]
+        if f.name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ValueError(f"{f.name}: missing from {cls.__name__}")
+            continue
+        if f.name == "message":
+            kw[f.name] = message_from_dict(data[f.name])
+        else:
+            _check_value(f.name, str(f.type), data[f.name])
+            kw[f.name] = data[f.name]
     return cls(**kw)
 
 

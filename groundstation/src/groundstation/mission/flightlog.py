@@ -17,6 +17,7 @@ Each line of ``flight.jsonl`` is one JSON object with ``t`` (seconds of the miss
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -81,6 +82,22 @@ class FlightLog:
 
 def read_log(folder) -> list[dict]:
     """The records of a flight folder's log; ``GroundStationError`` naming the problem otherwise."""
+    return [rec for _, rec in read_numbered_log(folder).records]
+
+
+@dataclasses.dataclass
+class NumberedLog:
+    """The records of ``path`` with their line numbers; ``cut_line``: the number of a half-written
+    last line that was dropped (a flight cut short), else None."""
+
+    path: pathlib.Path
+    records: list          # of (line number, record)
+    cut_line: int | None = None
+
+
+def read_numbered_log(folder) -> NumberedLog:
+    """The records of a flight folder's log with their line numbers; ``GroundStationError`` naming the
+    file, the line and what is wrong otherwise."""
     folder = pathlib.Path(folder)
     if not folder.is_dir():
         raise GroundStationError(f"{folder} is not a flight folder (no such directory)")
@@ -91,10 +108,12 @@ def read_log(folder) -> list[dict]:
         return _read_records(path)
     except UnicodeDecodeError as exc:
         raise GroundStationError(f"{path}: not a text file (byte {exc.start}: {exc.reason})") from None
+    except OSError as exc:
+        raise GroundStationError(f"{path}: cannot be read ({exc.strerror})") from None
 
 
-def _read_records(path) -> list[dict]:
-    records = []
+def _read_records(path) -> NumberedLog:
+    log = NumberedLog(path, [])
     with open(path, encoding="utf-8") as f:
         for n, line in enumerate(f, 1):
             if not line.strip():
@@ -104,12 +123,15 @@ def _read_records(path) -> list[dict]:
             except json.JSONDecodeError as exc:
                 # the last line of a flight cut short may be half written: tolerate only that one
                 rest = f.read()
-                if rest.strip():
+                if rest.strip() or line.endswith("\n"):
                     raise GroundStationError(f"{path}:{n}: not JSON ({exc.msg})") from None
+                log.cut_line = n
                 break
             if not isinstance(rec, dict) or "kind" not in rec:
-                raise GroundStationError(f"{path}:{n}: not a flight log record")
-            records.append(rec)
-    if not records or records[0].get("kind") != "header":
+                raise GroundStationError(f"{path}:{n}: field kind: missing, not a flight log record")
+            if not isinstance(rec["kind"], str):
+                raise GroundStationError(f"{path}:{n}: field kind: {rec['kind']!r} is not a record kind")
+            log.records.append((n, rec))
+    if not log.records or log.records[0][1].get("kind") != "header":
         raise GroundStationError(f"{path}: no header record: not a flight log of this ground station")
-    return records
+    return log

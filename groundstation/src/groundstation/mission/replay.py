@@ -15,8 +15,9 @@ import pathlib
 from ..errors import GroundStationError
 from .config import MissionConfig
 from .events import DecisionResult, Finished, LogEvent, event_from_dict
-from .flightlog import read_log
+from .flightlog import read_numbered_log
 from .machine import Mission
+from .table import State
 from .pictures import read_png
 
 
@@ -64,19 +65,76 @@ class ReplayReport:
         return out
 
 
-def _vision_again(folder: pathlib.Path, records, options) -> tuple[dict, dict, list]:
+def _fail(path, n, field, text):
+    """The one line of a replay that cannot go on: the file, the line, the field."""
+    raise GroundStationError(f"{path}:{n}: field {field}: {text}")
+
+
+def _analyzer_options(path, vision) -> dict:
+    """The header's vision options, checked against the Analyzer of this version."""
+    import inspect
+
     from ..vision import Analyzer
 
+    if not isinstance(vision, dict):
+        _fail(path, 1, "vision", f"expected an object of vision options, got {type(vision).__name__}")
+    known = {name for name, p in inspect.signature(Analyzer).parameters.items() if p.kind == p.KEYWORD_ONLY}
+    for key in vision:
+        if key not in known:
+            _fail(path, 1, f"vision.{key}", "not an option of this ground station's vision (a log from a newer "
+                  "or another version?)")
+    try:
+        Analyzer(**vision)
+    except (TypeError, ValueError, GroundStationError) as exc:
+        name = str(exc).split(":", 1)[0]
+        _fail(path, 1, f"vision.{name}" if name in vision else "vision", str(exc))
+    return vision
+
+
+def _mission_config(path, config) -> MissionConfig:
+    if not isinstance(config, dict):
+        _fail(path, 1, "config", f"expected an object of mission settings, got {type(config).__name__}")
+    old = "preflight_margin_cm" not in config and config
+    try:
+        cfg = MissionConfig.from_dict(config)
+    except (TypeError, ValueError) as exc:
+        name = str(exc).split(":", 1)[0]
+        _fail(path, 1, f"config.{name}" if name in config else "config", str(exc))
+    if old:
+        # written before the mission read the Nano's CONFIG: its flights assumed the factory one
+        cfg = dataclasses.replace(cfg, assume_factory_nano_config=True)
+    return cfg
+
+
+def _logged_vision(path, records) -> tuple[dict, dict]:
+    """The logged decisions (cycle -> (side, confidence)) and frame files (cycle -> index -> file)."""
     logged, frames = {}, {}
-    for n, r in enumerate(records, 1):
-        try:
-            if r["kind"] == "decision":
-                logged[int(r.get("cycle", 1))] = (str(r["side"]), float(r["confidence"]))
-            elif r["kind"] == "frame":
-                frames.setdefault(int(r["cycle"]), {})[int(r["index"])] = str(r["file"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise GroundStationError(f"{folder}: record {n} of the flight log ({r['kind']}) is not valid: "
-                                     f"{type(exc).__name__} {exc}") from None
+    for n, r in records:
+        kind = r["kind"]
+        if kind not in ("decision", "frame"):
+            continue
+        need = {"decision": (("side", str), ("confidence", (int, float))),
+                "frame": (("cycle", int), ("index", int), ("file", str))}[kind]
+        for name, typ in need:
+            if name not in r:
+                _fail(path, n, name, f"missing from the {kind} record")
+            if not isinstance(r[name], typ) or isinstance(r[name], bool):
+                _fail(path, n, name, f"{r[name]!r} is not a valid value in the {kind} record")
+        cycle = r.get("cycle", 1)
+        if not isinstance(cycle, int) or isinstance(cycle, bool):
+            _fail(path, n, "cycle", f"{cycle!r} is not an approach number")
+        if kind == "decision":
+            logged[cycle] = (r["side"], float(r["confidence"]))
+        else:
+            if r["index"] not in (1, 2, 3):
+                _fail(path, n, "index", f"{r['index']!r} is not a trigger (1, 2 or 3)")
+            frames.setdefault(cycle, {})[r["index"]] = r["file"]
+    return logged, frames
+
+
+def _vision_again(folder: pathlib.Path, frames, options) -> tuple[dict, list]:
+    from ..vision import Analyzer
+
     replayed, notes = {}, []
     for cycle, files in sorted(frames.items()):
         if sorted(files) != [1, 2, 3]:
@@ -84,41 +142,82 @@ def _vision_again(folder: pathlib.Path, records, options) -> tuple[dict, dict, l
             continue
         analyzer = Analyzer(**options)
         for index in (1, 2, 3):
-            path = folder / files[index]
-            if not path.is_file():
+            picture = folder / files[index]
+            if not picture.is_file():
                 raise GroundStationError(f"{folder}: the frame of trigger {index} ({files[index]}) is missing")
-            analyzer.add(read_png(path), index)
+            analyzer.add(read_png(picture), index)
         d = analyzer.decide()
         replayed[cycle] = (d.side, float(d.confidence), d)
-    return logged, replayed, notes
+    return replayed, notes
 
 
-def replay(folder) -> ReplayReport:
-    """Replay the flight in ``folder``; ``GroundStationError`` when it is not a complete flight folder."""
+def replay(folder, *, partial: bool = False) -> ReplayReport:
+    """Replay the flight in ``folder``.
+
+    Parameters
+    ----------
+    folder : path
+        A flight folder (``flight.jsonl`` and the trigger frames).
+    partial : bool
+        Replay a log cut short (no summary, or a half-written last line) as far as it goes, with a
+        warning; without it such a log is refused.
+
+    Raises
+    ------
+    GroundStationError
+        One line naming the file, the line and the field when the log is malformed, foreign (a
+        newer version's), cut short (unless ``partial``), or holds nothing to compare.
+    """
     folder = pathlib.Path(folder)
-    records = read_log(folder)
-    header = records[0]
-    try:
-        config = MissionConfig.from_dict(header.get("config", {}))
-    except (TypeError, ValueError) as exc:
-        raise GroundStationError(f"{folder}: the logged mission configuration is not valid: {exc}") from None
-    logged_dec, replayed_dec, notes = _vision_again(folder, records, header.get("vision") or {})
+    log = read_numbered_log(folder)
+    path, records = log.path, log.records
+    header = records[0][1]
+    config = _mission_config(path, header.get("config", {}))
+    options = _analyzer_options(path, header.get("vision") or {})
+    for n, r in records:
+        if "data" in r and not isinstance(r["data"], dict):
+            _fail(path, n, "data", f"expected an object, got {type(r['data']).__name__}")
+        if "t" in r and r["t"] is not None and (isinstance(r["t"], bool) or not isinstance(r["t"], (int, float))):
+            _fail(path, n, "t", f"{r['t']!r} is not a time in seconds")
+    inputs = [(n, r) for n, r in records if r["kind"] == "in"]
+    logged_states = []
+    for n, r in records:
+        if r["kind"] == "log" and r.get("what") == "state":
+            to = r.get("data", {}).get("to")
+            if not isinstance(to, str):
+                _fail(path, n, "data.to", "missing from the state record")
+            logged_states.append(to)
+    logged_dec, frames = _logged_vision(path, records)
+    if not inputs and not logged_states and not logged_dec and not frames:
+        raise GroundStationError(f"{path}: nothing to compare: the log holds no event and no state change "
+                                 f"({len(records)} record{'s' if len(records) > 1 else ''}, the header "
+                                 f"{'only' if len(records) == 1 else 'and no flight'})")
+    summaries = [(n, r) for n, r in records if r["kind"] == "summary"]
+    if not summaries or log.cut_line is not None:
+        n = log.cut_line if log.cut_line is not None else records[-1][0]
+        if not partial:
+            why = "half written" if log.cut_line is not None else "the last record, and there is no summary"
+            _fail(path, n, "summary", f"the log is cut short (line {n} is {why}): the flight ended abruptly; "
+                  "groundstation replay --partial replays it as far as it goes")
+    replayed_dec, notes = _vision_again(folder, frames, options)
     decisions = [v[2] for _, v in sorted(replayed_dec.items())]
 
     mission = Mission(config)
     states, finished, last_event_states = [], None, 0
-    for n, r in enumerate(records, 1):
-        if r["kind"] != "in":
-            continue
+    for n, r in inputs:
         data = {k: v for k, v in r.items() if k not in ("kind",)}
         try:
             event = event_from_dict(data)
+        except (TypeError, ValueError) as exc:
+            field = str(exc).split(":", 1)[0]
+            _fail(path, n, field if " " not in field else "event", f"{exc} ({r.get('event')})")
+        try:
             if isinstance(event, DecisionResult) and decisions:
                 d = decisions.pop(0)
-                event = DecisionResult(event.t, d.side, d.bearing_deg, float(d.confidence), d.reason)
+                event = DecisionResult(event.t, d.side, d.bearing_deg, float(d.confidence), d.reason, event.cycle)
             actions = mission.step(event)
         except (TypeError, ValueError, KeyError, AttributeError) as exc:
-            raise GroundStationError(f"{folder}: logged event {n} ({r.get('event')}) cannot be replayed: "
+            raise GroundStationError(f"{path}:{n}: logged event ({r.get('event')}) cannot be replayed: "
                                      f"{type(exc).__name__} {exc}") from None
         last_event_states = 0
         for action in actions:
@@ -127,9 +226,11 @@ def replay(folder) -> ReplayReport:
                 last_event_states += 1
             elif isinstance(action, Finished):
                 finished = action
-    logged_states = [r.get("data", {}).get("to") for r in records if r["kind"] == "log" and r.get("what") == "state"]
-    summaries = [r for r in records if r["kind"] == "summary"]
-    logged_outcome = summaries[-1].get("outcome") if summaries else None
+    if config.assume_factory_nano_config:
+        notes.append("a log from before the Nano's CONFIG was read: replayed with the factory configuration, "
+                     "states compared by their old names (BRAKE, BACKOFF, HOLD)")
+        states = [_old_name(s) for s in states]
+    logged_outcome = summaries[-1][1].get("outcome") if summaries else None
     if not summaries:
         # A flight cut short (the laptop died, the log truncated): the events the log kept are
         # replayed; the state changes of the last events may not have been written before the cut.
@@ -140,3 +241,10 @@ def replay(folder) -> ReplayReport:
         finished = None
     return ReplayReport(str(folder), logged_dec, {c: v[:2] for c, v in replayed_dec.items()}, logged_states, states,
                         logged_outcome, finished.outcome if finished else None, notes, partial=not summaries)
+
+
+def _old_name(state: str) -> str:
+    try:
+        return State(state).family
+    except ValueError:
+        return state
