@@ -160,6 +160,9 @@ class Script:
     def states(self):
         return [a.data["to"] for a in self.actions if isinstance(a, LogEvent) and a.kind == "state"]
 
+    def states_why(self):
+        return [a.data["why"] for a in self.actions if isinstance(a, LogEvent) and a.kind == "state"]
+
     def of(self, cls):
         return [a for a in self.actions if isinstance(a, cls)]
 

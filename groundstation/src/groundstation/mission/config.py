@@ -219,11 +219,12 @@ def check_nano_config(cfg: MissionConfig, nano) -> list[str]:
     problems = []
     t = [f.get(f"threshold{i}_cm") for i in (1, 2, 3)]
     lo, hi = cfg.threshold_spacing_min_cm, cfg.threshold_spacing_max_cm
-    for i in (0, 1):
-        if t[i] is not None and t[i + 1] is not None and not lo <= t[i] - t[i + 1] <= hi:
-            shown = " ".join("?" if v is None else str(v) for v in t)
-            problems.append(f"thresholds {shown} cm: T{i + 1}-T{i + 2} is {t[i] - t[i + 1]} cm apart, the vision's "
-                            f"distance ratios need {lo} to {hi} cm (they assume 15 cm)")
+    gaps = [f"T{i + 1}-T{i + 2} is {t[i] - t[i + 1]} cm" for i in (0, 1)
+            if t[i] is not None and t[i + 1] is not None and not lo <= t[i] - t[i + 1] <= hi]
+    if gaps:
+        shown = " ".join("?" if v is None else str(v) for v in t)
+        problems.append(f"thresholds {shown} cm: {' and '.join(gaps)} apart, the vision's distance ratios need "
+                        f"{lo} to {hi} cm (they assume 15 cm)")
     rate = f.get("distance_rate_hz")
     if rate is not None and rate < cfg.min_distance_rate_hz:
         problems.append(f"rate {rate} Hz: DISTANCE under {cfg.min_distance_rate_hz} Hz is too rare for the "
