@@ -171,3 +171,4 @@ def markdown() -> str:
     for t in TRANSITIONS:
         lines.append(f"| {t.source_text} | {t.on} | {t.when} | {t.target.value} |")
     return "\n".join(lines) + "\n"
+
