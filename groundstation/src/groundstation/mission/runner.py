@@ -35,20 +35,17 @@ import time
 from ..clock import FlightClock
 from ..errors import GroundStationError, LinkError, VideoError
 from ..protocol import GetConfig, OpMode, SetMode, Trigger
-from . import events as _events
 from . import pictures
 from .config import MissionConfig
 from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
                      NanoCommand, NanoMessage, NavSample, RequestFrame, Tick, action_to_dict, event_to_dict)
 from .flightlog import FlightLog
-from .machine import Mission, State
+from .machine import Mission
+from .table import State
 
 CONTROL_HZ = 25.0
 FRAME_MAX_ERROR_S = 0.12   # mission seconds: more than this from the trigger is a stalled video
 FRAME_WAIT_S = 2.0         # mission seconds beyond the video latency to wait for a trigger's frame
-# The mission of the other half of issue 9 no longer asks for the decision (the worker decides
-# after frame 3); an older mission still does, and its request is then answered or ignored.
-_REQUEST_DECISION = getattr(_events, "RequestDecision", None)
 
 _log = logging.getLogger(__name__)
 
@@ -142,7 +139,6 @@ class Runner:
         self._last_frame_number = None
         self._trigger_local: dict = {}   # TRIGGER time_ms -> its local capture time (runner thread)
         self._added: dict = {}           # cycle -> indexes of the frames the analyzer holds (worker)
-        self._decided: set = set()       # cycles the worker decided (worker)
         self.frames: dict = {}           # (cycle, index) -> frame record
         self.decisions: dict = {}        # cycle -> Decision
         self.truth_path: list = []
@@ -314,8 +310,6 @@ class Runner:
             threading.Thread(target=self._nano_command, args=(action,), name="mission-nano", daemon=True).start()
         elif isinstance(action, RequestFrame):
             self._vision_jobs.put(FrameJob(action, self._trigger_local.get(action.time_ms)))
-        elif _REQUEST_DECISION is not None and isinstance(action, _REQUEST_DECISION):
-            self._vision_jobs.put(action)
         elif isinstance(action, Finished):
             self.finished = action
             self.log.write("summary", t, outcome=action.outcome, success=action.success, reason=action.reason)
@@ -401,16 +395,13 @@ class Runner:
             job = self._vision_jobs.get()
             if job is None or self._stop.is_set():
                 return
-            if isinstance(job, FrameJob):
-                ok = self._frame_job(job)
-                request = job.request
-                added = self._added.setdefault(request.cycle, set())
-                if ok:
-                    added.add(request.index)
-                if ok and request.index == 3 and added >= {1, 2, 3}:
-                    self._decide(request.cycle)   # at once: no round trip through the mission
-            elif job.cycle not in self._decided:
-                self._decide(job.cycle)           # an older mission's RequestDecision
+            ok = self._frame_job(job)
+            request = job.request
+            added = self._added.setdefault(request.cycle, set())
+            if ok:
+                added.add(request.index)
+            if ok and request.index == 3 and added >= {1, 2, 3}:
+                self._decide(request.cycle)   # at once: the mission only waits for the DecisionResult
 
     def _frame_job(self, job: FrameJob) -> bool:
         from ..drone.client import match_frame
@@ -450,10 +441,8 @@ class Runner:
             decision = self.analyzer.decide()
         except (GroundStationError, ValueError) as exc:
             self.log.write("error", self.now(), what="vision", text=str(exc))
-            self._decided.add(cycle)
-            self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {exc}"))
+            self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {exc}", cycle))
             return
-        self._decided.add(cycle)
         self.decisions[cycle] = decision
         self.log.write("decision", self.now(), cycle=cycle, **decision.as_dict(points=False))
         try:
@@ -466,7 +455,7 @@ class Runner:
         except (GroundStationError, ValueError, OSError) as exc:
             self.log.write("error", self.now(), what="annotation", text=str(exc))
         self._results.put(DecisionResult(self.now(), decision.side, decision.bearing_deg,
-                                         float(decision.confidence), decision.reason))
+                                         float(decision.confidence), decision.reason, cycle))
 
     # -- outputs -------------------------------------------------------------------------------
     def _write_outputs(self) -> None:
