@@ -391,6 +391,9 @@ class Runner:
 
     # -- frames and vision (worker thread) --------------------------------------------------------
     def _vision_worker(self) -> None:
+        warm_up = getattr(self.analyzer, "warm_up", None)
+        if warm_up is not None:
+            warm_up()   # during the preflight and the take-off, not on frame 1
         while True:
             job = self._vision_jobs.get()
             if job is None or self._stop.is_set():

@@ -113,6 +113,12 @@ class Analyzer:
         self._notes = [note] if note else []
         self.reset()
 
+    @staticmethod
+    def warm_up() -> None:
+        """Pay the process's one-time start-up costs (the BLAS/OpenMP runtime, the first K-means:
+        seconds on a loaded machine) now, before a flight, rather than on frame 1 of an approach."""
+        _warm_up()
+
     def reset(self) -> None:
         """Forget the frames of the previous approach."""
         self._features = {}
