@@ -133,9 +133,11 @@ def _check_devices(devices: Devices) -> None:
 class Flight:
     """The parts of one flight, wired; made by :func:`build_flight`.
 
-    ``open()`` opens the link (``LinkError`` when the port is missing), calls
-    ``devices.on_link_open``, connects the drone and waits for its first frame (a warning on
-    stderr when none comes: the preflight waits for it); use it as a context manager, which
+    ``open()`` warms the vision up (seconds of one-time start-up on a loaded machine, better
+    spent before anything connects than on frame 1 in flight), opens the link (``LinkError``
+    when the port is missing), calls ``devices.on_link_open``, connects the drone and waits for
+    its first frame (a warning on stderr when none comes: the preflight waits for it); use it as
+    a context manager, which
     lands the drone if it was told to take off and closes everything. ``runner`` is built on
     first use (it creates the flight folder); ``run`` flies.
     """
@@ -151,6 +153,9 @@ class Flight:
     def open(self) -> "Flight":
         if self._opened:
             return self
+        warm_up = getattr(self.analyzer, "warm_up", None)
+        if warm_up is not None:
+            warm_up()
         self.link.open()
         self._opened = True
         try:
