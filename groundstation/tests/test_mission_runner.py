@@ -183,6 +183,8 @@ def test_subscribers_see_every_record_and_frame_and_a_failing_one_is_only_counte
     assert seen[0][1] == pytest.approx(-1.0, abs=0.05)   # captured a second before the mission began
     with pytest.raises(ValueError, match="on_record"):
         runner.subscribe()
+    with pytest.raises(ValueError, match="event"):
+        runner.submit("land")
 
 
 def test_the_worker_decides_at_once_after_frame_3_with_the_local_time_it_was_given(tmp_path):

@@ -301,3 +301,19 @@ def test_garbage_and_corruption_are_counted_never_delivered():
         assert link.get(timeout=0.1) is None
         stats = link.stats
         assert stats["crc_errors"] >= 1 and stats["frames_ok"] == 2 and stats["lost"] == 1
+
+
+def test_an_open_port_object_can_be_given_instead_of_a_name():
+    port = FakePort("ack")
+    with Link(port) as link:
+        port.send(trigger(1, 3000))
+        item = link.get(timeout=2)
+        assert isinstance(item.message, Trigger) and item.local_time is not None
+        assert link.commander.send(Ping(), timeout=0.5).check().cmd_msgid == Ping.ID
+        port.fail_reads = True                     # an object cannot be reopened: the link closes
+        t0 = time.monotonic()
+        rest = [r.message for r in link.messages(timeout=5)]
+        assert time.monotonic() - t0 < 4 and all(isinstance(m, Ack) for m in rest)
+        assert link.status == LinkStatus.CLOSED
+    with pytest.raises(ValueError, match="port"):
+        Link(3.5)

@@ -272,6 +272,9 @@ def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0
     out = check_flight_config(flight_config)   # before the rig creates its folder inside it
     if on_ready is not None:
         on_ready()
+    from groundstation.vision import Analyzer
+
+    Analyzer.warm_up()   # its seconds of start-up before the simulators start, not while they run
     with rig:
         flight_config.header.update(drone_address=rig.address, nano_port=rig.port)
         flight = build_flight(flight_config, Devices(

@@ -157,7 +157,11 @@ class Runner:
         """Feed ``event`` (``Abort``, ``Operator``, ...) to the mission at the next tick; thread-safe.
 
         Its time is set to the mission time of that tick (whatever ``t`` it carries), so that the
-        log, and a replay of it, see events in the order the mission did."""
+        log, and a replay of it, see events in the order the mission did. ``ValueError`` for
+        anything that is not an event of ``groundstation.mission.events``."""
+        if not (dataclasses.is_dataclass(event) and not isinstance(event, type)
+                and any(f.name == "t" for f in dataclasses.fields(event))):
+            raise ValueError(f"event: {event!r} is not a mission event (a dataclass with a time t)")
         self._submitted.put(event)
 
     def abort(self, reason: str = "operator abort") -> None:
@@ -257,7 +261,7 @@ class Runner:
                 event = self._submitted.get_nowait()
             except queue.Empty:
                 break
-            self._feed(dataclasses.replace(event, t=self.now()) if dataclasses.is_dataclass(event) else event)
+            self._feed(dataclasses.replace(event, t=self.now()))
         for item in self.link.drain():
             if isinstance(item.message, Trigger):
                 self._remember_trigger(item)
