@@ -53,13 +53,12 @@ class Link:
                  reopen: bool = True, backoff=(0.05, 0.5), read_timeout: float = 0.02,
                  open_port=open_serial, queue_size: int = 100000, clock_rate: float = 1.0):
         self.transport = SerialTransport(port, baudrate, read_timeout=read_timeout, backoff=backoff,
-                                         open_port=open_port, on_status=on_status)
+                                         open_port=open_port, on_status=on_status, reopen=reopen)
         self.session = Session(clock_rate=clock_rate)
         self.commander = Commander(self.transport.write, problem=lambda: self.session.problem,
                                    status=lambda: self.transport.status_text)
         self.port = self.transport.name
         self.on_message = on_message
-        self.reopen = reopen
         self._queue: queue.Queue = queue.Queue(queue_size)
         self._stop = threading.Event()
         self._thread = None
@@ -103,7 +102,7 @@ class Link:
     def _run(self):
         while not self._stop.is_set():
             if not self.transport.is_open:
-                if not (self.reopen and self.transport.reopen(self._stop)):
+                if not self.transport.reopen(self._stop):
                     return
                 continue
             try:
@@ -111,8 +110,7 @@ class Link:
             except PortLost:
                 if self._stop.is_set():
                     return
-                if not (self.reopen and self.transport.can_reopen):
-                    self.transport.close()
+                if not self.transport.can_reopen:   # the status already says CLOSED, and why
                     self._put(_CLOSED)
                     return
                 continue
@@ -163,8 +161,7 @@ class Link:
                 return
             item = self.get(timeout=0.2 if left is None else min(left, 0.2))
             if item is None:
-                if self.status == LinkStatus.CLOSED and (self._thread is None or not self.reopen
-                                                         or not self._thread.is_alive()):
+                if self.status == LinkStatus.CLOSED and (self._thread is None or not self._thread.is_alive()):
                     return
                 continue
             yield item

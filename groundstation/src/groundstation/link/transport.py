@@ -65,10 +65,12 @@ class SerialTransport:
         ``open_port(port, baudrate, read_timeout) -> serial object``; tests inject ports with it.
     on_status : callable, optional
         ``on_status(status, text)`` when the port is opened, lost, back or closed.
+    reopen : bool
+        Reopen a lost port (default); without it a lost port closes the transport.
     """
 
     def __init__(self, port, baudrate: int = BAUD_DEFAULT, *, read_timeout: float = 0.02,
-                 backoff=(0.05, 0.5), open_port=open_serial, on_status=None):
+                 backoff=(0.05, 0.5), open_port=open_serial, on_status=None, reopen: bool = True):
         if isinstance(port, str):
             if not port:
                 raise ValueError("port: expected a port name or URL, got ''")
@@ -86,6 +88,7 @@ class SerialTransport:
         self.backoff = backoff
         self._open_port = open_port
         self.on_status = on_status
+        self._reopen = bool(reopen)
         self._serial = None
         self._write_lock = threading.Lock()
         self.status = LinkStatus.CLOSED
@@ -95,7 +98,8 @@ class SerialTransport:
 
     @property
     def can_reopen(self) -> bool:
-        return self._given is None
+        """True when a lost port is tried again (a port given by name, ``reopen`` not turned off)."""
+        return self._reopen and self._given is None
 
     @property
     def is_open(self) -> bool:
