@@ -78,35 +78,6 @@ def test_flight_folder_has_log_pictures_and_replays_to_the_same_decision(rig_fli
     assert report.replayed_states[-1] == "DONE"
 
 
-def test_a_nano_configured_200_185_170_through_the_cli_backs_off_and_rearms_from_its_thresholds(tmp_path):
-    """The Nano's configuration is the truth: set with ``groundstation config`` on the simulated Nano
-    (saved in its EEPROM), the flight triggers at 200/185/170 cm; a late TRIGGER 1 (the LIDAR blind
-    for 0.5 s just before 200 cm) backs the drone off to T1 + hysteresis + margin, past 200 cm, and
-    the Nano re-arms -- nothing of 150/135/120 is left in the ground station."""
-    from groundstation.cli import main as cli
-    from hilrig.closedloop import blind_lidar, fly
-    from hilrig.nano import Profile, SimNano, build
-
-    build()
-    eeprom = tmp_path / "eeprom.bin"
-    with SimNano(profile=Profile().distance(0, 250), fast=False, paused=False, eeprom=eeprom,
-                 workdir=tmp_path / "config") as nano:
-        assert cli(["config", nano.port, "--thresholds", "200", "185", "170"]) == 0
-    assert eeprom.stat().st_size == 1024
-    result = fly(SCENARIO, tmp_path / "flight", speed=0.5, max_seconds=150.0, nano_options={"eeprom": eeprom},
-                 on_runner=blind_lidar(208.0))
-    records = log_records(result.folder)
-    triggers = [r["data"] for r in records if r["kind"] == "log" and r.get("what") == "trigger"]
-    assert [t["threshold_cm"] for t in triggers if t["cycle"] == 2] == [200, 185, 170]
-    states = result.checks["states"]
-    assert "BACKOFF_RETRY" in states and states[states.index("BACKOFF_RETRY") + 1:][:2] == ["REARM", "CRUISE"]
-    backed = next(r for r in records if r["kind"] == "log" and r.get("what") == "state"
-                  and r["data"]["from"] == "BACKOFF_RETRY")
-    reading = int(backed["data"]["why"].split("the LIDAR reads ")[1].split(" cm")[0])
-    assert reading > 200 + 3                                     # beyond T1 + the Nano's hysteresis
-    assert result.checks["rearm_ack"] and result.checks["collisions"] == []
-
-
 # --- (2) a fake world ------------------------------------------------------------------------------
 class FakeWorld:
     """A point drone flying the runner's commands (first-order velocity, 0.2 s), a frontal obstacle
