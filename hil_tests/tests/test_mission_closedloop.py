@@ -18,7 +18,7 @@ from groundstation.link import Received
 from groundstation.mission import MissionConfig
 from groundstation.mission.replay import replay
 from groundstation.mission.runner import Runner
-from groundstation.protocol import Ack, Distance, DistFlag, Health, Mode, ModeReason, OpMode, Safety, Trigger
+from groundstation.protocol import Ack, Config, Distance, DistFlag, Health, Mode, ModeReason, OpMode, Safety, Trigger
 from groundstation.vision import Analyzer
 
 SCENARIO = "side-1-left-d0"   # frontal obstacle, side obstacle on its left: only the right is free
@@ -55,8 +55,8 @@ def test_closed_loop_flight_avoids_on_the_free_side_and_reaches_the_goal(rig_fli
     assert c["side"] == "right" and c["side_free"]
     assert c["collisions"] == []
     assert c["rearm_ack"]
-    assert c["states"][:7] == ["TAKEOFF", "CRUISE", "BRAKE", "DECIDE", "SIDESTEP", "PASS", "REARM"]
-    assert c["states"][-3:] == ["BRAKE", "LAND", "DONE"]
+    assert c["states"][:7] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_DECISION", "DECIDE", "SIDESTEP", "PASS", "REARM"]
+    assert c["states"][-3:] == ["BRAKE_FOR_GOAL", "LAND", "DONE"]
     assert c["landed"] and c["past_obstacle"]
     # all against the simulator's truth, not the mission's own estimate
     assert c["final_true_position"]["x"] >= c["goal_x"] - 0.2
@@ -103,6 +103,7 @@ class FakeWorld:
         self.runner = None
         self.safety_sent = 0
         self.outbox = []
+        self.config_asked = False        # GET_CONFIG: the CONFIG that answers it comes with the next messages
         self.next_health = self.next_distance = self.t0
         self.nano_ms0 = self.t0
 
@@ -144,6 +145,10 @@ class FakeWorld:
         if now >= self.next_distance:
             self.next_distance = now + 0.1
             out.append(Distance(time_ms=ms, distance_cm=int(d), raw_cm=int(d), signal=90, flags=DistFlag.VALID))
+        if self.config_asked:
+            self.config_asked = False
+            out.append(Config(time_ms=ms, threshold1_cm=150, threshold2_cm=135, threshold3_cm=120, hysteresis_cm=3,
+                              safety_cm=60, distance_rate_hz=10))
         if now >= self.next_health:
             self.next_health = now + 1.0
             out.append(Health(time_ms=ms, i2c_errors=0, sensor_resets=0, invalid_readings=0, measure_rate_hz=100,
@@ -182,6 +187,8 @@ class FakeLink:
         self.commands.append(message)
         if message.NAME == "SET_MODE":
             self.world.mode, self.world.fired = OpMode(message.mode), 0
+        elif message.NAME == "GET_CONFIG":
+            self.world.config_asked = True
         return Ack(time_ms=0, cmd_msgid=message.ID, cmd_seq=len(self.commands) - 1)
 
 
@@ -300,8 +307,9 @@ def test_runner_link_loss_hovers_then_lands(tmp_path, approach_images):
     states = log_records(tmp_path / "flight")
     path = [r["data"]["to"] for r in states if r["kind"] == "log" and r.get("what") == "state"]
     # the LIDAR's DISTANCE stops with the link: hover at once (0.5 s), link lost (1.5 s), land 1 s later
-    assert path == ["TAKEOFF", "CRUISE", "HOLD", "HOLD", "LAND", "DONE"]
-    holds = [r for r in states if r["kind"] == "log" and r.get("what") == "state" and r["data"]["to"] == "HOLD"]
+    assert path == ["TAKEOFF", "CRUISE", "HOLD_LIDAR_CRUISE", "HOLD_LINK", "LAND", "DONE"]
+    holds = [r for r in states if r["kind"] == "log" and r.get("what") == "state"
+             and r["data"]["to"] in ("HOLD_LIDAR_CRUISE", "HOLD_LINK")]
     assert holds[1]["t"] - holds[0]["t"] == pytest.approx(1.0, abs=0.3)
     assert "LIDAR not valid" in holds[0]["data"]["why"] and "link to the Nano lost" in holds[1]["data"]["why"]
     hold = holds[1]
@@ -316,8 +324,8 @@ def test_runner_safety_during_avoidance_backs_off_and_still_reaches_the_goal(tmp
     finished = runner.run(max_seconds=60)
     records = log_records(tmp_path / "flight")
     path = [r["data"]["to"] for r in records if r["kind"] == "log" and r.get("what") == "state"]
-    assert path[:5] == ["TAKEOFF", "CRUISE", "BRAKE", "DECIDE", "SIDESTEP"]
-    assert path[5:7] == ["BACKOFF", "SIDESTEP"]
+    assert path[:5] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_DECISION", "DECIDE", "SIDESTEP"]
+    assert path[5:7] == ["BACKOFF_SIDESTEP", "SIDESTEP"]
     assert world.safety_sent == 1
     backoff = [r for r in records if r["kind"] == "out" and r.get("command") == "move"
                and r["t"] > next(x["t"] for x in records if x["kind"] == "log" and x.get("what") == "safety")][:5]
@@ -367,7 +375,7 @@ def test_runner_stale_lidar_hovers_and_lands(tmp_path, approach_images):
 
     def stale():
         out = real()
-        if runner.mission.state.value in ("CRUISE", "HOLD") and world.x > 0.5:
+        if runner.mission.state.value in ("CRUISE", "HOLD_LIDAR_CRUISE") and world.x > 0.5:
             out = [Received(Distance(time_ms=m.message.time_ms, distance_cm=m.message.distance_cm,
                                      raw_cm=m.message.raw_cm, signal=0,
                                      flags=DistFlag.VALID | DistFlag.STALE), m.arrival)
@@ -376,7 +384,7 @@ def test_runner_stale_lidar_hovers_and_lands(tmp_path, approach_images):
 
     world.nano_messages = stale
     finished = runner.run(max_seconds=30)
-    assert _state_path(tmp_path / "flight") == ["TAKEOFF", "CRUISE", "HOLD", "LAND", "DONE"]
+    assert _state_path(tmp_path / "flight") == ["TAKEOFF", "CRUISE", "HOLD_LIDAR_CRUISE", "LAND", "DONE"]
     assert finished.reason.startswith("LIDAR not valid for")
     assert world.x < 1.0                      # stopped where the range went bad, not flown on
 
@@ -390,7 +398,8 @@ def test_runner_late_bunched_triggers_back_off_and_approach_again(tmp_path, appr
     assert [(t["cycle"], t["index"]) for t in triggers][:2] == [(1, 1), (1, 2)]
     assert triggers[0]["measured_cm"] <= 125 and triggers[1]["measured_cm"] <= 125     # late: not 150, 135
     path = _state_path(tmp_path / "flight")
-    assert path[:7] == ["TAKEOFF", "CRUISE", "BRAKE", "BACKOFF", "REARM", "CRUISE", "BRAKE"]
+    assert path[:7] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE",
+                        "BRAKE_FOR_DECISION"]
     frames = [(r["cycle"], r["index"]) for r in records if r["kind"] == "frame"]
     assert (1, 2) not in frames and (1, 3) not in frames                 # nothing analysed on bunched frames
     assert [f for f in frames if f[0] == 2] == [(2, 1), (2, 2), (2, 3)]
