@@ -8,7 +8,7 @@ import pytest
 
 from groundstation.mission import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
                                    LogEvent, MissionConfig, Mission, NanoCommand, NanoMessage, NavSample,
-                                   Operator, RequestFrame, State, Tick, max_cruise_speed)
+                                   RequestFrame, State, Tick, max_cruise_speed)
 from groundstation.mission.config import FACTORY_NANO_CONFIG
 from groundstation.protocol import Boot, Config, Distance, DistFlag, Health, LAYOUT_HASH, Mode, ModeReason, OpMode, \
     PROTOCOL_VERSION, Safety, Trigger
@@ -146,15 +146,19 @@ class Script:
         self.distance_cm = cm
         return self.nano(Trigger(time_ms=int(self.t * 1000), index=index, threshold_cm=cm, measured_cm=cm))
 
-    def approach_and_decide(self, side="right", confidence=0.9, bearing=-25.0):
+    def approach(self, between=0.5):
+        """Three clean TRIGGERs and their frames; the Nano goes PASSIVE, the drone stops at 110 cm."""
         for i in (1, 2, 3):
             self.trigger(i)
             self.feed(FrameResult(self.t, i, True, 10.0, 100 + i))
             if i < 3:
-                self.run(0.5)
+                self.run(between)
         self.nano(Mode(time_ms=int(self.t * 1000), mode=OpMode.PASSIVE, reason=ModeReason.THIRD_TRIGGER))
         self.nano_mode = OpMode.PASSIVE
         self.distance_cm = 110
+
+    def approach_and_decide(self, side="right", confidence=0.9, bearing=-25.0):
+        self.approach()
         self.feed(DecisionResult(self.t, side, bearing, confidence, "scripted"))
 
     def states(self):

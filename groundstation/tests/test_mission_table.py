@@ -12,7 +12,7 @@ from groundstation.mission import (CommandResult, DecisionResult, DroneCommand, 
                                    NanoCommand, Operator, State)
 from groundstation.mission.machine import Mission, TransitionError
 from groundstation.mission.table import TRANSITIONS, markdown
-from groundstation.protocol import DistFlag, Mode, ModeReason, OpMode, Safety, Trigger
+from groundstation.protocol import DistFlag, Mode, ModeReason, OpMode, Safety
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from test_mission_machine import Script  # noqa: E402
@@ -23,14 +23,7 @@ DOCS = pathlib.Path(__file__).resolve().parents[2] / "docs" / "flying.md"
 
 # --- reaching each state through real events ------------------------------------------------------------
 def _approach(s):
-    for i in (1, 2, 3):
-        s.trigger(i)
-        s.feed(FrameResult(s.t, i, True, 10.0, 100 + i))
-        if i < 3:
-            s.run(0.4)
-    s.nano(Mode(time_ms=int(s.t * 1000), mode=OpMode.PASSIVE, reason=ModeReason.THIRD_TRIGGER))
-    s.nano_mode = OpMode.PASSIVE
-    s.distance_cm = 110
+    s.approach(between=0.4)
 
 
 def _safety(s, cm=55):
