@@ -50,24 +50,29 @@ def max_cruise_speed(*, spacing_m: float = TRIGGER_SPACING_M, frame_period_s: fl
 
 @dataclasses.dataclass(frozen=True)
 class MissionConfig:
-    """Settings of :class:`~groundstation.mission.machine.Mission` (metres, seconds, m/s)."""
+    """Settings of :class:`~groundstation.mission.machine.Mission`, each with its unit and why.
+
+    The unit is in the name (``_m`` metres, ``_s`` seconds, ``_cm``, ``_pct``, ``_hz``), or m/s for a
+    speed. The Nano's own settings (thresholds, hysteresis, safety distance, DISTANCE rate) are not
+    here: the mission reads them from the Nano's CONFIG and derives its distances from them.
+    """
 
     goal_m: float = 8.0                 # distance to fly along the start heading before landing
     cruise_speed: float = 0.30          # below max_cruise_speed() with a margin for gusts and load
     avoid_speed: float = 0.25           # sideways and past the obstacle: slower, the LIDAR only sees ahead
-    backoff_speed: float = 0.20
+    backoff_speed: float = 0.20         # backwards, blind (the LIDAR looks ahead): slower still, on known-free path
     # Velocity control on navdata's vx/vy: tilt fraction = feed_forward * v + gain * (v - measured).
     # Full stick (12 degrees) settles near 2.1 m/s against the drone's drag, hence 1 / 2.1.
     feed_forward: float = 0.48
     gain: float = 0.6
     max_tilt: float = 0.35              # fraction of euler_angle_max; keeps the attitude (and the camera) calm
 
-    takeoff_timeout_s: float = 12.0
+    takeoff_timeout_s: float = 12.0     # the AR.Drone 2.0 is airborne ~5 s after the command; twice that and more
     settle_s: float = 1.0               # hover after take-off before the cruise starts
-    preflight_timeout_s: float = 10.0
-    preflight_battery_pct: float = 30.0
-    battery_land_pct: float = 15.0
-    land_timeout_s: float = 10.0
+    preflight_timeout_s: float = 10.0   # every preflight input comes at >= 1 Hz: 10 s is many chances, then refuse
+    preflight_battery_pct: float = 30.0  # a flight of the 8 m course with retries takes ~2 min: a third of a pack
+    battery_land_pct: float = 15.0      # the drone's own low-battery cut-in is ~10 %: land before it decides
+    land_timeout_s: float = 10.0        # landing from 1 m takes ~3 s
 
     link_timeout_s: float = 1.5         # no HEALTH/DISTANCE for this long: link lost (DISTANCE is 10 Hz)
     navdata_timeout_s: float = 1.0      # navdata comes at 15 Hz
@@ -76,7 +81,7 @@ class MissionConfig:
     failsafe_hover_s: float = 1.0       # hover before landing after a failsafe (let the drone settle)
 
     brake_speed: float = 0.05           # braked when |v| is under this
-    brake_timeout_s: float = 3.0
+    brake_timeout_s: float = 3.0        # from 0.3 m/s the position hold stops in ~1 s; after 3 s go on anyway
     decide_timeout_s: float = 8.0       # frame 3 arrives ~0.4 s after its trigger; the vision takes < 2 s
     min_confidence: float = 0.35        # the vision's score; under it the decision is not trusted
 
@@ -90,7 +95,7 @@ class MissionConfig:
     backoff_m: float = 0.3              # after a SAFETY: back off this far before sidestepping more
     emergency_stop_m: float = 0.75      # in cruise, something this close without the triggers: stop
     safety_limit: int = 4               # SAFETY episodes in one manoeuvre before giving up (land)
-    rearm_attempts: int = 2
+    rearm_attempts: int = 2             # SET_MODE ACTIVE commands (each with the link's 3 tries) before landing
 
     # The vision's distance ratios assume frames 15 cm apart (30 cm for frames 1 and 3). A TRIGGER
     # sent late (the LIDAR blind while passing a threshold) carries the distance measured when it was
