@@ -122,13 +122,13 @@ TICK = b'{"kind": "in", "event": "Tick", "t": 1.0}\n'
     (HEADER + b'{"kind": "frame", "index": 1}\n' + SUMMARY, "flight.jsonl:2: field cycle: missing from the frame"),
     (HEADER + b'{"kind": "decision", "cycle": 1}\n' + SUMMARY, "flight.jsonl:2: field side: missing from the decision"),
     (HEADER + b'{"kind": "in", "event": "Tick", "t": "soon"}\n' + SUMMARY, "flight.jsonl:2: field t: 'soon' is not a"),
-    (HEADER + b'{"kind": "in", "event": "Warp", "t": 1}\n' + SUMMARY, "flight.jsonl:2: field event: event: unknown event"),
+    (HEADER + b'{"kind": "in", "event": "Warp", "t": 1}\n' + SUMMARY, "flight.jsonl:2: field event: unknown event 'Warp' (a 'Warp' event)"),
     (HEADER + b'{"kind": "in", "event": "DecisionResult", "t": 1, "side": "left"}\n' + SUMMARY,
-     "flight.jsonl:2: field bearing_deg: bearing_deg: missing from DecisionResult"),
+     "flight.jsonl:2: field bearing_deg: missing from DecisionResult"),
     (HEADER + b'{"kind": "in", "event": "NanoMessage", "t": 1, "message": {"name": "SAFETY", "time_ms": 1}}\n'
-     + SUMMARY, "flight.jsonl:2: field message.distance_cm: message.distance_cm: missing from SAFETY"),
+     + SUMMARY, "flight.jsonl:2: field message.distance_cm: missing from SAFETY"),
     (HEADER + b'{"kind": "in", "event": "NanoMessage", "t": 1, "message": "SAFETY"}\n' + SUMMARY,
-     "flight.jsonl:2: field message: message: expected an object"),
+     "flight.jsonl:2: field message: expected an object"),
     (b'\xff\xfe\x00 binary\n', "flight.jsonl: not a text file"),
     # the header: a newer version's vision option, vision or config not an object, a bad setting
     (b'{"kind": "header", "config": {}, "vision": {"warp_drive": 3}}\n' + TICK + SUMMARY,
@@ -140,7 +140,7 @@ TICK = b'{"kind": "in", "event": "Tick", "t": 1.0}\n'
     (b'{"kind": "header", "config": "fast"}\n' + TICK + SUMMARY,
      "flight.jsonl:1: field config: expected an object of mission settings, got str"),
     (b'{"kind": "header", "config": {"goal_m": "far"}}\n' + TICK + SUMMARY,
-     "flight.jsonl:1: field config.goal_m: goal_m: 'far' is not a float"),
+     "flight.jsonl:1: field config.goal_m: 'far' is not a float"),
     (b'{"kind": "header", "config": {"cruise_speed": 9.0}}\n' + TICK + SUMMARY,
      "flight.jsonl:1: field config.cruise_speed:"),
     # a record: data not an object, a state record without its target, bad JSON before the end

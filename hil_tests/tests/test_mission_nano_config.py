@@ -49,7 +49,8 @@ def test_a_nano_at_200_185_170_backs_off_to_its_own_rearm_distance_and_approache
     records = _records(high_flight.folder)
     configs = [r["data"] for r in records if r["kind"] == "log" and r.get("what") == "nano_config"]
     assert configs and (configs[-1]["threshold1_cm"], configs[-1]["threshold3_cm"]) == (200, 170)
-    states = _states(records)
+    # (a HOLD_VIDEO or HOLD_LIDAR_* on a loaded machine hovers and resumes: not part of the story)
+    states = [s for s in _states(records) if not s.startswith("HOLD_")]
     assert states[:6] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE"], states
     backoff = next(r["data"]["why"] for r in records if r["kind"] == "log" and r.get("what") == "state"
                    and r["data"]["to"] == "BACKOFF_RETRY")

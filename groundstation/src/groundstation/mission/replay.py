@@ -70,6 +70,12 @@ def _fail(path, n, field, text):
     raise GroundStationError(f"{path}:{n}: field {field}: {text}")
 
 
+def _split(exc) -> tuple[str | None, str]:
+    """("name", "what is wrong") of a ValueError that names its parameter first ("name: ..."), else (None, text)."""
+    name, sep, rest = str(exc).partition(": ")
+    return (name, rest) if sep and name and " " not in name else (None, str(exc))
+
+
 def _analyzer_options(path, vision) -> dict:
     """The header's vision options, checked against the Analyzer of this version."""
     import inspect
@@ -86,8 +92,8 @@ def _analyzer_options(path, vision) -> dict:
     try:
         Analyzer(**vision)
     except (TypeError, ValueError, GroundStationError) as exc:
-        name = str(exc).split(":", 1)[0]
-        _fail(path, 1, f"vision.{name}" if name in vision else "vision", str(exc))
+        name, text = _split(exc)
+        _fail(path, 1, f"vision.{name}" if name in vision else "vision", text if name in vision else str(exc))
     return vision
 
 
@@ -98,8 +104,8 @@ def _mission_config(path, config) -> MissionConfig:
     try:
         cfg = MissionConfig.from_dict(config)
     except (TypeError, ValueError) as exc:
-        name = str(exc).split(":", 1)[0]
-        _fail(path, 1, f"config.{name}" if name in config else "config", str(exc))
+        name, text = _split(exc)
+        _fail(path, 1, f"config.{name}" if name in config else "config", text if name in config else str(exc))
     if old:
         # written before the mission read the Nano's CONFIG: its flights assumed the factory one
         cfg = dataclasses.replace(cfg, assume_factory_nano_config=True)
@@ -209,8 +215,8 @@ def replay(folder, *, partial: bool = False) -> ReplayReport:
         try:
             event = event_from_dict(data)
         except (TypeError, ValueError) as exc:
-            field = str(exc).split(":", 1)[0]
-            _fail(path, n, field if " " not in field else "event", f"{exc} ({r.get('event')})")
+            field, text = _split(exc)
+            _fail(path, n, field or "event", f"{text} (a {r.get('event')!r} event)")
         try:
             if isinstance(event, DecisionResult) and decisions:
                 d = decisions.pop(0)
