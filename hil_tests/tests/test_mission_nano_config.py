@@ -50,7 +50,10 @@ def test_a_nano_at_200_185_170_backs_off_to_its_own_rearm_distance_and_approache
     configs = [r["data"] for r in records if r["kind"] == "log" and r.get("what") == "nano_config"]
     assert configs and (configs[-1]["threshold1_cm"], configs[-1]["threshold3_cm"]) == (200, 170)
     # (a HOLD_VIDEO or HOLD_LIDAR_* on a loaded machine hovers and resumes: not part of the story)
-    states = [s for s in _states(records) if not s.startswith("HOLD_")]
+    states = []
+    for state in _states(records):
+        if not state.startswith("HOLD_") and state != (states[-1] if states else None):
+            states.append(state)
     assert states[:6] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE"], states
     backoff = next(r["data"]["why"] for r in records if r["kind"] == "log" and r.get("what") == "state"
                    and r["data"]["to"] == "BACKOFF_RETRY")
