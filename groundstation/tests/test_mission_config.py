@@ -139,7 +139,7 @@ def test_200_185_170_approach_decides_on_its_triggers():
         s.feed(FrameResult(s.t, i, True, 10.0, 100 + i))
         if i < 3:
             s.run(0.5)
-    assert s.m.state == State.BRAKE_FOR_DECISION and s.m.cycle_broken == ""
+    assert s.m.state == State.BRAKE_FOR_DECISION and s.m.approach.broken == ""
 
 
 def test_200_185_170_missed_triggers_back_off_to_the_right_distance_and_re_arm():
@@ -150,7 +150,7 @@ def test_200_185_170_missed_triggers_back_off_to_the_right_distance_and_re_arm()
     s.distance_cm = 159          # under T3 170 - 10 with no TRIGGER: missed (the factory 110 would fly on)
     s.run(0.2)
     assert s.m.state == State.BRAKE_FOR_RETRY
-    assert s.m.cycle_broken == "the LIDAR reads 159 cm with no TRIGGER of the three: triggers missed"
+    assert s.m.approach.broken == "the LIDAR reads 159 cm with no TRIGGER of the three: triggers missed"
     s.until_state(State.BACKOFF_RETRY, 5)
     assert "back off to 215 cm" in s.states_why()[-1]
     s.distance_cm = 170          # beyond the factory 165, not beyond 200 + 3 + 12: the Nano would not re-arm
@@ -160,14 +160,14 @@ def test_200_185_170_missed_triggers_back_off_to_the_right_distance_and_re_arm()
     s.until_state(State.REARM, 5)
     assert s.of(NanoCommand)[-1] == NanoCommand("SET_MODE", "ACTIVE")
     s.feed(CommandResult(s.t, "SET_MODE", True, "ack"))
-    assert s.m.state == State.CRUISE and s.m.triggers == {} and s.m.cycle_broken == ""
+    assert s.m.state == State.CRUISE and s.m.approach.triggers == {} and s.m.approach.broken == ""
     s.run(0.3)
     for i, cm in ((1, 201), (2, 186), (3, 171)):     # the new approach: all three thresholds again
         s.distance_cm = cm
         s.nano(Trigger(time_ms=int(s.t * 1000), index=i, threshold_cm=cm - 1, measured_cm=cm))
         if i < 3:
             s.run(0.3)
-    assert s.m.state == State.BRAKE_FOR_DECISION and s.m.cycle == 1 and s.m.cycle_broken == ""
+    assert s.m.state == State.BRAKE_FOR_DECISION and s.m.cycle == 1 and s.m.approach.broken == ""
     assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE",
                           "BRAKE_FOR_DECISION"]
 
@@ -182,9 +182,9 @@ def test_a_decision_for_another_approach_is_ignored():
         if i < 3:
             s.run(0.4)
     s.feed(DecisionResult(s.t, "left", 10.0, 0.9, "late", cycle=0))
-    assert s.m.decision is None
+    assert s.m.approach.decision is None
     s.feed(DecisionResult(s.t, "left", 10.0, 0.9, "this one", cycle=1))
-    assert s.m.decision.reason == "this one"
+    assert s.m.approach.decision.reason == "this one"
 
 
 # --- the operator -------------------------------------------------------------------------------------

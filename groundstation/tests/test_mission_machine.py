@@ -247,7 +247,7 @@ def test_nominal_flight_state_sequence_and_commands():
     assert [(f.index, f.measured_cm, f.cycle) for f in frames] == [(1, 150, 1), (2, 135, 1), (3, 120, 1)]
     assert s.m.state == State.BRAKE_FOR_DECISION
     s.until_state(State.SIDESTEP, 5)
-    assert s.m.obstacle_m == pytest.approx(1.10)
+    assert s.m.manoeuvre.obstacle_m == pytest.approx(1.10)
     s.run(0.5)
     rolls = [a.roll for a in s.of(DroneCommand)[-5:] if a.command == "move"]
     assert rolls and all(r > 0 for r in rolls)                            # to the right
@@ -257,9 +257,9 @@ def test_nominal_flight_state_sequence_and_commands():
     s.until_state(State.PASS, 10)
     c = s.m.cfg
     assert y_clear_expected - s.m.odo.y >= c.hull_radius_m + c.lateral_margin_m - 0.05
-    assert s.m.side_y0 - s.m.odo.y >= 1.10 * math.tan(math.radians(25.0)) - 0.02
+    assert s.m.manoeuvre.side_y0 - s.m.odo.y >= 1.10 * math.tan(math.radians(25.0)) - 0.02
     s.until_state(State.REARM, 20)
-    assert s.m.odo.x >= s.m.pass_target_x
+    assert s.m.odo.x >= s.m.manoeuvre.pass_target_x
     assert s.of(NanoCommand)[-1] == NanoCommand("SET_MODE", "ACTIVE")
     s.run(0.2)
     s.feed(CommandResult(s.t, "SET_MODE", True, "ack seq 1"))
@@ -301,7 +301,7 @@ def test_missed_triggers_brake_back_off_and_approach_again_then_land():
     s.distance_cm = 109
     s.run(0.2)
     why = "the LIDAR reads 109 cm with no TRIGGER of the three: triggers missed"
-    assert s.m.state == State.BRAKE_FOR_RETRY and s.m.cycle_broken == why
+    assert s.m.state == State.BRAKE_FOR_RETRY and s.m.approach.broken == why
     s.until_state(State.BACKOFF_RETRY, 5)
     assert not s.of(RequestFrame)
     s.run(0.6)
@@ -364,11 +364,11 @@ def test_trigger_spacing_is_judged_on_the_measured_distances(measured, ok):
         s.run(0.3) if s.m.state == State.CRUISE else None
     requested = [(f.index, f.measured_cm) for f in s.of(RequestFrame)]
     if ok:
-        assert requested == list(zip((1, 2, 3), measured)) and s.m.cycle_broken == ""
+        assert requested == list(zip((1, 2, 3), measured)) and s.m.approach.broken == ""
     else:
         bad = 2 if not 10 <= measured[0] - measured[1] <= 20 else 3
         assert requested == list(zip(range(1, bad), measured))
-        assert f"TRIGGER {bad - 1} and {bad} measured" in s.m.cycle_broken
+        assert f"TRIGGER {bad - 1} and {bad} measured" in s.m.approach.broken
 
 
 def test_broken_approach_retried_then_decided():
@@ -473,7 +473,7 @@ def test_invalid_lidar_while_sidestepping_holds_and_resumes_the_same_side():
     assert s.m.state == State.HOLD_LIDAR_SIDESTEP
     s.dist_flags = DistFlag.VALID
     s.run(0.2)
-    assert s.m.state == State.SIDESTEP and s.m.side == -1
+    assert s.m.state == State.SIDESTEP and s.m.manoeuvre.side == -1
     s.run(0.4)
     assert all(a.roll > 0 for a in s.of(DroneCommand)[-3:] if a.command == "move")
 
@@ -574,7 +574,7 @@ def test_safety_during_sidestep_stops_and_backs_off_then_sidesteps_more():
     s.until_state(State.SIDESTEP, 10)
     assert x0 - s.m.odo.x >= s.m.cfg.backoff_m
     assert s.states()[-3:] == ["SIDESTEP", "BACKOFF_SIDESTEP", "SIDESTEP"]
-    assert s.m.side == -1                                                   # still to the right
+    assert s.m.manoeuvre.side == -1                                                   # still to the right
 
 
 def test_blocked_lane_while_passing_sidesteps_more():
@@ -600,7 +600,7 @@ def test_no_clear_lane_within_the_limit_lands():
     s.approach_and_decide("right", 0.9, -10.0)
     s.until_state(State.DONE, 60)      # the LIDAR never reads clear
     assert s.of(Finished)[0].reason == "no clear lane within 2.5 m to the side"
-    assert s.m.side_y0 - min(y for _, _, y, _ in s.m.path) == pytest.approx(2.5, abs=0.1)
+    assert s.m.manoeuvre.side_y0 - min(y for _, _, y, _ in s.m.path) == pytest.approx(2.5, abs=0.1)
 
 
 def test_rearm_failure_lands():

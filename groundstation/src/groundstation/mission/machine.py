@@ -26,6 +26,8 @@ derives from it the preflight clear distance, the missed-trigger distance and th
 
 from __future__ import annotations
 
+import dataclasses
+
 from ..protocol import LAYOUT_HASH, PROTOCOL_VERSION, Boot, Config, Distance, DistFlag, Health, Mode, OpMode, \
     Safety, Trigger
 from .config import (FACTORY_NANO_CONFIG, MissionConfig, check_nano_config, missed_trigger_cm, nano_fields,
@@ -33,7 +35,7 @@ from .config import (FACTORY_NANO_CONFIG, MissionConfig, check_nano_config, miss
 from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
                      NanoMessage, NavSample, Operator, Tick)
 from .navigation import Odometry, velocity_command
-from .states import HANDLERS
+from .states import HANDLERS, Manoeuvre
 from .table import FLYING, HOLD_LIDAR, LIDAR_WATCHED, LINK_WATCHED, NAVDATA_WATCHED, State, allowed
 
 BAD_LIDAR_FLAGS = DistFlag.STALE | DistFlag.SENSOR_FAULT
@@ -41,6 +43,20 @@ FLYING_STATES = frozenset(FLYING)
 LIDAR_STATES = frozenset(LIDAR_WATCHED)
 _LINK_WATCHED = frozenset(LINK_WATCHED)
 _NAVDATA_WATCHED = frozenset(NAVDATA_WATCHED)
+
+
+@dataclasses.dataclass
+class Approach:
+    """One approach to an obstacle, from its TRIGGER 1 (or a re-arm) to the decision: a new one each
+    time, so that nothing of one obstacle's approach leaks into the next one's."""
+
+    number: int = 0                  # 1, 2, ... in the flight: the ``cycle`` of its frames and decision
+    triggers: dict = dataclasses.field(default_factory=dict)   # index -> Trigger
+    frames: dict = dataclasses.field(default_factory=dict)     # index -> FrameResult
+    beyond_goal: bool = False        # its obstacle lies beyond the goal: its TRIGGERs are ignored
+    broken: str = ""                 # why it cannot give a decision ("" while it can)
+    decision: DecisionResult | None = None
+    third_t: float | None = None     # when TRIGGER 3 came (the decision's timeout runs from it)
 
 
 class TransitionError(RuntimeError):
@@ -55,6 +71,7 @@ class Mission:
         self.state = State.PREFLIGHT
         self.since = None          # time the state was entered
         self.t = None
+        # what the inputs say, and when they last said it
         self.odo = Odometry()
         self.nav: NavSample | None = None
         self.nav_t = None
@@ -68,29 +85,14 @@ class Mission:
         self.lidar_fault = ""      # why the LIDAR is not to be trusted now ("" when it is)
         self.video_frames = 0
         self.video_age = None
+        # the flight
         self.finished: Finished | None = None
         self.land_reason = ""
         self.success_on_landing = False
         self.emergency_reason = ""
-        # the approach being analysed (one per obstacle, and per retry)
-        self.cycle = 0
-        self.triggers: dict[int, Trigger] = {}
-        self.frames: dict[int, FrameResult] = {}
-        self.ignore_cycle = False
-        self.cycle_broken = ""
-        self.decision: DecisionResult | None = None
-        self.third_t = None
-        # the manoeuvre
-        self.stop_x = self.stop_y = 0.0
-        self.obstacle_m = None
-        self.side = 0              # +1 left, -1 right
-        self.side_y0 = 0.0
-        self.min_offset = 0.0
-        self.clear_from_y = None
-        self.pass_target_x = None
-        self.backoff_from_x = 0.0
+        self.approach = Approach()         # the obstacle being approached (its TRIGGERs, frames, decision)
+        self.manoeuvre = Manoeuvre()       # the avoidance from the last stop
         self.last_safety_t = None
-        self.safety_count = 0
         self.rearm_tries = 0
         self.retries = 0           # approaches flown again after a broken one
         self.line_y = 0.0          # the take-off line (the mission flies along its take-off heading)
@@ -178,16 +180,18 @@ class Mission:
         return (not self.lidar_fault and self.distance_t is not None
                 and self.t - self.distance_t <= self.cfg.lidar_timeout_s)
 
+    @property
+    def cycle(self) -> int:
+        """The number of the current approach (the frames' ``cycle``)."""
+        return self.approach.number
+
     def new_approach(self, *, count: bool = True) -> None:
-        """Forget the last approach's triggers, frames and decision (TRIGGER 1, or a re-arm)."""
-        self.triggers, self.frames, self.decision = {}, {}, None
-        self.cycle_broken, self.ignore_cycle = "", False
-        if count:
-            self.cycle += 1
+        """A new approach at TRIGGER 1 (numbered), or after a re-arm (the number stays until TRIGGER 1)."""
+        self.approach = Approach(self.approach.number + 1 if count else self.approach.number)
 
     def approach_broken(self, why: str, out: list) -> None:
         """The approach cannot give a decision: no decision is ever taken on its frames."""
-        self.cycle_broken = self.cycle_broken or why
+        self.approach.broken = self.approach.broken or why
         self.handler.on_approach_broken(self, out)
 
     def retry_or_land(self, why: str, out: list) -> None:
@@ -286,24 +290,24 @@ class Mission:
         self.go(HOLD_LIDAR[self.state], f"LIDAR not valid ({why}): hover, no motion without a range", out)
 
     def _on_frame(self, ev: FrameResult, out: list) -> None:
-        self.frames[ev.index] = ev
+        self.approach.frames[ev.index] = ev
         if ev.ok:
             self.log(out, "frame", f"frame {ev.frame_number} for trigger {ev.index} "
                      f"({ev.error_ms:+.0f} ms from the trigger)", index=ev.index, frame_number=ev.frame_number,
                      error_ms=ev.error_ms)
         else:
-            self.cycle_broken = self.cycle_broken or f"no frame for trigger {ev.index}: {ev.reason}"
-            self.log(out, "frame_missing", self.cycle_broken, index=ev.index)
-            self.approach_broken(self.cycle_broken, out)
+            self.approach.broken = self.approach.broken or f"no frame for trigger {ev.index}: {ev.reason}"
+            self.log(out, "frame_missing", self.approach.broken, index=ev.index)
+            self.approach_broken(self.approach.broken, out)
         self.handler.on_event(self, ev, out)
 
     def _on_decision(self, ev: DecisionResult, out: list) -> None:
         bearing = None if ev.bearing_deg is None else round(ev.bearing_deg, 1)
-        if ev.cycle is not None and ev.cycle != self.cycle:
+        if ev.cycle is not None and ev.cycle != self.approach.number:
             self.log(out, "decision_ignored", f"decision {ev.side} for approach {ev.cycle}, now in approach "
-                     f"{self.cycle}: too late, ignored", side=ev.side, cycle=ev.cycle)
+                     f"{self.approach.number}: too late, ignored", side=ev.side, cycle=ev.cycle)
             return
-        self.decision = ev
+        self.approach.decision = ev
         self.log(out, "decision", f"decision: {ev.side} (bearing {bearing} deg, "
                  f"confidence {ev.confidence:.2f}): {ev.reason}", side=ev.side, bearing_deg=ev.bearing_deg,
                  confidence=ev.confidence)

@@ -9,11 +9,29 @@ tick before the state's ``on_tick``, from the table's groups.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from ..protocol import Config, Distance, Mode, ModeReason, OpMode, Safety, Trigger
 from .events import CommandResult, DroneCommand, NanoCommand, RequestFrame
 from .table import HOLD_LIDAR, State
+
+
+@dataclasses.dataclass
+class Manoeuvre:
+    """The avoidance from one stop: where the drone stopped, the side, the lane, the back-offs
+    (a new one at each stop)."""
+
+    stop_x: float = 0.0              # m, where the brake ended
+    stop_y: float = 0.0
+    obstacle_m: float | None = None  # the LIDAR's distance at the stop (None: no valid range)
+    side: int = 0                    # +1 left, -1 right, 0 not chosen yet
+    side_y0: float = 0.0             # y where the sidestep began
+    min_offset: float = 0.0          # sideways at least this far (the decided bearing at the obstacle)
+    clear_from_y: float | None = None   # y where the LIDAR first read clear in this sidestep
+    pass_target_x: float | None = None  # PASS ends here
+    backoff_from_x: float = 0.0      # x where the back-off began
+    safety_count: int = 0            # SAFETY episodes while avoiding
 
 AIRBORNE = ("FLYING", "HOVERING", "GOTO_FIX")   # navdata control states of a drone in the air
 
@@ -34,7 +52,7 @@ class Handler:
         after the machine has updated what it knows from it."""
 
     def on_approach_broken(self, m, out: list) -> None:
-        """The approach cannot give a decision (``m.cycle_broken`` says why). Only the cruise stops for
+        """The approach cannot give a decision (``m.approach.broken`` says why). Only the cruise stops for
         it: a brake already under way ends in DECIDE, which sees the broken approach, or at the goal,
         which a late frame failure must not turn into a retry."""
 
@@ -101,10 +119,6 @@ class Cruise(Handler):
     takes_triggers = True
     acts_on_safety = True
 
-    def enter(self, m, out):
-        m.side = 0
-        m.safety_count = 0
-
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
         c = m.cfg
@@ -114,22 +128,22 @@ class Cruise(Handler):
             m.approach_broken(f"SAFETY at {msg.distance_cm} cm while cruising (the Nano is PASSIVE)", out)
         elif isinstance(msg, Mode):
             if (int(msg.mode) == OpMode.PASSIVE and int(msg.reason) == ModeReason.THIRD_TRIGGER
-                    and not m.ignore_cycle and 3 not in m.triggers):
+                    and not m.approach.beyond_goal and 3 not in m.approach.triggers):
                 m.approach_broken("the Nano went PASSIVE but TRIGGER 3 never arrived", out)
         elif isinstance(msg, Distance):
             cm = m.distance_cm
             limit = m.missed_trigger_cm()
-            if not m.ignore_cycle and len(m.triggers) < 3 and limit is not None and cm < limit:
-                got = sorted(m.triggers)
+            if not m.approach.beyond_goal and len(m.approach.triggers) < 3 and limit is not None and cm < limit:
+                got = sorted(m.approach.triggers)
                 have = "only TRIGGER " + ", ".join(map(str, got)) if got else "no TRIGGER"
                 m.approach_broken(f"the LIDAR reads {cm} cm with {have} of the three: triggers missed", out)
             elif cm / 100.0 < c.emergency_stop_m:
                 why = f"{cm} cm from what lies beyond the goal"
-                m.cycle_broken = m.cycle_broken or why
+                m.approach.broken = m.approach.broken or why
                 m.go(State.BRAKE_TO_LAND, why, out)
 
     def on_approach_broken(self, m, out):
-        m.go(State.BRAKE_FOR_RETRY, f"{m.cycle_broken}: stop", out)
+        m.go(State.BRAKE_FOR_RETRY, f"{m.approach.broken}: stop", out)
 
     def _trigger(self, m, msg: Trigger, out):
         c = m.cfg
@@ -137,34 +151,34 @@ class Cruise(Handler):
         ahead = m.odo.x + c.lidar_offset_m + msg.measured_cm / 100.0
         if index == 1:
             m.new_approach()
-            m.ignore_cycle = ahead > c.goal_m + c.hull_radius_m + c.lateral_margin_m
-        if m.ignore_cycle:
+            m.approach.beyond_goal = ahead > c.goal_m + c.hull_radius_m + c.lateral_margin_m
+        if m.approach.beyond_goal:
             m.log(out, "trigger_ignored", f"TRIGGER {index} at {msg.measured_cm} cm: the obstacle is beyond "
                   f"the goal ({ahead:.2f} m from the take-off point, goal {c.goal_m:.2f} m), ignored",
                   index=index, measured_cm=msg.measured_cm, obstacle_x=ahead)
             return
         m.log(out, "trigger", f"TRIGGER {index} at {msg.measured_cm} cm (threshold {msg.threshold_cm}), "
               f"x = {m.odo.x:.2f} m", index=index, time_ms=msg.time_ms, measured_cm=msg.measured_cm,
-              threshold_cm=msg.threshold_cm, x=m.odo.x, y=m.odo.y, cycle=m.cycle)
-        if index != len(m.triggers) + 1:
-            m.cycle_broken = m.cycle_broken or f"TRIGGER {len(m.triggers) + 1} never arrived (got {index})"
+              threshold_cm=msg.threshold_cm, x=m.odo.x, y=m.odo.y, cycle=m.approach.number)
+        if index != len(m.approach.triggers) + 1:
+            m.approach.broken = m.approach.broken or f"TRIGGER {len(m.approach.triggers) + 1} never arrived (got {index})"
         elif index > 1:
             # The spacing the frames really have: the distances measured when the TRIGGERs were sent
             # (a late TRIGGER carries the later distance, not its threshold).
-            prev = m.triggers[index - 1]
+            prev = m.approach.triggers[index - 1]
             gap_m = (int(prev.measured_cm) - int(msg.measured_cm)) / 100.0
             if not c.spacing_min_m <= gap_m <= c.spacing_max_m:
-                m.cycle_broken = m.cycle_broken or (
+                m.approach.broken = m.approach.broken or (
                     f"TRIGGER {index - 1} and {index} measured {prev.measured_cm} and {msg.measured_cm} cm: frames "
                     f"{gap_m * 100:.0f} cm apart, the vision needs {c.spacing_min_m * 100:.0f} to "
                     f"{c.spacing_max_m * 100:.0f} cm")
-        m.triggers[index] = msg
-        if m.cycle_broken:
-            m.approach_broken(m.cycle_broken, out)
+        m.approach.triggers[index] = msg
+        if m.approach.broken:
+            m.approach_broken(m.approach.broken, out)
             return
-        out.append(RequestFrame(index, int(msg.time_ms), int(msg.measured_cm), m.cycle))
+        out.append(RequestFrame(index, int(msg.time_ms), int(msg.measured_cm), m.approach.number))
         if index == 3:
-            m.third_t = m.t
+            m.approach.third_t = m.t
             m.go(State.BRAKE_FOR_DECISION, "third trigger: the Nano is PASSIVE, stop and decide", out)
 
     def on_tick(self, m, out):
@@ -175,7 +189,7 @@ class Cruise(Handler):
         lateral = 0.0
         off = m.line_y - m.odo.y
         # (not during an approach: the vision's three frames want a straight approach)
-        if c.return_to_line and abs(off) > c.line_tolerance_m and not m.triggers:
+        if c.return_to_line and abs(off) > c.line_tolerance_m and not m.approach.triggers:
             # back toward the take-off line after an avoidance, forward at once: the obstacle is
             # behind (PASS flew past its assumed depth) and the LIDAR watches the way ahead
             lateral = max(-c.return_speed, min(c.return_speed, off))
@@ -191,7 +205,7 @@ class Brake(Handler):
     def on_tick(self, m, out):
         out.append(DroneCommand("hover"))
         if m.odo.speed < m.cfg.brake_speed or m.elapsed() > m.cfg.brake_timeout_s:
-            m.stop_x, m.stop_y = m.odo.x, m.odo.y
+            m.manoeuvre = Manoeuvre(stop_x=m.odo.x, stop_y=m.odo.y)   # each stop starts a new one
             self.stopped(m, out)
 
     def stopped(self, m, out):
@@ -202,7 +216,7 @@ class BrakeForDecision(Brake):
     state = State.BRAKE_FOR_DECISION
 
     def stopped(self, m, out):
-        m.obstacle_m = m.distance_cm / 100.0 if m.distance_cm else None
+        m.manoeuvre.obstacle_m = m.distance_cm / 100.0 if m.distance_cm else None
         m.go(State.DECIDE, f"stopped at x = {m.odo.x:.2f} m, obstacle at {m.distance_cm} cm", out)
 
 
@@ -210,7 +224,7 @@ class BrakeForRetry(Brake):
     state = State.BRAKE_FOR_RETRY
 
     def stopped(self, m, out):
-        m.retry_or_land(m.cycle_broken, out)
+        m.retry_or_land(m.approach.broken, out)
 
 
 class BrakeForGoal(Brake):
@@ -224,7 +238,7 @@ class BrakeToLand(Brake):
     state = State.BRAKE_TO_LAND
 
     def stopped(self, m, out):
-        m.land(m.cycle_broken or "stopped", out)
+        m.land(m.approach.broken or "stopped", out)
 
 
 class Decide(Handler):
@@ -235,14 +249,14 @@ class Decide(Handler):
     def on_tick(self, m, out):
         c = m.cfg
         out.append(DroneCommand("hover"))
-        if m.obstacle_m is None:
-            m.cycle_broken = m.cycle_broken or "no valid LIDAR distance at the stop"
-        if m.cycle_broken:
-            m.retry_or_land(m.cycle_broken, out)
+        if m.manoeuvre.obstacle_m is None:
+            m.approach.broken = m.approach.broken or "no valid LIDAR distance at the stop"
+        if m.approach.broken:
+            m.retry_or_land(m.approach.broken, out)
             return
-        d = m.decision
+        d = m.approach.decision
         if d is None:
-            if m.t - (m.third_t or m.since) > c.decide_timeout_s:
+            if m.t - (m.approach.third_t or m.since) > c.decide_timeout_s:
                 m.land_reason = "no decision in time"
                 m.go(State.BACKOFF_TO_LAND, m.land_reason, out)
             return
@@ -251,16 +265,15 @@ class Decide(Handler):
                              f"(< {c.min_confidence:.2f} or no side): not guessing into an obstacle")
             m.go(State.BACKOFF_TO_LAND, m.land_reason, out)
             return
-        m.side = 0
         m.retries = 0   # the retry is per obstacle: the next one may need its own
         m.go(State.SIDESTEP, f"avoid to the {d.side}", out)
 
 
 def _safety_while_avoiding(m, msg: Safety, out) -> None:
-    m.safety_count += 1
+    m.manoeuvre.safety_count += 1
     m.log(out, "safety", f"SAFETY: {msg.distance_cm} cm (< {msg.safety_cm}) during {m.state.value}",
-          distance_cm=msg.distance_cm, count=m.safety_count)
-    target = State.BACKOFF_TO_LAND if m.safety_count > m.cfg.safety_limit else State.BACKOFF_SIDESTEP
+          distance_cm=msg.distance_cm, count=m.manoeuvre.safety_count)
+    target = State.BACKOFF_TO_LAND if m.manoeuvre.safety_count > m.cfg.safety_limit else State.BACKOFF_SIDESTEP
     m.go(target, f"SAFETY at {msg.distance_cm} cm: stop forward motion, back off", out)
 
 
@@ -270,13 +283,13 @@ class Sidestep(Handler):
 
     def enter(self, m, out):
         c = m.cfg
-        if m.side == 0:
-            m.side = 1 if m.decision.side == "left" else -1
-            m.side_y0 = m.odo.y
-            b = m.decision.bearing_deg
-            d = m.obstacle_m or c.default_obstacle_m
-            m.min_offset = min(c.max_sidestep_m, abs(d * math.tan(math.radians(b)))) if b is not None else 0.0
-        m.clear_from_y = None
+        if m.manoeuvre.side == 0:
+            m.manoeuvre.side = 1 if m.approach.decision.side == "left" else -1
+            m.manoeuvre.side_y0 = m.odo.y
+            b = m.approach.decision.bearing_deg
+            d = m.manoeuvre.obstacle_m or c.default_obstacle_m
+            m.manoeuvre.min_offset = min(c.max_sidestep_m, abs(d * math.tan(math.radians(b)))) if b is not None else 0.0
+        m.manoeuvre.clear_from_y = None
 
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
@@ -284,28 +297,28 @@ class Sidestep(Handler):
             _safety_while_avoiding(m, msg, out)
         elif isinstance(msg, Distance):
             cm = m.distance_cm
-            if cm / 100.0 > (m.obstacle_m or 0.0) + m.cfg.clear_jump_m:
-                if m.clear_from_y is None:
-                    m.clear_from_y = m.odo.y
+            if cm / 100.0 > (m.manoeuvre.obstacle_m or 0.0) + m.cfg.clear_jump_m:
+                if m.manoeuvre.clear_from_y is None:
+                    m.manoeuvre.clear_from_y = m.odo.y
                     m.log(out, "clear", f"LIDAR clear ({cm} cm) at y = {m.odo.y:+.2f} m", y=m.odo.y,
                           distance_cm=cm)
-            elif m.clear_from_y is not None:
+            elif m.manoeuvre.clear_from_y is not None:
                 m.log(out, "blocked", f"LIDAR blocked again ({cm} cm) at y = {m.odo.y:+.2f} m",
                       y=m.odo.y, distance_cm=cm)
-                m.clear_from_y = None
+                m.manoeuvre.clear_from_y = None
 
     def on_tick(self, m, out):
         c = m.cfg
-        offset = m.side * (m.odo.y - m.side_y0)
+        offset = m.manoeuvre.side * (m.odo.y - m.manoeuvre.side_y0)
         if offset > c.max_sidestep_m:
             m.land_reason = f"no clear lane within {c.max_sidestep_m:.1f} m to the side"
             m.land(m.land_reason, out)
             return
-        if (m.clear_from_y is not None and m.side * (m.odo.y - m.clear_from_y)
-                >= c.hull_radius_m + c.lateral_margin_m and offset >= m.min_offset):
-            m.go(State.PASS, f"lane clear {offset:.2f} m to the {'left' if m.side > 0 else 'right'}", out)
+        if (m.manoeuvre.clear_from_y is not None and m.manoeuvre.side * (m.odo.y - m.manoeuvre.clear_from_y)
+                >= c.hull_radius_m + c.lateral_margin_m and offset >= m.manoeuvre.min_offset):
+            m.go(State.PASS, f"lane clear {offset:.2f} m to the {'left' if m.manoeuvre.side > 0 else 'right'}", out)
             return
-        m.move(0.0, m.side * c.avoid_speed, out)
+        m.move(0.0, m.manoeuvre.side * c.avoid_speed, out)
 
 
 class Pass(Handler):
@@ -314,9 +327,9 @@ class Pass(Handler):
 
     def enter(self, m, out):
         c = m.cfg
-        front = m.stop_x + c.lidar_offset_m + (m.obstacle_m or c.default_obstacle_m)
-        m.pass_target_x = front + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
-        m.log(out, "pass", f"forward past the obstacle to x = {m.pass_target_x:.2f} m", target_x=m.pass_target_x)
+        front = m.manoeuvre.stop_x + c.lidar_offset_m + (m.manoeuvre.obstacle_m or c.default_obstacle_m)
+        m.manoeuvre.pass_target_x = front + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
+        m.log(out, "pass", f"forward past the obstacle to x = {m.manoeuvre.pass_target_x:.2f} m", target_x=m.manoeuvre.pass_target_x)
 
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
@@ -324,11 +337,11 @@ class Pass(Handler):
             _safety_while_avoiding(m, msg, out)
         elif isinstance(msg, Distance) and m.distance_cm / 100.0 < m.cfg.pass_stop_m:
             m.log(out, "blocked", f"{m.distance_cm} cm ahead while passing: sidestep more", distance_cm=m.distance_cm)
-            m.clear_from_y = None
+            m.manoeuvre.clear_from_y = None
             m.go(State.SIDESTEP, f"lane ahead blocked at {m.distance_cm} cm", out)
 
     def on_tick(self, m, out):
-        if m.odo.x >= m.pass_target_x:
+        if m.odo.x >= m.manoeuvre.pass_target_x:
             m.go(State.REARM, f"past the obstacle (x = {m.odo.x:.2f} m): re-arm the triggers", out)
             return
         m.move(m.cfg.avoid_speed, 0.0, out)
@@ -338,11 +351,11 @@ class Backoff(Handler):
     """Backwards along the path just flown (known free)."""
 
     def enter(self, m, out):
-        m.backoff_from_x = m.odo.x
+        m.manoeuvre.backoff_from_x = m.odo.x
         out.append(DroneCommand("hover"))
 
     def backed(self, m) -> float:
-        return m.backoff_from_x - m.odo.x
+        return m.manoeuvre.backoff_from_x - m.odo.x
 
 
 class BackoffAfterSafety(Backoff):
@@ -392,7 +405,7 @@ class BackoffRetry(Backoff):
                  "re-arm and approach again", out)
         elif backed >= c.retry_backoff_max_m:
             lidar = f"reads {m.distance_cm} cm" if m.lidar_fresh() else "is not valid"
-            m.land(f"no decision: {m.cycle_broken}; backed off {backed:.2f} m and the LIDAR {lidar}", out)
+            m.land(f"no decision: {m.approach.broken}; backed off {backed:.2f} m and the LIDAR {lidar}", out)
         else:
             m.move(-c.backoff_speed, 0.0, out)
 
