@@ -88,6 +88,16 @@ def test_preflight_asks_for_the_config_and_waits_for_it():
     assert s.m.state == State.TAKEOFF
 
 
+def test_our_own_command_echoed_is_not_the_nano():
+    from groundstation.mission import Mission, NanoMessage
+    from groundstation.protocol import GetConfig
+
+    m = Mission()
+    out = m.step(NanoMessage(0.0, GetConfig()))
+    assert m.link_t is None and out[0].kind == "echo"
+    assert "no message from the Nano (powered? XBee paired? right port?)" in m.preflight_problems()
+
+
 def test_no_config_never_takes_off():
     s = Script()
     s.answer_get_config = False

@@ -239,6 +239,10 @@ class Mission:
 
     def _on_nano(self, ev: NanoMessage, out: list) -> None:
         m = ev.message
+        if getattr(m, "DIRECTION", "uplink") != "uplink":
+            # a ground station's own command coming back (a port that echoes, a loop-back): not the Nano
+            self.log(out, "echo", f"{m.NAME} received: a command of ours came back, the port echoes: not the Nano")
+            return
         self.link_t = ev.t
         if isinstance(m, Boot):
             self.boot = m
