@@ -28,7 +28,8 @@ def test_factory_and_200_185_170_configurations_can_fly():
 
 @pytest.mark.parametrize("fields, problem", [
     ({"threshold1_cm": 150, "threshold2_cm": 148, "threshold3_cm": 120},
-     "thresholds 150 148 120 cm: T1-T2 is 2 cm and T2-T3 is 28 cm apart, the vision's distance ratios need 13 to 17 cm"),
+     "thresholds 150 148 120 cm: T1-T2 is 2 cm and T2-T3 is 28 cm apart, the vision's distance ratios need "
+     "13 to 17 cm"),
     ({"threshold1_cm": 150, "threshold2_cm": 135, "threshold3_cm": 110},
      "thresholds 150 135 110 cm: T2-T3 is 25 cm apart"),
     ({"distance_rate_hz": 4}, "rate 4 Hz: DISTANCE under 5 Hz"),

@@ -612,7 +612,8 @@ def test_rearm_failure_lands():
     s.until_state(State.REARM, 30)
     for _ in range(3):
         s.feed(CommandResult(s.t, "SET_MODE", False, "no ACK"))
-    assert len([a for a in s.of(NanoCommand) if a.command == "SET_MODE"]) == 2    # the first and one more attempt (rearm_attempts=2)
+    # the first and one more attempt (rearm_attempts=2)
+    assert len([a for a in s.of(NanoCommand) if a.command == "SET_MODE"]) == 2
     assert s.m.state == State.LAND
     assert s.m.land_reason == "the Nano could not be re-armed: flying on would be blind"
 

@@ -55,7 +55,8 @@ def test_replay_reproduces_a_logged_flight_exactly(tmp_path):
     log.close()
     report = replay(tmp_path)
     assert report.same_flight, report.lines()
-    assert report.replayed_states == ["TAKEOFF", "CRUISE", "HOLD_LIDAR_CRUISE", "HOLD_LINK", "LAND", "DONE"]  # LIDAR blind, then link
+    # the LIDAR blind, then the link lost
+    assert report.replayed_states == ["TAKEOFF", "CRUISE", "HOLD_LIDAR_CRUISE", "HOLD_LINK", "LAND", "DONE"]
     assert report.logged_outcome == report.replayed_outcome == "landed"
     assert report.ok and report.logged_decisions == {}
 
@@ -122,7 +123,8 @@ TICK = b'{"kind": "in", "event": "Tick", "t": 1.0}\n'
     (HEADER + b'{"kind": "frame", "index": 1}\n' + SUMMARY, "flight.jsonl:2: field cycle: missing from the frame"),
     (HEADER + b'{"kind": "decision", "cycle": 1}\n' + SUMMARY, "flight.jsonl:2: field side: missing from the decision"),
     (HEADER + b'{"kind": "in", "event": "Tick", "t": "soon"}\n' + SUMMARY, "flight.jsonl:2: field t: 'soon' is not a"),
-    (HEADER + b'{"kind": "in", "event": "Warp", "t": 1}\n' + SUMMARY, "flight.jsonl:2: field event: unknown event 'Warp' (a 'Warp' event)"),
+    (HEADER + b'{"kind": "in", "event": "Warp", "t": 1}\n' + SUMMARY,
+     "flight.jsonl:2: field event: unknown event 'Warp' (a 'Warp' event)"),
     (HEADER + b'{"kind": "in", "event": "DecisionResult", "t": 1, "side": "left"}\n' + SUMMARY,
      "flight.jsonl:2: field bearing_deg: missing from DecisionResult"),
     (HEADER + b'{"kind": "in", "event": "NanoMessage", "t": 1, "message": {"name": "SAFETY", "time_ms": 1}}\n'

@@ -161,7 +161,8 @@ class Cruise(Handler):
               f"x = {m.odo.x:.2f} m", index=index, time_ms=msg.time_ms, measured_cm=msg.measured_cm,
               threshold_cm=msg.threshold_cm, x=m.odo.x, y=m.odo.y, cycle=m.approach.number)
         if index != len(m.approach.triggers) + 1:
-            m.approach.broken = m.approach.broken or f"TRIGGER {len(m.approach.triggers) + 1} never arrived (got {index})"
+            expected = len(m.approach.triggers) + 1
+            m.approach.broken = m.approach.broken or f"TRIGGER {expected} never arrived (got {index})"
         elif index > 1:
             # The spacing the frames really have: the distances measured when the TRIGGERs were sent
             # (a late TRIGGER carries the later distance, not its threshold).
@@ -329,7 +330,8 @@ class Pass(Handler):
         c = m.cfg
         front = m.manoeuvre.stop_x + c.lidar_offset_m + (m.manoeuvre.obstacle_m or c.default_obstacle_m)
         m.manoeuvre.pass_target_x = front + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
-        m.log(out, "pass", f"forward past the obstacle to x = {m.manoeuvre.pass_target_x:.2f} m", target_x=m.manoeuvre.pass_target_x)
+        target = m.manoeuvre.pass_target_x
+        m.log(out, "pass", f"forward past the obstacle to x = {target:.2f} m", target_x=target)
 
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)

@@ -101,7 +101,8 @@ TRANSITIONS = (
     # -- the approach ---------------------------------------------------------------------------------
     _t(S.CRUISE, "tick", S.BRAKE_FOR_GOAL, "goal_m flown"),
     _t(S.CRUISE, "TRIGGER", S.BRAKE_FOR_DECISION, "TRIGGER 3 of a clean approach (the Nano is PASSIVE)"),
-    _t(S.CRUISE, "TRIGGER", S.BRAKE_FOR_RETRY, "a TRIGGER skipped, or two measured outside spacing_min_m..spacing_max_m"),
+    _t(S.CRUISE, "TRIGGER", S.BRAKE_FOR_RETRY,
+       "a TRIGGER skipped, or two measured outside spacing_min_m..spacing_max_m"),
     _t(S.CRUISE, "FrameResult", S.BRAKE_FOR_RETRY, "no frame for a trigger"),
     _t(S.CRUISE, "SAFETY", S.BRAKE_FOR_RETRY, "SAFETY while cruising"),
     _t(S.CRUISE, "MODE", S.BRAKE_FOR_RETRY, "PASSIVE after the third trigger, but TRIGGER 3 never came"),
