@@ -317,7 +317,8 @@ def test_runner_link_loss_hovers_then_lands(tmp_path, approach_images):
     path = [r["data"]["to"] for r in states if r["kind"] == "log" and r.get("what") == "state"]
     # the LIDAR's DISTANCE stops with the link: hover at once (0.5 s), link lost (1.5 s), land 1 s later
     assert path == ["TAKEOFF", "CRUISE", "HOLD_LIDAR_CRUISE", "HOLD_LINK", "LAND", "DONE"]
-    holds = [r for r in states if r["kind"] == "log" and r.get("what") == "state" and r["data"]["to"].startswith("HOLD")]
+    holds = [r for r in states if r["kind"] == "log" and r.get("what") == "state"
+             and r["data"]["to"] in ("HOLD_LIDAR_CRUISE", "HOLD_LINK")]
     assert holds[1]["t"] - holds[0]["t"] == pytest.approx(1.0, abs=0.3)
     assert "LIDAR not valid" in holds[0]["data"]["why"] and "link to the Nano lost" in holds[1]["data"]["why"]
     hold = holds[1]
@@ -406,7 +407,8 @@ def test_runner_late_bunched_triggers_back_off_and_approach_again(tmp_path, appr
     assert [(t["cycle"], t["index"]) for t in triggers][:2] == [(1, 1), (1, 2)]
     assert triggers[0]["measured_cm"] <= 125 and triggers[1]["measured_cm"] <= 125     # late: not 150, 135
     path = _state_path(tmp_path / "flight")
-    assert path[:7] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE", "BRAKE_FOR_DECISION"]
+    assert path[:7] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE",
+                        "BRAKE_FOR_DECISION"]
     frames = [(r["cycle"], r["index"]) for r in records if r["kind"] == "frame"]
     assert (1, 2) not in frames and (1, 3) not in frames                 # nothing analysed on bunched frames
     assert [f for f in frames if f[0] == 2] == [(2, 1), (2, 2), (2, 3)]
