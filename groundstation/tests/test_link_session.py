@@ -9,8 +9,9 @@ from groundstation.protocol import (LAYOUT_HASH, PROTOCOL_VERSION, Boot, Config,
 
 
 def boot(time_ms=0, **kw):
-    return Boot(time_ms=time_ms, fw_major=1, fw_minor=0, fw_patch=0, protocol_version=kw.get("version", PROTOCOL_VERSION),
-                layout_hash=LAYOUT_HASH, reset_cause=kw.get("cause", ResetCause.POWER_ON))
+    return Boot(time_ms=time_ms, fw_major=1, fw_minor=0, fw_patch=0,
+                protocol_version=kw.get("version", PROTOCOL_VERSION), layout_hash=LAYOUT_HASH,
+                reset_cause=kw.get("cause", ResetCause.POWER_ON))
 
 
 def trigger(index, time_ms):

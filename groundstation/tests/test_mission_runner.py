@@ -78,7 +78,8 @@ import numpy as np  # noqa: E402
 
 from groundstation.clock import FlightClock  # noqa: E402
 from groundstation.link import CommandOutcome, Received  # noqa: E402
-from groundstation.mission.events import Abort, CommandResult, DecisionResult, FrameResult, NanoCommand, RequestFrame  # noqa: E402
+from groundstation.mission.events import (Abort, CommandResult, FrameResult, NanoCommand,  # noqa: E402
+                                          RequestFrame)
 from groundstation.mission.runner import FrameJob, Runner  # noqa: E402
 from groundstation.protocol import Ack, GetConfig, Trigger  # noqa: E402
 

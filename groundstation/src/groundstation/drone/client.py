@@ -250,9 +250,10 @@ class ARDrone:
     def frame_for(self, local_time: float, *, timeout: float = 1.0, max_error: float = 0.1) -> FrameMatch:
         """The buffered frame captured nearest ``local_time`` (a ``time.monotonic`` value).
 
-        For a Nano trigger pass its local time (``Received.local_time`` from ``groundstation.link``). Waits until a frame captured
-        after ``local_time`` has arrived (about ``video_latency`` after it), at most ``timeout``
-        seconds; :class:`VideoError` when no frame is within ``max_error`` seconds of the time.
+        For a Nano trigger pass its local time (``Received.local_time`` from ``groundstation.link``).
+        Waits until a frame captured after ``local_time`` has arrived (about ``video_latency``
+        after it), at most ``timeout`` seconds; :class:`VideoError` when no frame is within
+        ``max_error`` seconds of the time.
         """
         self._require_video()
         return match_frame(self.video, self.selector, local_time, timeout=timeout, max_error=max_error)

@@ -307,7 +307,8 @@ class Runner:
             self.log.write("out", t, **action_to_dict(action))
         elif isinstance(action, DroneCommand):
             # 25 a second: logged, but compactly
-            self.log.write("out", t, action="DroneCommand", command=action.command, roll=action.roll, pitch=action.pitch)
+            self.log.write("out", t, action="DroneCommand", command=action.command, roll=action.roll,
+                           pitch=action.pitch)
         if isinstance(action, DroneCommand):
             self._drone_command(action)
         elif isinstance(action, NanoCommand):
