@@ -172,6 +172,8 @@ def test_subscribers_see_every_record_and_frame_and_a_failing_one_is_only_counte
     runner.subscribe(records.append)
     runner.subscribe(broken)
     runner.subscribe(on_frame=lambda image, t: seen.append((int(image[0, 0, 0]), t)))
+    later = [_ImageFrame(n, n * 50, now - 1.0 + n * 0.05) for n in (5, 6)]
+    threading.Timer(0.1, drone.video.frames.extend, args=(later,)).start()
     threading.Timer(0.3, runner.submit, args=(Abort(123.0, "operator: land"),)).start()
     finished = runner.run(max_seconds=5)
     assert finished.outcome == "aborted" and "operator: land" in finished.reason
@@ -180,8 +182,8 @@ def test_subscribers_see_every_record_and_frame_and_a_failing_one_is_only_counte
     abort_in = next(r for r in records if r["kind"] == "in" and r.get("event") == "Abort")
     assert abort_in["t"] < 5.0                       # re-stamped with the mission time of its tick
     assert runner.subscriber_errors == len(records)  # every call of the broken one, none of them fatal
-    assert [n for n, _ in seen] == [0, 1, 2, 3, 4]
-    assert seen[0][1] == pytest.approx(-1.0, abs=0.05)   # captured a second before the mission began
+    assert [n for n, _ in seen] == [4, 5, 6]             # from the newest when subscribing, not the backlog
+    assert seen[0][1] == pytest.approx(-0.8, abs=0.05)   # captured 0.8 s before the mission began
     with pytest.raises(ValueError, match="on_record"):
         runner.subscribe()
     with pytest.raises(ValueError, match="event"):

@@ -171,8 +171,10 @@ class Runner:
     def subscribe(self, on_record=None, *, on_frame=None):
         """Watch the flight: ``on_record(record)`` with every flight-log record (a dict, to be read,
         not changed) as it is written, starting with the header; ``on_frame(image, capture_t)``
-        with each decoded video frame (``numpy`` BGR (H, W, 3) uint8; its capture time in mission
-        seconds, None before the video's clock is known).
+        with each decoded video frame from the newest at the time of subscribing on (``numpy`` BGR
+        (H, W, 3) uint8; its capture time in mission seconds, None before the video's clock is
+        known); a frame whose picture the decoder has already released is skipped rather than
+        decoded again on the runner's thread.
 
         Both are called on the runner's thread, between ticks: they must return quickly. An
         exception from one is caught, counted (``subscriber_errors``) and logged, never raised
@@ -190,6 +192,8 @@ class Runner:
                 self._pending_records.append((on_record, header))
             self._record_subscribers.append(on_record)
         if on_frame is not None:
+            if not self._frame_subscribers:
+                self._last_frame_number = None
             self._frame_subscribers.append(on_frame)
 
         def unsubscribe():
@@ -371,10 +375,15 @@ class Runner:
 
     def _deliver_frames(self) -> None:
         selector = getattr(self.drone, "selector", None)
-        for frame in self.drone.video.snapshot():
+        frames = self.drone.video.snapshot()
+        if self._last_frame_number is None and frames:
+            frames = frames[-1:]     # a new subscription starts with the newest frame, not the ring's backlog
+        for frame in frames:
             if self._last_frame_number is not None and frame.frame_number <= self._last_frame_number:
                 continue
             self._last_frame_number = frame.frame_number
+            if not getattr(frame, "is_hot", True):
+                continue             # its picture was released: re-decoding it costs more than it is worth
             try:
                 image = frame.image
             except GroundStationError as exc:
