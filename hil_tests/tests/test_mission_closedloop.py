@@ -124,6 +124,7 @@ class FakeWorld:
             return now
 
     glance = None                        # (far_cm, near_cm): the first approach reads 500 cm in between
+    thresholds = (150, 135, 120)         # the fake Nano's configuration (its CONFIG says so too)
 
     def lidar_cm(self):
         if abs(self.y) < 0.4 and self.x + 0.15 < self.obstacle_x:
@@ -147,15 +148,16 @@ class FakeWorld:
             out.append(Distance(time_ms=ms, distance_cm=int(d), raw_cm=int(d), signal=90, flags=DistFlag.VALID))
         if self.config_asked:
             self.config_asked = False
-            out.append(Config(time_ms=ms, threshold1_cm=150, threshold2_cm=135, threshold3_cm=120, hysteresis_cm=3,
+            t1, t2, t3 = self.thresholds
+            out.append(Config(time_ms=ms, threshold1_cm=t1, threshold2_cm=t2, threshold3_cm=t3, hysteresis_cm=3,
                               safety_cm=60, distance_rate_hz=10))
         if now >= self.next_health:
             self.next_health = now + 1.0
             out.append(Health(time_ms=ms, i2c_errors=0, sensor_resets=0, invalid_readings=0, measure_rate_hz=100,
                               tx_dropped=0, rx_rejected=0, mode=self.mode, flags=DistFlag.VALID))
-        if self.mode == OpMode.ACTIVE and self.fired < 3 and d <= (150, 135, 120)[self.fired]:
+        if self.mode == OpMode.ACTIVE and self.fired < 3 and d <= self.thresholds[self.fired]:
             self.fired += 1
-            out.append(Trigger(time_ms=ms, index=self.fired, threshold_cm=(150, 135, 120)[self.fired - 1],
+            out.append(Trigger(time_ms=ms, index=self.fired, threshold_cm=self.thresholds[self.fired - 1],
                                measured_cm=int(d)))
             if self.fired == 3:
                 self.mode = OpMode.PASSIVE
@@ -167,7 +169,8 @@ class FakeWorld:
         return [Received(m, now) for m in out]
 
     def image_for(self):
-        d = self.lidar_cm()
+        # the pictures were rendered at 150, 135 and 120 cm: with other thresholds, the same approach
+        d = self.lidar_cm() - (self.thresholds[0] - 150)
         return self.images[min(self.images, key=lambda k: abs(k - d))]
 
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import pytest
 
@@ -12,6 +13,9 @@ from groundstation.protocol import SetConfig
 from hilrig.nano import Profile
 
 SCENARIO = "side-1-left-d0"   # frontal obstacle, side obstacle on its left: only the right is free
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from test_mission_closedloop import approach_images, fake_runner  # noqa: E402,F401 (a fixture)
 
 
 def _records(folder):
@@ -89,3 +93,25 @@ def test_a_nano_at_150_148_120_is_refused_before_take_off(tmp_path):
     assert "\n" not in result.finished.reason
     assert _states(_records(tmp_path / "flight")) == ["DONE"]
     assert not [r for r in _records(tmp_path / "flight") if r["kind"] == "out" and r.get("command") == "takeoff"]
+
+
+def test_the_runner_with_a_fake_nano_at_200_185_170_backs_off_to_215_cm_and_approaches_again(tmp_path,
+                                                                                            approach_images):
+    # the fake world (fake link and drone, real rendered frames, the real vision), less at the mercy of a
+    # loaded machine than the rig: the first approach is blind between 212 and 178 cm, so TRIGGER 1 and
+    # 2 come late and bunched
+    world, runner = fake_runner(tmp_path, approach_images)
+    world.obstacle_x = 3.5
+    world.thresholds = (200, 185, 170)
+    world.glance = (212.0, 178.0)
+    finished = runner.run(max_seconds=60)
+    records = _records(tmp_path / "flight")
+    states = _states(records)
+    assert states[:7] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_RETRY", "BACKOFF_RETRY", "REARM", "CRUISE",
+                          "BRAKE_FOR_DECISION"], states
+    whys = [r["data"]["why"] for r in records if r["kind"] == "log" and r.get("what") == "state"]
+    assert "back off to 215 cm" in whys[3] and int(whys[4].split("reads ")[1].split(" cm")[0]) >= 215
+    triggers = [(t["cycle"], t["threshold_cm"]) for t in (r["data"] for r in records
+                                                           if r["kind"] == "log" and r.get("what") == "trigger")]
+    assert [th for cycle, th in triggers if cycle == 2] == [200, 185, 170]
+    assert finished.success, finished

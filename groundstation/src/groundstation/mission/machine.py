@@ -300,8 +300,9 @@ class Mission:
                      f"({ev.error_ms:+.0f} ms from the trigger)", index=ev.index, frame_number=ev.frame_number,
                      error_ms=ev.error_ms)
         else:
-            self.approach.broken = self.approach.broken or f"no frame for trigger {ev.index}: {ev.reason}"
-            self.log(out, "frame_missing", self.approach.broken, index=ev.index)
+            missing = f"no frame for trigger {ev.index}: {ev.reason}"
+            self.approach.broken = self.approach.broken or missing
+            self.log(out, "frame_missing", missing, index=ev.index)
             self.approach_broken(self.approach.broken, out)
         self.handler.on_event(self, ev, out)
 
