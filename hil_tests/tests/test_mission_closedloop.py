@@ -124,6 +124,7 @@ class FakeWorld:
             return now
 
     glance = None                        # (far_cm, near_cm): the first approach reads 500 cm in between
+    thresholds = (150, 135, 120)         # the fake Nano's configuration (its CONFIG says so too)
 
     def lidar_cm(self):
         if abs(self.y) < 0.4 and self.x + 0.15 < self.obstacle_x:
@@ -164,7 +165,8 @@ class FakeWorld:
         return [Received(m, now, self.nano_ms0 + m.time_ms / 1000.0) for m in out]
 
     def image_for(self):
-        d = self.lidar_cm()
+        # the pictures were rendered at 150, 135 and 120 cm: with other thresholds, the same approach
+        d = self.lidar_cm() - (self.thresholds[0] - 150)
         return self.images[min(self.images, key=lambda k: abs(k - d))]
 
 
