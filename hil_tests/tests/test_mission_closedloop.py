@@ -103,7 +103,6 @@ class FakeWorld:
         self.runner = None
         self.safety_sent = 0
         self.outbox = []                 # messages the Nano sends next (the CONFIG answering GET_CONFIG)
-        self.thresholds = (150, 135, 120)
         self.next_health = self.next_distance = self.t0
         self.nano_ms0 = self.t0
 
