@@ -77,12 +77,24 @@ class Camera:
 
     psf_sigma_px: the standard deviation of the Gaussian blur of the lens and sensor (pixels);
     it also smooths the staircase of box silhouettes, which would otherwise make false corners.
+    flaws: the real camera's lens distortion, vignetting, rolling shutter, motion blur, exposure
+    steps and sensor noise (:class:`hilrig.world.flaws.CameraFlaws`); None, the default, is the
+    ideal pinhole camera. ``Camera.degraded()`` is the AR.Drone 2.0 front camera.
     """
 
     width: int = 640
     height: int = 360
     hfov_deg: float = 62.0
     psf_sigma_px: float = 0.6
+    flaws: object = None
+
+    @classmethod
+    def degraded(cls, **changes) -> "Camera":
+        """The default camera with the AR.Drone 2.0 front camera's flaws (``CameraFlaws()``);
+        ``changes`` override fields of the flaws, e.g. ``Camera.degraded(exposure_s=0.02)``."""
+        from .flaws import CameraFlaws
+
+        return cls(flaws=CameraFlaws(**changes))
 
     def __post_init__(self):
         for name in ("width", "height"):
@@ -93,6 +105,11 @@ class Camera:
             raise ValueError(f"Camera.hfov_deg: expected a number in [1, 170], got {self.hfov_deg!r}")
         if not isinstance(self.psf_sigma_px, (int, float)) or not 0.0 <= self.psf_sigma_px <= 10.0:
             raise ValueError(f"Camera.psf_sigma_px: expected a number in [0, 10], got {self.psf_sigma_px!r}")
+        if self.flaws is not None:
+            from .flaws import CameraFlaws
+
+            if not isinstance(self.flaws, CameraFlaws):
+                raise ValueError(f"Camera.flaws: expected a CameraFlaws or None, got {type(self.flaws).__name__}")
 
     @property
     def fx(self) -> float:

@@ -1,6 +1,12 @@
-"""Ray-cast renderer of the world and the LIDAR-Lite v3 model's true distance.
+"""The camera's renderer (OpenGL, :mod:`.glrender`), its reference ray caster, and the LIDAR's
+true distance.
 
-One ray per pixel, all at once in numpy: the room is a slab (each ray leaves it through the
+:func:`render` draws through OpenGL and then applies the camera's optics and sensor (lens
+distortion, PSF blur, vignetting, exposure gain, noise: :mod:`.flaws`). :func:`raycast` is the
+former renderer, kept as the reference the tests compare :func:`render` with (depth, labels,
+SSIM), and the LIDAR's rays (:func:`ray_distances`) are cast by it.
+
+The ray caster: one ray per pixel, all at once in numpy: the room is a slab (each ray leaves it through the
 nearest of its three exit planes), each box a slab test in its own frame, restricted to the
 rectangle of the image its projected corners cover. Textures are read trilinearly from their mip
 chains (two bilinear cv2.remap lookups blended), the level chosen from the footprint of the
@@ -32,6 +38,7 @@ class RenderResult:
     labels: (H, W) int16, -1 for the room (walls, floor, ceiling), i for ``world.boxes[i]``.
     pose, camera: where it was rendered from; light, noise_sigma: the image conditions used.
     lidar_m: the LIDAR's true distance from that pose (metres), when the caller computed it.
+    gain: the exposure gain the frame was taken with (1.0 without auto-exposure).
     """
 
     image: np.ndarray
@@ -42,6 +49,7 @@ class RenderResult:
     light: float = 1.0
     noise_sigma: float = 0.0
     lidar_m: float | None = None
+    gain: float = 1.0
 
 
 @functools.lru_cache(maxsize=1)
@@ -271,9 +279,12 @@ def _antialias_edges(world, pose, camera, face, colour, light):
     colour[rows, cols] = sub.mean(axis=1)
 
 
-def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float = 1.0,
-           noise_sigma: float = 0.0, rng=None) -> RenderResult:
-    """Render the camera view of ``world`` from ``pose``.
+def raycast(world: World, pose: Pose, camera: Camera = Camera(), *, light: float = 1.0,
+            noise_sigma: float = 0.0, rng=None) -> RenderResult:
+    """Render the camera view of ``world`` from ``pose`` by casting rays in numpy (the reference).
+
+    The pinhole camera only (``camera.flaws`` is ignored); 26 to 76 ms a frame where
+    :func:`render` takes a few.
 
     Parameters
     ----------
@@ -318,6 +329,143 @@ def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float 
         image[inside] = 0  # the lens is inside an obstacle: nothing to see
     return RenderResult(image=image, depth=t, labels=np.take(world.faces.label, face.astype(np.intp)),
                         pose=pose, camera=camera, light=float(light), noise_sigma=float(noise_sigma))
+
+
+def _check_extras(motion, exposure):
+    from .flaws import AutoExposure, Motion
+
+    if motion is not None and not isinstance(motion, Motion):
+        raise ValueError(f"motion: expected a Motion or None, got {type(motion).__name__}")
+    if exposure is not None and not isinstance(exposure, AutoExposure):
+        raise ValueError(f"exposure: expected an AutoExposure or None, got {type(exposure).__name__}")
+
+
+def _blocked(world: World, pose: Pose, camera: Camera):
+    """Depth 0 and the label the ray caster gives when the lens is inside a box or outside the
+    room (nothing to see), else None."""
+    origin = pose.position
+    if world.room.contains(origin):
+        box = world.box_at(origin)
+        if box is None:
+            return None
+        label = box
+    else:
+        label = ROOM_LABEL
+    shape = (camera.height, camera.width)
+    return np.zeros(shape + (3,), np.uint8), np.zeros(shape, np.float32), np.full(shape, label, np.int16)
+
+
+def _bands(pose: Pose, camera: Camera, view, motion, world_size):
+    """The rolling-shutter bands and motion-blur sub-frames of a frame, as :meth:`GLRenderer.draw`
+    takes them: (row0, row1, sub-frame clips, truth clip, truth axis, sub-frame axes)."""
+    from .flaws import shutter_times, subframe_offsets
+    from .glrender import clip_matrix, depth_axis
+
+    flaws = camera.flaws
+
+    far = 2.0 * float(np.linalg.norm(world_size)) + 1.0
+
+    def at(p):
+        return clip_matrix(p, view.width, view.height, view.fx, view.fy, view.cx, view.cy, far), depth_axis(p)
+
+    if flaws is None or motion is None or motion.still:
+        clip, axis = at(pose)
+        return [(0, view.height, [clip], clip, axis, [axis])]
+    row_pitch = flaws.readout_s / max(1, camera.height - 1)
+    subs = subframe_offsets(flaws)
+    bands = []
+    for row0, row1, t in shutter_times(flaws, view.height, view.cy, row_pitch):
+        frames = [at(motion.pose_at(pose, t + s)) for s in subs]
+        clip, axis = at(motion.pose_at(pose, t))
+        bands.append((row0, row1, [f[0] for f in frames], clip, axis, [f[1] for f in frames]))
+    return bands
+
+
+def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float = 1.0,
+           noise_sigma: float = 0.0, rng=None, motion=None, exposure=None) -> RenderResult:
+    """Render the camera view of ``world`` from ``pose`` (OpenGL, then the camera's optics).
+
+    Parameters
+    ----------
+    world : World
+    pose : Pose
+        Camera position (m) and attitude (degrees); with ``motion``, the pose at the middle of
+        the exposure of the image's centre row.
+    camera : Camera
+        Pinhole model; 640x360, 62 degrees horizontal field of view by default. With
+        ``camera.flaws`` (``Camera.degraded()``) the picture also gets the AR.Drone 2.0 camera's
+        lens distortion, vignetting, rolling shutter, motion blur and sensor noise.
+    light : float
+        Factor on every radiance (1.0 nominal, 0.6 dim, 1.3 bright); saturates at 255.
+    noise_sigma : float
+        Standard deviation of additive Gaussian noise, grey levels (0 to 255), on top of the
+        sensor noise of ``camera.flaws``.
+    rng : numpy.random.Generator, optional
+        Source of the noise; a fixed default seed when omitted, so a render is reproducible.
+    motion : Motion, optional
+        The camera's velocity and attitude rates during the frame: motion blur and rolling-shutter
+        skew (with ``camera.flaws``; ignored without).
+    exposure : AutoExposure, optional
+        Auto-exposure state, kept by the caller across the frames of a sequence: the frame is
+        taken with its gain, then the gain steps towards the target brightness for the next.
+
+    Returns
+    -------
+    RenderResult
+        ``image`` (H, W, 3) uint8 BGR, ``depth`` (H, W) float32 metres along the optical axis,
+        ``labels`` (H, W) int16 (-1 room, i for ``world.boxes[i]``). Depth and labels are those
+        of each pixel's centre (through the lens's distortion, at the time its row is read);
+        the image integrates each pixel's area (4 samples), then blurs by the camera's PSF.
+
+    Raises
+    ------
+    ValueError
+        A bad argument, named.
+    GLUnavailableError
+        No OpenGL context can be created on this machine (an OSError).
+    """
+    from .flaws import SourceView, add_sensor_noise, distortion_maps, vignette_map
+    from .glrender import renderer
+
+    _check_inputs(world, pose, camera, light, noise_sigma)
+    _check_extras(motion, exposure)
+    flaws = camera.flaws
+    gain = exposure.gain if exposure is not None else 1.0
+    blocked = _blocked(world, pose, camera)
+    if blocked is not None:
+        image, depth, labels = blocked
+        return RenderResult(image=image, depth=depth, labels=labels, pose=pose, camera=camera, light=float(light),
+                            noise_sigma=float(noise_sigma), gain=gain)
+    if flaws is not None and flaws.distorted:
+        view, map_x, map_y = distortion_maps(camera)
+    else:
+        view = SourceView(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy)
+    gl = renderer()
+    colour, depth, labels = gl.call(gl.draw, world, view, _bands(pose, camera, view, motion, world.room.size), float(light) * gain)
+    labels = labels.astype(np.int16)
+    if flaws is not None and flaws.distorted:
+        colour = cv2.remap(colour, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        depth = cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        labels = cv2.remap(labels, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+    else:
+        colour = np.ascontiguousarray(colour)
+        depth = depth.copy()
+    if camera.psf_sigma_px > 0:
+        colour = cv2.GaussianBlur(colour, (0, 0), camera.psf_sigma_px)
+    if flaws is not None:
+        colour *= vignette_map(camera)
+    gen = None
+    if noise_sigma > 0 or (flaws is not None and (flaws.read_noise_dn > 0 or flaws.shot_noise_dn > 0)):
+        gen = rng if rng is not None else np.random.default_rng(0)
+    if noise_sigma > 0:
+        colour += (gaussian_noise(gen, depth.shape) * np.float32(noise_sigma))[..., None]
+    if flaws is not None and gen is not None:
+        add_sensor_noise(colour, flaws, gen, gaussian_noise)
+    image = cv2.convertScaleAbs(cv2.max(colour, 0.0))
+    if exposure is not None and flaws is not None:
+        exposure.update(float(np.mean(cv2.mean(image)[:3])), flaws)
+    return RenderResult(image=image, depth=depth, labels=labels, pose=pose, camera=camera, light=float(light),
+                        noise_sigma=float(noise_sigma), gain=gain)
 
 
 def ray_distances(world: World, origins, directions) -> tuple[np.ndarray, np.ndarray]:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .flaws import AutoExposure, CameraFlaws, Motion
 from .geometry import Camera, Pose
 from .model import ROOM_FACES, Box, Room, World
 from .renderer import lidar_distance, render
@@ -333,7 +334,10 @@ class Jitter:
     +-altitude_m, heading in +-yaw_deg, light factor in ``light`` and noise sigma (grey levels)
     in ``noise_sigma``. Per frame (the drone wobbles): yaw, pitch and roll within
     +-frame_yaw_deg, +-pitch_deg, +-roll_deg, lateral drift within +-frame_lateral_m and light
-    within +-frame_light (auto-exposure).
+    within +-frame_light (auto-exposure). Degraded frames only: pitch and roll rates within
+    +-rate_deg_s and a yaw rate within +-yaw_rate_deg_s during the exposure (motion blur and
+    rolling-shutter skew of the wobble; an estimate: a hovering AR.Drone 2.0 rocks by 1 to 2
+    degrees at 1 to 2 Hz, peak rates of about 10 degrees/s).
     """
 
     lateral_m: float = 0.10
@@ -346,10 +350,12 @@ class Jitter:
     light: tuple = (0.8, 1.2)
     frame_light: float = 0.03
     noise_sigma: tuple = (0.5, 3.0)
+    rate_deg_s: float = 10.0
+    yaw_rate_deg_s: float = 5.0
 
     @classmethod
     def none(cls) -> "Jitter":
-        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (1.0, 1.0), 0.0, (0.0, 0.0))
+        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (1.0, 1.0), 0.0, (0.0, 0.0), 0.0, 0.0)
 
 
 DEFAULT_JITTER = Jitter()
@@ -393,8 +399,12 @@ def pose_at_distance(world: World, pose: Pose, distance_m: float, *, beam_deg: f
                      f"from x = {pose.x:.2f} m")
 
 
+APPROACH_SPEED_M_S = 0.30  # the ground station's default cruise speed (docs/flying.md)
+
+
 def approach_frames(scenario, distances_cm=(150, 135, 120), *, rng=None, jitter: Jitter = DEFAULT_JITTER,
-                    camera: Camera = Camera(), beam_deg: float = 0.0) -> list:
+                    camera: Camera = Camera(), beam_deg: float = 0.0, degraded: bool = False,
+                    speed_m_s: float = APPROACH_SPEED_M_S) -> list:
     """The frames of the approach to the frontal obstacle when the LIDAR reads each distance.
 
     Parameters
@@ -411,6 +421,14 @@ def approach_frames(scenario, distances_cm=(150, 135, 120), *, rng=None, jitter:
     camera : Camera
     beam_deg : float
         LIDAR beam width for :func:`lidar_distance` (0: the single axis ray).
+    degraded : bool
+        Take the frames with a real camera's flaws: ``camera.flaws``, or the AR.Drone 2.0 front
+        camera's (:class:`CameraFlaws`) when the camera has none; the drone flies at
+        ``speed_m_s`` during each exposure (motion blur, rolling shutter), wobbling as ``jitter``
+        says when an rng is given, and one auto-exposure runs across the frames (settled on the
+        first). The poses and LIDAR readings are those of the clean frames.
+    speed_m_s : float
+        Approach speed during the exposures of degraded frames (m/s).
 
     Returns
     -------
@@ -426,6 +444,15 @@ def approach_frames(scenario, distances_cm=(150, 135, 120), *, rng=None, jitter:
         raise ValueError(f"distances_cm: expected numbers, got {distances_cm!r}") from None
     if not distances or any(not (1.0 <= d <= 4000.0) for d in distances):
         raise ValueError(f"distances_cm: expected readings in [1, 4000] cm, got {distances_cm!r}")
+    if not isinstance(degraded, bool):
+        raise ValueError(f"degraded: expected True or False, got {degraded!r}")
+    if not isinstance(speed_m_s, (int, float)) or not 0.0 <= speed_m_s <= 5.0:
+        raise ValueError(f"speed_m_s: expected a speed in [0, 5] m/s, got {speed_m_s!r}")
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera: expected a Camera, got {type(camera).__name__}")
+    if degraded and camera.flaws is None:
+        camera = dataclasses.replace(camera, flaws=CameraFlaws())
+    exposure = AutoExposure() if degraded else None
     world = scenario.world
     start = scenario.start
     light, noise = 1.0, 0.0
@@ -446,6 +473,27 @@ def approach_frames(scenario, distances_cm=(150, 135, 120), *, rng=None, jitter:
                               pitch_deg=line.pitch_deg + u(jitter.pitch_deg), roll_deg=line.roll_deg + u(jitter.roll_deg))
             frame_light = light * (1.0 + u(jitter.frame_light))
         pose = pose_at_distance(world, pose, d / 100.0, beam_deg=beam_deg, x_max=scenario.goal)
-        frame = render(world, pose, camera, light=frame_light, noise_sigma=noise, rng=rng)
+        if degraded:
+            motion = _approach_motion(pose, speed_m_s, jitter, rng)
+            if not frames:
+                # the camera has been flying before the first trigger: its exposure has settled
+                probe = render(world, pose, camera, light=frame_light, motion=motion)
+                exposure.settle(float(np.mean(probe.image)), camera.flaws)
+            frame = render(world, pose, camera, light=frame_light, noise_sigma=noise, rng=rng, motion=motion,
+                           exposure=exposure)
+        else:
+            frame = render(world, pose, camera, light=frame_light, noise_sigma=noise, rng=rng)
         frames.append(dataclasses.replace(frame, lidar_m=lidar_distance(world, pose, beam_deg=beam_deg)))
     return frames
+
+
+def _approach_motion(pose: Pose, speed_m_s: float, jitter: Jitter, rng) -> Motion:
+    """The camera's motion during a degraded frame's exposure: the approach along the heading,
+    and the wobble's attitude rates when an rng is given."""
+    heading = pose.heading()
+    rates = (0.0, 0.0, 0.0)
+    if rng is not None:
+        rates = (float(rng.uniform(-1, 1)) * jitter.yaw_rate_deg_s, float(rng.uniform(-1, 1)) * jitter.rate_deg_s,
+                 float(rng.uniform(-1, 1)) * jitter.rate_deg_s)
+    return Motion(vx=speed_m_s * float(heading[0]), vy=speed_m_s * float(heading[1]), vz=0.0,
+                  yaw_rate_deg_s=rates[0], pitch_rate_deg_s=rates[1], roll_rate_deg_s=rates[2])

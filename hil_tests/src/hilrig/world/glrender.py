@@ -1,0 +1,403 @@
+"""OpenGL rasteriser of the world (moderngl on a headless EGL context; llvmpipe without a GPU).
+
+Every face of the room and of the boxes is a quad whose vertices carry their level-0 texel
+coordinates (the same ``au . p + bu`` maps as the ray caster's), their shade and their label, so
+the interpolated values are exact per pixel. Two passes per frame:
+
+- colour: a depth-only pre-pass, then the colour of the visible surface only (depth test
+  "equal or nearer", no depth writes: no texture is read for a hidden wall, and additive
+  accumulation counts each sub-frame's visible surface once); 4x multisampled (silhouettes and creases integrate the pixel's area), textures read
+  trilinearly from their mip chains with 16x anisotropic filtering, tiled by mirroring (each
+  texture is stored with its mirror images, 2 x 2 pictures, and repeats); sub-frame poses of motion blur accumulate by additive blending into a float target, and
+  rolling-shutter bands are scissored rows, each drawn from its own pose; resolved, read back;
+- truth: one sample per pixel at its centre (the ray caster's ray), the depth along the optical
+  axis written to a float attachment (not the non-linear depth buffer) and the label to an
+  integer one.
+
+Visibility is the depth buffer's (near plane at ``NEAR_M``: 0.3 mm of resolution at 10 m, where
+the nearest distinct surfaces of a scene are centimetres apart); boxes are drawn before the room
+so that the early depth test skips the walls behind them. One GL context per process, created on first use on a thread of its own (an EGL context is
+current in one thread only; every GL call goes through that thread); worlds and textures keep
+their GL buffers in small caches.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import threading
+
+import numpy as np
+
+from .model import World
+from .textures import texture_levels
+
+SAMPLES = 4  # MSAA samples: llvmpipe's maximum; a rotated grid resolving edges into 5 levels
+ANISOTROPY = 16.0
+NEAR_M = 0.02  # geometry nearer than this to the camera plane is clipped (the hull keeps boxes 0.1 m off)
+MAX_WORLDS = 32  # vertex buffers kept (the catalogue has 22 scenarios)
+MAX_TEXTURES = 64
+
+_VERTEX = """
+#version 330
+uniform mat4 u_clip;
+uniform vec4 u_axis;      // depth along the optical axis = dot(u_axis.xyz, p) + u_axis.w
+in vec3 in_pos;
+in vec2 in_uv;            // level-0 texel coordinates / (2 x level-0 size): 1.0 is picture + mirror
+in float in_shade;
+in int in_label;
+out vec2 v_uv;
+out float v_depth;
+flat out float v_shade;
+flat out int v_label;
+invariant gl_Position;  // the depth pre-pass and the colour pass must agree to the bit
+void main() {
+    gl_Position = u_clip * vec4(in_pos, 1.0);
+    v_uv = in_uv;
+    v_depth = dot(u_axis.xyz, in_pos) + u_axis.w;
+    v_shade = in_shade;
+    v_label = in_label;
+}
+"""
+
+_COLOUR = """
+#version 330
+uniform sampler2D u_tex;
+uniform float u_gain;     // 255 * light / sub-frames
+uniform vec2 u_rows;      // the rolling-shutter band drawn: rows [x, y)
+in vec2 v_uv;
+flat in float v_shade;
+out vec4 f_colour;
+void main() {
+    // the band's own rows exactly (llvmpipe's multisampled scissor lets samples of the next
+    // row through, which additive blending would count twice)
+    if (gl_FragCoord.y < u_rows.x || gl_FragCoord.y >= u_rows.y) discard;
+    f_colour = vec4(texture(u_tex, v_uv).rgb * (v_shade * u_gain), 1.0);
+}
+"""
+
+_DEPTH_ONLY = """
+#version 330
+uniform vec2 u_rows;
+void main() {
+    if (gl_FragCoord.y < u_rows.x || gl_FragCoord.y >= u_rows.y) discard;
+}
+"""
+
+_TRUTH = """
+#version 330
+uniform vec2 u_rows;
+in float v_depth;
+flat in int v_label;
+layout(location = 0) out float f_depth;
+layout(location = 1) out int f_label;
+void main() {
+    if (gl_FragCoord.y < u_rows.x || gl_FragCoord.y >= u_rows.y) discard;
+    f_depth = v_depth;
+    f_label = v_label;
+}
+"""
+
+
+class GLUnavailableError(OSError):
+    """No OpenGL 3.3 context could be created (no EGL, no Mesa driver)."""
+
+
+_VERTEX_DTYPE = np.dtype([("pos", "f4", 3), ("uv", "f4", 2), ("shade", "f4"), ("label", "i4")])
+
+
+def face_quads(world: World) -> list:
+    """(corners (4, 3) world m, face id) of every face: room 0..5, box i: 6 + 6 i + k."""
+    quads = []
+    solids = [(world.room.lo + world.room.hi) / 2.0, (world.room.hi - world.room.lo) / 2.0, np.eye(3)]
+    boxes = [(b.centre, b.half, b.rotation()) for b in world.boxes]
+    for s, (centre, half, rot) in enumerate([solids] + boxes):
+        for k in range(6):
+            axis, side = divmod(k, 2)
+            a1, a2 = [a for a in range(3) if a != axis]
+            corners = []
+            for c1, c2 in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                local = np.zeros(3)
+                local[axis] = half[axis] * (1.0 if side else -1.0)
+                local[a1] = c1 * half[a1]
+                local[a2] = c2 * half[a2]
+                corners.append(centre + rot @ local)
+            quads.append((np.array(corners), 6 * s + k))
+    return quads
+
+
+def world_vertices(world: World) -> tuple[np.ndarray, list]:
+    """Triangles of every face (6 vertices each), the boxes' first, each part sorted by texture,
+    and (texture index, first, count) of each run of one texture."""
+    faces, atlas = world.faces, world.atlas
+    rows = []
+    for corners, f in face_quads(world):
+        tex = int(faces.texture[f])
+        u = corners @ faces.au[f].astype(np.float64) + float(faces.bu[f])
+        v = corners @ faces.av[f].astype(np.float64) + float(faces.bv[f])
+        uv = np.stack([u / (2.0 * float(atlas.w[tex])), v / (2.0 * float(atlas.h[tex]))], axis=1)
+        rows.append((tex, corners, uv, float(faces.shade[f]), int(faces.label[f])))
+    rows.sort(key=lambda r: (r[4] < 0, r[0]))
+    verts = np.zeros(6 * len(rows), _VERTEX_DTYPE)
+    runs = []
+    for i, (tex, corners, uv, shade, label) in enumerate(rows):
+        order = [0, 1, 2, 0, 2, 3]
+        block = verts[6 * i:6 * i + 6]
+        block["pos"] = corners[order]
+        block["uv"] = uv[order]
+        block["shade"] = shade
+        block["label"] = label
+        if runs and runs[-1][0] == tex and (label < 0) == runs[-1][3]:
+            runs[-1][2] += 6
+        else:
+            runs.append([tex, 6 * i, 6, label < 0])
+    return verts, [tuple(r[:3]) for r in runs]
+
+
+def mirrored(image: np.ndarray) -> np.ndarray:
+    """The picture with its mirror images, 2 x 2: repeating it tiles the picture by mirroring."""
+    top = np.concatenate([image, image[:, ::-1]], axis=1)
+    return np.ascontiguousarray(np.concatenate([top, top[::-1]], axis=0))
+
+
+def clip_matrix(pose, width: int, height: int, fx: float, fy: float, cx: float, cy: float,
+                far: float = 100.0) -> np.ndarray:
+    """World point -> clip coordinates of a pinhole view (rows top-down in window y, as read back).
+
+    With body coordinates b = R^T (p - c) (x forward, y left, z up), the pixel is
+    u = cx - fx b_y / b_x, v = cy - fy b_z / b_x with centres at integers; window x = u + 0.5.
+    Depth: the usual perspective map of [NEAR_M, far] onto [-1, 1].
+    """
+    n, f = NEAR_M, far
+    rot = pose.rotation()
+    to_body = np.eye(4)
+    to_body[:3, :3] = rot.T
+    to_body[:3, 3] = -rot.T @ pose.position
+    proj = np.array([
+        [2.0 * (cx + 0.5) / width - 1.0, -2.0 * fx / width, 0.0, 0.0],
+        [2.0 * (cy + 0.5) / height - 1.0, 0.0, -2.0 * fy / height, 0.0],
+        [(f + n) / (f - n), 0.0, 0.0, -2.0 * f * n / (f - n)],
+        [1.0, 0.0, 0.0, 0.0],
+    ])
+    return proj @ to_body
+
+
+def depth_axis(pose) -> np.ndarray:
+    """(a, b): depth along the optical axis of a world point p is a . p + b."""
+    heading = pose.rotation()[:, 0]
+    return np.array([*heading, -float(heading @ pose.position)])
+
+
+def _scissor(view, row0: int, row1: int) -> tuple:
+    """The scissor box of a band, a row wider each side (the shaders cut the band exactly)."""
+    lo = max(0, row0 - 1)
+    return (0, lo, view.width, min(view.height, row1 + 1) - lo)
+
+
+class _Targets:
+    """Framebuffers of one view size."""
+
+    def __init__(self, ctx, size):
+        self.size = size
+        self.colour_ms = ctx.renderbuffer(size, 4, samples=SAMPLES, dtype="f4")
+        self.depth_ms = ctx.depth_renderbuffer(size, samples=SAMPLES)
+        self.colour_fbo = ctx.framebuffer([self.colour_ms], self.depth_ms)
+        self.colour_fbo.depth_mask = False  # tests against the pre-pass's depth, never writes it
+        self.depth_only_ms = ctx.framebuffer([], self.depth_ms)
+        self.resolved = ctx.renderbuffer(size, 4, dtype="f4")
+        self.resolve_fbo = ctx.framebuffer([self.resolved])
+        self.depth_t = ctx.renderbuffer(size, 1, dtype="f4")
+        self.label_t = ctx.renderbuffer(size, 1, dtype="i4")
+        self.truth_fbo = ctx.framebuffer([self.depth_t, self.label_t], ctx.depth_renderbuffer(size))
+
+
+class GLRenderer:
+    """The process's GL context and what lives in it. Use :func:`renderer`; every method of the
+    GL work runs on the renderer's own thread."""
+
+    def __init__(self):
+        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="hilrig-gl")
+        self._ctx = None
+        self._error: Exception | None = None
+        self._worlds: collections.OrderedDict = collections.OrderedDict()
+        self._textures: collections.OrderedDict = collections.OrderedDict()
+        self._targets: dict = {}
+        self.info = {}
+        try:
+            self.call(self._create)
+        except BaseException:
+            self._executor.shutdown(wait=False)
+            raise
+
+    def call(self, fn, *args):
+        """Run ``fn(*args)`` on the GL thread and return its result (exceptions are re-raised)."""
+        return self._executor.submit(fn, *args).result()
+
+    def _create(self):
+        import moderngl
+
+        try:
+            ctx = moderngl.create_standalone_context(backend="egl", require=330)
+        except Exception as exc:  # glcontext raises bare Exceptions for a missing libEGL or driver
+            raise GLUnavailableError(
+                f"renderer: no headless OpenGL (EGL) context: {str(exc).strip() or type(exc).__name__}; "
+                f"install the Mesa EGL packages (tools/ensure-apt.sh: libegl1 libegl-mesa0 libgl1-mesa-dri)"
+            ) from None
+        self._ctx = ctx
+        self.info = {"renderer": ctx.info.get("GL_RENDERER", "?"), "version": ctx.version_code}
+        self._colour = ctx.program(vertex_shader=_VERTEX, fragment_shader=_COLOUR)
+        self._truth = ctx.program(vertex_shader=_VERTEX, fragment_shader=_TRUTH)
+        self._depth_only = ctx.program(vertex_shader=_VERTEX, fragment_shader=_DEPTH_ONLY)
+        self._colour["u_tex"] = 0
+
+    # --- caches (GL thread) --------------------------------------------------------------------
+    def _texture(self, key):
+        tex = self._textures.get(key)
+        if tex is not None:
+            self._textures.move_to_end(key)
+            return tex
+        import moderngl
+
+        levels = [mirrored(level) for level in texture_levels(key)]
+        base = levels[0]
+        tex = self._ctx.texture((base.shape[1], base.shape[0]), 3, base.tobytes())
+        if key[0] != "uniform":
+            # our own box-filtered chain (the ray caster's), not the driver's
+            tex.build_mipmaps(0, len(levels) - 1)
+            for lvl in range(1, len(levels)):
+                tex.write(levels[lvl].tobytes(), level=lvl)
+        else:
+            tex.build_mipmaps()
+        tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        tex.anisotropy = ANISOTROPY
+        tex.repeat_x = tex.repeat_y = True
+        self._textures[key] = tex
+        while len(self._textures) > MAX_TEXTURES:
+            self._textures.popitem(last=False)[1].release()
+        return tex
+
+    def _mesh(self, world: World):
+        entry = self._worlds.get(id(world))
+        if entry is not None and entry[0] is world:
+            self._worlds.move_to_end(id(world))
+            return entry
+        verts, runs = world_vertices(world)
+        vbo = self._ctx.buffer(verts.tobytes())
+        layout = (vbo, "3f 2f 1f 4x", "in_pos", "in_uv", "in_shade")
+        vao_c = self._ctx.vertex_array(self._colour, [layout])
+        vao_t = self._ctx.vertex_array(self._truth, [(vbo, "3f 12x 1i", "in_pos", "in_label")])
+        vao_d = self._ctx.vertex_array(self._depth_only, [(vbo, "3f 16x", "in_pos")])
+        keys = world.atlas.keys
+        textured_runs = [(keys[tex], first, count) for tex, first, count in runs]
+        entry = (world, vbo, vao_c, vao_t, vao_d, textured_runs)
+        self._worlds[id(world)] = entry
+        while len(self._worlds) > MAX_WORLDS:
+            _, old = self._worlds.popitem(last=False)
+            for obj in old[1:5]:
+                obj.release()
+        return entry
+
+    def _target(self, size):
+        t = self._targets.get(size)
+        if t is None:
+            if len(self._targets) >= 4:
+                self._targets.clear()  # a handful of view sizes in a process; never grows unbounded
+            t = self._targets[size] = _Targets(self._ctx, size)
+        return t
+
+    # --- a frame (GL thread) -------------------------------------------------------------------
+    def draw(self, world, view, bands, light: float):
+        """Render ``bands``: a list of (row0, row1, [clip matrices of the sub-frames], truth clip,
+        truth axis, [axes of the sub-frames]) of the view ``view`` (a SourceView).
+
+        Returns (colour (H, W, 3) float32 grey levels, depth (H, W) float32, labels (H, W) int32).
+        """
+        import moderngl
+
+        ctx = self._ctx
+        _, _, vao_c, vao_t, vao_d, runs = self._mesh(world)
+        size = (view.width, view.height)
+        tg = self._target(size)
+        textures = [(self._texture(key), first, count) for key, first, count in runs]
+        prog = self._colour
+        ctx.disable(moderngl.CULL_FACE)
+        ctx.enable(moderngl.DEPTH_TEST)
+        n_sub = len(bands[0][2])
+        ctx.blend_func = moderngl.ONE, moderngl.ONE
+        ctx.blend_equation = moderngl.FUNC_ADD
+        prog["u_gain"] = 255.0 * light / n_sub
+        depth_prog = self._depth_only
+        ctx.scissor = None
+        tg.colour_fbo.use()
+        tg.colour_fbo.clear(0.0, 0.0, 0.0, 0.0)  # colour only: this framebuffer never writes depth
+        for sub in range(n_sub):
+            # visibility first (a framebuffer of the depth alone), then one textured fragment per
+            # visible sample, added to the sub-frames before
+            ctx.disable(moderngl.BLEND)
+            ctx.depth_func = "<"
+            tg.depth_only_ms.use()
+            ctx.scissor = None
+            tg.depth_only_ms.clear(depth=1.0)
+            for row0, row1, clips, _, _, _ in bands:
+                ctx.scissor = _scissor(view, row0, row1)
+                depth_prog["u_rows"] = (row0, row1)
+                depth_prog["u_clip"].write(clips[sub].T.astype("f4").tobytes())
+                vao_d.render(moderngl.TRIANGLES)
+            ctx.enable(moderngl.BLEND)
+            ctx.depth_func = "<="
+            tg.colour_fbo.use()
+            for row0, row1, clips, _, _, _ in bands:
+                ctx.scissor = _scissor(view, row0, row1)
+                prog["u_rows"] = (row0, row1)
+                prog["u_clip"].write(clips[sub].T.astype("f4").tobytes())
+                for tex, first, count in textures:
+                    tex.use(0)
+                    vao_c.render(moderngl.TRIANGLES, vertices=count, first=first)
+        ctx.depth_func = "<"
+        ctx.scissor = None
+        ctx.disable(moderngl.BLEND)
+        ctx.copy_framebuffer(tg.resolve_fbo, tg.colour_fbo)
+        colour = np.frombuffer(tg.resolve_fbo.read(components=4, dtype="f4"), np.float32)
+        colour = colour.reshape(view.height, view.width, 4)[..., :3]
+
+        truth = self._truth
+        tg.truth_fbo.use()
+        tg.truth_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        for row0, row1, _, clip, axis, _ in bands:
+            ctx.scissor = _scissor(view, row0, row1)
+            truth["u_rows"] = (row0, row1)
+            truth["u_clip"].write(clip.T.astype("f4").tobytes())
+            truth["u_axis"].write(axis.astype("f4").tobytes())
+            vao_t.render(moderngl.TRIANGLES)
+        ctx.scissor = None
+        depth = np.frombuffer(tg.truth_fbo.read(components=1, attachment=0, dtype="f4"), np.float32)
+        labels = np.frombuffer(tg.truth_fbo.read(components=1, attachment=1, dtype="i4"), np.int32)
+        return (colour, depth.reshape(view.height, view.width), labels.reshape(view.height, view.width))
+
+
+_lock = threading.Lock()
+_instance: GLRenderer | None = None
+_failure: GLUnavailableError | None = None
+
+
+def renderer() -> GLRenderer:
+    """The process's GL renderer, created on first use; GLUnavailableError when there is no EGL."""
+    global _instance, _failure
+    with _lock:
+        if _failure is not None:
+            raise GLUnavailableError(str(_failure))
+        if _instance is None:
+            try:
+                _instance = GLRenderer()
+            except GLUnavailableError as exc:
+                _failure = exc
+                raise
+        return _instance
+
+
+def available() -> bool:
+    try:
+        renderer()
+        return True
+    except GLUnavailableError:
+        return False
