@@ -1,11 +1,14 @@
 """Vision benchmark: decision quality over the scenario catalogue, Table 3, and speed.
 
-``python -m hilrig.bench vision [--trials N] [--speed-repeats N] [--no-record]``
+``python -m hilrig.bench vision [--trials N] [--speed-repeats N] [--images clean|degraded|both] [--no-record]``
 
 Quality. Every scenario of the catalogue is approached ``--trials`` times with randomised poses,
 lighting and sensor noise (``hilrig.world.approach_frames`` with an rng); each set of three frames
 is analysed by every variant (the paper's method with each available detector, the paper's
-method exactly as published, and the baseline). Figures:
+method exactly as published, and the baseline). ``--images`` chooses the pictures: clean renders,
+degraded ones (``approach_frames(..., degraded=True)``: the AR.Drone 2.0 camera's lens distortion,
+vignetting, motion blur, rolling shutter, auto-exposure and sensor noise; docs/simulator.md), or
+both, one table each (default). Figures:
 
 * safe rate: the chosen side is one of the scenario's free sides ("none" counts as not safe);
 * preferred rate: over the scenarios with a preferred side (a side obstacle), the chosen side is
@@ -100,7 +103,7 @@ def truth_of(points, frame) -> np.ndarray:
     return (frame.labels[yi, xi] >= 0) & (frame.depth[yi, xi] <= DANGER_M) & (frame.depth[yi, xi] > 0)
 
 
-def quality(trials: int, progress=print):
+def quality(trials: int, progress=print, degraded: bool = False):
     from groundstation.vision import OBSTACLE, analyze
     from hilrig.world import approach_frames, catalogue
 
@@ -112,7 +115,7 @@ def quality(trials: int, progress=print):
     for si, (name, sc) in enumerate(cat.items()):
         for trial in range(trials):
             rng = np.random.default_rng(10007 * si + trial)
-            frames = approach_frames(sc, rng=rng)
+            frames = approach_frames(sc, rng=rng, degraded=degraded)
             for label, kw in vs:
                 d = analyze(*[f.image for f in frames], **kw)
                 st = stats[label]
@@ -253,6 +256,9 @@ def main(argv=None) -> int:
     parser.add_argument("--speed-repeats", type=int, default=7, help="timed repeats per scenario (default 7)")
     parser.add_argument("--skip", choices=("quality", "table3", "scale", "speed"), action="append", default=[],
                         help="leave a part out (repeatable)")
+    parser.add_argument("--images", choices=("clean", "degraded", "both"), default="both",
+                        help="pictures of the quality part: clean renders, the AR.Drone 2.0 camera's degraded "
+                             "ones, or both (default)")
     parser.add_argument("--no-record", action="store_true", help="print only, do not write docs/benchmarks/vision.md")
     args = parser.parse_args(argv)
     if args.trials < 1 or args.speed_repeats < 1:
@@ -268,16 +274,21 @@ def main(argv=None) -> int:
               f"Load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared machine: "
               "timings are noisy, the speed ratio is measured alternately in the same run)."]
     if "quality" not in args.skip:
-        print(f"quality: {args.trials} randomised approaches per scenario")
-        stats = quality(args.trials)
-        table = quality_table(stats)
-        print(table)
-        parts.append("## Decision quality over the catalogue\n\n"
-                     f"{args.trials} randomised approaches per scenario (pose, light, noise: "
-                     "`hilrig.world.DEFAULT_JITTER`), the same frames for every variant. "
-                     f"Obstacle points: truth = a box pixel at depth <= {DANGER_M} m in frame 3.\n\n" + table
-                     + "\n\n" + per_scenario_table(stats, "paper/sift")
-                     + "\n\n" + per_scenario_table(stats, "paper-as-published/sift"))
+        for degraded in {"clean": (False,), "degraded": (True,), "both": (False, True)}[args.images]:
+            kind = "degraded (AR.Drone 2.0 camera flaws)" if degraded else "clean"
+            print(f"quality, {kind} images: {args.trials} randomised approaches per scenario")
+            stats = quality(args.trials, degraded=degraded)
+            table = quality_table(stats)
+            print(table)
+            flaws = (" Degraded images: `approach_frames(..., degraded=True)`, the AR.Drone 2.0 front camera's "
+                     "lens distortion, vignetting, motion blur and rolling shutter at 0.3 m/s with the wobble's "
+                     "attitude rates, auto-exposure steps and sensor noise (docs/simulator.md)." if degraded else "")
+            parts.append(f"## Decision quality over the catalogue, {kind} images\n\n"
+                         f"{args.trials} randomised approaches per scenario (pose, light, noise: "
+                         "`hilrig.world.DEFAULT_JITTER`), the same frames for every variant. "
+                         f"Obstacle points: truth = a box pixel at depth <= {DANGER_M} m in frame 3.{flaws}\n\n"
+                         + table + "\n\n" + per_scenario_table(stats, "paper/sift")
+                         + "\n\n" + per_scenario_table(stats, "paper-as-published/sift"))
     if "table3" not in args.skip:
         print("table 3: textured board at known distances")
         t3 = table3()

@@ -460,7 +460,8 @@ def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float 
     if noise_sigma > 0:
         colour += (gaussian_noise(gen, depth.shape) * np.float32(noise_sigma))[..., None]
     if flaws is not None and gen is not None:
-        add_sensor_noise(colour, flaws, gen, gaussian_noise)
+        # a child generator: the caller's stream advances as for a clean frame
+        add_sensor_noise(colour, flaws, gen.spawn(1)[0], gaussian_noise)
     image = cv2.convertScaleAbs(cv2.max(colour, 0.0))
     if exposure is not None and flaws is not None:
         exposure.update(float(np.mean(cv2.mean(image)[:3])), flaws)

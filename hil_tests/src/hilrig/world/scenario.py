@@ -453,6 +453,9 @@ def approach_frames(scenario, distances_cm=(150, 135, 120), *, rng=None, jitter:
     if degraded and camera.flaws is None:
         camera = dataclasses.replace(camera, flaws=CameraFlaws())
     exposure = AutoExposure() if degraded else None
+    # the wobble's rates come from a child generator, so that the poses, light and noise drawn
+    # from rng are those of the clean frames
+    wobble = rng.spawn(1)[0] if degraded and rng is not None else None
     world = scenario.world
     start = scenario.start
     light, noise = 1.0, 0.0
@@ -474,7 +477,7 @@ def approach_frames(scenario, distances_cm=(150, 135, 120), *, rng=None, jitter:
             frame_light = light * (1.0 + u(jitter.frame_light))
         pose = pose_at_distance(world, pose, d / 100.0, beam_deg=beam_deg, x_max=scenario.goal)
         if degraded:
-            motion = _approach_motion(pose, speed_m_s, jitter, rng)
+            motion = _approach_motion(pose, speed_m_s, jitter, wobble)
             if not frames:
                 # the camera has been flying before the first trigger: its exposure has settled
                 probe = render(world, pose, camera, light=frame_light, motion=motion)
