@@ -166,3 +166,56 @@ def test_two_clients_and_a_reconnect_each_get_the_stream(drone):
     assert later and later[0][0]["frame_number"] > a[-1][0]["frame_number"]
     second.close()
     again.close()
+
+
+def _scenario_with_texture(tmp_path, image_name):
+    import json
+
+    from hilrig.world import load_scenario
+    from hilrig.world.scenario import scenario_to_json
+
+    obj = scenario_to_json(load_scenario("side-1-left-d60"))
+    obj["boxes"][0]["surface"] = {"kind": "texture", "image": image_name}
+    path = tmp_path / "case.json"
+    path.write_text(json.dumps(obj))
+    return path
+
+
+def test_a_texture_that_is_not_an_image_is_refused_when_the_scenario_loads(tmp_path, capsys):
+    from hilrig.ardrone import cli
+
+    (tmp_path / "notes.png").write_text("not a picture")
+    path = _scenario_with_texture(tmp_path, "notes.png")
+    with pytest.raises(ValueError, match=r"boxes\[0\]\.surface: image: cannot read .*notes\.png.* as an image"):
+        SimDrone(address=free_address(), lockstep=True, scenario=str(path))
+    assert cli.main(["--address", free_address(), "--scenario", str(path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ardrone-sim: error: scenario") and "notes.png" in err and "\n" not in err
+
+
+def test_a_failing_render_thread_stops_the_simulator_with_its_reason():
+    from hilrig.ardrone.scene import Scene
+
+    class BrokenCamera(Scene):
+        def image(self, s):
+            raise RuntimeError("the camera broke")
+
+    events = []
+    sim = SimDrone(address=free_address(), scene=BrokenCamera(), on_event=events.append, speed=1.0).start()
+    try:
+        assert sim.wait(5.0), "the simulator kept running without video"
+        assert sim.failure == "render thread: RuntimeError: the camera broke"
+        assert any(e["event"] == "failed" and "the camera broke" in e["reason"] for e in events)
+        assert sim.stats()["failure"] == sim.failure
+    finally:
+        sim.stop()
+
+
+def test_camera_flaws_reach_the_video(drone):
+    clean, flawed = drone(), drone(camera_flaws=True)
+    assert clean.scene.camera.flaws is None and flawed.scene.camera.flaws is not None
+    state = flawed.state
+    state.vx = 0.5  # flying: motion blur and rolling shutter
+    a, b = clean.scene.image(state), flawed.scene.image(state)
+    assert a.shape == b.shape == (360, 640, 3)
+    assert abs(float(a[:20, :20].mean()) - float(b[:20, :20].mean())) > 1.0  # vignetting, distortion, noise

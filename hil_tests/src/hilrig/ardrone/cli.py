@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "scenario's start height, else 1.0 m)")
     p.add_argument("--start-flying", action="store_true", help="start hovering at the start pose instead of landed")
     p.add_argument("--no-video", action="store_true", help="serve no video (saves the CPU of rendering)")
+    p.add_argument("--camera-flaws", action="store_true", help="give the video the AR.Drone 2.0 camera's flaws: "
+                   "lens distortion, vignetting, motion blur, rolling shutter, auto-exposure, sensor noise "
+                   "(costs about four renders a frame; docs/simulator.md)")
     p.add_argument("--seed", type=int, default=0, help="seed of the frame drops")
     p.add_argument("--quiet", action="store_true", help="print only errors")
     return p
@@ -68,7 +71,7 @@ def main(argv=None) -> int:
             address=args.address, scenario=args.scenario, latency_ms=args.latency_ms, fps=args.fps,
             gop=args.gop, drop_rate=args.drop_rate, lidar_udp=args.lidar_udp, lidar_rate_hz=args.lidar_rate,
             speed=1.0 if args.realtime else args.speed, video=not args.no_video, log_path=args.log, seed=args.seed,
-            takeoff_altitude_m=args.takeoff_alt, start_flying=args.start_flying,
+            takeoff_altitude_m=args.takeoff_alt, start_flying=args.start_flying, camera_flaws=args.camera_flaws,
         )
         drone = SimDrone(config, on_event=on_event)
         drone.start()
@@ -80,13 +83,17 @@ def main(argv=None) -> int:
 
     try:
         while not stopping.wait(0.5):
-            pass
+            if drone.wait(0):  # it stopped itself (a failed render thread)
+                break
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         drone.stop()
         if not args.quiet:
             print("ardrone-sim: stopped " + json.dumps(drone.stats()), flush=True)
+    if drone.failure:
+        print(f"ardrone-sim: error: {drone.failure}", file=sys.stderr)
+        return 1
     return 0
 
 

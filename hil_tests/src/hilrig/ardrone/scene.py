@@ -1,8 +1,10 @@
 """What the simulated drone sees and hits: the world of ``hilrig.world`` at the drone's pose.
 
-- the front camera image (``hilrig.world.render``) and the LIDAR's true distance
+- the front camera image (``hilrig.world.render``, OpenGL) and the LIDAR's true distance
   (``hilrig.world.lidar_distance``), both from the camera's pose: the drone's centre moved forward
-  by ``camera_offset_m`` along the heading, with the drone's attitude;
+  by ``camera_offset_m`` along the heading, with the drone's attitude; with ``camera_flaws`` the
+  image has the AR.Drone 2.0 camera's flaws (lens distortion, vignetting, motion blur and rolling
+  shutter from the drone's own velocity and yaw rate, auto-exposure steps, sensor noise);
 - collisions of the hull (a vertical cylinder, 0.5 m across and 0.15 m tall by default: the
   AR.Drone 2.0 with its indoor hull is 0.52 x 0.45 m) with the boxes, the walls and the ceiling.
 """
@@ -14,9 +16,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hilrig.world import Pose, World, lidar_distance, load_scenario, render
+from hilrig.world import AutoExposure, Camera, Motion, Pose, World, lidar_distance, load_scenario, render
 
 from .dynamics import DroneState
+
+
+# Anisotropic filtering of the simulated camera in real time: on llvmpipe (no GPU) 16x costs
+# about three times the fragment work of trilinear filtering alone (docs/benchmarks/simdrone.md),
+# which the 30 fps budget beside the ground station cannot pay; the offline frames
+# (approach_frames, the vision benchmark) use 16x.
+REALTIME_ANISOTROPY = 1.0
+
+
+def _clamp(v: float, limit: float) -> float:
+    return max(-limit, min(limit, float(v))) if math.isfinite(v) else 0.0
 
 
 @dataclass(frozen=True)
@@ -45,12 +58,18 @@ class Scene:
     """The world, the start pose, and the three queries the simulator makes of them."""
 
     def __init__(self, world=None, start: StartPose = StartPose(), *, camera_offset_m: float = 0.15,
-                 hull: Hull = Hull(), name: str = "empty room"):
+                 hull: Hull = Hull(), name: str = "empty room", camera_flaws: bool = False,
+                 anisotropy: float = REALTIME_ANISOTROPY, seed: int = 0):
         self.world = world if world is not None else World()
         self.start = start
         self.camera_offset_m = camera_offset_m
         self.hull = hull
         self.name = name
+        self.camera = Camera.degraded() if camera_flaws else Camera()
+        self.anisotropy = anisotropy
+        self._exposure = AutoExposure() if camera_flaws else None
+        self._rng = np.random.default_rng(seed) if camera_flaws else None
+        self._exposure_settled = False
 
     @classmethod
     def load(cls, scenario: str | None, **kwargs) -> "Scene":
@@ -73,8 +92,19 @@ class Scene:
         return Pose(float(x), float(y), float(z), float(s.yaw_deg), float(s.pitch_deg), float(s.roll_deg))
 
     def image(self, s: DroneState) -> np.ndarray:
-        """(360, 640, 3) uint8 BGR from the drone's front camera."""
-        return render(self.world, self.camera_pose(s)).image
+        """(360, 640, 3) uint8 BGR from the drone's front camera (one frame of a sequence: with the
+        camera's flaws, the auto-exposure carries over to the next call)."""
+        pose = self.camera_pose(s)
+        if self.camera.flaws is None:
+            return render(self.world, pose, self.camera, anisotropy=self.anisotropy, truth=False).image
+        motion = Motion(vx=_clamp(s.vx, 50.0), vy=_clamp(s.vy, 50.0), vz=_clamp(s.vz, 50.0),
+                        yaw_rate_deg_s=_clamp(s.yaw_rate_deg_s, 2000.0))
+        if not self._exposure_settled:  # the camera was on before the first frame
+            probe = render(self.world, pose, self.camera, motion=motion, anisotropy=self.anisotropy, truth=False)
+            self._exposure.settle(float(np.mean(probe.image)), self.camera.flaws)
+            self._exposure_settled = True
+        return render(self.world, pose, self.camera, rng=self._rng, motion=motion, exposure=self._exposure,
+                      anisotropy=self.anisotropy, truth=False).image
 
     def lidar_m(self, s: DroneState) -> float:
         return float(lidar_distance(self.world, self.camera_pose(s)))

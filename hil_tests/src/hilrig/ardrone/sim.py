@@ -73,6 +73,9 @@ class SimConfig:
     start_flying: bool = False  # begin hovering at the start pose (saves the take-off in tests)
     seed: int = 0
     clock_offset_ms: int = 0  # added to PaVE timestamps (the drone's clock started before ours)
+    # The AR.Drone 2.0 camera's flaws in the video (hilrig.world.CameraFlaws); off by default: the
+    # motion blur's sub-frames cost four renders a frame, more than real time on 2 cores leaves.
+    camera_flaws: bool = False
 
     def validate(self) -> "SimConfig":
         def need(cond, name, value, what):
@@ -176,7 +179,8 @@ class SimDrone:
     def __init__(self, config: SimConfig | None = None, *, scene: Scene | None = None, on_event=None, **kwargs):
         self.config = replace(config or SimConfig(), **kwargs).validate()
         cfg = self.config
-        self.scene = scene if scene is not None else Scene.load(cfg.scenario)
+        self.scene = scene if scene is not None else Scene.load(cfg.scenario, camera_flaws=cfg.camera_flaws,
+                                                                 seed=cfg.seed)
         start = self.scene.start
         altitude = cfg.takeoff_altitude_m if cfg.takeoff_altitude_m is not None else start.z
         params = FlightModelParams(takeoff_altitude_m=altitude)
@@ -235,7 +239,9 @@ class SimDrone:
         self.sent_frames: collections.deque[SentFrame] = collections.deque(maxlen=10000)
         self.frames_rendered = 0
         self.frames_skipped = 0
-        self.render_seconds = 0.0
+        self.render_seconds = 0.0  # render + encode + PaVE of every frame
+        self.stage_seconds = {"render": 0.0, "gl_draw": 0.0, "gl_readback": 0.0, "encode": 0.0, "pave": 0.0}
+        self.failure: str | None = None  # why the simulator stopped itself (a failed render thread)
         self._rate_reported = False
 
         self._lidar_sock: socket.socket | None = None
@@ -380,6 +386,9 @@ class SimDrone:
                 "frames_rendered": self.frames_rendered, "frames_skipped": self.frames_skipped,
                 "frames_dropped": self._dropper.dropped, "frames_sent": len(self.sent_frames),
                 "render_ms_mean": 1000.0 * self.render_seconds / max(1, self.frames_rendered),
+                "stage_ms_mean": {k: round(1000.0 * v / max(1, self.frames_rendered), 2)
+                                  for k, v in self.stage_seconds.items()},
+                "failure": self.failure,
                 "video_clients": len(self._video_clients), "lidar_sent": self.lidar_sent,
             }
 
@@ -629,7 +638,12 @@ class SimDrone:
     def _capture(self, s: DroneState) -> None:
         job = (self.t, s)
         if self.config.lockstep:
-            self._render(job)
+            try:
+                self._render(job)
+            except Exception as exc:  # noqa: BLE001 - recorded, then raised to the caller of advance()
+                self.failure = f"render: {type(exc).__name__}: {exc}"
+                self._event("failed", reason=self.failure)
+                raise
             return
         try:
             self._render_queue.put_nowait(job)
@@ -641,17 +655,38 @@ class SimDrone:
             job = self._render_queue.get()
             if job is None:
                 break
-            self._render(job)
+            try:
+                self._render(job)
+            except Exception as exc:  # noqa: BLE001 - any failure must stop the drone, with its reason
+                # A drone that silently serves no video looks like a Wi-Fi fault to the ground station:
+                # stop everything, and say why.
+                self.failure = f"render thread: {type(exc).__name__}: {exc}"
+                self._event("failed", reason=self.failure)
+                self.stop()
+                return
 
     def _render(self, job) -> None:
+        from hilrig.world.glrender import renderer
+
         capture_t, s = job
         t0 = time.perf_counter()
-        encoded = self._encoder.encode(self.scene.image(s))
-        self.render_seconds += time.perf_counter() - t0
-        self.frames_rendered += 1
+        image = self.scene.image(s)
+        t1 = time.perf_counter()
+        encoded = self._encoder.encode(image)
+        t2 = time.perf_counter()
         number = self._frame_number
         self._frame_number += 1
         data = self._framer.frame(encoded, number, capture_t)
+        t3 = time.perf_counter()
+        self.render_seconds += t3 - t0
+        stages = self.stage_seconds
+        stages["render"] += t1 - t0
+        stages["encode"] += t2 - t1
+        stages["pave"] += t3 - t2
+        gl_times = renderer().last_timings
+        stages["gl_draw"] += gl_times.get("draw", 0.0)
+        stages["gl_readback"] += gl_times.get("readback", 0.0)
+        self.frames_rendered += 1
         if not self._dropper.keep(encoded.frame_type):
             return
         frame = VideoFrame(number, capture_t, capture_t + self.config.latency_ms / 1000.0, data, encoded.frame_type)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import threading
+import time
 
 import numpy as np
 
@@ -195,16 +196,20 @@ def _scissor(view, row0: int, row1: int) -> tuple:
 
 
 class _Targets:
-    """Framebuffers of one view size."""
+    """Framebuffers of one view size, colour format and sample count.
 
-    def __init__(self, ctx, size):
+    The colour is 8-bit (the camera's own depth: the final image saturates at 255 anyway) for a
+    single exposure, 32-bit float when sub-frames are added up (motion blur)."""
+
+    def __init__(self, ctx, size, dtype: str, samples: int):
         self.size = size
-        self.colour_ms = ctx.renderbuffer(size, 4, samples=SAMPLES, dtype="f4")
-        self.depth_ms = ctx.depth_renderbuffer(size, samples=SAMPLES)
+        self.dtype = dtype
+        self.colour_ms = ctx.renderbuffer(size, 4, samples=samples, dtype=dtype)
+        self.depth_ms = ctx.depth_renderbuffer(size, samples=samples)
         self.colour_fbo = ctx.framebuffer([self.colour_ms], self.depth_ms)
         self.colour_fbo.depth_mask = False  # tests against the pre-pass's depth, never writes it
         self.depth_only_ms = ctx.framebuffer([], self.depth_ms)
-        self.resolved = ctx.renderbuffer(size, 4, dtype="f4")
+        self.resolved = ctx.renderbuffer(size, 4, dtype=dtype)
         self.resolve_fbo = ctx.framebuffer([self.resolved])
         self.depth_t = ctx.renderbuffer(size, 1, dtype="f4")
         self.label_t = ctx.renderbuffer(size, 1, dtype="i4")
@@ -223,6 +228,7 @@ class GLRenderer:
         self._textures: collections.OrderedDict = collections.OrderedDict()
         self._targets: dict = {}
         self.info = {}
+        self.last_timings: dict = {}  # seconds of the last draw: "draw" (until the GL finished), "readback"
         try:
             self.call(self._create)
         except BaseException:
@@ -297,35 +303,43 @@ class GLRenderer:
                 obj.release()
         return entry
 
-    def _target(self, size):
-        t = self._targets.get(size)
+    def _target(self, size, dtype, samples):
+        key = (size, dtype, samples)
+        t = self._targets.get(key)
         if t is None:
-            if len(self._targets) >= 4:
+            if len(self._targets) >= 8:
                 self._targets.clear()  # a handful of view sizes in a process; never grows unbounded
-            t = self._targets[size] = _Targets(self._ctx, size)
+            t = self._targets[key] = _Targets(self._ctx, size, dtype, samples)
         return t
 
     # --- a frame (GL thread) -------------------------------------------------------------------
-    def draw(self, world, view, bands, light: float):
+    def draw(self, world, view, bands, light: float, *, anisotropy: float = ANISOTROPY, msaa: bool = True,
+             truth: bool = True):
         """Render ``bands``: a list of (row0, row1, [clip matrices of the sub-frames], truth clip,
         truth axis, [axes of the sub-frames]) of the view ``view`` (a SourceView).
 
-        Returns (colour (H, W, 3) float32 grey levels, depth (H, W) float32, labels (H, W) int32).
+        Returns (colour (H, W, 3) float32 grey levels, depth (H, W) float32, labels (H, W) int32);
+        depth and labels are None without ``truth``.
         """
         import moderngl
 
         ctx = self._ctx
+        t_start = time.perf_counter()
         _, _, vao_c, vao_t, vao_d, runs = self._mesh(world)
         size = (view.width, view.height)
-        tg = self._target(size)
+        n_sub = len(bands[0][2])
+        dtype = "f1" if n_sub == 1 else "f4"
+        tg = self._target(size, dtype, SAMPLES if msaa else 0)
         textures = [(self._texture(key), first, count) for key, first, count in runs]
+        for tex, _, _ in textures:
+            if tex.anisotropy != anisotropy:
+                tex.anisotropy = anisotropy
         prog = self._colour
         ctx.disable(moderngl.CULL_FACE)
         ctx.enable(moderngl.DEPTH_TEST)
-        n_sub = len(bands[0][2])
         ctx.blend_func = moderngl.ONE, moderngl.ONE
         ctx.blend_equation = moderngl.FUNC_ADD
-        prog["u_gain"] = 255.0 * light / n_sub
+        prog["u_gain"] = (1.0 if dtype == "f1" else 255.0) * light / n_sub
         depth_prog = self._depth_only
         ctx.scissor = None
         tg.colour_fbo.use()
@@ -357,8 +371,17 @@ class GLRenderer:
         ctx.scissor = None
         ctx.disable(moderngl.BLEND)
         ctx.copy_framebuffer(tg.resolve_fbo, tg.colour_fbo)
-        colour = np.frombuffer(tg.resolve_fbo.read(components=4, dtype="f4"), np.float32)
-        colour = colour.reshape(view.height, view.width, 4)[..., :3]
+        ctx.finish()
+        t_drawn = time.perf_counter()
+        if dtype == "f1":
+            colour = np.frombuffer(tg.resolve_fbo.read(components=3, dtype="f1"), np.uint8)
+            colour = colour.reshape(view.height, view.width, 3).astype(np.float32)
+        else:
+            colour = np.frombuffer(tg.resolve_fbo.read(components=4, dtype="f4"), np.float32)
+            colour = colour.reshape(view.height, view.width, 4)[..., :3]
+        if not truth:
+            self.last_timings = {"draw": t_drawn - t_start, "readback": time.perf_counter() - t_drawn}
+            return colour, None, None
 
         truth = self._truth
         tg.truth_fbo.use()
@@ -372,6 +395,7 @@ class GLRenderer:
         ctx.scissor = None
         depth = np.frombuffer(tg.truth_fbo.read(components=1, attachment=0, dtype="f4"), np.float32)
         labels = np.frombuffer(tg.truth_fbo.read(components=1, attachment=1, dtype="i4"), np.int32)
+        self.last_timings = {"draw": t_drawn - t_start, "readback": time.perf_counter() - t_drawn}
         return (colour, depth.reshape(view.height, view.width), labels.reshape(view.height, view.width))
 
 

@@ -36,6 +36,7 @@ class RenderResult:
     image: (H, W, 3) uint8, BGR (OpenCV order).
     depth: (H, W) float32, metres along the optical axis (0 where the camera is inside a box).
     labels: (H, W) int16, -1 for the room (walls, floor, ceiling), i for ``world.boxes[i]``.
+    (depth and labels are None from ``render(..., truth=False)``.)
     pose, camera: where it was rendered from; light, noise_sigma: the image conditions used.
     lidar_m: the LIDAR's true distance from that pose (metres), when the caller computed it.
     gain: the exposure gain the frame was taken with (1.0 without auto-exposure).
@@ -382,7 +383,8 @@ def _bands(pose: Pose, camera: Camera, view, motion, world_size):
 
 
 def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float = 1.0,
-           noise_sigma: float = 0.0, rng=None, motion=None, exposure=None) -> RenderResult:
+           noise_sigma: float = 0.0, rng=None, motion=None, exposure=None, anisotropy: float = 16.0,
+           msaa: bool = True, truth: bool = True) -> RenderResult:
     """Render the camera view of ``world`` from ``pose`` (OpenGL, then the camera's optics).
 
     Parameters
@@ -408,6 +410,14 @@ def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float 
     exposure : AutoExposure, optional
         Auto-exposure state, kept by the caller across the frames of a sequence: the frame is
         taken with its gain, then the gain steps towards the target brightness for the next.
+    anisotropy : float
+        Anisotropic filtering of the textures (1 to 16; 1: trilinear only, the ray caster's look).
+        On a CPU renderer (llvmpipe) 16 costs about three times the fragment work of 1.
+    msaa : bool
+        4x multisample anti-aliasing of silhouettes and creases (off: one sample per pixel).
+    truth : bool
+        Also render depth and labels (off: ``depth`` and ``labels`` are None; what a simulated
+        camera that only streams pictures needs).
 
     Returns
     -------
@@ -429,11 +439,18 @@ def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float 
 
     _check_inputs(world, pose, camera, light, noise_sigma)
     _check_extras(motion, exposure)
+    if not isinstance(anisotropy, (int, float)) or isinstance(anisotropy, bool) or not 1.0 <= anisotropy <= 16.0:
+        raise ValueError(f"anisotropy: expected a number in [1, 16], got {anisotropy!r}")
+    for name, flag in (("msaa", msaa), ("truth", truth)):
+        if not isinstance(flag, bool):
+            raise ValueError(f"{name}: expected True or False, got {flag!r}")
     flaws = camera.flaws
     gain = exposure.gain if exposure is not None else 1.0
     blocked = _blocked(world, pose, camera)
     if blocked is not None:
         image, depth, labels = blocked
+        if not truth:
+            depth = labels = None
         return RenderResult(image=image, depth=depth, labels=labels, pose=pose, camera=camera, light=float(light),
                             noise_sigma=float(noise_sigma), gain=gain)
     if flaws is not None and flaws.distorted:
@@ -441,15 +458,20 @@ def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float 
     else:
         view = SourceView(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy)
     gl = renderer()
-    colour, depth, labels = gl.call(gl.draw, world, view, _bands(pose, camera, view, motion, world.room.size), float(light) * gain)
-    labels = labels.astype(np.int16)
+    bands = _bands(pose, camera, view, motion, world.room.size)
+    colour, depth, labels = gl.call(lambda: gl.draw(world, view, bands, float(light) * gain, anisotropy=float(anisotropy),
+                                                    msaa=msaa, truth=truth))
+    if truth:
+        labels = labels.astype(np.int16)
     if flaws is not None and flaws.distorted:
         colour = cv2.remap(colour, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        depth = cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-        labels = cv2.remap(labels, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        if truth:
+            depth = cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+            labels = cv2.remap(labels, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
     else:
         colour = np.ascontiguousarray(colour)
-        depth = depth.copy()
+        if truth:
+            depth = depth.copy()
     if camera.psf_sigma_px > 0:
         colour = cv2.GaussianBlur(colour, (0, 0), camera.psf_sigma_px)
     if flaws is not None:
@@ -458,7 +480,7 @@ def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float 
     if noise_sigma > 0 or (flaws is not None and (flaws.read_noise_dn > 0 or flaws.shot_noise_dn > 0)):
         gen = rng if rng is not None else np.random.default_rng(0)
     if noise_sigma > 0:
-        colour += (gaussian_noise(gen, depth.shape) * np.float32(noise_sigma))[..., None]
+        colour += (gaussian_noise(gen, colour.shape[:2]) * np.float32(noise_sigma))[..., None]
     if flaws is not None and gen is not None:
         # a child generator: the caller's stream advances as for a clean frame
         add_sensor_noise(colour, flaws, gen.spawn(1)[0], gaussian_noise)

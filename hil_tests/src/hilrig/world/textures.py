@@ -83,11 +83,18 @@ class Surface:
         if self.kind != "uniform":
             if not isinstance(self.image, str) or not self.image:
                 raise ValueError(f"surface.image: a {self.kind} surface needs an image name or file")
-            if self.image not in BUNDLED_IMAGES and not pathlib.Path(self.image).is_file():
-                raise ValueError(
-                    f"surface.image: {self.image!r} is neither a bundled image "
-                    f"({', '.join(BUNDLED_IMAGES)}) nor an existing file"
-                )
+            if self.image not in BUNDLED_IMAGES:
+                if not pathlib.Path(self.image).is_file():
+                    raise ValueError(
+                        f"surface.image: {self.image!r} is neither a bundled image "
+                        f"({', '.join(BUNDLED_IMAGES)}) nor an existing file"
+                    )
+                # Read it now (cached): a file that is not a picture is refused when the scenario
+                # loads, not later in a renderer thread.
+                try:
+                    source_image(self.image)
+                except cv2.error as exc:
+                    raise ValueError(f"surface.image: cannot read {self.image!r} as an image ({exc.msg})") from None
         _number(self.texel_m, "surface.texel_m", 1e-5, 1.0)
         _number(self.contrast, "surface.contrast", 0.0, 1.0)
         object.__setattr__(self, "colour", _rgb(self.colour, "surface.colour"))
