@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hilrig.world import AutoExposure, Camera, Motion, Pose, World, lidar_distance, load_scenario, render
+from hilrig.world import AutoExposure, Camera, Motion, Pose, World, lidar_distance, load_scenario, raycast, render
 
 from .dynamics import DroneState
 
@@ -26,6 +26,8 @@ from .dynamics import DroneState
 # which the 30 fps budget beside the ground station cannot pay; the offline frames
 # (approach_frames, the vision benchmark) use 16x.
 REALTIME_ANISOTROPY = 1.0
+# "gl": hilrig.world.render; "raycast": the former numpy renderer, kept for the benchmark's comparison
+RENDERERS = ("gl", "raycast")
 
 
 def _clamp(v: float, limit: float) -> float:
@@ -59,7 +61,12 @@ class Scene:
 
     def __init__(self, world=None, start: StartPose = StartPose(), *, camera_offset_m: float = 0.15,
                  hull: Hull = Hull(), name: str = "empty room", camera_flaws: bool = False,
-                 anisotropy: float = REALTIME_ANISOTROPY, seed: int = 0):
+                 anisotropy: float = REALTIME_ANISOTROPY, seed: int = 0, renderer: str = "gl"):
+        if renderer not in RENDERERS:
+            raise ValueError(f"renderer: {renderer!r} is not one of {', '.join(RENDERERS)}")
+        if renderer == "raycast" and camera_flaws:
+            raise ValueError("renderer: the reference ray caster has no camera flaws (use renderer 'gl')")
+        self.renderer = renderer
         self.world = world if world is not None else World()
         self.start = start
         self.camera_offset_m = camera_offset_m
@@ -95,6 +102,8 @@ class Scene:
         """(360, 640, 3) uint8 BGR from the drone's front camera (one frame of a sequence: with the
         camera's flaws, the auto-exposure carries over to the next call)."""
         pose = self.camera_pose(s)
+        if self.renderer == "raycast":
+            return raycast(self.world, pose, self.camera).image
         if self.camera.flaws is None:
             return render(self.world, pose, self.camera, anisotropy=self.anisotropy, truth=False).image
         motion = Motion(vx=_clamp(s.vx, 50.0), vy=_clamp(s.vy, 50.0), vz=_clamp(s.vz, 50.0),

@@ -76,6 +76,7 @@ class SimConfig:
     # The AR.Drone 2.0 camera's flaws in the video (hilrig.world.CameraFlaws); off by default: the
     # motion blur's sub-frames cost four renders a frame, more than real time on 2 cores leaves.
     camera_flaws: bool = False
+    renderer: str = "gl"  # or "raycast": the former renderer, for comparisons (hilrig.bench simdrone)
 
     def validate(self) -> "SimConfig":
         def need(cond, name, value, what):
@@ -180,7 +181,7 @@ class SimDrone:
         self.config = replace(config or SimConfig(), **kwargs).validate()
         cfg = self.config
         self.scene = scene if scene is not None else Scene.load(cfg.scenario, camera_flaws=cfg.camera_flaws,
-                                                                 seed=cfg.seed)
+                                                                 seed=cfg.seed, renderer=cfg.renderer)
         start = self.scene.start
         altitude = cfg.takeoff_altitude_m if cfg.takeoff_altitude_m is not None else start.z
         params = FlightModelParams(takeoff_altitude_m=altitude)
@@ -683,9 +684,10 @@ class SimDrone:
         stages["render"] += t1 - t0
         stages["encode"] += t2 - t1
         stages["pave"] += t3 - t2
-        gl_times = renderer().last_timings
-        stages["gl_draw"] += gl_times.get("draw", 0.0)
-        stages["gl_readback"] += gl_times.get("readback", 0.0)
+        if getattr(self.scene, "renderer", "gl") == "gl":
+            gl_times = renderer().last_timings
+            stages["gl_draw"] += gl_times.get("draw", 0.0)
+            stages["gl_readback"] += gl_times.get("readback", 0.0)
         self.frames_rendered += 1
         if not self._dropper.keep(encoded.frame_type):
             return

@@ -318,8 +318,8 @@ class GLRenderer:
         """Render ``bands``: a list of (row0, row1, [clip matrices of the sub-frames], truth clip,
         truth axis, [axes of the sub-frames]) of the view ``view`` (a SourceView).
 
-        Returns (colour (H, W, 3) float32 grey levels, depth (H, W) float32, labels (H, W) int32);
-        depth and labels are None without ``truth``.
+        Returns (colour (H, W, 3) grey levels: uint8 for one sub-frame, float32 for several,
+        depth (H, W) float32, labels (H, W) int32); depth and labels are None without ``truth``.
         """
         import moderngl
 
@@ -375,7 +375,7 @@ class GLRenderer:
         t_drawn = time.perf_counter()
         if dtype == "f1":
             colour = np.frombuffer(tg.resolve_fbo.read(components=3, dtype="f1"), np.uint8)
-            colour = colour.reshape(view.height, view.width, 3).astype(np.float32)
+            colour = colour.reshape(view.height, view.width, 3)  # uint8: the caller converts if it must
         else:
             colour = np.frombuffer(tg.resolve_fbo.read(components=4, dtype="f4"), np.float32)
             colour = colour.reshape(view.height, view.width, 4)[..., :3]

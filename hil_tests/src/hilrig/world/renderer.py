@@ -463,22 +463,24 @@ def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float 
                                                     msaa=msaa, truth=truth))
     if truth:
         labels = labels.astype(np.int16)
+        depth = depth.copy()
+    noisy = noise_sigma > 0 or (flaws is not None and (flaws.read_noise_dn > 0 or flaws.shot_noise_dn > 0))
+    if flaws is None and not noisy and colour.dtype == np.uint8:
+        # the pinhole camera without noise: the blur on the 8-bit picture itself (SIMD, no copies)
+        image = cv2.GaussianBlur(colour, (0, 0), camera.psf_sigma_px) if camera.psf_sigma_px > 0 else colour.copy()
+        return RenderResult(image=image, depth=depth, labels=labels, pose=pose, camera=camera, light=float(light),
+                            noise_sigma=float(noise_sigma), gain=gain)
+    colour = colour.astype(np.float32)
     if flaws is not None and flaws.distorted:
         colour = cv2.remap(colour, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         if truth:
             depth = cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
             labels = cv2.remap(labels, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-    else:
-        colour = np.ascontiguousarray(colour)
-        if truth:
-            depth = depth.copy()
     if camera.psf_sigma_px > 0:
         colour = cv2.GaussianBlur(colour, (0, 0), camera.psf_sigma_px)
     if flaws is not None:
         colour *= vignette_map(camera)
-    gen = None
-    if noise_sigma > 0 or (flaws is not None and (flaws.read_noise_dn > 0 or flaws.shot_noise_dn > 0)):
-        gen = rng if rng is not None else np.random.default_rng(0)
+    gen = (rng if rng is not None else np.random.default_rng(0)) if noisy else None
     if noise_sigma > 0:
         colour += (gaussian_noise(gen, colour.shape[:2]) * np.float32(noise_sigma))[..., None]
     if flaws is not None and gen is not None:
