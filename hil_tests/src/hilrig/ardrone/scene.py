@@ -109,7 +109,7 @@ class Scene:
         motion = Motion(vx=_clamp(s.vx, 50.0), vy=_clamp(s.vy, 50.0), vz=_clamp(s.vz, 50.0),
                         yaw_rate_deg_s=_clamp(s.yaw_rate_deg_s, 2000.0))
         if not self._exposure_settled:  # the camera was on before the first frame
-            probe = render(self.world, pose, self.camera, motion=motion, anisotropy=self.anisotropy, truth=False)
+            probe = render(self.world, pose, self.camera, anisotropy=1.0, msaa=False, truth=False)
             self._exposure.settle(float(np.mean(probe.image)), self.camera.flaws)
             self._exposure_settled = True
         return render(self.world, pose, self.camera, rng=self._rng, motion=motion, exposure=self._exposure,

@@ -136,27 +136,43 @@ def cmd_render(args) -> int:
 
 
 def cmd_timing(args) -> int:
-    """Median wall-clock and CPU time of render() and lidar_distance() on a catalogue scene."""
+    """Median wall-clock and CPU time of the OpenGL render(), of the ray caster it replaced
+    (raycast()), and of lidar_distance(), on a catalogue scene, in one run."""
     import os
     import time
 
-    from .geometry import Pose
-    from .renderer import lidar_distance, render
+    from .flaws import Motion
+    from .geometry import Camera, Pose
+    from .glrender import renderer
+    from .renderer import lidar_distance, raycast, render
     from .scenario import load_scenario
 
     if args.threads is not None:
         cv2.setNumThreads(args.threads)
+    if args.frames < 1:
+        raise ValueError(f"--frames: expected at least 1, got {args.frames}")
     scenario = load_scenario(args.scenario)
     world = scenario.world
     pose = Pose(scenario.frontal_box.footprint()[0] - 1.5, scenario.start.y, scenario.start.z)
-    render(world, pose)  # builds the texture atlas once, as a simulator does at start-up
+    render(world, pose)  # the GL context, meshes and textures, once, as a simulator does at start-up
+    raycast(world, pose)  # the ray caster's texture atlas
     rng = np.random.default_rng(0)
+    degraded = Camera.degraded()
+    moving = Motion(vx=0.3, pitch_rate_deg_s=5.0)
+    cases = (
+        ("GL, simulated drone (trilinear, no truth)", lambda: render(world, pose, anisotropy=1.0, truth=False)),
+        ("GL, full (16x aniso, depth, labels)", lambda: render(world, pose)),
+        ("GL, light 0.8 + noise 2.0", lambda: render(world, pose, light=0.8, noise_sigma=2.0, rng=rng)),
+        ("GL, degraded camera, flying", lambda: render(world, pose, degraded, motion=moving, rng=rng)),
+        ("ray caster (old), no noise", lambda: raycast(world, pose)),
+        ("ray caster (old), light 0.8 + noise 2.0", lambda: raycast(world, pose, light=0.8, noise_sigma=2.0, rng=rng)),
+    )
     rows = []
-    for label, kwargs in (("render, no noise", {}), ("render, light 0.8 + noise 2.0", {"light": 0.8, "noise_sigma": 2.0, "rng": rng})):
+    for label, fn in cases:
         wall, cpu = [], []
         for _ in range(args.frames):
             w0, c0 = time.perf_counter(), time.process_time()
-            render(world, pose, **kwargs)
+            fn()
             wall.append(time.perf_counter() - w0)
             cpu.append(time.process_time() - c0)
         rows.append((label, 1e3 * float(np.median(wall)), 1e3 * float(np.min(wall)), 1e3 * float(np.median(cpu))))
@@ -165,11 +181,12 @@ def cmd_timing(args) -> int:
     for _ in range(n):
         lidar_distance(world, pose)
     lidar_us = 1e6 * (time.perf_counter() - w0) / n
-    print(f"scenario {scenario.name}, pose {pose}, {args.frames} frames, OpenCV threads {cv2.getNumThreads()}, "
-          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    print(f"scenario {scenario.name}, pose {pose}, {args.frames} frames, OpenGL {renderer().info.get('renderer')}, "
+          f"OpenCV threads {cv2.getNumThreads()}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
+          f"(CPU: all threads of the process, llvmpipe's too)")
     for label, med, best, cpu in rows:
-        print(f"{label:<32} median {med:6.1f} ms  best {best:6.1f} ms  CPU median {cpu:6.1f} ms")
-    print(f"{'lidar_distance':<32} {lidar_us:6.0f} us a call")
+        print(f"{label:<42} median {med:6.1f} ms ({1000 / med:5.1f} fps)  best {best:6.1f} ms  CPU median {cpu:6.1f} ms")
+    print(f"{'lidar_distance':<42} {lidar_us:6.0f} us a call")
     return 0
 
 
@@ -201,7 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--all", action="store_true",
                    help="also write OUT_depth.png, OUT_labels.png and OUT.npz (image, depth, labels)")
     p.set_defaults(func=cmd_render)
-    p = sub.add_parser("timing", help="measure render() and lidar_distance() speed")
+    p = sub.add_parser("timing", help="measure render() (OpenGL) against raycast() (the old renderer), and "
+                                      "lidar_distance()")
     p.add_argument("scenario", nargs="?", default="side-1-left-d60")
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--threads", type=int, help="OpenCV threads for the measurement (default: OpenCV's)")

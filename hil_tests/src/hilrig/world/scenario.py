@@ -480,7 +480,7 @@ def approach_frames(scenario, distances_cm=(150, 135, 120), *, rng=None, jitter:
             motion = _approach_motion(pose, speed_m_s, jitter, wobble)
             if not frames:
                 # the camera has been flying before the first trigger: its exposure has settled
-                probe = render(world, pose, camera, light=frame_light, motion=motion)
+                probe = render(world, pose, camera, light=frame_light, anisotropy=1.0, msaa=False, truth=False)
                 exposure.settle(float(np.mean(probe.image)), camera.flaws)
             frame = render(world, pose, camera, light=frame_light, noise_sigma=noise, rng=rng, motion=motion,
                            exposure=exposure)
