@@ -4,6 +4,7 @@
     python -m hilrig.world render side-1-left-d60 --distance 150 --out frame.png [--all]
     python -m hilrig.world render my_case.json --distance 150 135 120 --out approach.png
     python -m hilrig.world render frontal-1 --pose 3.5 0 1 5 --out view.png
+    python -m hilrig.world render frontal-1 --distance 150 135 120 --seed 3 --degraded --out real.png
     python -m hilrig.world timing [SCENARIO] [--frames 60]
     python -m hilrig.world write-catalogue
 
@@ -101,7 +102,7 @@ def cmd_render(args) -> int:
     from .scenario import approach_frames, load_scenario
 
     scenario = load_scenario(args.scenario)
-    camera = Camera()
+    camera = Camera.degraded() if args.degraded else Camera()
     if args.pose is not None:
         pose = Pose(*args.pose)
         frame = render(scenario.world, pose, camera, light=args.light, noise_sigma=args.noise)
@@ -109,7 +110,7 @@ def cmd_render(args) -> int:
         print(f"pose {pose}: lidar {lidar_distance(scenario.world, pose) * 100:.1f} cm")
     else:
         rng = np.random.default_rng(args.seed) if args.seed is not None else None
-        frames = approach_frames(scenario, args.distance, rng=rng)
+        frames = approach_frames(scenario, args.distance, rng=rng, degraded=args.degraded)
         for d, f in zip(args.distance, frames):
             p = f.pose
             print(f"{d:g} cm: pose x={p.x:.3f} y={p.y:.3f} z={p.z:.3f} yaw={p.yaw_deg:.2f} "
@@ -211,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pose", type=float, nargs="+", metavar="V",
                    help="render from X Y Z [YAW [PITCH [ROLL]]] instead (m, degrees)")
     p.add_argument("--seed", type=int, help="randomise the approach (pose, light, noise) with this seed")
+    p.add_argument("--degraded", action="store_true",
+                   help="with the AR.Drone 2.0 camera's flaws (distortion, vignetting, motion blur, rolling "
+                        "shutter, auto-exposure, sensor noise; docs/scenarios.md)")
     p.add_argument("--light", type=float, default=1.0, help="light factor with --pose (default 1.0)")
     p.add_argument("--noise", type=float, default=0.0, help="noise sigma, grey levels, with --pose")
     p.add_argument("--out", default="frame.png", help="picture to write (frames stacked vertically)")
