@@ -42,12 +42,12 @@ def test_gl_equals_the_ray_caster_on_the_catalogue():
         assert structural_similarity(gl.image, ref.image, channel_axis=2) > 0.95, name
 
 
-def test_one_context_is_reused_and_worlds_are_cached():
+def test_one_renderer_process_is_reused_and_worlds_are_sent_once():
     world = World(boxes=(Box((4.0, 0.0, 0.0), (0.4, 1.0, 1.0), GREY),))
     a = glrender.renderer()
     render(world, Pose(1.0, 0.0, 1.0))
     render(world, Pose(1.2, 0.0, 1.0))
-    assert glrender.renderer() is a and id(world) in a._worlds
+    assert glrender.renderer() is a and a._sent[id(world)] is world and a._process.poll() is None
 
 
 def test_missing_egl_is_one_clear_error(monkeypatch):
@@ -58,8 +58,12 @@ def test_missing_egl_is_one_clear_error(monkeypatch):
 
     monkeypatch.setattr(moderngl, "create_standalone_context", no_egl)
     with pytest.raises(glrender.GLUnavailableError, match="no headless OpenGL .EGL. context: libEGL") as exc:
-        glrender.GLRenderer()
+        glrender.GLServer()
     assert "\n" not in str(exc.value) and isinstance(exc.value, OSError)
+    # the same failure in the renderer process reaches the caller as the same one line
+    with pytest.raises(glrender.GLUnavailableError, match="no headless OpenGL .EGL. context") as exc:
+        glrender.GLRenderer(backend="no-such-backend")
+    assert "\n" not in str(exc.value)
 
 
 def test_distortion_moves_a_point_where_opencv_projects_it():

@@ -44,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera-flaws", action="store_true", help="give the video the AR.Drone 2.0 camera's flaws: "
                    "lens distortion, vignetting, motion blur, rolling shutter, auto-exposure, sensor noise "
                    "(costs about four renders a frame; docs/simulator.md)")
+    p.add_argument("--no-msaa", action="store_true", help="render the camera with one sample per pixel "
+                   "(about a third of the CPU on a machine without GPU; silhouettes then alias)")
     p.add_argument("--seed", type=int, default=0, help="seed of the frame drops")
     p.add_argument("--quiet", action="store_true", help="print only errors")
     return p
@@ -72,6 +74,7 @@ def main(argv=None) -> int:
             gop=args.gop, drop_rate=args.drop_rate, lidar_udp=args.lidar_udp, lidar_rate_hz=args.lidar_rate,
             speed=1.0 if args.realtime else args.speed, video=not args.no_video, log_path=args.log, seed=args.seed,
             takeoff_altitude_m=args.takeoff_alt, start_flying=args.start_flying, camera_flaws=args.camera_flaws,
+            msaa=not args.no_msaa,
         )
         drone = SimDrone(config, on_event=on_event)
         drone.start()

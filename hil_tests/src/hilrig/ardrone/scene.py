@@ -61,7 +61,8 @@ class Scene:
 
     def __init__(self, world=None, start: StartPose = StartPose(), *, camera_offset_m: float = 0.15,
                  hull: Hull = Hull(), name: str = "empty room", camera_flaws: bool = False,
-                 anisotropy: float = REALTIME_ANISOTROPY, seed: int = 0, renderer: str = "gl"):
+                 anisotropy: float = REALTIME_ANISOTROPY, seed: int = 0, renderer: str = "gl",
+                 msaa: bool = True):
         if renderer not in RENDERERS:
             raise ValueError(f"renderer: {renderer!r} is not one of {', '.join(RENDERERS)}")
         if renderer == "raycast" and camera_flaws:
@@ -74,6 +75,7 @@ class Scene:
         self.name = name
         self.camera = Camera.degraded() if camera_flaws else Camera()
         self.anisotropy = anisotropy
+        self.msaa = msaa
         self._exposure = AutoExposure() if camera_flaws else None
         self._rng = np.random.default_rng(seed) if camera_flaws else None
         self._exposure_settled = False
@@ -105,7 +107,7 @@ class Scene:
         if self.renderer == "raycast":
             return raycast(self.world, pose, self.camera).image
         if self.camera.flaws is None:
-            return render(self.world, pose, self.camera, anisotropy=self.anisotropy, truth=False).image
+            return render(self.world, pose, self.camera, anisotropy=self.anisotropy, msaa=self.msaa, truth=False).image
         motion = Motion(vx=_clamp(s.vx, 50.0), vy=_clamp(s.vy, 50.0), vz=_clamp(s.vz, 50.0),
                         yaw_rate_deg_s=_clamp(s.yaw_rate_deg_s, 2000.0))
         if not self._exposure_settled:  # the camera was on before the first frame
@@ -113,7 +115,15 @@ class Scene:
             self._exposure.settle(float(np.mean(probe.image)), self.camera.flaws)
             self._exposure_settled = True
         return render(self.world, pose, self.camera, rng=self._rng, motion=motion, exposure=self._exposure,
-                      anisotropy=self.anisotropy, truth=False).image
+                      anisotropy=self.anisotropy, msaa=self.msaa, truth=False).image
+
+    def warm_up(self) -> None:
+        """Build the world's GL buffers and textures now (seconds on a loaded machine), so that the
+        first capture of a flight does not stall while the ground station connects."""
+        if self.renderer == "gl":
+            state = DroneState(x=self.start.x, y=self.start.y, z=self.start.z, yaw_deg=self.start.yaw_deg)
+            render(self.world, self.camera_pose(state), self.camera, anisotropy=self.anisotropy, msaa=self.msaa,
+                   truth=False)
 
     def lidar_m(self, s: DroneState) -> float:
         return float(lidar_distance(self.world, self.camera_pose(s)))

@@ -77,6 +77,7 @@ class SimConfig:
     # motion blur's sub-frames cost four renders a frame, more than real time on 2 cores leaves.
     camera_flaws: bool = False
     renderer: str = "gl"  # or "raycast": the former renderer, for comparisons (hilrig.bench simdrone)
+    msaa: bool = True  # 4x multisampling of the camera; off: a third of the render's CPU on llvmpipe
 
     def validate(self) -> "SimConfig":
         def need(cond, name, value, what):
@@ -181,7 +182,8 @@ class SimDrone:
         self.config = replace(config or SimConfig(), **kwargs).validate()
         cfg = self.config
         self.scene = scene if scene is not None else Scene.load(cfg.scenario, camera_flaws=cfg.camera_flaws,
-                                                                 seed=cfg.seed, renderer=cfg.renderer)
+                                                                 seed=cfg.seed, renderer=cfg.renderer,
+                                                                 msaa=cfg.msaa)
         start = self.scene.start
         altitude = cfg.takeoff_altitude_m if cfg.takeoff_altitude_m is not None else start.z
         params = FlightModelParams(takeoff_altitude_m=altitude)
@@ -269,6 +271,11 @@ class SimDrone:
                 self._sockets.append(self._lidar_sock)
             if cfg.log_path:
                 self._open_log(cfg.log_path)
+            if cfg.video:
+                # After binding (the ports are ours), before serving: no EGL is one clear error now
+                # (GLUnavailableError, an OSError), not a silent camera, and the textures are built
+                # before the first capture.
+                self.scene.warm_up()
         except BaseException:
             self._close_sockets()
             raise

@@ -38,14 +38,18 @@ def _pct(values, q):
     return values[min(len(values) - 1, int(q * len(values)))]
 
 
-def _timed(fn, n):
-    """(wall ms list, CPU ms list) of ``n`` calls of ``fn(i)``."""
+def _timed(fn, n, gl=False):
+    """(wall ms list, CPU ms list) of ``n`` calls of ``fn(i)``; with ``gl``, the CPU of the
+    renderer process (llvmpipe's threads included) is added to this process's."""
+    from hilrig.world.glrender import renderer
+
     wall, cpu = [], []
     for i in range(n):
         w0, c0 = time.perf_counter(), time.process_time()
         fn(i)
         wall.append(1000 * (time.perf_counter() - w0))
-        cpu.append(1000 * (time.process_time() - c0))
+        extra = renderer().last_timings.get("cpu", 0.0) if gl else 0.0
+        cpu.append(1000 * (time.process_time() - c0 + extra))
     return wall, cpu
 
 
@@ -68,16 +72,19 @@ def per_frame(scenario: str, frames: int) -> list:
         images.append(render(sc.world, step(i), scene.camera, anisotropy=scene.anisotropy, truth=False).image)
 
     rows.append(("new: GL, as the simulated drone renders (trilinear, MSAA 4x, no depth/labels)",
-                 *_timed(sim_gl, frames)))
+                 *_timed(sim_gl, frames, gl=True)))
+    rows.append(("new: GL, as the simulated drone with --no-msaa (one sample per pixel)",
+                 *_timed(lambda i: render(sc.world, step(i), scene.camera, anisotropy=scene.anisotropy, msaa=False,
+                                          truth=False), frames, gl=True)))
     rows.append(("old: numpy ray caster (hilrig.world.raycast)",
                  *_timed(lambda i: raycast(sc.world, step(i)), frames)))
     rows.append(("new: GL, full quality (16x anisotropic, MSAA 4x, depth and labels)",
-                 *_timed(lambda i: render(sc.world, step(i)), frames)))
+                 *_timed(lambda i: render(sc.world, step(i)), frames, gl=True)))
     degraded = Camera.degraded()
     moving = Motion(vx=0.3, pitch_rate_deg_s=5.0)
     rows.append(("new: GL, degraded camera flying at 0.3 m/s (4 sub-frames, 12 shutter bands, distortion)",
                  *_timed(lambda i: render(sc.world, step(i), degraded, motion=moving, anisotropy=1.0, truth=False),
-                         max(4, frames // 4))))
+                         max(4, frames // 4), gl=True)))
     encoder = H264Encoder()
     rows.append(("encode (libx264)", *_timed(lambda i: encoder.encode(images[i]), len(images))))
     encoder.close()
@@ -150,16 +157,17 @@ def flight(scenario: str, renderer: str) -> dict:
     def hook(runner, rig):
         seen["runner"], seen["rig"] = runner, rig
         seen["t0"] = time.monotonic()
-        seen["decoded0"] = runner.drone.stats.get("video_decoded", 0)
+        seen["frames"] = runner.drone.video  # the ground station's ring of decoded frames
+        seen["decoded0"] = seen["frames"].total
 
     with tempfile.TemporaryDirectory(prefix="bench-simdrone-") as tmp:
         result = fly(scenario, os.path.join(tmp, "flight"), speed=1.0, max_seconds=150.0,
                      drone_options={"renderer": renderer}, on_runner=hook)
         wall = time.monotonic() - seen["t0"]
-        decoded = seen["runner"].drone.stats.get("video_decoded", 0) - seen["decoded0"]
+        decoded = seen["frames"].total - seen["decoded0"]
         sim_stats = seen["rig"].drone.stats()
     frames = result.checks.get("frames", [])
-    return {"outcome": result.checks.get("outcome"), "wall": wall, "decoded": decoded, "fps": decoded / wall,
+    return {"outcome": f"{result.checks.get('outcome')} ({result.checks.get('reason')})", "wall": wall, "decoded": decoded, "fps": decoded / wall,
             "rendered_fps": sim_stats["frames_rendered"] / max(1e-9, sim_stats["time_s"]),
             "skipped": sim_stats["frames_skipped"], "stages": sim_stats["stage_ms_mean"],
             "frame_errors_ms": [f.get("error_ms") for f in frames if f.get("error_ms") is not None]}
@@ -200,14 +208,20 @@ def main(argv=None) -> int:
         runs[r] = realtime(args.scenario, args.seconds, r)
     flights = {}
     if not args.no_flight:
+        from groundstation.errors import GroundStationError
+
         for r in RENDERERS:
             print(f"real-time closed-loop flight, {r} ...", flush=True)
-            flights[r] = flight(args.flight, r)
+            try:
+                flights[r] = flight(args.flight, r)
+            except (GroundStationError, OSError, RuntimeError, ValueError) as exc:
+                print(f"simdrone bench: the {r} flight could not run: {exc}", file=sys.stderr)
+                return 1
 
     lines = [
         f"Scenario {args.scenario}, 640x360 rendered, 640x368 encoded; OpenGL: {info.get('renderer')} "
         f"(GL {info.get('version')}); load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, "
-        f"on {os.cpu_count()} CPUs. CPU = all threads of the process (llvmpipe's rasteriser threads too).",
+        f"on {os.cpu_count()} CPUs. CPU = this process's threads plus, for GL, the renderer process's (llvmpipe's rasteriser threads too).",
         "",
         "| one frame | wall mean ms | wall p95 ms | CPU mean ms | frames/s (1000 / wall mean) |",
         "| --- | --- | --- | --- | --- |",
@@ -216,7 +230,7 @@ def main(argv=None) -> int:
         lines.append(f"| {label} | {statistics.mean(wall):.1f} | {_pct(wall, 0.95):.1f} | {statistics.mean(cpu):.1f} "
                      f"| {1000 / statistics.mean(wall):.1f} |")
     gl_wall = statistics.mean(rows[0][1])
-    rc_wall = statistics.mean(rows[1][1])
+    rc_wall = statistics.mean(rows[2][1])
     lines += ["", f"The simulated drone's render: x{rc_wall / gl_wall:.1f} faster than the ray caster (wall, same run).",
               "", f"Lockstep: {steps['no video']:.0f} simulated s per wall s without video, {steps['gl']:.2f} with "
               f"the GL camera, {steps['raycast']:.2f} with the ray caster (x{steps['gl'] / steps['raycast']:.1f}).",

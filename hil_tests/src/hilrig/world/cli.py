@@ -175,7 +175,9 @@ def cmd_timing(args) -> int:
             w0, c0 = time.perf_counter(), time.process_time()
             fn()
             wall.append(time.perf_counter() - w0)
-            cpu.append(time.process_time() - c0)
+            # GL work happens in the renderer process: its CPU (llvmpipe's threads too) counts here
+            extra = renderer().last_timings.get("cpu", 0.0) if label.startswith("GL") else 0.0
+            cpu.append(time.process_time() - c0 + extra)
         rows.append((label, 1e3 * float(np.median(wall)), 1e3 * float(np.min(wall)), 1e3 * float(np.median(cpu))))
     n = 200
     w0 = time.perf_counter()
@@ -184,7 +186,7 @@ def cmd_timing(args) -> int:
     lidar_us = 1e6 * (time.perf_counter() - w0) / n
     print(f"scenario {scenario.name}, pose {pose}, {args.frames} frames, OpenGL {renderer().info.get('renderer')}, "
           f"OpenCV threads {cv2.getNumThreads()}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
-          f"(CPU: all threads of the process, llvmpipe's too)")
+          f"(CPU: this process's threads, plus the renderer process's for GL)")
     for label, med, best, cpu in rows:
         print(f"{label:<42} median {med:6.1f} ms ({1000 / med:5.1f} fps)  best {best:6.1f} ms  CPU median {cpu:6.1f} ms")
     print(f"{'lidar_distance':<42} {lidar_us:6.0f} us a call")

@@ -16,15 +16,19 @@ the interpolated values are exact per pixel. Two passes per frame:
 
 Visibility is the depth buffer's (near plane at ``NEAR_M``: 0.3 mm of resolution at 10 m, where
 the nearest distinct surfaces of a scene are centimetres apart); boxes are drawn before the room
-so that the early depth test skips the walls behind them. One GL context per process, created on first use on a thread of its own (an EGL context is
-current in one thread only; every GL call goes through that thread); worlds and textures keep
-their GL buffers in small caches.
+so that the early depth test skips the walls behind them.
+
+One GL context per process, in a renderer process of its own started on first use
+(:class:`GLRenderer`): moderngl holds Python's GIL through its GL calls, and llvmpipe rasterises
+inside them, so a context in the caller's process would stall every other thread (a simulator's
+loop, a ground station) for the whole of each frame; the caller waits on a pipe instead. Worlds are
+sent there once; their vertex buffers and the textures stay in small caches.
 """
 
 from __future__ import annotations
 
+import atexit
 import collections
-import concurrent.futures
 import threading
 import time
 
@@ -216,34 +220,25 @@ class _Targets:
         self.truth_fbo = ctx.framebuffer([self.depth_t, self.label_t], ctx.depth_renderbuffer(size))
 
 
-class GLRenderer:
-    """The process's GL context and what lives in it. Use :func:`renderer`; every method of the
-    GL work runs on the renderer's own thread."""
+class GLServer:
+    """The GL context and what lives in it, in the process that owns it (the renderer process;
+    tests may make one in their own process). ``backend``: glcontext's backend name."""
 
-    def __init__(self):
-        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="hilrig-gl")
+    def __init__(self, backend: str = "egl"):
+        self._backend = backend
         self._ctx = None
-        self._error: Exception | None = None
         self._worlds: collections.OrderedDict = collections.OrderedDict()
         self._textures: collections.OrderedDict = collections.OrderedDict()
         self._targets: dict = {}
         self.info = {}
         self.last_timings: dict = {}  # seconds of the last draw: "draw" (until the GL finished), "readback"
-        try:
-            self.call(self._create)
-        except BaseException:
-            self._executor.shutdown(wait=False)
-            raise
-
-    def call(self, fn, *args):
-        """Run ``fn(*args)`` on the GL thread and return its result (exceptions are re-raised)."""
-        return self._executor.submit(fn, *args).result()
+        self._create()
 
     def _create(self):
         import moderngl
 
         try:
-            ctx = moderngl.create_standalone_context(backend="egl", require=330)
+            ctx = moderngl.create_standalone_context(backend=self._backend, require=330)
         except Exception as exc:  # glcontext raises bare Exceptions for a missing libEGL or driver
             raise GLUnavailableError(
                 f"renderer: no headless OpenGL (EGL) context: {str(exc).strip() or type(exc).__name__}; "
@@ -399,13 +394,131 @@ class GLRenderer:
         return (colour, depth.reshape(view.height, view.width), labels.reshape(view.height, view.width))
 
 
+def _serve(conn, backend: str) -> None:
+    """Main of the renderer process: one GLServer, requests from the pipe, one at a time."""
+    import pickle
+
+    try:
+        server = GLServer(backend)
+    except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
+        conn.send(("error", type(exc).__name__, str(exc)))
+        return
+    conn.send(("ok", server.info))
+    worlds: dict = {}
+    while True:
+        try:
+            request = conn.recv()
+        except (EOFError, OSError):
+            return
+        op = request[0]
+        if op == "quit":
+            return
+        try:
+            if op == "forget":
+                worlds.pop(request[1], None)
+                conn.send(("ok", None))
+                continue
+            _, token, blob, view, bands, light, options = request
+            if blob is not None:
+                worlds[token] = pickle.loads(blob)
+            c0 = time.process_time()
+            colour, depth, labels = server.draw(worlds[token], view, bands, light, **options)
+            timings = dict(server.last_timings, cpu=time.process_time() - c0)
+            conn.send(("ok", (colour, depth, labels, timings)))
+        except Exception as exc:  # noqa: BLE001 - the parent raises it; the process serves on
+            conn.send(("error", type(exc).__name__, str(exc)))
+
+
+class GLRenderer:
+    """The process's renderer: a process of its own that owns the GL context (moderngl holds
+    Python's GIL through every GL call, so a context in this process would stop every other
+    thread, the simulator's loop and the ground station's, for the whole of each frame; waiting
+    on a pipe does not). Worlds are sent once and cached there.
+
+    ``last_timings``: seconds of the last draw in the renderer process, "draw" (until the GL
+    finished), "readback", and "cpu" (its CPU time, llvmpipe's threads included).
+    """
+
+    def __init__(self, backend: str = "egl"):
+        import socket
+        import subprocess
+        import sys
+        from multiprocessing.connection import Connection
+
+        # A fresh interpreter (not fork: this process has threads; not multiprocessing's spawn, which
+        # re-imports the caller's main script), talking pickles over a socket pair.
+        ours, theirs = socket.socketpair()
+        with theirs:
+            self._process = subprocess.Popen(
+                [sys.executable, "-c", "import sys; from hilrig.world.glrender import serve_fd; "
+                 "serve_fd(int(sys.argv[1]), sys.argv[2])", str(theirs.fileno()), backend],
+                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+        self._conn = Connection(ours.detach())
+        self._lock = threading.Lock()
+        self._sent: collections.OrderedDict = collections.OrderedDict()  # id(world) -> world
+        self.last_timings: dict = {}
+        reply = self._receive("starting the renderer process")
+        if reply[0] != "ok":
+            self.close()
+            raise GLUnavailableError(reply[2] if reply[1] == "GLUnavailableError" else f"renderer: {reply[2]}")
+        self.info = reply[1]
+
+    def _receive(self, what: str):
+        try:
+            return self._conn.recv()
+        except (EOFError, OSError):
+            code = self._process.poll()
+            raise GLUnavailableError(f"renderer: the renderer process died while {what} (exit code {code})") from None
+
+    def draw(self, world, view, bands, light: float, **options):
+        """What :meth:`GLServer.draw` returns, drawn in the renderer process."""
+        import pickle
+
+        with self._lock:
+            key = id(world)
+            blob = None
+            if self._sent.get(key) is not world:
+                blob = pickle.dumps(world, protocol=pickle.HIGHEST_PROTOCOL)
+                self._sent[key] = world  # the reference keeps the id from being reused
+                while len(self._sent) > MAX_WORLDS:
+                    old, _ = self._sent.popitem(last=False)
+                    self._send(("forget", old))
+                    self._receive("forgetting a world")
+            else:
+                self._sent.move_to_end(key)
+            self._send(("draw", key, blob, view, bands, light, options))
+            reply = self._receive("drawing a frame")
+        if reply[0] != "ok":
+            raise RuntimeError(f"renderer: {reply[1]}: {reply[2]}")
+        colour, depth, labels, self.last_timings = reply[1]
+        return colour, depth, labels
+
+    def _send(self, message) -> None:
+        try:
+            self._conn.send(message)
+        except (BrokenPipeError, OSError):
+            raise GLUnavailableError(f"renderer: the renderer process is gone (exit code {self._process.poll()})") from None
+
+    def close(self) -> None:
+        try:
+            self._conn.send(("quit",))
+        except (BrokenPipeError, OSError):
+            pass
+        try:
+            self._process.wait(timeout=2.0)
+        except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired: it is stuck in a draw
+            self._process.terminate()
+            self._process.wait(timeout=2.0)
+        self._conn.close()
+
+
 _lock = threading.Lock()
 _instance: GLRenderer | None = None
 _failure: GLUnavailableError | None = None
 
 
 def renderer() -> GLRenderer:
-    """The process's GL renderer, created on first use; GLUnavailableError when there is no EGL."""
+    """The process's renderer, started on first use; GLUnavailableError when there is no EGL."""
     global _instance, _failure
     with _lock:
         if _failure is not None:
@@ -416,6 +529,7 @@ def renderer() -> GLRenderer:
             except GLUnavailableError as exc:
                 _failure = exc
                 raise
+            atexit.register(_instance.close)
         return _instance
 
 
@@ -425,3 +539,11 @@ def available() -> bool:
         return True
     except GLUnavailableError:
         return False
+
+
+
+def serve_fd(fd: int, backend: str) -> None:
+    """The renderer process's entry point: serve the connection on file descriptor ``fd``."""
+    from multiprocessing.connection import Connection
+
+    _serve(Connection(fd), backend)

@@ -161,6 +161,10 @@ class World:
                 raise ValueError(f"world.boxes[{i}]: expected a Box, got {type(b).__name__}")
         object.__setattr__(self, "boxes", boxes)
 
+    def __getstate__(self):
+        # the cached atlas and face table are rebuilt where needed (the renderer process)
+        return {k: v for k, v in self.__dict__.items() if k not in ("atlas", "faces")}
+
     def box_at(self, point, margin: float = 0.0) -> int | None:
         """Index of the first box containing ``point`` (boxes grown by ``margin`` m), or None.
 

@@ -459,8 +459,8 @@ def render(world: World, pose: Pose, camera: Camera = Camera(), *, light: float 
         view = SourceView(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy)
     gl = renderer()
     bands = _bands(pose, camera, view, motion, world.room.size)
-    colour, depth, labels = gl.call(lambda: gl.draw(world, view, bands, float(light) * gain, anisotropy=float(anisotropy),
-                                                    msaa=msaa, truth=truth))
+    colour, depth, labels = gl.draw(world, view, bands, float(light) * gain, anisotropy=float(anisotropy), msaa=msaa,
+                                    truth=truth)
     if truth:
         labels = labels.astype(np.int16)
         depth = depth.copy()
