@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="catalogue name or file (default %(default)s)")
     p.add_argument("--out", help="flight folder (default flights/demo-<scenario>-<time>)")
     p.add_argument("--latency-ms", type=float, default=400.0, help="video latency (default %(default)s)")
-    p.add_argument("--speed", type=float, default=0.5,
+    p.add_argument("--speed", type=float, default=1.0,
                    help="simulated seconds per wall second, both simulators (default %(default)s)")
     p.add_argument("--max-seconds", type=float, default=180.0, help="mission time limit (default %(default)s)")
     p.add_argument("--lidar-blind", type=float, metavar="CM",

@@ -5,7 +5,7 @@ the ground station's flight built by ``groundstation.app.build_flight`` -- the f
 ``groundstation fly`` uses -- with the rig's pty, drone address and scaled clock plugged in.
 Same mission options as ``groundstation fly``; see docs/demo.md.
 
-    .venv/bin/hilrig-sim [--scenario side-1-left-d0] [--speed 0.5] [--latency-ms 400] [--out DIR] ...
+    .venv/bin/hilrig-sim [--scenario side-1-left-d0] [--speed 1.0] [--latency-ms 400] [--out DIR] ...
 
 Every argument is checked before anything is printed or created: a bad one is one line on
 stderr and exit status 1 (argparse's own usage errors: 2).
@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
                                "same flight as 'groundstation fly', against the rig. See docs/demo.md.")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="catalogue name or file (default %(default)s)")
     p.add_argument("--latency-ms", type=float, default=400.0, help="simulated video latency (default %(default)s)")
-    p.add_argument("--speed", type=float, default=0.5,
+    p.add_argument("--speed", type=float, default=1.0,
                    help="simulated seconds per wall second, both simulators (default %(default)s)")
     mission_options(p)
     return p

@@ -2,7 +2,7 @@
 vision's frames really were, against the paper's way of picking them (the newest frame when the
 trigger arrives, i.e. captured one video latency earlier), measured in the same flights.
 
-    .venv/bin/python -m hilrig.bench.mission [--scenarios a,b,...] [--speed 0.5]
+    .venv/bin/python -m hilrig.bench.mission [--scenarios a,b,...] [--speed 1.0]
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def _true_cm(rows, t_s):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilrig.bench mission", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenarios", default=",".join(DEFAULT))
-    p.add_argument("--speed", type=float, default=0.5)
+    p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--latency-ms", type=float, default=400.0)
     args = p.parse_args(argv)
     from .. import bench
