@@ -188,3 +188,16 @@ def test_bad_flaws_and_arguments_name_the_parameter():
         Motion(vx=float("nan"))
     with pytest.raises(ValueError, match="degraded"):
         approach_frames("side-1-left-d60", degraded="yes")
+
+
+def test_a_dead_renderer_process_is_one_error_then_replaced():
+    world = World()
+    render(world, Pose(1.0, 0.0, 1.0))
+    gl = glrender.renderer()
+    gl._process.kill()
+    gl._process.wait()
+    with pytest.raises(glrender.GLUnavailableError, match="renderer process") as exc:
+        render(world, Pose(1.0, 0.0, 1.0))
+    assert "\n" not in str(exc.value)
+    assert render(world, Pose(1.0, 0.0, 1.0)).image.shape == (360, 640, 3)
+    assert glrender.renderer() is not gl

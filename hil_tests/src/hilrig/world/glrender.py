@@ -42,6 +42,8 @@ ANISOTROPY = 16.0
 NEAR_M = 0.02  # geometry nearer than this to the camera plane is clipped (the hull keeps boxes 0.1 m off)
 MAX_WORLDS = 32  # vertex buffers kept (the catalogue has 22 scenarios)
 MAX_TEXTURES = 64
+START_TIMEOUT_S = 120.0  # the renderer process imports numpy, OpenCV, moderngl: long on a loaded machine
+DRAW_TIMEOUT_S = 60.0  # a first draw builds a world's textures; a degraded frame on llvmpipe takes seconds
 
 _VERTEX = """
 #version 330
@@ -457,16 +459,25 @@ class GLRenderer:
         self._lock = threading.Lock()
         self._sent: collections.OrderedDict = collections.OrderedDict()  # id(world) -> world
         self.last_timings: dict = {}
-        reply = self._receive("starting the renderer process")
+        self.broken = False  # True once the process is gone or stopped answering: renderer() starts another
+        reply = self._receive("starting the renderer process", START_TIMEOUT_S)
         if reply[0] != "ok":
             self.close()
             raise GLUnavailableError(reply[2] if reply[1] == "GLUnavailableError" else f"renderer: {reply[2]}")
         self.info = reply[1]
 
-    def _receive(self, what: str):
+    def _receive(self, what: str, timeout: float = DRAW_TIMEOUT_S):
         try:
+            if not self._conn.poll(timeout):
+                self.broken = True
+                self.close()
+                raise GLUnavailableError(f"renderer: the renderer process gave no answer within {timeout:g} s "
+                                         f"while {what}")
             return self._conn.recv()
-        except (EOFError, OSError):
+        except (EOFError, OSError) as exc:
+            if isinstance(exc, GLUnavailableError):
+                raise
+            self.broken = True
             code = self._process.poll()
             raise GLUnavailableError(f"renderer: the renderer process died while {what} (exit code {code})") from None
 
@@ -497,9 +508,12 @@ class GLRenderer:
         try:
             self._conn.send(message)
         except (BrokenPipeError, OSError):
+            self.broken = True
             raise GLUnavailableError(f"renderer: the renderer process is gone (exit code {self._process.poll()})") from None
 
     def close(self) -> None:
+        if self._conn.closed:
+            return
         try:
             self._conn.send(("quit",))
         except (BrokenPipeError, OSError):
@@ -523,6 +537,9 @@ def renderer() -> GLRenderer:
     with _lock:
         if _failure is not None:
             raise GLUnavailableError(str(_failure))
+        if _instance is not None and _instance.broken:
+            _instance.close()
+            _instance = None  # it died or hung: the next frame starts a new one
         if _instance is None:
             try:
                 _instance = GLRenderer()
