@@ -190,6 +190,18 @@ def test_bad_flaws_and_arguments_name_the_parameter():
         approach_frames("side-1-left-d60", degraded="yes")
 
 
+
+def test_timing_command_sets_the_gl_renderer_beside_the_ray_caster(capsys):
+    from hilrig.world import cli
+
+    assert cli.main(["timing", "frontal-1", "--frames", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "GL, simulated drone" in out and "ray caster (old)" in out and "degraded camera" in out
+    assert cli.main(["timing", "--frames", "0"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("hilrig.world timing: error: --frames") and err.count("\n") == 1
+
+
 def test_a_dead_renderer_process_is_one_error_then_replaced():
     world = World()
     render(world, Pose(1.0, 0.0, 1.0))
