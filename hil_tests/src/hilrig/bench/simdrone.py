@@ -167,7 +167,8 @@ def flight(scenario: str, renderer: str) -> dict:
         decoded = seen["frames"].total - seen["decoded0"]
         sim_stats = seen["rig"].drone.stats()
     frames = result.checks.get("frames", [])
-    return {"outcome": f"{result.checks.get('outcome')} ({result.checks.get('reason')})", "wall": wall, "decoded": decoded, "fps": decoded / wall,
+    return {"outcome": f"{result.checks.get('outcome')} ({result.checks.get('reason')})", "wall": wall,
+            "decoded": decoded, "fps": decoded / wall,
             "rendered_fps": sim_stats["frames_rendered"] / max(1e-9, sim_stats["time_s"]),
             "skipped": sim_stats["frames_skipped"], "stages": sim_stats["stage_ms_mean"],
             "frame_errors_ms": [f.get("error_ms") for f in frames if f.get("error_ms") is not None]}
@@ -221,7 +222,8 @@ def main(argv=None) -> int:
     lines = [
         f"Scenario {args.scenario}, 640x360 rendered, 640x368 encoded; OpenGL: {info.get('renderer')} "
         f"(GL {info.get('version')}); load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, "
-        f"on {os.cpu_count()} CPUs. CPU = this process's threads plus, for GL, the renderer process's (llvmpipe's rasteriser threads too).",
+        f"on {os.cpu_count()} CPUs. CPU = this process's threads plus, for GL, the renderer process's "
+        "(llvmpipe's rasteriser threads too).",
         "",
         "| one frame | wall mean ms | wall p95 ms | CPU mean ms | frames/s (1000 / wall mean) |",
         "| --- | --- | --- | --- | --- |",
@@ -231,23 +233,26 @@ def main(argv=None) -> int:
                      f"| {1000 / statistics.mean(wall):.1f} |")
     gl_wall = statistics.mean(rows[0][1])
     rc_wall = statistics.mean(rows[2][1])
-    lines += ["", f"The simulated drone's render: x{rc_wall / gl_wall:.1f} faster than the ray caster (wall, same run).",
+    lines += ["", f"The simulated drone's render: x{rc_wall / gl_wall:.1f} faster than the ray caster "
+              "(wall, same run).",
               "", f"Lockstep: {steps['no video']:.0f} simulated s per wall s without video, {steps['gl']:.2f} with "
               f"the GL camera, {steps['raycast']:.2f} with the ray caster (x{steps['gl'] / steps['raycast']:.1f}).",
               "", "| real-time run, one raw video client | frames rendered | captures skipped | fps reached (of 30) | "
-              "render ms (GL draw + read-back) | encode ms | PaVE ms | latency median / p95 / max ms (400 configured) |",
+              "render ms (GL draw + read-back) | encode ms | PaVE ms | "
+              "latency median / p95 / max ms (400 configured) |",
               "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r, run in runs.items():
         st, lat = run["stats"], run["latency"]
         sm = st["stage_ms_mean"]
         gl_part = f" ({sm['gl_draw']:.1f} + {sm['gl_readback']:.1f})" if r == "gl" else ""
-        lines.append(f"| {r} ({args.seconds:g} s) | {st['frames_rendered']} | {st['frames_skipped']} | {run['fps']:.1f} | "
-                     f"{sm['render']:.1f}{gl_part} | {sm['encode']:.1f} | {sm['pave']:.2f} | "
+        lines.append(f"| {r} ({args.seconds:g} s) | {st['frames_rendered']} | {st['frames_skipped']} | "
+                     f"{run['fps']:.1f} | {sm['render']:.1f}{gl_part} | {sm['encode']:.1f} | {sm['pave']:.2f} | "
                      f"{statistics.median(lat):.0f} / {_pct(lat, 0.95):.0f} / {max(lat):.0f} |")
     if flights:
         lines += ["", f"Real-time closed-loop flights ({args.flight}, speed 1.0, the ground station's vision running):",
-                  "", "| renderer | outcome | flight s | frames decoded by the ground station | delivered fps (of 30) | "
-                  "rendered fps | captures skipped | render / encode ms a frame | frame-timing error ms (max) |",
+                  "", "| renderer | outcome | flight s | frames decoded by the ground station | "
+                  "delivered fps (of 30) | rendered fps | captures skipped | render / encode ms a frame | "
+                  "frame-timing error ms (max) |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for r, f in flights.items():
             errs = f["frame_errors_ms"]

@@ -16,7 +16,8 @@ from .scenario import (DEFAULT_JITTER, Jitter, Scenario, approach_frames, catalo
 from .textures import BUNDLED_IMAGES, Surface
 
 __all__ = [
-    "Camera", "CameraFlaws", "Motion", "AutoExposure", "GLUnavailableError", "raycast", "Pose", "Box", "Room", "World", "Surface", "Scenario", "RenderResult", "Jitter",
+    "Camera", "CameraFlaws", "Motion", "AutoExposure", "GLUnavailableError", "raycast", "Pose", "Box", "Room",
+    "World", "Surface", "Scenario", "RenderResult", "Jitter",
     "DEFAULT_JITTER", "BUNDLED_IMAGES", "render", "lidar_distance", "ray_distances", "load_scenario",
     "parse_scenario", "catalogue", "approach_frames", "passable_sides", "pose_at_distance",
 ]

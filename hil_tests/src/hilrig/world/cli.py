@@ -188,7 +188,8 @@ def cmd_timing(args) -> int:
           f"OpenCV threads {cv2.getNumThreads()}, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
           f"(CPU: this process's threads, plus the renderer process's for GL)")
     for label, med, best, cpu in rows:
-        print(f"{label:<42} median {med:6.1f} ms ({1000 / med:5.1f} fps)  best {best:6.1f} ms  CPU median {cpu:6.1f} ms")
+        print(f"{label:<42} median {med:6.1f} ms ({1000 / med:5.1f} fps)  best {best:6.1f} ms  "
+              f"CPU median {cpu:6.1f} ms")
     print(f"{'lidar_distance':<42} {lidar_us:6.0f} us a call")
     return 0
 

@@ -6,10 +6,11 @@ the interpolated values are exact per pixel. Two passes per frame:
 
 - colour: a depth-only pre-pass, then the colour of the visible surface only (depth test
   "equal or nearer", no depth writes: no texture is read for a hidden wall, and additive
-  accumulation counts each sub-frame's visible surface once); 4x multisampled (silhouettes and creases integrate the pixel's area), textures read
-  trilinearly from their mip chains with 16x anisotropic filtering, tiled by mirroring (each
-  texture is stored with its mirror images, 2 x 2 pictures, and repeats); sub-frame poses of motion blur accumulate by additive blending into a float target, and
-  rolling-shutter bands are scissored rows, each drawn from its own pose; resolved, read back;
+  accumulation counts each sub-frame's visible surface once); 4x multisampled (silhouettes and
+  creases integrate the pixel's area); textures read trilinearly from their mip chains with 16x
+  anisotropic filtering, tiled by mirroring (each texture is stored with its mirror images, 2 x 2
+  pictures, and repeats); the sub-frame poses of motion blur add up in a float target, and
+  rolling-shutter bands are rows, each drawn from its own pose; resolved, read back;
 - truth: one sample per pixel at its centre (the ray caster's ray), the depth along the optical
   axis written to a float attachment (not the non-linear depth buffer) and the label to an
   integer one.
@@ -509,7 +510,8 @@ class GLRenderer:
             self._conn.send(message)
         except (BrokenPipeError, OSError):
             self.broken = True
-            raise GLUnavailableError(f"renderer: the renderer process is gone (exit code {self._process.poll()})") from None
+            code = self._process.poll()
+            raise GLUnavailableError(f"renderer: the renderer process is gone (exit code {code})") from None
 
     def close(self) -> None:
         if self._conn.closed:

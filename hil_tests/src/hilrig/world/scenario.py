@@ -473,7 +473,8 @@ def approach_frames(scenario, distances_cm=(150, 135, 120), *, rng=None, jitter:
         frame_light = light
         if rng is not None:
             pose = line.moved(y=line.y + u(jitter.frame_lateral_m), yaw_deg=line.yaw_deg + u(jitter.frame_yaw_deg),
-                              pitch_deg=line.pitch_deg + u(jitter.pitch_deg), roll_deg=line.roll_deg + u(jitter.roll_deg))
+                              pitch_deg=line.pitch_deg + u(jitter.pitch_deg),
+                              roll_deg=line.roll_deg + u(jitter.roll_deg))
             frame_light = light * (1.0 + u(jitter.frame_light))
         pose = pose_at_distance(world, pose, d / 100.0, beam_deg=beam_deg, x_max=scenario.goal)
         if degraded:
