@@ -93,7 +93,7 @@ def test_decoded_enums_are_enum_members():
 def test_unknown_enum_value_in_a_valid_frame_decodes_as_int():
     # A peer of the same version cannot send it, but the decoder must not raise on it.
     payload = bytes([0, 0, 0, 0, 9, 0])  # MODE with mode 9
-    head = bytes([p.STX, 6, 1, 0, p.Mode.ID]) + payload
+    head = bytes([p.STX, 6, p.PROTOCOL_VERSION, 0, p.Mode.ID]) + payload
     frame = head + codec.frame_crc(head, p.Mode.CRC_EXTRA).to_bytes(2, "little")
     (m,) = p.StreamDecoder().feed(frame)
     assert m.mode == 9 and not isinstance(m.mode, p.OpMode)
@@ -152,9 +152,11 @@ def test_seq_is_not_part_of_equality():
 
 
 def test_describe_is_one_readable_line():
-    line = p.describe(p.Health(1000, 2, 0, 5, 98, 0, 1, p.OpMode.ACTIVE, p.DistFlag.VALID | p.DistFlag.STALE, seq=4))
+    line = p.describe(p.Health(1000, 2, 0, 5, 98, 0, 1, p.OpMode.ACTIVE, p.DistFlag.VALID | p.DistFlag.STALE,
+                               7, 1, 2, 3, 4, p.KeyState.SET, 5, 0, seq=4))
     assert line == ("HEALTH seq=4 time_ms=1000 i2c_errors=2 sensor_resets=0 invalid_readings=5 measure_rate_hz=98 "
-                    "tx_dropped=0 rx_rejected=1 mode=ACTIVE flags=VALID|STALE")
+                    "tx_dropped=0 rx_rejected=1 mode=ACTIVE flags=VALID|STALE rx_garbage=7 rx_unsigned=1 "
+                    "rx_bad_signature=2 rx_replayed=3 rx_old=4 key_state=SET stamp_floor_lo=5 stamp_floor_hi=0")
     assert p.describe(p.Ack(5, p.SetMode.ID, 9)) == "ACK seq=0 time_ms=5 cmd_msgid=SET_MODE cmd_seq=9"
     assert p.describe(p.Distance(5, 0, 0, 0, 0)).endswith("flags=0")
     assert "\n" not in p.describe(p.Ping())
@@ -181,12 +183,12 @@ def test_boot_of_another_layout_is_reported_to_the_user():
 
 
 def test_frames_of_another_version_are_counted_and_reported():
-    head = bytes([p.STX, 1, 2, 0, 64, 1])  # a version 2 frame
+    head = bytes([p.STX, 1, 1, 0, 64, 1])  # a version 1 frame (before signing)
     frame = head + codec.frame_crc(head, 0x33).to_bytes(2, "little")
     decoder = p.StreamDecoder()
     assert decoder.feed(frame + p.encode(p.Ping(), seq=1)) == [p.Ping()]
-    assert decoder.peer_version == 2 and decoder.stats["version_mismatch"] == 1
-    assert "version 2" in decoder.compatibility_problem
+    assert decoder.peer_version == 1 and decoder.stats["version_mismatch"] == 1
+    assert "version 1" in decoder.compatibility_problem
 
 
 def test_feed_refuses_non_bytes_loudly():
@@ -197,9 +199,10 @@ def test_feed_refuses_non_bytes_loudly():
 def test_worked_example_of_the_spec_is_right():
     spec = (ROOT / "protocol" / "SPEC.md").read_text()
     frame = p.encode(p.Trigger(time_ms=16020, index=2, threshold_cm=135, measured_cm=134), seq=7)
-    assert frame.hex(" ") == "a5 09 01 07 03 94 3e 00 00 02 87 00 86 00 4d 39"
-    assert "a5 09 01 07 03 | 94 3e 00 00 | 02 | 87 00 | 86 00 | 4d 39" in spec
-    assert p.crc16(frame[1:-2]) == 0x2CF4 and "0x2CF4" in spec
+    assert frame.hex(" ") == "a5 09 02 07 03 94 3e 00 00 02 87 00 86 00 e8 f6"
+    assert "a5 09 02 07 03 | 94 3e 00 00 | 02 | 87 00 | 86 00 | e8 f6" in spec
+    assert p.crc16(frame[1:-2]) == 0x296B and "0x296B" in spec
+    assert "**0xF6E8**" in spec
     text = "TRIGGER u32 time_ms u8 index u16 threshold_cm u16 measured_cm "
     assert p.crc16(text.encode()) == 0x66A9 and f'"{text}"' in spec
     assert p.Trigger.CRC_EXTRA == 0x66 ^ 0xA9 == 207

@@ -67,7 +67,7 @@ def test_random_bytes_never_raise_and_account_for_every_byte(stream, cuts):
     s = decoder.stats
     assert decoder.pending < p.MAX_FRAME
     assert s["frames_ok"] == len(messages)
-    delivered = sum(type(m).LENGTH + 7 for m in messages)
+    delivered = sum((type(m).SIGNED_LENGTH if getattr(m, "signature", None) else type(m).LENGTH) + 7 for m in messages)
     if s["duplicates"] == 0:
         assert s["garbage_bytes"] + delivered + decoder.pending == len(stream)
 
@@ -75,7 +75,7 @@ def test_random_bytes_never_raise_and_account_for_every_byte(stream, cuts):
 @SETTINGS
 @given(stream=st.lists(st.sampled_from([0xA5, 0x00, 0x01, 0x02, 0x03, 0x09, 0x40, 0x41, 0xFF]), max_size=400))
 def test_stx_heavy_streams_never_raise(stream):
-    # Mostly STX, small lengths, version 1 and known ids: the header checks are exercised hard.
+    # Mostly STX, small lengths, versions 1 and 2 and known ids: the header checks are exercised hard.
     stream = bytes(stream)
     decoder = p.StreamDecoder()
     assert_real_frames(decoder.feed(stream), stream)

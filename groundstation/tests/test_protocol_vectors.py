@@ -76,3 +76,47 @@ def test_stream_vector_whole_byte_by_byte_and_in_random_chunks(vector):
             got += decoder.feed(stream[i:i + n])
             i += n
         assert result(decoder, got) == vector["expect"]
+
+
+SIGNED = json.loads((VECTORS / "signed.json").read_text())
+
+
+def test_signed_vectors_are_of_this_protocol_and_cover_every_downlink_message():
+    assert SIGNED["protocol_version"] == p.PROTOCOL_VERSION and SIGNED["layout_hash"] == p.LAYOUT_HASH
+    names = {v["name"] for v in SIGNED["vectors"]}
+    for cls in p.MESSAGES.values():
+        assert (f"{cls.NAME.lower()}_signed" in names) == (cls.DIRECTION == "downlink")
+
+
+@pytest.mark.parametrize("vector", SIGNED["vectors"], ids=lambda v: v["name"])
+def test_signed_vector(vector):
+    key = bytes.fromhex(SIGNED["key"])
+    cls = p.MESSAGES_BY_NAME[vector["message"]]
+    frame = bytes.fromhex(vector["frame"])
+    assert p.encode(cls(**vector["fields"]), seq=vector["seq"], key=key, link_id=vector["link_id"],
+                    timestamp=vector["timestamp"]) == frame
+    decoded = p.decode_frame(frame)
+    assert as_json(decoded) == {"message": vector["message"], "seq": vector["seq"], "fields": vector["fields"]}
+    assert decoded.signature == p.Signature(vector["link_id"], vector["timestamp"], bytes.fromhex(vector["mac"]))
+    assert p.signature_mac(key, bytes.fromhex(vector["signed_bytes"])).hex() == vector["mac"]
+    assert p.verify_signature(frame, key)
+    assert not p.verify_signature(frame, bytes(32))
+    # a stranger who changes a field and fixes the CRC still fails the mac
+    forged = bytearray(frame[:-2])
+    forged[5 if cls.LENGTH else 5 + 1] ^= 1
+    forged += p.crc16(bytes([cls.CRC_EXTRA]), p.crc16(bytes(forged[1:]))).to_bytes(2, "little")
+    assert p.decode_frame(bytes(forged)).signature is not None
+    assert not p.verify_signature(bytes(forged), key)
+
+
+def test_signing_refuses_bad_arguments_naming_them():
+    key = bytes(32)
+    with pytest.raises(ValueError, match="key"):
+        p.encode(p.Ping(), key=b"short", timestamp=1)
+    with pytest.raises(ValueError, match="timestamp"):
+        p.encode(p.Ping(), key=key, timestamp=1 << 48)
+    with pytest.raises(ValueError, match="link_id"):
+        p.encode(p.Ping(), key=key, link_id=256, timestamp=1)
+    with pytest.raises(ValueError, match="uplink"):
+        p.encode(p.Trigger(1, 1, 150, 150), key=key, timestamp=1)
+    assert not p.verify_signature(p.encode(p.Ping()), key)

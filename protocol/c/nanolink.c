@@ -103,7 +103,9 @@ static uint8_t nl_check(nl_decoder_t *d)
         d->unknown_msgid++;
         return NL_REJECT;
     }
-    if (len != expected_len) {
+    /* A downlink message may carry a signature block (SPEC.md 11); whether it must is the
+       command layer's decision (the Nano refuses unsigned commands and counts them). */
+    if (len != expected_len && !(len == expected_len + NL_SIGNATURE_LEN && nl_message_is_downlink(b[4]))) {
         d->bad_length++;
         return NL_REJECT;
     }
@@ -126,6 +128,7 @@ static void nl_deliver(nl_decoder_t *d, uint8_t frame_len, nl_frame_handler_t on
     f.msgid = d->buf[4];
     f.len = d->buf[1];
     f.payload = d->buf + NL_HEADER_LEN;
+    f.frame = d->buf;
     if (d->have_last && f.seq == d->last_seq && crc == d->last_crc) {
         d->duplicates++; /* the XBee or a retrying radio repeated the frame */
         return;
@@ -179,4 +182,14 @@ void nl_decoder_feed(nl_decoder_t *d, uint8_t byte, nl_frame_handler_t on_frame,
             nl_discard(d, r, 0);
         }
     }
+}
+
+const uint8_t *nl_frame_signature(const nl_frame_t *f)
+{
+    uint8_t len, extra;
+    if (!nl_message_is_downlink(f->msgid) || !nl_message_info(f->msgid, &len, &extra))
+        return 0;
+    if (f->len != (uint8_t)(len + NL_SIGNATURE_LEN))
+        return 0;
+    return f->payload + len;
 }

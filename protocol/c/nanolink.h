@@ -6,9 +6,9 @@
  * C99, no heap, no stdio: the same code runs on the ATmega328P and in the host tests.
  * The decoder holds one candidate frame and is fed one byte at a time, typically from the main
  * loop draining the UART receive ring buffer (not from the ISR: a rejected candidate rescans the
- * bytes it held). Its buffer is NL_RX_BUFFER bytes, the longest frame of this version (25 bytes,
- * not NL_MAX_FRAME): a candidate is rejected by its header unless it is a known message, so
- * no candidate is ever held longer. sizeof(nl_decoder_t) is 46 bytes on AVR.
+ * bytes it held). Its buffer is NL_RX_BUFFER bytes, the longest frame of this version (52 bytes,
+ * a signed SET_KEY, not NL_MAX_FRAME): a candidate is rejected by its header unless it is a known
+ * message, so no candidate is ever held longer. sizeof(nl_decoder_t) is 73 bytes on AVR.
  */
 #ifndef NANOLINK_H
 #define NANOLINK_H
@@ -46,7 +46,14 @@ typedef struct {
     uint8_t seq;
     uint8_t len;
     const uint8_t *payload;
+    const uint8_t *frame; /* the whole frame from its STX (what a signature covers), same lifetime */
 } nl_frame_t;
+
+/* The signature block of a signed downlink frame (link_id, timestamp, mac: SPEC.md 11), or NULL
+   when the frame carries none. The mac covers frame[1] up to the mac itself: LEN VER SEQ MSGID,
+   the fields, link_id and timestamp (signature + NL_SIGN_LINK_ID_LEN + NL_SIGN_STAMP_LEN - frame - 1
+   bytes). */
+const uint8_t *nl_frame_signature(const nl_frame_t *f);
 
 /* Called once per valid, non-duplicate frame. It must not feed the same decoder. */
 typedef void (*nl_frame_handler_t)(void *ctx, const nl_frame_t *frame);

@@ -94,6 +94,14 @@ uint8_t nl_pack_health(uint8_t *frame, uint8_t seq, const nl_health_t *msg)
     nl_put_u16(p + 14, (uint16_t)msg->rx_rejected);
     p[16] = (uint8_t)msg->mode;
     p[17] = (uint8_t)msg->flags;
+    nl_put_u16(p + 18, (uint16_t)msg->rx_garbage);
+    nl_put_u16(p + 20, (uint16_t)msg->rx_unsigned);
+    nl_put_u16(p + 22, (uint16_t)msg->rx_bad_signature);
+    nl_put_u16(p + 24, (uint16_t)msg->rx_replayed);
+    nl_put_u16(p + 26, (uint16_t)msg->rx_old);
+    p[28] = (uint8_t)msg->key_state;
+    nl_put_u32(p + 29, (uint32_t)msg->stamp_floor_lo);
+    nl_put_u16(p + 33, (uint16_t)msg->stamp_floor_hi);
     return nl_finish_frame(frame, seq, NL_MSG_HEALTH, NL_HEALTH_LEN, NL_HEALTH_CRC_EXTRA);
 }
 
@@ -108,6 +116,14 @@ void nl_unpack_health(const uint8_t *payload, nl_health_t *msg)
     msg->rx_rejected = (uint16_t)nl_get_u16(payload + 14);
     msg->mode = (uint8_t)payload[16];
     msg->flags = (uint8_t)payload[17];
+    msg->rx_garbage = (uint16_t)nl_get_u16(payload + 18);
+    msg->rx_unsigned = (uint16_t)nl_get_u16(payload + 20);
+    msg->rx_bad_signature = (uint16_t)nl_get_u16(payload + 22);
+    msg->rx_replayed = (uint16_t)nl_get_u16(payload + 24);
+    msg->rx_old = (uint16_t)nl_get_u16(payload + 26);
+    msg->key_state = (uint8_t)payload[28];
+    msg->stamp_floor_lo = (uint32_t)nl_get_u32(payload + 29);
+    msg->stamp_floor_hi = (uint16_t)nl_get_u16(payload + 33);
 }
 
 uint8_t nl_pack_safety(uint8_t *frame, uint8_t seq, const nl_safety_t *msg)
@@ -242,6 +258,32 @@ void nl_unpack_ping(const uint8_t *payload, nl_ping_t *msg)
     msg->unused = 0;
 }
 
+uint8_t nl_pack_set_key(uint8_t *frame, uint8_t seq, const nl_set_key_t *msg)
+{
+    uint8_t *p = frame + NL_HEADER_LEN;
+    nl_put_u32(p + 0, (uint32_t)msg->key_0);
+    nl_put_u32(p + 4, (uint32_t)msg->key_1);
+    nl_put_u32(p + 8, (uint32_t)msg->key_2);
+    nl_put_u32(p + 12, (uint32_t)msg->key_3);
+    nl_put_u32(p + 16, (uint32_t)msg->key_4);
+    nl_put_u32(p + 20, (uint32_t)msg->key_5);
+    nl_put_u32(p + 24, (uint32_t)msg->key_6);
+    nl_put_u32(p + 28, (uint32_t)msg->key_7);
+    return nl_finish_frame(frame, seq, NL_MSG_SET_KEY, NL_SET_KEY_LEN, NL_SET_KEY_CRC_EXTRA);
+}
+
+void nl_unpack_set_key(const uint8_t *payload, nl_set_key_t *msg)
+{
+    msg->key_0 = (uint32_t)nl_get_u32(payload + 0);
+    msg->key_1 = (uint32_t)nl_get_u32(payload + 4);
+    msg->key_2 = (uint32_t)nl_get_u32(payload + 8);
+    msg->key_3 = (uint32_t)nl_get_u32(payload + 12);
+    msg->key_4 = (uint32_t)nl_get_u32(payload + 16);
+    msg->key_5 = (uint32_t)nl_get_u32(payload + 20);
+    msg->key_6 = (uint32_t)nl_get_u32(payload + 24);
+    msg->key_7 = (uint32_t)nl_get_u32(payload + 28);
+}
+
 uint8_t nl_message_info(uint8_t msgid, uint8_t *len, uint8_t *crc_extra)
 {
     /* A switch, not a table: avr-gcc would copy a const table into the 2 KB of RAM. */
@@ -259,6 +301,20 @@ uint8_t nl_message_info(uint8_t msgid, uint8_t *len, uint8_t *crc_extra)
     case NL_MSG_SET_CONFIG: *len = NL_SET_CONFIG_LEN; *crc_extra = NL_SET_CONFIG_CRC_EXTRA; return 1;
     case NL_MSG_GET_CONFIG: *len = NL_GET_CONFIG_LEN; *crc_extra = NL_GET_CONFIG_CRC_EXTRA; return 1;
     case NL_MSG_PING: *len = NL_PING_LEN; *crc_extra = NL_PING_CRC_EXTRA; return 1;
+    case NL_MSG_SET_KEY: *len = NL_SET_KEY_LEN; *crc_extra = NL_SET_KEY_CRC_EXTRA; return 1;
+    default: return 0;
+    }
+}
+
+uint8_t nl_message_is_downlink(uint8_t msgid)
+{
+    switch (msgid) {
+    case NL_MSG_SET_MODE:
+    case NL_MSG_SET_CONFIG:
+    case NL_MSG_GET_CONFIG:
+    case NL_MSG_PING:
+    case NL_MSG_SET_KEY:
+        return 1;
     default: return 0;
     }
 }

@@ -9,20 +9,30 @@
 extern "C" {
 #endif
 
-#define NL_PROTOCOL_VERSION 1
-#define NL_LAYOUT_HASH 0x1EB4u /* CRC-16 of the canonical layout dump */
+#define NL_PROTOCOL_VERSION 2
+#define NL_LAYOUT_HASH 0x6DC7u /* CRC-16 of the canonical layout dump */
 #define NL_STX 0xA5
 #define NL_MAX_FRAME 64
 #define NL_HEADER_LEN 5 /* STX LEN VER SEQ MSGID */
 #define NL_CRC_LEN 2
 #define NL_OVERHEAD 7
 #define NL_MAX_PAYLOAD 57
+/* A signed downlink frame: LEN = the message's length + NL_SIGNATURE_LEN, the payload's last
+   bytes being link_id (1), timestamp (6, little-endian, 10 us units) and mac (6): SPEC.md 11. */
+#define NL_SIGNATURE_LEN 13
+#define NL_SIGN_LINK_ID_LEN 1
+#define NL_SIGN_STAMP_LEN 6
+#define NL_SIGN_MAC_LEN 6
 
 /* Constants */
 #define NL_BAUD_DEFAULT 57600UL /* UART and XBee baud rate */
 #define NL_TRIGGER_REPEAT 3 /* copies of each TRIGGER the Nano sends */
 #define NL_TRIGGER_REPEAT_MS 20 /* spacing of those copies [ms] */
 #define NL_SAFETY_REPEAT_MS 100 /* SAFETY period while under the safety distance [ms] */
+#define NL_SIGN_EPOCH_UNIX 1420070400UL /* epoch of the signature timestamps, 2015-01-01 00:00:00 UTC as in MAVLink 2 [s] */
+#define NL_SIGN_TICK_US 10 /* unit of the signature timestamps [us] */
+#define NL_SIGN_RESERVE_S 60 /* the Nano reserves its EEPROM high-water mark this far ahead of the newest accepted timestamp; a ground station that sees a BOOT jumps its timestamps this far ahead [s] */
+#define NL_KEY_BYTES 32 /* length of the link key [bytes] */
 
 /* OP_MODE: Operating mode of the trigger unit (paper section 3.1). */
 #define NL_OP_MODE_ACTIVE 1
@@ -45,6 +55,11 @@ extern "C" {
 #define NL_DIST_FLAG_SENSOR_FAULT 4
 #define NL_DIST_FLAG_RESETTING 8
 
+/* KEY_STATE: Whether the Nano holds a link key, and whether its pairing window (jumper at boot) is open. */
+#define NL_KEY_STATE_NONE 0
+#define NL_KEY_STATE_SET 1
+#define NL_KEY_STATE_PAIRING 2
+
 /* NACK_REASON: Why a command was refused. */
 #define NL_NACK_REASON_BAD_VALUE 1
 #define NL_NACK_REASON_BAD_STATE 2
@@ -66,11 +81,12 @@ extern "C" {
 #define NL_MSG_SET_CONFIG 65
 #define NL_MSG_GET_CONFIG 66
 #define NL_MSG_PING       67
+#define NL_MSG_SET_KEY    68
 #define NL_BOOT_LEN       11
 #define NL_DISTANCE_LEN   10
 #define NL_TRIGGER_LEN    9
 #define NL_MODE_LEN       6
-#define NL_HEALTH_LEN     18
+#define NL_HEALTH_LEN     35
 #define NL_SAFETY_LEN     8
 #define NL_ACK_LEN        6
 #define NL_NACK_LEN       7
@@ -79,11 +95,12 @@ extern "C" {
 #define NL_SET_CONFIG_LEN 11
 #define NL_GET_CONFIG_LEN 0
 #define NL_PING_LEN       0
+#define NL_SET_KEY_LEN    32
 #define NL_BOOT_CRC_EXTRA       122
 #define NL_DISTANCE_CRC_EXTRA   63
 #define NL_TRIGGER_CRC_EXTRA    207
 #define NL_MODE_CRC_EXTRA       161
-#define NL_HEALTH_CRC_EXTRA     160
+#define NL_HEALTH_CRC_EXTRA     253
 #define NL_SAFETY_CRC_EXTRA     129
 #define NL_ACK_CRC_EXTRA        139
 #define NL_NACK_CRC_EXTRA       69
@@ -92,7 +109,8 @@ extern "C" {
 #define NL_SET_CONFIG_CRC_EXTRA 41
 #define NL_GET_CONFIG_CRC_EXTRA 91
 #define NL_PING_CRC_EXTRA       111
-#define NL_LONGEST_PAYLOAD 18
+#define NL_SET_KEY_CRC_EXTRA    45
+#define NL_LONGEST_PAYLOAD 45 /* signed downlink included */
 /* The decoder's buffer: the longest frame of this version (a candidate longer than that is
    rejected by its header before its end). */
 #define NL_RX_BUFFER (NL_LONGEST_PAYLOAD + NL_OVERHEAD)
@@ -172,7 +190,7 @@ typedef struct {
     uint8_t reason; /* NL_MODE_REASON_* */
 } nl_mode_t;
 
-/* HEALTH (uplink, id 5, 18 payload bytes): Counters, once a second. Counters are since boot and wrap at 65535. */
+/* HEALTH (uplink, id 5, 35 payload bytes): Counters, once a second. Counters are since boot and wrap at 65535. */
 typedef struct {
     uint32_t time_ms; /* ms; uptime */
     uint16_t i2c_errors;
@@ -183,6 +201,14 @@ typedef struct {
     uint16_t rx_rejected; /* downlink frames rejected (CRC, length, version, unknown type) */
     uint8_t mode; /* NL_OP_MODE_* */
     uint8_t flags; /* NL_DIST_FLAG_*; sensor state as in DISTANCE */
+    uint16_t rx_garbage; /* downlink bytes outside valid frames (the decoder's garbage_bytes) */
+    uint16_t rx_unsigned; /* valid downlink commands refused because they carry no signature */
+    uint16_t rx_bad_signature; /* signed downlink commands refused: wrong signature, or no key on the Nano */
+    uint16_t rx_replayed; /* signed downlink commands refused: the same timestamp as the last accepted of their link (a replay) */
+    uint16_t rx_old; /* signed downlink commands refused: a timestamp older than the last accepted (of their link, or of any link for a new link id) */
+    uint8_t key_state; /* NL_KEY_STATE_* */
+    uint32_t stamp_floor_lo; /* low 32 bits of the larger of the newest accepted timestamp and the EEPROM high-water mark read at boot: a command of a new link id needs a timestamp above it */
+    uint16_t stamp_floor_hi; /* high 16 bits of that bound */
 } nl_health_t;
 
 /* SAFETY (uplink, id 6, 8 payload bytes): In PASSIVE mode the filtered distance is under the safety distance; repeated every 100 ms while it stays under. */
@@ -243,6 +269,18 @@ typedef struct {
     uint8_t unused; /* no fields; C99 forbids an empty struct */
 } nl_ping_t;
 
+/* SET_KEY (downlink, id 68, 32 payload bytes): Pairing: store a new 32-byte link key in EEPROM (and restart the timestamp high-water mark). Carried out only in the pairing window (PAIRING jumper in at boot, the XBee unplugged, over USB), signed or not; otherwise NACK BAD_STATE. Answered by ACK. */
+typedef struct {
+    uint32_t key_0; /* key bytes 0..3, little-endian */
+    uint32_t key_1; /* key bytes 4..7 */
+    uint32_t key_2; /* key bytes 8..11 */
+    uint32_t key_3; /* key bytes 12..15 */
+    uint32_t key_4; /* key bytes 16..19 */
+    uint32_t key_5; /* key bytes 20..23 */
+    uint32_t key_6; /* key bytes 24..27 */
+    uint32_t key_7; /* key bytes 28..31 */
+} nl_set_key_t;
+
 /* nl_pack_<name>: write the whole frame (at most NL_MAX_FRAME bytes) into frame, return its
    length. nl_unpack_<name>: read the fields from a payload delivered by the decoder. */
 uint8_t nl_pack_boot(uint8_t *frame, uint8_t seq, const nl_boot_t *msg);
@@ -271,10 +309,14 @@ uint8_t nl_pack_get_config(uint8_t *frame, uint8_t seq, const nl_get_config_t *m
 void nl_unpack_get_config(const uint8_t *payload, nl_get_config_t *msg);
 uint8_t nl_pack_ping(uint8_t *frame, uint8_t seq, const nl_ping_t *msg);
 void nl_unpack_ping(const uint8_t *payload, nl_ping_t *msg);
+uint8_t nl_pack_set_key(uint8_t *frame, uint8_t seq, const nl_set_key_t *msg);
+void nl_unpack_set_key(const uint8_t *payload, nl_set_key_t *msg);
 
 /* Payload length and crc_extra of msgid; returns 0 when msgid is not a message of this
    version (then *len and *crc_extra are left alone). */
 uint8_t nl_message_info(uint8_t msgid, uint8_t *len, uint8_t *crc_extra);
+/* 1 when msgid is a downlink message (one that may carry a signature). */
+uint8_t nl_message_is_downlink(uint8_t msgid);
 
 #ifdef __cplusplus
 }

@@ -115,7 +115,9 @@ struct Reference {
             c.unknown_msgid++;
             return REJECT;
         }
-        if (i.len != len) {
+        // a downlink message may carry the signature block (SPEC.md 11)
+        bool signed_len = nl_message_is_downlink(s[p + 4]) && len == i.len + NL_SIGNATURE_LEN;
+        if (i.len != len && !signed_len) {
             c.bad_length++;
             return REJECT;
         }
@@ -182,8 +184,11 @@ struct Harness {
         // Rebuild the frame from what the decoder reports, with the reference CRC: if the decoder
         // accepted a frame whose CRC was wrong, the rebuilt frame is not in the stream.
         Info i = info(f->msgid);
-        if (!i.known || i.len != f->len)
+        bool signed_len = nl_message_is_downlink(f->msgid) && f->len == i.len + NL_SIGNATURE_LEN;
+        if (!i.known || (i.len != f->len && !signed_len))
             fail("delivered a frame of an unknown id or wrong length", h->stream);
+        if ((nl_frame_signature(f) != nullptr) != signed_len || f->frame + NL_HEADER_LEN != f->payload)
+            fail("signature block or frame pointer inconsistent with the length", h->stream);
         Bytes frame = {NL_STX, f->len, NL_PROTOCOL_VERSION, f->seq, f->msgid};
         frame.insert(frame.end(), f->payload, f->payload + f->len);
         uint16_t crc = ref_crc.run(&i.extra, 1, ref_crc.run(frame.data() + 1, frame.size() - 1));
@@ -220,7 +225,7 @@ struct Original {
 
 const uint8_t kIds[] = {NL_MSG_BOOT,   NL_MSG_DISTANCE, NL_MSG_TRIGGER,  NL_MSG_MODE,       NL_MSG_HEALTH,
                         NL_MSG_SAFETY, NL_MSG_ACK,      NL_MSG_NACK,     NL_MSG_CONFIG,     NL_MSG_SET_MODE,
-                        NL_MSG_SET_CONFIG, NL_MSG_GET_CONFIG, NL_MSG_PING};
+                        NL_MSG_SET_CONFIG, NL_MSG_GET_CONFIG, NL_MSG_PING, NL_MSG_SET_KEY};
 
 }  // namespace
 
@@ -237,6 +242,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         case 0: case 1: case 2: case 3: {  // a valid frame; SEQ mostly consecutive
             uint8_t msgid = kIds[in.byte() % sizeof kIds];
             Info i = info(msgid);
+            if (nl_message_is_downlink(msgid) && (op & 0x40))  // signed: the block is payload bytes here
+                i.len = static_cast<uint8_t>(i.len + NL_SIGNATURE_LEN);
             uint8_t frame[NL_MAX_FRAME];
             for (uint8_t k = 0; k < i.len; k++)
                 frame[NL_HEADER_LEN + k] = in.byte();

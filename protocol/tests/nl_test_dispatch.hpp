@@ -57,6 +57,14 @@ inline uint8_t pack_by_name(const std::string &name, uint8_t seq, const nlohmann
         msg.rx_rejected = fields.at("rx_rejected").get<uint16_t>();
         msg.mode = fields.at("mode").get<uint8_t>();
         msg.flags = fields.at("flags").get<uint8_t>();
+        msg.rx_garbage = fields.at("rx_garbage").get<uint16_t>();
+        msg.rx_unsigned = fields.at("rx_unsigned").get<uint16_t>();
+        msg.rx_bad_signature = fields.at("rx_bad_signature").get<uint16_t>();
+        msg.rx_replayed = fields.at("rx_replayed").get<uint16_t>();
+        msg.rx_old = fields.at("rx_old").get<uint16_t>();
+        msg.key_state = fields.at("key_state").get<uint8_t>();
+        msg.stamp_floor_lo = fields.at("stamp_floor_lo").get<uint32_t>();
+        msg.stamp_floor_hi = fields.at("stamp_floor_hi").get<uint16_t>();
         return nl_pack_health(frame, seq, &msg);
     }
     if (name == "SAFETY") {
@@ -116,6 +124,18 @@ inline uint8_t pack_by_name(const std::string &name, uint8_t seq, const nlohmann
         nl_ping_t msg = {};
         (void)fields;
         return nl_pack_ping(frame, seq, &msg);
+    }
+    if (name == "SET_KEY") {
+        nl_set_key_t msg = {};
+        msg.key_0 = fields.at("key_0").get<uint32_t>();
+        msg.key_1 = fields.at("key_1").get<uint32_t>();
+        msg.key_2 = fields.at("key_2").get<uint32_t>();
+        msg.key_3 = fields.at("key_3").get<uint32_t>();
+        msg.key_4 = fields.at("key_4").get<uint32_t>();
+        msg.key_5 = fields.at("key_5").get<uint32_t>();
+        msg.key_6 = fields.at("key_6").get<uint32_t>();
+        msg.key_7 = fields.at("key_7").get<uint32_t>();
+        return nl_pack_set_key(frame, seq, &msg);
     }
     return 0;
 }
@@ -180,6 +200,14 @@ inline nlohmann::json unpack_by_id(uint8_t msgid, const uint8_t *payload, std::s
         fields["rx_rejected"] = msg.rx_rejected;
         fields["mode"] = msg.mode;
         fields["flags"] = msg.flags;
+        fields["rx_garbage"] = msg.rx_garbage;
+        fields["rx_unsigned"] = msg.rx_unsigned;
+        fields["rx_bad_signature"] = msg.rx_bad_signature;
+        fields["rx_replayed"] = msg.rx_replayed;
+        fields["rx_old"] = msg.rx_old;
+        fields["key_state"] = msg.key_state;
+        fields["stamp_floor_lo"] = msg.stamp_floor_lo;
+        fields["stamp_floor_hi"] = msg.stamp_floor_hi;
         name = "HEALTH";
         return fields;
     }
@@ -253,6 +281,20 @@ inline nlohmann::json unpack_by_id(uint8_t msgid, const uint8_t *payload, std::s
         nl_ping_t msg;
         nl_unpack_ping(payload, &msg);
         name = "PING";
+        return fields;
+    }
+    case NL_MSG_SET_KEY: {
+        nl_set_key_t msg;
+        nl_unpack_set_key(payload, &msg);
+        fields["key_0"] = msg.key_0;
+        fields["key_1"] = msg.key_1;
+        fields["key_2"] = msg.key_2;
+        fields["key_3"] = msg.key_3;
+        fields["key_4"] = msg.key_4;
+        fields["key_5"] = msg.key_5;
+        fields["key_6"] = msg.key_6;
+        fields["key_7"] = msg.key_7;
+        name = "SET_KEY";
         return fields;
     }
     default:

@@ -83,7 +83,7 @@ TEST(Crc, CheckValueOfCcittFalse)
 
 TEST(Vectors, SameProtocolAsTheVectors)
 {
-    for (const char *file : {"frames.json", "streams.json"}) {
+    for (const char *file : {"frames.json", "streams.json", "signed.json"}) {
         json doc = load(file);
         EXPECT_EQ(doc.at("protocol_version").get<int>(), NL_PROTOCOL_VERSION) << file;
         EXPECT_EQ(doc.at("layout_hash").get<int>(), NL_LAYOUT_HASH) << file;
@@ -174,6 +174,65 @@ TEST(Vectors, StreamsGiveTheExpectedResult)
         EXPECT_EQ(d.n, expect.at("pending_bytes").get<int>()) << v.at("name");
         // peer_version is Python-only (it follows rejected frames of another version).
     }
+}
+
+struct SignedSeen {
+    int frames = 0;
+    std::string block;      /* link_id, timestamp, mac as hex */
+    std::string covered;    /* the bytes the mac covers, as hex */
+    json fields;
+};
+
+void collect_signed(void *ctx, const nl_frame_t *f)
+{
+    auto *c = static_cast<SignedSeen *>(ctx);
+    c->frames++;
+    const uint8_t *sig = nl_frame_signature(f);
+    if (!sig)
+        return;
+    c->block = to_hex(sig, NL_SIGNATURE_LEN);
+    c->covered = to_hex(f->frame + 1, static_cast<size_t>(sig + NL_SIGN_LINK_ID_LEN + NL_SIGN_STAMP_LEN - f->frame - 1));
+    std::string name;
+    c->fields = nltest::unpack_by_id(f->msgid, f->payload, name);
+}
+
+TEST(Vectors, SignedFramesDecodeWithTheirSignatureBlock)
+{
+    json doc = load("signed.json");
+    ASSERT_FALSE(doc.at("vectors").empty());
+    for (const auto &v : doc.at("vectors")) {
+        auto bytes = from_hex(v.at("frame"));
+        nl_decoder_t d;
+        nl_decoder_init(&d);
+        SignedSeen got;
+        for (uint8_t b : bytes)
+            nl_decoder_feed(&d, b, collect_signed, &got);
+        ASSERT_EQ(got.frames, 1) << v.at("name");
+        uint64_t stamp = v.at("timestamp").get<uint64_t>();
+        std::string expect_block = to_hex(std::vector<uint8_t>{v.at("link_id").get<uint8_t>()}.data(), 1);
+        for (int i = 0; i < 6; i++) {
+            uint8_t b = static_cast<uint8_t>(stamp >> (8 * i));
+            expect_block += to_hex(&b, 1);
+        }
+        expect_block += v.at("mac").get<std::string>();
+        EXPECT_EQ(got.block, expect_block) << v.at("name");
+        EXPECT_EQ(got.covered, v.at("signed_bytes").get<std::string>()) << v.at("name");
+        EXPECT_EQ(got.fields, v.at("fields")) << v.at("name");
+    }
+}
+
+TEST(Decoder, UnsignedDownlinkHasNoSignatureBlock)
+{
+    uint8_t frame[NL_MAX_FRAME];
+    nl_ping_t ping = {0};
+    uint8_t n = nl_pack_ping(frame, 4, &ping);
+    nl_decoder_t d;
+    nl_decoder_init(&d);
+    SignedSeen got;
+    for (uint8_t i = 0; i < n; i++)
+        nl_decoder_feed(&d, frame[i], collect_signed, &got);
+    EXPECT_EQ(got.frames, 1);
+    EXPECT_TRUE(got.block.empty());
 }
 
 TEST(Decoder, NullHandlerStillCounts)

@@ -99,6 +99,9 @@ def layout_text(spec: dict) -> str:
     for message in sorted(spec["messages"], key=lambda m: m["id"]):
         fields = " ".join(f"{f['type']}:{f['name']}" for f in message["fields"])
         lines.append(f"msg {message['id']} {message['name']} {fields}".rstrip())
+    signature = frame.get("signature")
+    if signature:
+        lines.append(f"signature {signature['direction']} {signature['bytes']} {' '.join(signature['fields'])}")
     for name in sorted(spec["enums"]):
         enum = spec["enums"][name]
         values = " ".join(f"{k}={v}" for k, v in sorted(enum["values"].items(), key=lambda kv: kv[1]))
@@ -137,6 +140,9 @@ def load(path: pathlib.Path = DEFINITION) -> dict:
         message["length"] = offset
         message["crc_extra"] = crc_extra(message)
     spec["max_payload"] = max_payload
+    spec["signature_len"] = spec["frame"].get("signature", {}).get("bytes", 0)
+    for message in spec["messages"]:
+        message["signed_length"] = message["length"] + (spec["signature_len"] if message["direction"] == "downlink" else 0)
     computed = layout_hash(spec)
     # The hash is pinned in messages.json so that a renamed field, a changed type, a moved id or
     # enum value fails here (and in CI) until someone decides it is a new layout: a Nano in the
@@ -183,6 +189,9 @@ def validate(spec: dict) -> None:
             size += TYPES[field["type"]][0]
         if size > max_payload:
             raise DefinitionError(f"{name}: payload of {size} bytes exceeds {max_payload}")
+        signature = spec["frame"].get("signature")
+        if signature and message["direction"] == "downlink" and size + signature["bytes"] > max_payload:
+            raise DefinitionError(f"{name}: signed payload of {size + signature['bytes']} bytes exceeds {max_payload}")
         if message["direction"] == "uplink" and (not message["fields"] or message["fields"][0]["name"] != "time_ms"):
             raise DefinitionError(f"{name}: every uplink message starts with time_ms")
 
@@ -235,6 +244,12 @@ def gen_c_header(spec: dict) -> str:
     w(f"#define NL_CRC_LEN {CRC_LEN}")
     w(f"#define NL_OVERHEAD {OVERHEAD}")
     w(f"#define NL_MAX_PAYLOAD {spec['max_payload']}")
+    w("/* A signed downlink frame: LEN = the message's length + NL_SIGNATURE_LEN, the payload's last")
+    w("   bytes being link_id (1), timestamp (6, little-endian, 10 us units) and mac (6): SPEC.md 11. */")
+    w(f"#define NL_SIGNATURE_LEN {spec['signature_len']}")
+    w("#define NL_SIGN_LINK_ID_LEN 1")
+    w("#define NL_SIGN_STAMP_LEN 6")
+    w("#define NL_SIGN_MAC_LEN 6")
     w("")
     w("/* Constants */")
     for name, const in spec["constants"].items():
@@ -257,7 +272,7 @@ def gen_c_header(spec: dict) -> str:
     for m in spec["messages"]:
         pad = " " * (longest - len(m["name"]))
         w(f"#define NL_{m['name']}_CRC_EXTRA{pad} {m['crc_extra']}")
-    w(f"#define NL_LONGEST_PAYLOAD {max(m['length'] for m in spec['messages'])}")
+    w(f"#define NL_LONGEST_PAYLOAD {max(m['signed_length'] for m in spec['messages'])} /* signed downlink included */")
     w("/* The decoder's buffer: the longest frame of this version (a candidate longer than that is")
     w("   rejected by its header before its end). */")
     w("#define NL_RX_BUFFER (NL_LONGEST_PAYLOAD + NL_OVERHEAD)")
@@ -291,6 +306,8 @@ def gen_c_header(spec: dict) -> str:
     w("/* Payload length and crc_extra of msgid; returns 0 when msgid is not a message of this")
     w("   version (then *len and *crc_extra are left alone). */")
     w("uint8_t nl_message_info(uint8_t msgid, uint8_t *len, uint8_t *crc_extra);")
+    w("/* 1 when msgid is a downlink message (one that may carry a signature). */")
+    w("uint8_t nl_message_is_downlink(uint8_t msgid);")
     w("")
     w("#ifdef __cplusplus")
     w("}")
@@ -344,6 +361,17 @@ def gen_c_source(spec: dict) -> str:
     w("    switch (msgid) {")
     for m in spec["messages"]:
         w(f"    case NL_MSG_{m['name']}: *len = NL_{m['name']}_LEN; *crc_extra = NL_{m['name']}_CRC_EXTRA; return 1;")
+    w("    default: return 0;")
+    w("    }")
+    w("}")
+    w("")
+    w("uint8_t nl_message_is_downlink(uint8_t msgid)")
+    w("{")
+    w("    switch (msgid) {")
+    for m in spec["messages"]:
+        if m["direction"] == "downlink":
+            w(f"    case NL_MSG_{m['name']}:")
+    w("        return 1;")
     w("    default: return 0;")
     w("    }")
     w("}")
@@ -430,6 +458,7 @@ def gen_python(spec: dict) -> str:
     w(f"CRC_LEN = {CRC_LEN}")
     w(f"OVERHEAD = {OVERHEAD}")
     w(f"MAX_PAYLOAD = {spec['max_payload']}")
+    w(f"SIGNATURE_LEN = {spec['signature_len']}  # link_id u8, timestamp u48 LE, mac 6 bytes (SPEC.md 11)")
     for name, const in spec["constants"].items():
         doc = const.get("doc", "") + (f" [{const['units']}]" if "units" in const else "")
         w(f"{name} = {const['value']}  # {doc}")
@@ -443,6 +472,16 @@ def gen_python(spec: dict) -> str:
         for key, value in enum["values"].items():
             w(f"    {key} = {value}")
         w("")
+    w("")
+    w("")
+    w("@_dc.dataclass(frozen=True)")
+    w("class Signature:")
+    w('    """The signature block of a signed downlink frame (SPEC.md section 11)."""')
+    w("")
+    w("    link_id: int")
+    w("    timestamp: int")
+    w("    mac: bytes")
+    w("")
     w("")
     w("# Each class: FIELDS = (name, wire type, struct code, min, max, enum class or None), in wire order.")
     for m in spec["messages"]:
@@ -474,6 +513,7 @@ def gen_python(spec: dict) -> str:
         w(f"    ID: ClassVar[int] = {m['id']}")
         w(f'    DIRECTION: ClassVar[str] = "{m["direction"]}"')
         w(f"    LENGTH: ClassVar[int] = {m['length']}")
+        w(f"    SIGNED_LENGTH: ClassVar[int] = {m['signed_length']}")
         w(f"    CRC_EXTRA: ClassVar[int] = {m['crc_extra']}")
         w(f'    FORMAT: ClassVar[str] = "<{"".join(f["code"] for f in m["fields"])}"')
         w("    FIELDS: ClassVar[tuple] = (")
@@ -486,6 +526,8 @@ def gen_python(spec: dict) -> str:
             annot = camel(f["enum"]) if "enum" in f else "int"
             w(f"    {f['name']}: {annot}")
         w("    seq: int = _dc.field(default=0, compare=False)")
+        if m["direction"] == "downlink":
+            w("    signature: Signature | None = _dc.field(default=None, compare=False)")
         w("")
     w("")
     w("MESSAGES = {cls.ID: cls for cls in (" + ", ".join(camel(m["name"]) for m in spec["messages"]) + ")}")
@@ -507,12 +549,20 @@ def gen_catalogue(spec: dict) -> str:
     baud = spec["constants"]["BAUD_DEFAULT"]["value"]
     w(f"Time on the wire: frame bytes x 10 bits (8N1) at {baud} baud.")
     w("")
+    w("Downlink frames are sent signed (section 11): their payload and frame are longer by "
+      f"{spec['signature_len']} bytes, given as signed frame bytes and ms.")
+    w("")
     w(f"| id | message | direction | payload bytes | frame bytes | ms at {baud} baud | crc_extra |")
     w("|---:|---|---|---:|---:|---:|---:|")
     for m in spec["messages"]:
         frame = m["length"] + OVERHEAD
+        cell_frame, cell_ms = str(frame), f"{frame * 10 * 1000 / baud:.2f}"
+        if m["signed_length"] != m["length"]:
+            signed = m["signed_length"] + OVERHEAD
+            cell_frame += f" (signed {signed})"
+            cell_ms += f" (signed {signed * 10 * 1000 / baud:.2f})"
         w(f"| {m['id']} | [{m['name']}](#{m['name'].lower()}) | {m['direction']} | {m['length']} | "
-          f"{frame} | {frame * 10 * 1000 / baud:.2f} | {m['crc_extra']} |")
+          f"{cell_frame} | {cell_ms} | {m['crc_extra']} |")
     for m in spec["messages"]:
         w("")
         w(f"### {m['name']}")

@@ -6,6 +6,8 @@ tests (groundstation/tests/test_protocol_vectors.py) both check them byte for by
 
 - frames.json: one valid frame per message and edge case (every field at its minimum, at its
   maximum, zero where zero is valid, a typical value), with the decoded fields.
+- signed.json: signed downlink frames (SPEC.md section 11) with the key, link id and timestamp
+  that made them and the mac; the firmware's host tests check the mac with their own SHA-256.
 - streams.json: byte streams with garbage, corruption, truncation, foreign versions,
   duplicates and sequence gaps, each with the expected decoder result: the decoded messages in
   order, every counter, and the bytes still held (an unfinished candidate frame).
@@ -65,7 +67,9 @@ TYPICAL = {
     "TRIGGER": p.Trigger(time_ms=16_020, index=2, threshold_cm=135, measured_cm=134),
     "MODE": p.Mode(time_ms=16_400, mode=p.OpMode.PASSIVE, reason=p.ModeReason.THIRD_TRIGGER),
     "HEALTH": p.Health(time_ms=60_000, i2c_errors=2, sensor_resets=1, invalid_readings=17, measure_rate_hz=98,
-                       tx_dropped=0, rx_rejected=3, mode=p.OpMode.ACTIVE, flags=p.DistFlag.VALID),
+                       tx_dropped=0, rx_rejected=3, mode=p.OpMode.ACTIVE, flags=p.DistFlag.VALID, rx_garbage=41,
+                       rx_unsigned=5, rx_bad_signature=4, rx_replayed=2, rx_old=1, key_state=p.KeyState.SET,
+                       stamp_floor_lo=0x89ABCDEF, stamp_floor_hi=0x0123),
     "SAFETY": p.Safety(time_ms=17_000, distance_cm=42, safety_cm=50),
     "ACK": p.Ack(time_ms=900, cmd_msgid=p.SetMode.ID, cmd_seq=12),
     "NACK": p.Nack(time_ms=901, cmd_msgid=p.SetConfig.ID, cmd_seq=13, reason=p.NackReason.BAD_VALUE),
@@ -76,7 +80,13 @@ TYPICAL = {
                               safety_cm=50, distance_rate_hz=10),
     "GET_CONFIG": p.GetConfig(),
     "PING": p.Ping(),
+    "SET_KEY": p.SetKey(key_0=0x03020100, key_1=0x07060504, key_2=0x0B0A0908, key_3=0x0F0E0D0C,
+                        key_4=0x13121110, key_5=0x17161514, key_6=0x1B1A1918, key_7=0x1F1E1D1C),
 }
+
+# The key of the signed vectors (not a key anyone uses) and of the RFC 4231-style checks.
+VECTOR_KEY = bytes.fromhex("6e616e6f6c696e6b2d746573742d6b65792d6e6f742d666f722d666c69676874")
+assert len(VECTOR_KEY) == p.KEY_BYTES
 
 
 def frame_vectors() -> list[dict]:
@@ -102,6 +112,36 @@ def frame_vectors() -> list[dict]:
                 "frame": frame.hex(),
             })
     return vectors
+
+
+def signed_vectors() -> list[dict]:
+    """Every downlink message signed, plus timestamp and link id edges."""
+    cases = []
+    for cls in p.MESSAGES.values():
+        if cls.DIRECTION == "downlink":
+            cases.append((f"{cls.NAME.lower()}_signed", TYPICAL[cls.NAME], 9, 1, 0x0002_3B4C_5D6E))
+    cases += [
+        ("set_mode_stamp_zero", TYPICAL["SET_MODE"], 0, 0, 0),
+        ("set_mode_stamp_max", TYPICAL["SET_MODE"], 255, 255, codec.STAMP_MAX),
+        ("ping_stamp_carries", p.Ping(), 1, 7, 0x00FF_FFFF_FFFF),
+    ]
+    out = []
+    for name, message, seq, link_id, stamp in cases:
+        frame = p.encode(message, seq=seq, key=VECTOR_KEY, link_id=link_id, timestamp=stamp)
+        mac_at = len(frame) - 2 - codec.MAC_LEN
+        out.append({
+            "name": name,
+            "message": message.NAME,
+            "msgid": message.ID,
+            "seq": seq,
+            "fields": fields_of(message),
+            "link_id": link_id,
+            "timestamp": stamp,
+            "signed_bytes": frame[1:mac_at].hex(),
+            "mac": frame[mac_at:mac_at + codec.MAC_LEN].hex(),
+            "frame": frame.hex(),
+        })
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -202,11 +242,11 @@ def stream_vectors() -> list[dict]:
         "decodes.", [b"\xa5\xff", a], [with_seq(dist, 10)], frames_ok=1, bad_length=1, garbage_bytes=2)
     add("oversize_len_58", "LEN 58 (one more than the 57 a 64-byte frame allows).",
         [b"\xa5\x3a\x01\x00\x02", a], [with_seq(dist, 10)], frames_ok=1, bad_length=1, garbage_bytes=5)
-    wrong_len = raw_frame(p.Trigger.LENGTH + 1, 1, 11, p.Trigger.ID, p.encode_payload(trig) + b"\x00", p.Trigger.CRC_EXTRA)
+    wrong_len = raw_frame(p.Trigger.LENGTH + 1, p.PROTOCOL_VERSION, 11, p.Trigger.ID, p.encode_payload(trig) + b"\x00", p.Trigger.CRC_EXTRA)
     add("wrong_len_for_msgid", "TRIGGER with LEN 10 instead of 9 (with a CRC right for those bytes): rejected as "
         "bad_length as soon as MSGID is read.", [wrong_len, b], [with_seq(trig, 11)], frames_ok=1, bad_length=1,
         garbage_bytes=len(wrong_len))
-    unknown = raw_frame(0, 1, 5, 0x20, b"", 0)
+    unknown = raw_frame(0, p.PROTOCOL_VERSION, 5, 0x20, b"", 0)
     assert_no_stx(unknown)
     add("unknown_msgid", "MSGID 0x20 is not a message: rejected when MSGID is read; the next frame decodes.",
         [unknown, a], [with_seq(dist, 10)], frames_ok=1, unknown_msgid=1, garbage_bytes=len(unknown))
@@ -242,21 +282,44 @@ def stream_vectors() -> list[dict]:
         "rest of it is skipped as garbage; the next frame decodes.", [inserted, b], [with_seq(trig, 11)],
         frames_ok=1, crc_errors=1, garbage_bytes=len(inserted))
     h6 = enc(T["HEALTH"], 9)[:6]
-    ping, getc = enc(p.Ping(), 10), enc(p.GetConfig(), 11)
-    assert_no_stx(h6, ping, getc)
-    add("frames_inside_truncated_candidate", "A HEALTH cut after 6 bytes (its candidate waits for 25), then a PING, "
-        "a GET_CONFIG and a MODE: the first two lie wholly inside the 25 bytes; after the CRC of the HEALTH "
-        "candidate fails, the rescan delivers all three.", [h6, ping, getc, c],
-        [p.Ping(seq=10), p.GetConfig(seq=11), with_seq(T["MODE"], 12)], frames_ok=3, crc_errors=1, garbage_bytes=6)
+    ping, getc = enc(p.Ping(), 10), enc(p.SetMode(mode=p.OpMode.ACTIVE), 11)
+    a13 = enc(dist, 13)
+    assert_no_stx(h6, ping, getc, a13)
+    health_len = p.Health.LENGTH + 7
+    add("frames_inside_truncated_candidate", f"A HEALTH cut after 6 bytes (its candidate waits for {health_len}), "
+        "then a PING, a SET_MODE, a MODE and a DISTANCE: the first three lie wholly inside those bytes; after the "
+        "CRC of the HEALTH candidate fails, the rescan delivers all four.", [h6, ping, getc, c, a13],
+        [p.Ping(seq=10), p.SetMode(mode=p.OpMode.ACTIVE, seq=11), with_seq(T["MODE"], 12), with_seq(dist, 13)], frames_ok=4,
+        crc_errors=1, garbage_bytes=6)
+
+    # Signed downlink (SPEC.md 11): LEN = the message's length + 13 is a valid frame of a downlink
+    # message (the decoder delivers it; the mac is the receiver's business), bad_length on uplink.
+    signed_mode = p.encode(T["SET_MODE"], seq=30, key=VECTOR_KEY, link_id=1, timestamp=1_000_000)
+    signed_ping = p.encode(p.Ping(), seq=31, key=VECTOR_KEY, link_id=1, timestamp=1_000_001)
+    assert_no_stx(signed_mode, signed_ping)
+    add("signed_downlink", "A signed SET_MODE then a signed PING: both delivered (the decoder does not check "
+        "the mac).", [signed_mode, signed_ping], [with_seq(T["SET_MODE"], 30), p.Ping(seq=31)], frames_ok=2)
+    add("signed_and_unsigned_downlink", "A signed PING then an unsigned one: both are valid frames.",
+        [signed_ping, enc(p.Ping(), 32)], [p.Ping(seq=31), p.Ping(seq=32)], frames_ok=2)
+    uplink_signed_len = raw_frame(p.Trigger.LENGTH + 13, p.PROTOCOL_VERSION, 11, p.Trigger.ID,
+                                  p.encode_payload(trig) + bytes(13), p.Trigger.CRC_EXTRA)
+    assert_no_stx(uplink_signed_len)
+    add("signed_length_on_uplink", "A TRIGGER with LEN 9 + 13: uplink messages carry no signature, bad_length.",
+        [uplink_signed_len, b], [with_seq(trig, 11)], frames_ok=1, bad_length=1, garbage_bytes=len(uplink_signed_len))
+    bad_mac = flip(signed_ping, len(signed_ping) - 4)
+    assert_no_stx(bad_mac)
+    add("signed_crc_covers_the_signature", "A bit of the mac flipped in transit: a CRC error like any other.",
+        [bad_mac, a], [with_seq(dist, 10)], frames_ok=1, crc_errors=1, garbage_bytes=len(bad_mac))
 
     # Protocol versions: VER != 1 is rejected at once (version_mismatch). The Python decoder also
     # sets peer_version when the frame's CRC fits some crc_extra (a real frame, not noise); the C
     # decoder has no peer_version.
-    v2 = raw_frame(9, 2, 3, 3, p.encode_payload(trig), 0x5C)
+    old = p.PROTOCOL_VERSION - 1
+    v2 = raw_frame(9, old, 3, 3, p.encode_payload(trig), 0x5C)
     assert_no_stx(v2)
-    add("other_version", "A frame of protocol version 2 (its CRC fits a crc_extra): version_mismatch, "
-        "peer_version 2; the version 1 frame after it decodes.", [v2, a], [with_seq(dist, 10)],
-        peer_version=2, frames_ok=1, version_mismatch=1, garbage_bytes=len(v2))
+    add("other_version", f"A frame of protocol version {old} (its CRC fits a crc_extra): version_mismatch, "
+        f"peer_version {old}; the version {p.PROTOCOL_VERSION} frame after it decodes.", [v2, a],
+        [with_seq(dist, 10)], peer_version=old, frames_ok=1, version_mismatch=1, garbage_bytes=len(v2))
     crc = codec.crc16(v2[1:-2])
     received = struct.unpack("<H", v2[-2:])[0]
     noisy = None
@@ -265,16 +328,16 @@ def stream_vectors() -> list[dict]:
             noisy = v2[:-2] + struct.pack("<H", received ^ delta)
             break
     assert_no_stx(noisy)
-    add("other_version_noise", "VER 2 but a CRC no crc_extra explains: noise after a stray STX; still a "
+    add("other_version_noise", f"VER {old} but a CRC no crc_extra explains: noise after a stray STX; still a "
         "version_mismatch, but no peer_version.", [noisy, a], [with_seq(dist, 10)], frames_ok=1, version_mismatch=1,
         garbage_bytes=len(noisy))
-    add("other_version_then_short_frame", "A version 2 frame cut after its VER byte, then a PING: the PING is "
+    add("other_version_then_short_frame", f"A version {old} frame cut after its VER byte, then a PING: the PING is "
         "delivered as soon as its last byte is in (the foreign candidate is rejected at its VER byte, not after "
         "LEN + 7 bytes); the cut frame gives no peer_version.", [v2[:3], ping],
         [p.Ping(seq=10)], frames_ok=1, version_mismatch=1, garbage_bytes=3)
     v0 = raw_frame(0, 0, 0, 9, b"", 0x11)
     assert_no_stx(v0, wrong_len)
-    add("version_zero_then_v1", "A version 0 PING-sized frame, then two version 1 frames.", [v0, a, b],
+    add("version_zero_then_ours", f"A version 0 PING-sized frame, then two version {p.PROTOCOL_VERSION} frames.", [v0, a, b],
         [with_seq(dist, 10), with_seq(trig, 11)], peer_version=0, frames_ok=2, version_mismatch=1,
         garbage_bytes=len(v0))
 
@@ -307,6 +370,11 @@ def main(argv=None) -> int:
         "frames.json": {"protocol_version": p.PROTOCOL_VERSION, "layout_hash": p.LAYOUT_HASH,
                         "doc": "One valid frame per message and edge case; frame is hex.",
                         "vectors": frame_vectors()},
+        "signed.json": {"protocol_version": p.PROTOCOL_VERSION, "layout_hash": p.LAYOUT_HASH,
+                        "doc": "Signed downlink frames (SPEC.md 11): key, link_id, timestamp, the bytes the mac "
+                               "covers (signed_bytes, LEN up to the mac), the 6-byte mac, the whole frame; hex.",
+                        "key": VECTOR_KEY.hex(),
+                        "vectors": signed_vectors()},
         "streams.json": {"protocol_version": p.PROTOCOL_VERSION, "layout_hash": p.LAYOUT_HASH,
                          "doc": "Byte streams (hex) and the expected decoder result: messages in order, every "
                                 "counter, bytes still held.",

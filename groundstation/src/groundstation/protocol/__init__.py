@@ -37,7 +37,15 @@ from ._generated import (  # noqa: F401 - named for readers and linters
     ResetCause,
     Safety,
     SetConfig,
+    SetKey,
     SetMode,
+    Signature,
+    SIGNATURE_LEN,
+    KEY_BYTES,
+    KeyState,
+    SIGN_EPOCH_UNIX,
+    SIGN_TICK_US,
+    SIGN_RESERVE_S,
     Trigger,
 )
 from .codec import (  # noqa: F401
@@ -52,4 +60,6 @@ from .codec import (  # noqa: F401
     describe,
     encode,
     encode_payload,
+    signature_mac,
+    verify_signature,
 )

@@ -9,18 +9,23 @@ import dataclasses as _dc
 import enum as _enum
 from typing import ClassVar
 
-PROTOCOL_VERSION = 1
-LAYOUT_HASH = 0x1EB4
+PROTOCOL_VERSION = 2
+LAYOUT_HASH = 0x6DC7
 STX = 0xA5
 MAX_FRAME = 64
 HEADER_LEN = 5
 CRC_LEN = 2
 OVERHEAD = 7
 MAX_PAYLOAD = 57
+SIGNATURE_LEN = 13  # link_id u8, timestamp u48 LE, mac 6 bytes (SPEC.md 11)
 BAUD_DEFAULT = 57600  # UART and XBee baud rate
 TRIGGER_REPEAT = 3  # copies of each TRIGGER the Nano sends
 TRIGGER_REPEAT_MS = 20  # spacing of those copies [ms]
 SAFETY_REPEAT_MS = 100  # SAFETY period while under the safety distance [ms]
+SIGN_EPOCH_UNIX = 1420070400  # epoch of the signature timestamps, 2015-01-01 00:00:00 UTC as in MAVLink 2 [s]
+SIGN_TICK_US = 10  # unit of the signature timestamps [us]
+SIGN_RESERVE_S = 60  # the Nano reserves its EEPROM high-water mark this far ahead of the newest accepted timestamp; a ground station that sees a BOOT jumps its timestamps this far ahead [s]
+KEY_BYTES = 32  # length of the link key [bytes]
 
 
 class OpMode(_enum.IntEnum):
@@ -56,6 +61,14 @@ class DistFlag(_enum.IntFlag):
     RESETTING = 8
 
 
+class KeyState(_enum.IntEnum):
+    """Whether the Nano holds a link key, and whether its pairing window (jumper at boot) is open."""
+
+    NONE = 0
+    SET = 1
+    PAIRING = 2
+
+
 class NackReason(_enum.IntEnum):
     """Why a command was refused."""
 
@@ -64,6 +77,16 @@ class NackReason(_enum.IntEnum):
     UNKNOWN_COMMAND = 3
     BAD_LENGTH = 4
     STORAGE = 5
+
+
+
+@_dc.dataclass(frozen=True)
+class Signature:
+    """The signature block of a signed downlink frame (SPEC.md section 11)."""
+
+    link_id: int
+    timestamp: int
+    mac: bytes
 
 
 # Each class: FIELDS = (name, wire type, struct code, min, max, enum class or None), in wire order.
@@ -88,6 +111,7 @@ class Boot:
     ID: ClassVar[int] = 1
     DIRECTION: ClassVar[str] = "uplink"
     LENGTH: ClassVar[int] = 11
+    SIGNED_LENGTH: ClassVar[int] = 11
     CRC_EXTRA: ClassVar[int] = 122
     FORMAT: ClassVar[str] = "<IBBBBHB"
     FIELDS: ClassVar[tuple] = (
@@ -128,6 +152,7 @@ class Distance:
     ID: ClassVar[int] = 2
     DIRECTION: ClassVar[str] = "uplink"
     LENGTH: ClassVar[int] = 10
+    SIGNED_LENGTH: ClassVar[int] = 10
     CRC_EXTRA: ClassVar[int] = 63
     FORMAT: ClassVar[str] = "<IHHBB"
     FIELDS: ClassVar[tuple] = (
@@ -163,6 +188,7 @@ class Trigger:
     ID: ClassVar[int] = 3
     DIRECTION: ClassVar[str] = "uplink"
     LENGTH: ClassVar[int] = 9
+    SIGNED_LENGTH: ClassVar[int] = 9
     CRC_EXTRA: ClassVar[int] = 207
     FORMAT: ClassVar[str] = "<IBHH"
     FIELDS: ClassVar[tuple] = (
@@ -195,6 +221,7 @@ class Mode:
     ID: ClassVar[int] = 4
     DIRECTION: ClassVar[str] = "uplink"
     LENGTH: ClassVar[int] = 6
+    SIGNED_LENGTH: ClassVar[int] = 6
     CRC_EXTRA: ClassVar[int] = 161
     FORMAT: ClassVar[str] = "<IBB"
     FIELDS: ClassVar[tuple] = (
@@ -225,14 +252,23 @@ class Health:
     - ``rx_rejected`` (u16, 0..65535): downlink frames rejected (CRC, length, version, unknown type)
     - ``mode`` (u8, 0..255, OpMode)
     - ``flags`` (u8, 0..255, DistFlag): sensor state as in DISTANCE
+    - ``rx_garbage`` (u16, 0..65535): downlink bytes outside valid frames (the decoder's garbage_bytes)
+    - ``rx_unsigned`` (u16, 0..65535): valid downlink commands refused because they carry no signature
+    - ``rx_bad_signature`` (u16, 0..65535): signed downlink commands refused: wrong signature, or no key on the Nano
+    - ``rx_replayed`` (u16, 0..65535): signed downlink commands refused: the same timestamp as the last accepted of their link (a replay)
+    - ``rx_old`` (u16, 0..65535): signed downlink commands refused: a timestamp older than the last accepted (of their link, or of any link for a new link id)
+    - ``key_state`` (u8, 0..255, KeyState)
+    - ``stamp_floor_lo`` (u32, 0..4294967295): low 32 bits of the larger of the newest accepted timestamp and the EEPROM high-water mark read at boot: a command of a new link id needs a timestamp above it
+    - ``stamp_floor_hi`` (u16, 0..65535): high 16 bits of that bound
     """
 
     NAME: ClassVar[str] = "HEALTH"
     ID: ClassVar[int] = 5
     DIRECTION: ClassVar[str] = "uplink"
-    LENGTH: ClassVar[int] = 18
-    CRC_EXTRA: ClassVar[int] = 160
-    FORMAT: ClassVar[str] = "<IHHHHHHBB"
+    LENGTH: ClassVar[int] = 35
+    SIGNED_LENGTH: ClassVar[int] = 35
+    CRC_EXTRA: ClassVar[int] = 253
+    FORMAT: ClassVar[str] = "<IHHHHHHBBHHHHHBIH"
     FIELDS: ClassVar[tuple] = (
         ("time_ms", "u32", "I", 0, 4294967295, None),
         ("i2c_errors", "u16", "H", 0, 65535, None),
@@ -243,6 +279,14 @@ class Health:
         ("rx_rejected", "u16", "H", 0, 65535, None),
         ("mode", "u8", "B", 0, 255, OpMode),
         ("flags", "u8", "B", 0, 255, DistFlag),
+        ("rx_garbage", "u16", "H", 0, 65535, None),
+        ("rx_unsigned", "u16", "H", 0, 65535, None),
+        ("rx_bad_signature", "u16", "H", 0, 65535, None),
+        ("rx_replayed", "u16", "H", 0, 65535, None),
+        ("rx_old", "u16", "H", 0, 65535, None),
+        ("key_state", "u8", "B", 0, 255, KeyState),
+        ("stamp_floor_lo", "u32", "I", 0, 4294967295, None),
+        ("stamp_floor_hi", "u16", "H", 0, 65535, None),
     )
 
     time_ms: int
@@ -254,6 +298,14 @@ class Health:
     rx_rejected: int
     mode: OpMode
     flags: DistFlag
+    rx_garbage: int
+    rx_unsigned: int
+    rx_bad_signature: int
+    rx_replayed: int
+    rx_old: int
+    key_state: KeyState
+    stamp_floor_lo: int
+    stamp_floor_hi: int
     seq: int = _dc.field(default=0, compare=False)
 
 
@@ -273,6 +325,7 @@ class Safety:
     ID: ClassVar[int] = 6
     DIRECTION: ClassVar[str] = "uplink"
     LENGTH: ClassVar[int] = 8
+    SIGNED_LENGTH: ClassVar[int] = 8
     CRC_EXTRA: ClassVar[int] = 129
     FORMAT: ClassVar[str] = "<IHH"
     FIELDS: ClassVar[tuple] = (
@@ -303,6 +356,7 @@ class Ack:
     ID: ClassVar[int] = 7
     DIRECTION: ClassVar[str] = "uplink"
     LENGTH: ClassVar[int] = 6
+    SIGNED_LENGTH: ClassVar[int] = 6
     CRC_EXTRA: ClassVar[int] = 139
     FORMAT: ClassVar[str] = "<IBB"
     FIELDS: ClassVar[tuple] = (
@@ -334,6 +388,7 @@ class Nack:
     ID: ClassVar[int] = 8
     DIRECTION: ClassVar[str] = "uplink"
     LENGTH: ClassVar[int] = 7
+    SIGNED_LENGTH: ClassVar[int] = 7
     CRC_EXTRA: ClassVar[int] = 69
     FORMAT: ClassVar[str] = "<IBBB"
     FIELDS: ClassVar[tuple] = (
@@ -370,6 +425,7 @@ class Config:
     ID: ClassVar[int] = 9
     DIRECTION: ClassVar[str] = "uplink"
     LENGTH: ClassVar[int] = 15
+    SIGNED_LENGTH: ClassVar[int] = 15
     CRC_EXTRA: ClassVar[int] = 231
     FORMAT: ClassVar[str] = "<IHHHHHB"
     FIELDS: ClassVar[tuple] = (
@@ -406,6 +462,7 @@ class SetMode:
     ID: ClassVar[int] = 64
     DIRECTION: ClassVar[str] = "downlink"
     LENGTH: ClassVar[int] = 1
+    SIGNED_LENGTH: ClassVar[int] = 14
     CRC_EXTRA: ClassVar[int] = 181
     FORMAT: ClassVar[str] = "<B"
     FIELDS: ClassVar[tuple] = (
@@ -414,6 +471,7 @@ class SetMode:
 
     mode: OpMode
     seq: int = _dc.field(default=0, compare=False)
+    signature: Signature | None = _dc.field(default=None, compare=False)
 
 
 
@@ -435,6 +493,7 @@ class SetConfig:
     ID: ClassVar[int] = 65
     DIRECTION: ClassVar[str] = "downlink"
     LENGTH: ClassVar[int] = 11
+    SIGNED_LENGTH: ClassVar[int] = 24
     CRC_EXTRA: ClassVar[int] = 41
     FORMAT: ClassVar[str] = "<HHHHHB"
     FIELDS: ClassVar[tuple] = (
@@ -453,6 +512,7 @@ class SetConfig:
     safety_cm: int
     distance_rate_hz: int
     seq: int = _dc.field(default=0, compare=False)
+    signature: Signature | None = _dc.field(default=None, compare=False)
 
 
 
@@ -465,12 +525,14 @@ class GetConfig:
     ID: ClassVar[int] = 66
     DIRECTION: ClassVar[str] = "downlink"
     LENGTH: ClassVar[int] = 0
+    SIGNED_LENGTH: ClassVar[int] = 13
     CRC_EXTRA: ClassVar[int] = 91
     FORMAT: ClassVar[str] = "<"
     FIELDS: ClassVar[tuple] = (
     )
 
     seq: int = _dc.field(default=0, compare=False)
+    signature: Signature | None = _dc.field(default=None, compare=False)
 
 
 
@@ -483,13 +545,62 @@ class Ping:
     ID: ClassVar[int] = 67
     DIRECTION: ClassVar[str] = "downlink"
     LENGTH: ClassVar[int] = 0
+    SIGNED_LENGTH: ClassVar[int] = 13
     CRC_EXTRA: ClassVar[int] = 111
     FORMAT: ClassVar[str] = "<"
     FIELDS: ClassVar[tuple] = (
     )
 
     seq: int = _dc.field(default=0, compare=False)
+    signature: Signature | None = _dc.field(default=None, compare=False)
 
 
-MESSAGES = {cls.ID: cls for cls in (Boot, Distance, Trigger, Mode, Health, Safety, Ack, Nack, Config, SetMode, SetConfig, GetConfig, Ping)}
+
+@_dc.dataclass(frozen=True)
+class SetKey:
+    """SET_KEY (downlink, id 68): Pairing: store a new 32-byte link key in EEPROM (and restart the timestamp high-water mark). Carried out only in the pairing window (PAIRING jumper in at boot, the XBee unplugged, over USB), signed or not; otherwise NACK BAD_STATE. Answered by ACK.
+
+    Fields (units, valid range):
+
+    - ``key_0`` (u32, 0..4294967295): key bytes 0..3, little-endian
+    - ``key_1`` (u32, 0..4294967295): key bytes 4..7
+    - ``key_2`` (u32, 0..4294967295): key bytes 8..11
+    - ``key_3`` (u32, 0..4294967295): key bytes 12..15
+    - ``key_4`` (u32, 0..4294967295): key bytes 16..19
+    - ``key_5`` (u32, 0..4294967295): key bytes 20..23
+    - ``key_6`` (u32, 0..4294967295): key bytes 24..27
+    - ``key_7`` (u32, 0..4294967295): key bytes 28..31
+    """
+
+    NAME: ClassVar[str] = "SET_KEY"
+    ID: ClassVar[int] = 68
+    DIRECTION: ClassVar[str] = "downlink"
+    LENGTH: ClassVar[int] = 32
+    SIGNED_LENGTH: ClassVar[int] = 45
+    CRC_EXTRA: ClassVar[int] = 45
+    FORMAT: ClassVar[str] = "<IIIIIIII"
+    FIELDS: ClassVar[tuple] = (
+        ("key_0", "u32", "I", 0, 4294967295, None),
+        ("key_1", "u32", "I", 0, 4294967295, None),
+        ("key_2", "u32", "I", 0, 4294967295, None),
+        ("key_3", "u32", "I", 0, 4294967295, None),
+        ("key_4", "u32", "I", 0, 4294967295, None),
+        ("key_5", "u32", "I", 0, 4294967295, None),
+        ("key_6", "u32", "I", 0, 4294967295, None),
+        ("key_7", "u32", "I", 0, 4294967295, None),
+    )
+
+    key_0: int
+    key_1: int
+    key_2: int
+    key_3: int
+    key_4: int
+    key_5: int
+    key_6: int
+    key_7: int
+    seq: int = _dc.field(default=0, compare=False)
+    signature: Signature | None = _dc.field(default=None, compare=False)
+
+
+MESSAGES = {cls.ID: cls for cls in (Boot, Distance, Trigger, Mode, Health, Safety, Ack, Nack, Config, SetMode, SetConfig, GetConfig, Ping, SetKey)}
 MESSAGES_BY_NAME = {cls.NAME: cls for cls in MESSAGES.values()}

@@ -7,6 +7,8 @@ counter: both are run on the golden vectors in protocol/vectors/.
 from __future__ import annotations
 
 import enum
+import hashlib
+import hmac
 import struct
 
 from ..errors import ProtocolError
@@ -102,17 +104,73 @@ def encode_payload(message) -> bytes:
     return struct.pack(cls.FORMAT, *values)
 
 
-def encode(message, *, seq: int = 0) -> bytes:
+def _check_byte(name, value):
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 255:
+        raise ValueError(f"{name}: {value!r} is outside [0, 255]")
+
+
+STAMP_MAX = (1 << 48) - 1
+MAC_LEN = 6
+
+
+def signature_mac(key: bytes, signed_bytes: bytes) -> bytes:
+    """The 6-byte mac: HMAC-SHA256(``key``, ``signed_bytes``) truncated to its first 48 bits.
+
+    ``signed_bytes`` is a signed frame from LEN up to (not including) the mac: LEN VER SEQ MSGID,
+    the fields, link_id and the 6 timestamp bytes (SPEC.md section 11).
+    """
+    return hmac.new(key, signed_bytes, hashlib.sha256).digest()[:MAC_LEN]
+
+
+def _check_key(key):
+    if not isinstance(key, (bytes, bytearray)) or len(key) != g.KEY_BYTES:
+        raise ValueError(f"key: expected {g.KEY_BYTES} bytes, got {type(key).__name__} of length "
+                         f"{len(key) if hasattr(key, '__len__') else '?'}")
+
+
+def encode(message, *, seq: int = 0, key: bytes | None = None, link_id: int = 0, timestamp: int | None = None) -> bytes:
     """The whole frame of ``message`` with sequence number ``seq`` (``message.seq`` is ignored).
 
+    With ``key`` (32 bytes) the frame of a downlink message is signed (SPEC.md section 11) with
+    ``link_id`` (0..255) and ``timestamp`` (0..2**48-1, units of 10 us since SIGN_EPOCH_UNIX; the
+    caller keeps it increasing: see ``groundstation.signing``).
+
     Raises ``ValueError`` naming the field when a value is out of its range or not a valid enum
-    value, or naming ``seq`` when it is not in 0..255.
+    value, or naming ``seq``, ``key``, ``link_id`` or ``timestamp`` when it is invalid.
     """
-    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= 255:
-        raise ValueError(f"seq: {seq!r} is outside [0, 255]")
+    _check_byte("seq", seq)
     payload = encode_payload(message)
-    head = bytes((g.STX, len(payload), g.PROTOCOL_VERSION, seq, type(message).ID)) + payload
+    if key is not None:
+        _check_key(key)
+        _check_byte("link_id", link_id)
+        if type(message).DIRECTION != "downlink":
+            raise ValueError(f"message: {type(message).NAME} is an uplink message; only downlink frames are signed")
+        if isinstance(timestamp, bool) or not isinstance(timestamp, int) or not 0 <= timestamp <= STAMP_MAX:
+            raise ValueError(f"timestamp: {timestamp!r} is outside [0, 2**48 - 1]")
+        payload += bytes([link_id]) + timestamp.to_bytes(6, "little")
+        length = len(payload) + MAC_LEN
+        head = bytes((g.STX, length, g.PROTOCOL_VERSION, seq, type(message).ID)) + payload
+        head += signature_mac(bytes(key), head[1:])
+    else:
+        head = bytes((g.STX, len(payload), g.PROTOCOL_VERSION, seq, type(message).ID)) + payload
     return head + struct.pack("<H", frame_crc(head, type(message).CRC_EXTRA))
+
+
+def verify_signature(frame: bytes, key: bytes) -> bool:
+    """Whether the whole signed downlink ``frame`` carries the right mac for ``key``.
+
+    Only the mac is checked (the CRC and the timestamp's freshness are the decoder's and the
+    receiver's business); an unsigned or malformed frame gives False.
+    """
+    _check_key(key)
+    frame = bytes(frame)
+    if len(frame) < g.OVERHEAD + g.SIGNATURE_LEN or frame[1] + g.OVERHEAD != len(frame):
+        return False
+    cls = g.MESSAGES.get(frame[4])
+    if cls is None or cls.DIRECTION != "downlink" or frame[1] != cls.SIGNED_LENGTH:
+        return False
+    mac_at = len(frame) - g.CRC_LEN - MAC_LEN
+    return hmac.compare_digest(signature_mac(bytes(key), frame[1:mac_at]), frame[mac_at:mac_at + MAC_LEN])
 
 
 class Encoder:
@@ -147,10 +205,21 @@ def _enum_or_int(enum_cls, value):
 
 
 def decode_payload(msgid: int, payload: bytes, *, seq: int = 0):
-    """The message of a payload already known to be valid (right length)."""
+    """The message of a payload already known to be valid (right length, or signed length).
+
+    A signed downlink payload gives the message with its ``signature`` (link_id, timestamp, mac);
+    whether the mac is right is for ``verify_signature`` with the key.
+    """
     cls = g.MESSAGES[msgid]
+    signature = None
+    if cls.DIRECTION == "downlink" and len(payload) == cls.SIGNED_LENGTH:
+        block = bytes(payload[cls.LENGTH:])
+        signature = g.Signature(link_id=block[0], timestamp=int.from_bytes(block[1:7], "little"), mac=block[7:13])
+        payload = payload[:cls.LENGTH]
     values = struct.unpack(cls.FORMAT, payload)
     kwargs = {f[0]: _enum_or_int(f[5], v) for f, v in zip(cls.FIELDS, values)}
+    if signature is not None:
+        return cls(**kwargs, seq=seq, signature=signature)
     return cls(**kwargs, seq=seq)
 
 
@@ -254,7 +323,7 @@ class StreamDecoder:
         if cls is None:
             stats["unknown_msgid"] += 1
             return _REJECT
-        if length != cls.LENGTH:
+        if length != cls.LENGTH and not (cls.DIRECTION == "downlink" and length == cls.SIGNED_LENGTH):
             stats["bad_length"] += 1
             return _REJECT
         if avail < frame_len:
