@@ -9,7 +9,7 @@
 #   make burn-bootloader [ISP=usbasp ISP_PORT=usb]
 #                           replace an old bootloader by Optiboot with an ISP programmer (the old
 #                           one leaves the board in a reset loop after a watchdog reset)
-#   make test               firmware + budget check (flash <= 12 KB, data+bss <= 1 KB) + host tests
+#   make test               firmware + budget check (flash <= 16 KB, data+bss <= 1 KB) + host tests
 #   make host-test          only the host tests (GoogleTest, no Arduino code)
 #   make bench-trig         cycles of one trig_update() on the ATmega328P (simavr), a benchmark
 #   make clean
@@ -27,8 +27,8 @@ BUILD := build
 MCU   := atmega328p
 F_CPU := 16000000L
 
-# Budget of issue 3: flash (text + data) and static RAM (data + bss + noinit), bytes.
-FLASH_BUDGET := 12288
+# Budget of issue 12 (was 12 KB in issue 3): flash (text + data) and static RAM (data + bss + noinit), bytes.
+FLASH_BUDGET := 16384
 RAM_BUDGET   := 1024
 
 PORT       ?= /dev/ttyUSB0
@@ -164,7 +164,7 @@ HOST_INC := -Isrc -I$(PROTO_DIR) -Itest/test_host
 HOST_CFLAGS   := -std=c99 -O1 -g $(HOST_INC) -Wall -Wextra -Werror -MMD -MP
 HOST_CXXFLAGS := -std=c++17 -O1 -g $(HOST_INC) -Wall -Wextra -MMD -MP
 # The logic modules only: no Arduino code is compiled for the host.
-HOST_SRC_C := src/lidar.c src/trig.c src/mode.c src/settings.c src/link.c src/app.c
+HOST_SRC_C := src/lidar.c src/trig.c src/mode.c src/settings.c src/link.c src/app.c src/sha256.c src/sign.c
 HOST_OBJ   := $(patsubst src/%.c,$(BUILD)/host/%.o,$(HOST_SRC_C)) \
               $(patsubst $(PROTO_DIR)/%.c,$(BUILD)/host/proto_%.o,$(PROTO_C)) \
               $(patsubst test/test_host/%.cpp,$(BUILD)/host/test_%.o,$(wildcard test/test_host/*.cpp))

@@ -96,6 +96,14 @@ static void app_send_health(app_t *a, uint32_t now_ms)
     h.rx_rejected = link_rx_rejected(&a->link);
     h.mode = a->mode.mode;
     h.flags = app_flags(a, now_ms);
+    h.rx_garbage = a->link.rx.garbage_bytes;
+    h.rx_unsigned = a->sign.unsigned_frames;
+    h.rx_bad_signature = a->sign.bad_signature;
+    h.rx_replayed = a->sign.replayed;
+    h.rx_old = a->sign.old;
+    h.key_state = sign_key_state(&a->sign, now_ms);
+    h.stamp_floor_lo = sign_floor_lo(&a->sign);
+    h.stamp_floor_hi = sign_floor_hi(&a->sign);
     link_queue(&a->link, f, nl_pack_health(f, link_next_seq(&a->link), &h));
 }
 
@@ -157,12 +165,44 @@ static void app_cmd_set_config(app_t *a, uint32_t now_ms, const nl_frame_t *f)
     app_send_config(a, now_ms);
 }
 
-static void app_on_frame(void *ctx, const nl_frame_t *f)
+static void app_cmd_set_key(app_t *a, uint32_t now_ms, const nl_frame_t *f)
+{
+    if (!sign_pairing_open(&a->sign, now_ms)) {
+        app_send_nack(a, now_ms, f, NL_NACK_REASON_BAD_STATE);
+        return;
+    }
+    /* key_0..key_7 are the key bytes as little-endian words: the payload is the key itself
+     * (unpacking into words and back costs 300 bytes of flash). */
+    if (!sign_set_key(&a->sign, f->payload)) {
+        app_send_nack(a, now_ms, f, NL_NACK_REASON_STORAGE);
+        return;
+    }
+    app_send_ack(a, now_ms, f);
+}
+
+static void app_on_frame(void *ctx, const nl_frame_t *frame)
 {
     app_rx_ctx_t *c = (app_rx_ctx_t *)ctx;
     app_t *a = c->app;
     uint8_t len;
     uint8_t crc_extra;
+    nl_frame_t cmd = *frame;
+    const nl_frame_t *f = &cmd;
+    if (nl_message_is_downlink(frame->msgid) && nl_message_info(frame->msgid, &len, &crc_extra)) {
+        /* Pairing (jumper at boot, XBee unplugged) is the one time the Nano may have no key yet:
+         * SET_KEY is taken signed or not while the window is open. */
+        uint8_t pairing = frame->msgid == NL_MSG_SET_KEY && sign_pairing_open(&a->sign, c->now_ms);
+        if (!pairing) {
+            sign_result_t r = sign_check(&a->sign, frame);
+            if (r == SIGN_STORAGE) {
+                app_send_nack(a, c->now_ms, frame, NL_NACK_REASON_STORAGE);
+                return;
+            }
+            if (r != SIGN_OK)
+                return; /* counted; no answer to a stranger */
+        }
+        cmd.len = len; /* the fields only, the signature block checked */
+    }
     /* The decoder already checks the length of every known message; this
      * guards the unpack functions should that ever change. */
     if (nl_message_info(f->msgid, &len, &crc_extra) && len != f->len) {
@@ -183,6 +223,9 @@ static void app_on_frame(void *ctx, const nl_frame_t *f)
         break;
     case NL_MSG_PING:
         app_send_ack(a, c->now_ms, f);
+        break;
+    case NL_MSG_SET_KEY:
+        app_cmd_set_key(a, c->now_ms, f);
         break;
     default: /* an uplink message sent to us: not a command */
         a->link.rx_refused++;
@@ -205,9 +248,10 @@ uint8_t app_reset_cause(uint8_t mcusr, uint8_t r2, uint16_t boot_version)
     return 0;
 }
 
-void app_init(app_t *a, uint32_t now_ms, uint8_t reset_cause)
+void app_init(app_t *a, uint32_t now_ms, uint8_t reset_cause, uint8_t pair_jumper)
 {
     a->settings_loaded = settings_load(&a->cfg);
+    sign_init(&a->sign, now_ms, pair_jumper);
     trig_config_t tc;
     app_trig_config(&a->cfg, &tc);
     trig_init(&a->trig, &tc);

@@ -9,8 +9,9 @@
  *   TRIGGER x NL_TRIGGER_REPEAT when a threshold fires (ACTIVE only);
  *   MODE when the mode changes; SAFETY (PASSIVE, under the safety distance);
  *   DISTANCE at settings.distance_rate_hz; HEALTH every HEALTH_PERIOD_MS.
- * Downlink: SET_MODE, SET_CONFIG, GET_CONFIG, PING, each answered with ACK
- * (then MODE / CONFIG) or NACK.
+ * Downlink: SET_MODE, SET_CONFIG, GET_CONFIG, PING, SET_KEY, each answered
+ * with ACK (then MODE / CONFIG) or NACK; only signed ones (sign.h) are
+ * carried out, the others are counted in HEALTH and get no answer.
  */
 #ifndef APP_H
 #define APP_H
@@ -21,6 +22,7 @@
 #include "link.h"
 #include "mode.h"
 #include "settings.h"
+#include "sign.h"
 #include "trig.h"
 
 #ifdef __cplusplus
@@ -33,6 +35,7 @@ typedef struct {
     mode_state_t mode;
     settings_t cfg;
     link_t link;
+    sign_t sign;
     lidar_reading_t last;      /* last completed measurement */
     uint32_t next_distance_ms; /* when the next DISTANCE is due */
     uint32_t next_health_ms;   /* when the next HEALTH is due */
@@ -41,8 +44,9 @@ typedef struct {
     uint8_t settings_loaded;   /* 1: EEPROM copy used; 0: defaults */
 } app_t;
 
-/* reset_cause: NL_RESET_CAUSE_* bits (the MCUSR bits at boot). */
-void app_init(app_t *a, uint32_t now_ms, uint8_t reset_cause);
+/* reset_cause: NL_RESET_CAUSE_* bits (the MCUSR bits at boot);
+ * pair_jumper: the PAIR jumper is in (opens the pairing window). */
+void app_init(app_t *a, uint32_t now_ms, uint8_t reset_cause, uint8_t pair_jumper);
 
 /* One pass of the main loop. Returns 1 when a HEALTH went out (the caller
  * blinks the LED with it). */

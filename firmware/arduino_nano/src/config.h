@@ -39,6 +39,21 @@
  * TRIGGERs are delayed at worst, never dropped. */
 #define LINK_TRIGGER_RESERVE_FRAMES 2
 
+/* ---- Signed downlink (protocol/SPEC.md section 11, sign.c) ---------------- */
+
+/* Links whose newest timestamp is kept in RAM (7 bytes each). A link id
+ * beyond them forgets the link with the oldest timestamp; that link must
+ * then sign above every timestamp accepted since boot, so forgetting never
+ * opens a replay. One ground station uses one link id. */
+#define SIGN_STREAMS 4
+
+/* Pairing window, ms: with the PAIR jumper (pins.h) in at boot, SET_KEY is
+ * carried out during this long after boot (or until one succeeded). Long
+ * enough to start `groundstation pair` after plugging the USB cable in;
+ * short, because a jumper forgotten in would let anyone on the radio set a
+ * key after every reset during that window. */
+#define SIGN_PAIRING_WINDOW_MS 120000UL
+
 /* ---- LIDAR-Lite v3 ------------------------------------------------------ */
 
 /* 7-bit I2C address of the LIDAR-Lite v3 (factory default). */
@@ -183,6 +198,12 @@
 #endif
 #if LIDAR_WIRE_TIMEOUT_US >= 100000UL
 #error "LIDAR_WIRE_TIMEOUT_US must stay far below the watchdog period"
+#endif
+#if SIGN_STREAMS < 1 || SIGN_STREAMS > 16
+#error "SIGN_STREAMS must be 1..16"
+#endif
+#if SIGN_PAIRING_WINDOW_MS < 10000UL || SIGN_PAIRING_WINDOW_MS > 600000UL
+#error "SIGN_PAIRING_WINDOW_MS must be 10 s..10 min"
 #endif
 #if LIDAR_MAX_FAILURES < 1 || LIDAR_MAX_ZERO_RUN < 1
 #error "LIDAR_MAX_FAILURES and LIDAR_MAX_ZERO_RUN must be >= 1"

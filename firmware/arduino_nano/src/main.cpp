@@ -59,8 +59,14 @@ void setup()
     Serial.begin(LINK_BAUD);
     bus_begin();
     pinMode(PIN_STATUS_LED, OUTPUT);
+    /* PAIR jumper (D4 = PD4): input with pull-up, registers rather than pinMode/digitalRead
+     * (their pin tables cost flash the budget lacks). */
+    DDRD &= (uint8_t)~_BV(PIN_PAIR_JUMPER);
+    PORTD |= _BV(PIN_PAIR_JUMPER);
+    delayMicroseconds(50); /* let the pull-up charge the pin before it is read */
+    uint8_t pair_jumper = (PIND & _BV(PIN_PAIR_JUMPER)) == 0;
     wdt_enable(WATCHDOG_PERIOD);
-    app_init(&app, millis(), reset_cause());
+    app_init(&app, millis(), reset_cause(), pair_jumper);
 }
 
 /* One pass: at most ~0.6 ms (the trigger filter, 0.42 ms mean / 0.54 ms worst by `make

@@ -29,6 +29,10 @@ static void lidar_power_on(FakeLidar &l)
     l.measuring = false;
 }
 
+const uint8_t fake_key[NL_KEY_BYTES] = {0,  1,  2,  3,  4,  5,  6,  7,  8,  9,  10, 11, 12, 13, 14, 15,
+                                        16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31};
+uint64_t fake_stamp;
+
 void fakes_reset()
 {
     fake_lidar = FakeLidar();
@@ -39,7 +43,16 @@ void fakes_reset()
     fake_uart_room = -1;
     std::memset(fake_nv, 0xFF, sizeof fake_nv);
     fake_nv_broken = false;
+    fake_provision_key(fake_key);
     fake_nv_writes = 0;
+    fake_stamp = 1000;
+}
+
+void fake_provision_key(const uint8_t *key)
+{
+    sign_t s;
+    sign_init(&s, 0, 0);
+    sign_set_key(&s, key);
 }
 
 static uint8_t lidar_transaction_fails(FakeLidar &l, uint8_t addr)
@@ -180,31 +193,68 @@ static std::vector<uint8_t> finish(uint8_t *f, uint8_t len)
     return std::vector<uint8_t>(f, f + len);
 }
 
-std::vector<uint8_t> frame_set_mode(uint8_t seq, uint8_t mode)
+std::vector<uint8_t> sign_frame(const std::vector<uint8_t> &unsigned_frame, uint8_t link_id, uint64_t stamp,
+                                const uint8_t *key)
+{
+    if (stamp == 0)
+        stamp = ++fake_stamp;
+    uint8_t len = unsigned_frame.at(1), msgid = unsigned_frame.at(4), expected, extra;
+    nl_message_info(msgid, &expected, &extra);
+    uint8_t f[NL_MAX_FRAME];
+    std::memcpy(f, unsigned_frame.data(), NL_HEADER_LEN + len);
+    uint8_t *p = f + NL_HEADER_LEN + len;
+    p[0] = link_id;
+    for (int i = 0; i < NL_SIGN_STAMP_LEN; i++)
+        p[1 + i] = static_cast<uint8_t>(stamp >> (8 * i));
+    f[1] = static_cast<uint8_t>(len + NL_SIGNATURE_LEN); /* the mac covers the final LEN */
+    uint8_t mac[SHA256_DIGEST_LEN];
+    hmac_sha256(key, NL_KEY_BYTES, f + 1, static_cast<uint16_t>(NL_HEADER_LEN - 1 + len + 7), mac);
+    std::memcpy(p + 7, mac, NL_SIGN_MAC_LEN);
+    return finish(f, nl_finish_frame(f, unsigned_frame.at(3), msgid, static_cast<uint8_t>(len + NL_SIGNATURE_LEN), extra));
+}
+
+std::vector<uint8_t> unsigned_set_mode(uint8_t seq, uint8_t mode)
 {
     uint8_t f[NL_MAX_FRAME];
     nl_set_mode_t m{mode};
     return finish(f, nl_pack_set_mode(f, seq, &m));
 }
 
+std::vector<uint8_t> unsigned_ping(uint8_t seq)
+{
+    uint8_t f[NL_MAX_FRAME];
+    nl_ping_t m{0};
+    return finish(f, nl_pack_ping(f, seq, &m));
+}
+
+std::vector<uint8_t> unsigned_set_key(uint8_t seq, const uint8_t *key)
+{
+    uint8_t f[NL_MAX_FRAME];
+    std::memcpy(f + NL_HEADER_LEN, key, NL_KEY_BYTES); /* the u32 words are the key bytes, little-endian */
+    return finish(f, nl_finish_frame(f, seq, NL_MSG_SET_KEY, NL_SET_KEY_LEN, NL_SET_KEY_CRC_EXTRA));
+}
+
+std::vector<uint8_t> frame_set_mode(uint8_t seq, uint8_t mode)
+{
+    return sign_frame(unsigned_set_mode(seq, mode));
+}
+
 std::vector<uint8_t> frame_set_config(uint8_t seq, const nl_set_config_t &c)
 {
     uint8_t f[NL_MAX_FRAME];
-    return finish(f, nl_pack_set_config(f, seq, &c));
+    return sign_frame(finish(f, nl_pack_set_config(f, seq, &c)));
 }
 
 std::vector<uint8_t> frame_get_config(uint8_t seq)
 {
     uint8_t f[NL_MAX_FRAME];
     nl_get_config_t m{0};
-    return finish(f, nl_pack_get_config(f, seq, &m));
+    return sign_frame(finish(f, nl_pack_get_config(f, seq, &m)));
 }
 
 std::vector<uint8_t> frame_ping(uint8_t seq)
 {
-    uint8_t f[NL_MAX_FRAME];
-    nl_ping_t m{0};
-    return finish(f, nl_pack_ping(f, seq, &m));
+    return sign_frame(unsigned_ping(seq));
 }
 
 void uart_inject(const std::vector<uint8_t> &bytes)

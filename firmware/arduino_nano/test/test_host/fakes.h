@@ -14,6 +14,8 @@
 
 extern "C" {
 #include "nanolink.h"
+#include "sha256.h"
+#include "sign.h"
 }
 
 /* A LIDAR-Lite v3 as seen over I2C. Time comes from fake_now_ms. */
@@ -92,7 +94,21 @@ struct UartReader {
     }
 };
 
-/* Build a downlink frame. */
+/* The link key fakes_reset() puts into the fake EEPROM (sign.h's record), and the timestamp
+ * of the last frame sign_frame() made (it counts up from 1000). */
+extern const uint8_t fake_key[NL_KEY_BYTES];
+extern uint64_t fake_stamp;
+void fake_provision_key(const uint8_t *key);
+
+/* Sign an unsigned downlink frame the way the ground station does (SPEC.md 11); stamp 0: the
+ * next fake_stamp. */
+std::vector<uint8_t> sign_frame(const std::vector<uint8_t> &unsigned_frame, uint8_t link_id = 1, uint64_t stamp = 0,
+                                const uint8_t *key = fake_key);
+std::vector<uint8_t> unsigned_set_mode(uint8_t seq, uint8_t mode);
+std::vector<uint8_t> unsigned_ping(uint8_t seq);
+std::vector<uint8_t> unsigned_set_key(uint8_t seq, const uint8_t *key);
+
+/* Build a downlink frame, signed with fake_key, link 1, the next timestamp. */
 std::vector<uint8_t> frame_set_mode(uint8_t seq, uint8_t mode);
 std::vector<uint8_t> frame_set_config(uint8_t seq, const nl_set_config_t &c);
 std::vector<uint8_t> frame_get_config(uint8_t seq);

@@ -47,7 +47,7 @@ struct AppTest : ::testing::Test {
 
     void boot(uint8_t cause = NL_RESET_CAUSE_POWER_ON)
     {
-        app_init(&a, fake_now_ms, cause);
+        app_init(&a, fake_now_ms, cause, 0);
         collect();
     }
 
