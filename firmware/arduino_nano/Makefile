@@ -9,12 +9,16 @@
 #   make burn-bootloader [ISP=usbasp ISP_PORT=usb]
 #                           replace an old bootloader by Optiboot with an ISP programmer (the old
 #                           one leaves the board in a reset loop after a watchdog reset)
-#   make test               firmware + budget check (flash <= 16 KB, data+bss <= 1 KB) + host tests
+#   make test               firmware + budget check (flash <= 16 KB, data+bss <= 1 KB) + host tests + fuzz
 #   make host-test          only the host tests (GoogleTest, no Arduino code)
+#   make fuzz               libFuzzer on the signed-command check (FUZZ_SECONDS=10), part of make test
+#   make bench-sha          cycles of one SHA-256 block and of one command's HMAC on simavr, a benchmark
 #   make bench-trig         cycles of one trig_update() on the ATmega328P (simavr), a benchmark
 #   make clean
 #
 # Everything is built into build/ (ignored by git).
+
+SHELL := bash
 
 ARDUINO_DIR ?= /usr/share/arduino/hardware/arduino/avr
 CORE_DIR    := $(ARDUINO_DIR)/cores/arduino
@@ -79,7 +83,7 @@ APP_OBJ  := $(patsubst src/%,$(BUILD)/avr/%.o,$(APP_C) $(APP_CXX)) \
 ELF := $(BUILD)/firmware.elf
 HEX := $(BUILD)/firmware.hex
 
-.PHONY: all size flash burn-bootloader test host-test budget bench-trig clean
+.PHONY: all size flash burn-bootloader test host-test budget bench-trig bench-sha fuzz clean
 all: $(HEX)
 
 $(BUILD)/core/%.c.o: $(CORE_DIR)/%.c
@@ -162,7 +166,7 @@ HOST_CC  ?= gcc
 HOST_CXX ?= g++
 HOST_INC := -Isrc -I$(PROTO_DIR) -Itest/test_host
 HOST_CFLAGS   := -std=c99 -O1 -g $(HOST_INC) -Wall -Wextra -Werror -MMD -MP
-HOST_CXXFLAGS := -std=c++17 -O1 -g $(HOST_INC) -Wall -Wextra -MMD -MP
+HOST_CXXFLAGS := -std=c++17 -O1 -g $(HOST_INC) -Wall -Wextra -MMD -MP -DNL_VECTORS_DIR='"$(CURDIR)/../../protocol/vectors"'
 # The logic modules only: no Arduino code is compiled for the host.
 HOST_SRC_C := src/lidar.c src/trig.c src/mode.c src/settings.c src/link.c src/app.c src/sha256.c src/sign.c
 HOST_OBJ   := $(patsubst src/%.c,$(BUILD)/host/%.o,$(HOST_SRC_C)) \
@@ -186,9 +190,29 @@ $(HOST_BIN): $(HOST_OBJ)
 host-test: $(HOST_BIN)
 	$(HOST_BIN) --gtest_brief=1
 
+# ---- libFuzzer on the signed-command check (sign.c behind the protocol decoder) -------------
+CLANG   ?= clang
+CLANGXX ?= clang++
+FUZZ_SECONDS ?= 10
+FUZZ_SAN := -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
+FUZZ_C   := src/sign.c src/sha256.c $(PROTO_C)
+$(BUILD)/fuzz/fuzz_sign: test/fuzz/fuzz_sign.cpp $(FUZZ_C) $(wildcard src/*.h) $(wildcard $(PROTO_DIR)/*.h)
+	@mkdir -p $(@D)
+	for c in $(FUZZ_C); do $(CLANG) -std=c99 -g -O1 -Wall -Wextra -Werror $(subst fuzzer,fuzzer-no-link,$(FUZZ_SAN)) \
+		-Isrc -I$(PROTO_DIR) -c $$c -o $(BUILD)/fuzz/$$(basename $$c .c).o || exit 1; done
+	$(CLANGXX) -std=c++17 -g -O1 -Wall -Wextra -Werror $(FUZZ_SAN) -Isrc -I$(PROTO_DIR) test/fuzz/fuzz_sign.cpp \
+		$(patsubst %.c,$(BUILD)/fuzz/%.o,$(notdir $(FUZZ_C))) -o $@
+
+fuzz: $(BUILD)/fuzz/fuzz_sign
+	@mkdir -p $(BUILD)/fuzz-corpus
+	$(BUILD)/fuzz/fuzz_sign -max_total_time=$(FUZZ_SECONDS) -seed=1 -print_final_stats=1 $(BUILD)/fuzz-corpus 2>&1 \
+		| grep -E '^(#[0-9]+ +DONE|Done|stat::number_of_executed_units|==|SUMMARY|.*ERROR|.*oracle)' ; \
+		test $${PIPESTATUS[0]} -eq 0
+
 test: $(HEX)
 	@$(MAKE) --no-print-directory budget
 	@$(MAKE) --no-print-directory host-test
+	@$(MAKE) --no-print-directory fuzz
 
 clean:
 	rm -rf $(BUILD)
