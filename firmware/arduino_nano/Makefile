@@ -158,6 +158,12 @@ $(BUILD)/bench/trig_bench.elf: bench/trig_bench.c src/trig.c src/trig.h src/conf
 	@mkdir -p $(@D)
 	$(AVR_CC) -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Isrc -Os -mcall-prologues -fno-inline-small-functions \
 		-mrelax -std=gnu11 bench/trig_bench.c src/trig.c -o $@
+$(BUILD)/bench/sha_bench.elf: bench/sha_bench.c src/sha256.c src/sha256.h
+	@mkdir -p $(@D)
+	$(AVR_CC) -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Isrc -Os -mcall-prologues -fno-inline-small-functions \
+		-mrelax -std=gnu11 bench/sha_bench.c src/sha256.c -o $@
+bench-sha: $(BUILD)/bench/sha_bench.elf
+	@timeout 60 $(SIMAVR) -m $(MCU) -f 16000000 $< 2>&1 | grep -a -m1 -o 'sha256 cycles[^.]*' || true
 bench-trig: $(BUILD)/bench/trig_bench.elf
 	@timeout 20 $(SIMAVR) -m $(MCU) -f 16000000 $< 2>&1 | grep -a -m1 -o 'trig_update cycles[^.]*' || true
 

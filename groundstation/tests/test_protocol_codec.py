@@ -153,10 +153,10 @@ def test_seq_is_not_part_of_equality():
 
 def test_describe_is_one_readable_line():
     line = p.describe(p.Health(1000, 2, 0, 5, 98, 0, 1, p.OpMode.ACTIVE, p.DistFlag.VALID | p.DistFlag.STALE,
-                               7, 1, 2, 3, 4, p.KeyState.SET, 5, 0, seq=4))
+                               7, 1, 2, 3, 4, 6, p.KeyState.SET, 5, 0, seq=4))
     assert line == ("HEALTH seq=4 time_ms=1000 i2c_errors=2 sensor_resets=0 invalid_readings=5 measure_rate_hz=98 "
                     "tx_dropped=0 rx_rejected=1 mode=ACTIVE flags=VALID|STALE rx_garbage=7 rx_unsigned=1 "
-                    "rx_bad_signature=2 rx_replayed=3 rx_old=4 key_state=SET stamp_floor_lo=5 stamp_floor_hi=0")
+                    "rx_bad_signature=2 rx_replayed=3 rx_old=4 rx_throttled=6 key_state=SET stamp_floor_lo=5 stamp_floor_hi=0")
     assert p.describe(p.Ack(5, p.SetMode.ID, 9)) == "ACK seq=0 time_ms=5 cmd_msgid=SET_MODE cmd_seq=9"
     assert p.describe(p.Distance(5, 0, 0, 0, 0)).endswith("flags=0")
     assert "\n" not in p.describe(p.Ping())

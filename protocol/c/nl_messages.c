@@ -99,9 +99,10 @@ uint8_t nl_pack_health(uint8_t *frame, uint8_t seq, const nl_health_t *msg)
     nl_put_u16(p + 22, (uint16_t)msg->rx_bad_signature);
     nl_put_u16(p + 24, (uint16_t)msg->rx_replayed);
     nl_put_u16(p + 26, (uint16_t)msg->rx_old);
-    p[28] = (uint8_t)msg->key_state;
-    nl_put_u32(p + 29, (uint32_t)msg->stamp_floor_lo);
-    nl_put_u16(p + 33, (uint16_t)msg->stamp_floor_hi);
+    nl_put_u16(p + 28, (uint16_t)msg->rx_throttled);
+    p[30] = (uint8_t)msg->key_state;
+    nl_put_u32(p + 31, (uint32_t)msg->stamp_floor_lo);
+    nl_put_u16(p + 35, (uint16_t)msg->stamp_floor_hi);
     return nl_finish_frame(frame, seq, NL_MSG_HEALTH, NL_HEALTH_LEN, NL_HEALTH_CRC_EXTRA);
 }
 
@@ -121,9 +122,10 @@ void nl_unpack_health(const uint8_t *payload, nl_health_t *msg)
     msg->rx_bad_signature = (uint16_t)nl_get_u16(payload + 22);
     msg->rx_replayed = (uint16_t)nl_get_u16(payload + 24);
     msg->rx_old = (uint16_t)nl_get_u16(payload + 26);
-    msg->key_state = (uint8_t)payload[28];
-    msg->stamp_floor_lo = (uint32_t)nl_get_u32(payload + 29);
-    msg->stamp_floor_hi = (uint16_t)nl_get_u16(payload + 33);
+    msg->rx_throttled = (uint16_t)nl_get_u16(payload + 28);
+    msg->key_state = (uint8_t)payload[30];
+    msg->stamp_floor_lo = (uint32_t)nl_get_u32(payload + 31);
+    msg->stamp_floor_hi = (uint16_t)nl_get_u16(payload + 35);
 }
 
 uint8_t nl_pack_safety(uint8_t *frame, uint8_t seq, const nl_safety_t *msg)

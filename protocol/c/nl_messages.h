@@ -10,7 +10,7 @@ extern "C" {
 #endif
 
 #define NL_PROTOCOL_VERSION 2
-#define NL_LAYOUT_HASH 0x6DC7u /* CRC-16 of the canonical layout dump */
+#define NL_LAYOUT_HASH 0x7A5Cu /* CRC-16 of the canonical layout dump */
 #define NL_STX 0xA5
 #define NL_MAX_FRAME 64
 #define NL_HEADER_LEN 5 /* STX LEN VER SEQ MSGID */
@@ -33,6 +33,7 @@ extern "C" {
 #define NL_SIGN_TICK_US 10 /* unit of the signature timestamps [us] */
 #define NL_SIGN_RESERVE_S 60 /* the Nano reserves its EEPROM high-water mark this far ahead of the newest accepted timestamp; a ground station that sees a BOOT jumps its timestamps this far ahead [s] */
 #define NL_KEY_BYTES 32 /* length of the link key [bytes] */
+#define NL_SIGN_CHECK_GAP_MS 100 /* the Nano checks at most one mac per this period (one check takes 24 ms of its CPU); signed commands arriving sooner are refused and counted in rx_throttled [ms] */
 
 /* OP_MODE: Operating mode of the trigger unit (paper section 3.1). */
 #define NL_OP_MODE_ACTIVE 1
@@ -86,7 +87,7 @@ extern "C" {
 #define NL_DISTANCE_LEN   10
 #define NL_TRIGGER_LEN    9
 #define NL_MODE_LEN       6
-#define NL_HEALTH_LEN     35
+#define NL_HEALTH_LEN     37
 #define NL_SAFETY_LEN     8
 #define NL_ACK_LEN        6
 #define NL_NACK_LEN       7
@@ -100,7 +101,7 @@ extern "C" {
 #define NL_DISTANCE_CRC_EXTRA   63
 #define NL_TRIGGER_CRC_EXTRA    207
 #define NL_MODE_CRC_EXTRA       161
-#define NL_HEALTH_CRC_EXTRA     253
+#define NL_HEALTH_CRC_EXTRA     67
 #define NL_SAFETY_CRC_EXTRA     129
 #define NL_ACK_CRC_EXTRA        139
 #define NL_NACK_CRC_EXTRA       69
@@ -190,7 +191,7 @@ typedef struct {
     uint8_t reason; /* NL_MODE_REASON_* */
 } nl_mode_t;
 
-/* HEALTH (uplink, id 5, 35 payload bytes): Counters, once a second. Counters are since boot and wrap at 65535. */
+/* HEALTH (uplink, id 5, 37 payload bytes): Counters, once a second. Counters are since boot and wrap at 65535. */
 typedef struct {
     uint32_t time_ms; /* ms; uptime */
     uint16_t i2c_errors;
@@ -206,6 +207,7 @@ typedef struct {
     uint16_t rx_bad_signature; /* signed downlink commands refused: wrong signature, or no key on the Nano */
     uint16_t rx_replayed; /* signed downlink commands refused: the same timestamp as the last accepted of their link (a replay) */
     uint16_t rx_old; /* signed downlink commands refused: a timestamp older than the last accepted (of their link, or of any link for a new link id) */
+    uint16_t rx_throttled; /* signed downlink commands refused unchecked: they came less than SIGN_CHECK_GAP_MS after the last mac check (a flood of frames must not take the CPU from the LIDAR) */
     uint8_t key_state; /* NL_KEY_STATE_* */
     uint32_t stamp_floor_lo; /* low 32 bits of the larger of the newest accepted timestamp and the EEPROM high-water mark read at boot: a command of a new link id needs a timestamp above it */
     uint16_t stamp_floor_hi; /* high 16 bits of that bound */

@@ -27,7 +27,7 @@ int main(void)
     nl_distance_t distance = {0, 0, 0, 0, 0};
     nl_trigger_t trigger = {0, 1, 150, 150};
     nl_mode_t mode = {0, NL_OP_MODE_ACTIVE, NL_MODE_REASON_BOOT};
-    nl_health_t health = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
+    nl_health_t health = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
     nl_safety_t safety = {0, 0, 50};
     nl_ack_t ack = {0, 0, 0};
     nl_nack_t nack = {0, 0, 0, 0};

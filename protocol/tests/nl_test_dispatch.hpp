@@ -62,6 +62,7 @@ inline uint8_t pack_by_name(const std::string &name, uint8_t seq, const nlohmann
         msg.rx_bad_signature = fields.at("rx_bad_signature").get<uint16_t>();
         msg.rx_replayed = fields.at("rx_replayed").get<uint16_t>();
         msg.rx_old = fields.at("rx_old").get<uint16_t>();
+        msg.rx_throttled = fields.at("rx_throttled").get<uint16_t>();
         msg.key_state = fields.at("key_state").get<uint8_t>();
         msg.stamp_floor_lo = fields.at("stamp_floor_lo").get<uint32_t>();
         msg.stamp_floor_hi = fields.at("stamp_floor_hi").get<uint16_t>();
@@ -205,6 +206,7 @@ inline nlohmann::json unpack_by_id(uint8_t msgid, const uint8_t *payload, std::s
         fields["rx_bad_signature"] = msg.rx_bad_signature;
         fields["rx_replayed"] = msg.rx_replayed;
         fields["rx_old"] = msg.rx_old;
+        fields["rx_throttled"] = msg.rx_throttled;
         fields["key_state"] = msg.key_state;
         fields["stamp_floor_lo"] = msg.stamp_floor_lo;
         fields["stamp_floor_hi"] = msg.stamp_floor_hi;

@@ -68,7 +68,7 @@ TYPICAL = {
     "MODE": p.Mode(time_ms=16_400, mode=p.OpMode.PASSIVE, reason=p.ModeReason.THIRD_TRIGGER),
     "HEALTH": p.Health(time_ms=60_000, i2c_errors=2, sensor_resets=1, invalid_readings=17, measure_rate_hz=98,
                        tx_dropped=0, rx_rejected=3, mode=p.OpMode.ACTIVE, flags=p.DistFlag.VALID, rx_garbage=41,
-                       rx_unsigned=5, rx_bad_signature=4, rx_replayed=2, rx_old=1, key_state=p.KeyState.SET,
+                       rx_unsigned=5, rx_bad_signature=4, rx_replayed=2, rx_old=1, rx_throttled=6, key_state=p.KeyState.SET,
                        stamp_floor_lo=0x89ABCDEF, stamp_floor_hi=0x0123),
     "SAFETY": p.Safety(time_ms=17_000, distance_cm=42, safety_cm=50),
     "ACK": p.Ack(time_ms=900, cmd_msgid=p.SetMode.ID, cmd_seq=12),

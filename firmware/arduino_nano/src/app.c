@@ -101,6 +101,7 @@ static void app_send_health(app_t *a, uint32_t now_ms)
     h.rx_bad_signature = a->sign.bad_signature;
     h.rx_replayed = a->sign.replayed;
     h.rx_old = a->sign.old;
+    h.rx_throttled = a->sign.throttled;
     h.key_state = sign_key_state(&a->sign, now_ms);
     h.stamp_floor_lo = sign_floor_lo(&a->sign);
     h.stamp_floor_hi = sign_floor_hi(&a->sign);
@@ -193,7 +194,7 @@ static void app_on_frame(void *ctx, const nl_frame_t *frame)
          * SET_KEY is taken signed or not while the window is open. */
         uint8_t pairing = frame->msgid == NL_MSG_SET_KEY && sign_pairing_open(&a->sign, c->now_ms);
         if (!pairing) {
-            sign_result_t r = sign_check(&a->sign, frame);
+            sign_result_t r = sign_check(&a->sign, frame, c->now_ms);
             if (r == SIGN_STORAGE) {
                 app_send_nack(a, c->now_ms, frame, NL_NACK_REASON_STORAGE);
                 return;
@@ -203,13 +204,8 @@ static void app_on_frame(void *ctx, const nl_frame_t *frame)
         }
         cmd.len = len; /* the fields only, the signature block checked */
     }
-    /* The decoder already checks the length of every known message; this
-     * guards the unpack functions should that ever change. */
-    if (nl_message_info(f->msgid, &len, &crc_extra) && len != f->len) {
-        a->link.rx_refused++;
-        app_send_nack(a, c->now_ms, f, NL_NACK_REASON_BAD_LENGTH);
-        return;
-    }
+    /* No length check here: the decoder delivers only frames of exactly their message's length
+     * (or that + the signature block, removed above for commands): SPEC.md 6, fuzzed. */
     switch (f->msgid) {
     case NL_MSG_SET_MODE:
         app_cmd_set_mode(a, c->now_ms, f);

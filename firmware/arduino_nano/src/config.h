@@ -42,7 +42,7 @@
 /* ---- Signed downlink (protocol/SPEC.md section 11, sign.c) ---------------- */
 
 /* Links whose newest timestamp is kept in RAM (7 bytes each). A link id
- * beyond them forgets the link with the oldest timestamp; that link must
+ * beyond them takes the slot taken longest ago; the forgotten link must
  * then sign above every timestamp accepted since boot, so forgetting never
  * opens a replay. One ground station uses one link id. */
 #define SIGN_STREAMS 4

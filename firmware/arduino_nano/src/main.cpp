@@ -8,6 +8,7 @@
 #include <Arduino.h>
 #include <avr/pgmspace.h>
 #include <avr/wdt.h>
+#include <util/delay.h>
 
 #include "app.h"
 #include "bus_wire.h"
@@ -63,7 +64,7 @@ void setup()
      * (their pin tables cost flash the budget lacks). */
     DDRD &= (uint8_t)~_BV(PIN_PAIR_JUMPER);
     PORTD |= _BV(PIN_PAIR_JUMPER);
-    delayMicroseconds(50); /* let the pull-up charge the pin before it is read */
+    _delay_us(10); /* let the pull-up charge the pin (and a jumper wire) before it is read */
     uint8_t pair_jumper = (PIND & _BV(PIN_PAIR_JUMPER)) == 0;
     wdt_enable(WATCHDOG_PERIOD);
     app_init(&app, millis(), reset_cause(), pair_jumper);

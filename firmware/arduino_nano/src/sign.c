@@ -94,12 +94,15 @@ void sign_init(sign_t *s, uint32_t now_ms, uint8_t pair_jumper)
     sign_stamp_copy(s->newest, s->mark);
     for (uint8_t i = 0; i < SIGN_STREAMS; i++)
         s->streams[i].used = 0;
+    s->next_stream = 0;
     s->pairing = pair_jumper ? 1 : 0;
     s->pairing_until_ms = now_ms + SIGN_PAIRING_WINDOW_MS;
     s->unsigned_frames = 0;
     s->bad_signature = 0;
     s->replayed = 0;
     s->old = 0;
+    s->throttled = 0;
+    s->last_check_ms = now_ms - NL_SIGN_CHECK_GAP_MS;
 }
 
 uint8_t sign_set_key(sign_t *s, const uint8_t key[NL_KEY_BYTES])
@@ -121,6 +124,7 @@ uint8_t sign_set_key(sign_t *s, const uint8_t key[NL_KEY_BYTES])
     sign_stamp_copy(s->newest, s->mark);
     for (uint8_t i = 0; i < SIGN_STREAMS; i++)
         s->streams[i].used = 0;
+    s->next_stream = 0;
     if (ok)
         s->pairing = 0;
     return ok;
@@ -160,26 +164,19 @@ static sign_stream_t *sign_stream(sign_t *s, uint8_t link_id)
     return 0;
 }
 
-/* A slot for a new link: a free one, else the one with the oldest timestamp. Forgetting a link is
- * safe: a link not in the table must sign above `newest`, which is above all it ever sent. */
+/* A slot for a new link: the slots in turn, the oldest-taken one is reused when all are. Forgetting
+ * a link is safe: a link not in the table must sign above `newest`, which is above all it ever
+ * sent. */
 static sign_stream_t *sign_stream_new(sign_t *s, uint8_t link_id)
 {
-    sign_stream_t *pick = &s->streams[0];
-    for (uint8_t i = 0; i < SIGN_STREAMS; i++) {
-        sign_stream_t *t = &s->streams[i];
-        if (!t->used) {
-            pick = t;
-            break;
-        }
-        if (sign_stamp_cmp(t->last, pick->last) < 0)
-            pick = t;
-    }
+    sign_stream_t *pick = &s->streams[s->next_stream];
+    s->next_stream = (uint8_t)((s->next_stream + 1) % SIGN_STREAMS);
     pick->used = 1;
     pick->link_id = link_id;
     return pick;
 }
 
-sign_result_t sign_check(sign_t *s, const nl_frame_t *f)
+sign_result_t sign_check(sign_t *s, const nl_frame_t *f, uint32_t now_ms)
 {
     const uint8_t *sig = nl_frame_signature(f);
     if (!sig) {
@@ -190,8 +187,13 @@ sign_result_t sign_check(sign_t *s, const nl_frame_t *f)
     const uint8_t *stamp = sig + NL_SIGN_LINK_ID_LEN;
     const uint8_t *mac = stamp + NL_SIGN_STAMP_LEN;
 
+    if ((uint32_t)(now_ms - s->last_check_ms) < NL_SIGN_CHECK_GAP_MS) {
+        s->throttled++;
+        return SIGN_THROTTLED;
+    }
+    s->last_check_ms = now_ms;
     /* The mac first: an unauthenticated timestamp must not tell a stranger anything, nor move
-     * any state. ~4 SHA-256 blocks (README: figures). */
+     * any state. 4 SHA-256 blocks, 390 000 cycles (README: figures). */
     uint8_t digest[SHA256_DIGEST_LEN];
     uint8_t diff = (uint8_t)!s->has_key;
     hmac_sha256(s->key, NL_KEY_BYTES, f->frame + 1, (uint16_t)(mac - (f->frame + 1)), digest);

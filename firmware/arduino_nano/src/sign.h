@@ -45,6 +45,7 @@ typedef enum {
     SIGN_BAD_SIGNATURE, /* wrong mac, or no key on the Nano */
     SIGN_REPLAYED,      /* the timestamp of the last accepted frame of that link again */
     SIGN_OLD,           /* an older timestamp */
+    SIGN_THROTTLED,     /* not checked: less than NL_SIGN_CHECK_GAP_MS after the last mac check */
     SIGN_STORAGE        /* the new high-water mark could not be written */
 } sign_result_t;
 
@@ -63,10 +64,13 @@ typedef struct {
     uint8_t pairing;                   /* pairing window open (jumper at boot) */
     uint32_t pairing_until_ms;
     sign_stream_t streams[SIGN_STREAMS];
+    uint8_t next_stream;               /* slot the next new link takes */
     uint16_t unsigned_frames;
     uint16_t bad_signature;
     uint16_t replayed;
     uint16_t old;
+    uint16_t throttled;
+    uint32_t last_check_ms;            /* when the last mac was computed */
 } sign_t;
 
 /* Load key and mark from EEPROM; pair_jumper: the PAIR jumper was in at
@@ -74,9 +78,12 @@ typedef struct {
 void sign_init(sign_t *s, uint32_t now_ms, uint8_t pair_jumper);
 
 /* Check a downlink command frame (delivered by the decoder, so its CRC and
- * length are right). SIGN_OK: carry it out. Anything else: refuse it
- * silently (the counter is already incremented). */
-sign_result_t sign_check(sign_t *s, const nl_frame_t *f);
+ * length are right) at now_ms. SIGN_OK: carry it out. Anything else: refuse
+ * it silently (the counter is already incremented). One mac check costs
+ * ~24 ms of CPU (README): at most one per NL_SIGN_CHECK_GAP_MS is made, so
+ * a stranger's flood of signed-looking frames takes at most a quarter of
+ * the loop from the LIDAR (it can still delay real commands: retries). */
+sign_result_t sign_check(sign_t *s, const nl_frame_t *f, uint32_t now_ms);
 
 /* 1 while SET_KEY may be carried out. */
 uint8_t sign_pairing_open(sign_t *s, uint32_t now_ms);

@@ -10,7 +10,8 @@
 //      mutated or foreign-key one;
 //   3. no signed frame is accepted twice, across resets too (the EEPROM high-water mark);
 //   4. per link, accepted timestamps strictly increase;
-//   5. each delivered downlink frame increments exactly one outcome counter.
+//   5. each delivered downlink frame increments exactly one outcome counter (throttled included:
+//      frames closer than NL_SIGN_CHECK_GAP_MS to the last mac check are refused unchecked).
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
@@ -96,6 +97,7 @@ struct Run {
     std::set<size_t> accepted;
     std::map<uint8_t, uint64_t> last_stamp;
     unsigned delivered = 0, ok = 0;
+    uint32_t now_ms = 0, step_ms = NL_SIGN_CHECK_GAP_MS; /* the op decides: spaced frames or a flood */
 
     static void on_frame(void *ctx, const nl_frame_t *f)
     {
@@ -104,7 +106,8 @@ struct Run {
             return;
         r->delivered++;
         Bytes frame(f->frame, f->frame + f->len + NL_OVERHEAD);
-        sign_result_t v = sign_check(&r->s, f);
+        r->now_ms += r->step_ms;
+        sign_result_t v = sign_check(&r->s, f, r->now_ms);
         if (v == SIGN_STORAGE)
             fail("storage failure with a working EEPROM");
         if (v != SIGN_OK)
@@ -124,7 +127,7 @@ struct Run {
     }
     unsigned counted() const
     {
-        return s.unsigned_frames + s.bad_signature + s.replayed + s.old;
+        return s.unsigned_frames + s.bad_signature + s.replayed + s.old + s.throttled;
     }
 };
 
@@ -149,6 +152,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     while (i < size) {
         uint8_t op = byte();
         const Signed &sg = g_signed[byte() % g_signed.size()];
+        r.step_ms = (op & 0x80) ? (op & 0x3F) : NL_SIGN_CHECK_GAP_MS;
         switch (op % 6) {
         case 0: case 1:
             feed(sg.frame);
@@ -184,7 +188,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             ok_before += r.ok;
             r.ok = 0;
             r.last_stamp.clear();  /* the oracle on stamps is per boot; replays are caught by `accepted` */
-            sign_init(&r.s, 0, 0);
+            sign_init(&r.s, r.now_ms, 0);
             nl_decoder_init(&d);
             break;
         }

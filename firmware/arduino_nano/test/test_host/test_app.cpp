@@ -373,7 +373,7 @@ TEST_F(AppTest, SetConfigRefusals)
     for (auto &k : cases) {
         size_t mark = frames.size();
         send(frame_set_config(5, k.c));
-        run(10);
+        run(NL_SIGN_CHECK_GAP_MS); /* one mac check per 100 ms (sign.h) */
         ASSERT_EQ(ids(mark), std::vector<uint8_t>{NL_MSG_NACK}) << k.why;
         nl_nack_t n;
         nl_unpack_nack(of(NL_MSG_NACK).back().payload.data(), &n);

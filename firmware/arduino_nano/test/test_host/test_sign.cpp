@@ -144,9 +144,10 @@ TEST(HmacSha256, ProtocolSignedVectors)
         auto frame = from_hex(v.at("frame"));
         nl_frame_t f{frame[4], frame[3], frame[1], frame.data() + NL_HEADER_LEN, frame.data()};
         uint64_t stamp = v.at("timestamp").get<uint64_t>();
-        EXPECT_EQ(sign_check(&s, &f), stamp == 0 ? SIGN_OLD : SIGN_OK) << v.at("name");
+        EXPECT_EQ(sign_check(&s, &f, 0), stamp == 0 ? SIGN_OLD : SIGN_OK) << v.at("name");
         frame[6] ^= 0x10; /* a field or the signature block changed (CRC not re-made: not the point here) */
-        EXPECT_EQ(sign_check(&s, &f), SIGN_BAD_SIGNATURE) << v.at("name");
+        EXPECT_EQ(sign_check(&s, &f, 50), SIGN_THROTTLED) << v.at("name") << ": one mac check per 100 ms";
+        EXPECT_EQ(sign_check(&s, &f, NL_SIGN_CHECK_GAP_MS), SIGN_BAD_SIGNATURE) << v.at("name");
     }
 }
 
@@ -206,7 +207,7 @@ struct SignTest : ::testing::Test {
     {
         size_t from = frames.size();
         uart_inject(frame);
-        run(30);
+        run(NL_SIGN_CHECK_GAP_MS);
         return answers(from);
     }
 };
@@ -274,6 +275,23 @@ TEST_F(SignTest, NoKeyRefusesEverything)
     EXPECT_EQ(h.key_state, NL_KEY_STATE_NONE);
     EXPECT_EQ(h.rx_bad_signature, 1);
     EXPECT_EQ(h.rx_unsigned, 2);
+}
+
+TEST_F(SignTest, AFloodIsThrottledAndTheLoopGoesOn)
+{
+    boot();
+    run(200);
+    /* back-to-back signed-looking frames with the wrong key: one mac check per 100 ms, the rest
+     * refused unchecked (the real Nano would spend 24 ms on each check) */
+    std::vector<uint8_t> other(32, 0x42);
+    for (int i = 0; i < 50; i++)
+        uart_inject(sign_frame(unsigned_set_mode((uint8_t)i, NL_OP_MODE_PASSIVE), 1, 0, other.data()));
+    run(300);
+    nl_health_t h = health();
+    EXPECT_EQ(h.rx_bad_signature + h.rx_throttled, 50);
+    EXPECT_LE(h.rx_bad_signature, 4);
+    EXPECT_EQ(a.mode.mode, NL_OP_MODE_ACTIVE);
+    EXPECT_EQ(send(frame_ping(60)).size(), 1u) << "after the flood, a real command goes through";
 }
 
 TEST_F(SignTest, GarbageBytesReachHealth)

@@ -10,7 +10,7 @@ import enum as _enum
 from typing import ClassVar
 
 PROTOCOL_VERSION = 2
-LAYOUT_HASH = 0x6DC7
+LAYOUT_HASH = 0x7A5C
 STX = 0xA5
 MAX_FRAME = 64
 HEADER_LEN = 5
@@ -26,6 +26,7 @@ SIGN_EPOCH_UNIX = 1420070400  # epoch of the signature timestamps, 2015-01-01 00
 SIGN_TICK_US = 10  # unit of the signature timestamps [us]
 SIGN_RESERVE_S = 60  # the Nano reserves its EEPROM high-water mark this far ahead of the newest accepted timestamp; a ground station that sees a BOOT jumps its timestamps this far ahead [s]
 KEY_BYTES = 32  # length of the link key [bytes]
+SIGN_CHECK_GAP_MS = 100  # the Nano checks at most one mac per this period (one check takes 24 ms of its CPU); signed commands arriving sooner are refused and counted in rx_throttled [ms]
 
 
 class OpMode(_enum.IntEnum):
@@ -257,6 +258,7 @@ class Health:
     - ``rx_bad_signature`` (u16, 0..65535): signed downlink commands refused: wrong signature, or no key on the Nano
     - ``rx_replayed`` (u16, 0..65535): signed downlink commands refused: the same timestamp as the last accepted of their link (a replay)
     - ``rx_old`` (u16, 0..65535): signed downlink commands refused: a timestamp older than the last accepted (of their link, or of any link for a new link id)
+    - ``rx_throttled`` (u16, 0..65535): signed downlink commands refused unchecked: they came less than SIGN_CHECK_GAP_MS after the last mac check (a flood of frames must not take the CPU from the LIDAR)
     - ``key_state`` (u8, 0..255, KeyState)
     - ``stamp_floor_lo`` (u32, 0..4294967295): low 32 bits of the larger of the newest accepted timestamp and the EEPROM high-water mark read at boot: a command of a new link id needs a timestamp above it
     - ``stamp_floor_hi`` (u16, 0..65535): high 16 bits of that bound
@@ -265,10 +267,10 @@ class Health:
     NAME: ClassVar[str] = "HEALTH"
     ID: ClassVar[int] = 5
     DIRECTION: ClassVar[str] = "uplink"
-    LENGTH: ClassVar[int] = 35
-    SIGNED_LENGTH: ClassVar[int] = 35
-    CRC_EXTRA: ClassVar[int] = 253
-    FORMAT: ClassVar[str] = "<IHHHHHHBBHHHHHBIH"
+    LENGTH: ClassVar[int] = 37
+    SIGNED_LENGTH: ClassVar[int] = 37
+    CRC_EXTRA: ClassVar[int] = 67
+    FORMAT: ClassVar[str] = "<IHHHHHHBBHHHHHHBIH"
     FIELDS: ClassVar[tuple] = (
         ("time_ms", "u32", "I", 0, 4294967295, None),
         ("i2c_errors", "u16", "H", 0, 65535, None),
@@ -284,6 +286,7 @@ class Health:
         ("rx_bad_signature", "u16", "H", 0, 65535, None),
         ("rx_replayed", "u16", "H", 0, 65535, None),
         ("rx_old", "u16", "H", 0, 65535, None),
+        ("rx_throttled", "u16", "H", 0, 65535, None),
         ("key_state", "u8", "B", 0, 255, KeyState),
         ("stamp_floor_lo", "u32", "I", 0, 4294967295, None),
         ("stamp_floor_hi", "u16", "H", 0, 65535, None),
@@ -303,6 +306,7 @@ class Health:
     rx_bad_signature: int
     rx_replayed: int
     rx_old: int
+    rx_throttled: int
     key_state: KeyState
     stamp_floor_lo: int
     stamp_floor_hi: int
