@@ -18,6 +18,7 @@ from .errors import GroundStationError
 # One line per module; a module missing here is a subcommand missing from the CLI.
 COMMAND_MODULES = (
     "groundstation.commands.link",
+    "groundstation.commands.pair",
     "groundstation.commands.analyze",
     "groundstation.commands.drone",
     "groundstation.commands.fly",

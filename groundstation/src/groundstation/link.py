@@ -13,7 +13,9 @@ What it takes care of:
 
 - the port vanishing (USB adapter pulled out, a pty closed): the link says so in ``status`` and
   reopens the same port with a growing back-off until it comes back or the link is closed;
-- commands: each attempt is a new frame (new SEQ); the first ACK or NACK naming one of the
+- commands: every one is signed (protocol/SPEC.md section 11) with the ``signer`` given, else with
+  the key file (``groundstation.signing``; a missing key file raises ``KeyFileError`` saying to
+  pair); each attempt is a new frame (new SEQ, new timestamp); the first ACK or NACK naming one of the
   attempts ends the wait; NACK raises :class:`~groundstation.errors.CommandRefused`, no answer
   after the retries raises :class:`~groundstation.errors.LinkError`;
 - TRIGGER copies (the Nano sends each one ``TRIGGER_REPEAT`` times): only the first of each
@@ -35,12 +37,15 @@ import time
 
 import serial
 
+from . import signing
 from .errors import CommandRefused, LinkError, ProtocolError
 from .protocol import (
     BAUD_DEFAULT,
     Ack,
     Boot,
     Encoder,
+    Health,
+    KeyState,
     Nack,
     NackReason,
     StreamDecoder,
@@ -100,11 +105,15 @@ class Link:
         down after the adapter is back is a second of triggers missed in flight.
     open_port : callable, optional
         ``open_port(port, baudrate, read_timeout) -> serial object``; tests use it to inject ports.
+    signer : groundstation.signing.Signer, optional
+        Signs every command. Default: one made from ``key_file`` at the first command.
+    key_file : path, optional
+        The link key file (default :func:`groundstation.signing.default_key_path`).
     """
 
     def __init__(self, url_or_port: str, baudrate: int = BAUD_DEFAULT, *, on_message=None,
                  on_status=None, reopen: bool = True, backoff=(0.05, 0.5), read_timeout: float = 0.02,
-                 open_port=_open_port, queue_size: int = 100000):
+                 open_port=_open_port, queue_size: int = 100000, signer=None, key_file=None):
         if not isinstance(url_or_port, str) or not url_or_port:
             raise ValueError(f"url_or_port: expected a port name or URL, got {url_or_port!r}")
         if not isinstance(baudrate, int) or baudrate <= 0:
@@ -137,6 +146,9 @@ class Link:
         self.counters = {"trigger_copies": 0, "reopens": 0, "bytes_in": 0, "bytes_out": 0,
                          "commands": 0, "retries": 0, "queue_overflow": 0}
         self.last_boot: Boot | None = None
+        self.last_health: Health | None = None
+        self.signer = signer
+        self.key_file = key_file
 
     # ------------------------------------------------------------------------------------------
     def open(self) -> "Link":
@@ -238,6 +250,12 @@ class Link:
             self.last_boot = message
             self._triggers.clear()
             self._delays.clear()
+            if self.signer is not None:
+                self.signer.note_boot()
+        if isinstance(message, Health):
+            self.last_health = message
+            if self.signer is not None:
+                self.signer.note_health(message)
         time_ms = getattr(message, "time_ms", None)
         if time_ms is not None:
             self._note_delay(time_ms / 1000.0, arrival)
@@ -342,8 +360,13 @@ class Link:
     def send(self, message) -> int:
         """Sends one downlink frame; returns its SEQ. ``LinkError`` when the port is not there."""
         with self._write_lock:
+            if self.signer is None:
+                self.signer = signing.Signer.from_key_file(self.key_file)  # KeyFileError: pair first
+                if self.last_health is not None:
+                    self.signer.note_health(self.last_health)
             seq = self._encoder.next_seq
-            frame = self._encoder.encode(message)
+            frame = self.signer.encode(message, seq)
+            self._encoder.next_seq = (seq + 1) & 0xFF
             s = self._serial
             if s is None:
                 raise LinkError(f"cannot send {message.NAME}: {self.status_text}")
@@ -411,7 +434,21 @@ class Link:
                     self._answers.pop(s, None)
         raise LinkError(
             f"no ACK for {message.NAME} after {retries + 1} attempts of {timeout:g} s ({self.status_text})"
+            f"{self._signing_hint()}"
         )
+
+    def _signing_hint(self) -> str:
+        """Why the Nano may have ignored the commands, from its last HEALTH (it never answers them)."""
+        h = self.last_health
+        if h is None:
+            return ""
+        if h.key_state == KeyState.NONE:
+            return f"; the Nano has no link key: {signing.PAIR_HINT}"
+        if h.rx_bad_signature:
+            where = self.signer.path if self.signer is not None and self.signer.path else "this ground station's key"
+            return (f"; the Nano refused {h.rx_bad_signature} badly signed command(s) since its boot: unless a "
+                    f"stranger sent them, its key differs from {where}: {signing.PAIR_HINT}")
+        return ""
 
     @property
     def stats(self) -> dict:
