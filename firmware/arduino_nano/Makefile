@@ -162,8 +162,17 @@ $(BUILD)/bench/sha_bench.elf: bench/sha_bench.c src/sha256.c src/sha256.h
 	@mkdir -p $(@D)
 	$(AVR_CC) -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Isrc -Os -mcall-prologues -fno-inline-small-functions \
 		-mrelax -std=gnu11 bench/sha_bench.c src/sha256.c -o $@
+SHA_BENCH_DOC := ../../docs/benchmarks/signing.md
 bench-sha: $(BUILD)/bench/sha_bench.elf
-	@timeout 60 $(SIMAVR) -m $(MCU) -f 16000000 $< 2>&1 | grep -a -m1 -o 'sha256 cycles[^.]*' || true
+	@line=$$(timeout 60 $(SIMAVR) -m $(MCU) -f 16000000 $< 2>&1 | grep -a -m1 -o 'sha256 cycles[^.]*'); \
+	  test -n "$$line" || { echo "bench-sha: no result from simavr" >&2; exit 1; }; echo "$$line"; \
+	  { echo "# Signing on the ATmega328P (simavr, 16 MHz)"; echo; \
+	    echo "Command: \`make -C firmware/arduino_nano bench-sha\` (avr-gcc -Os, the firmware's flags; simavr counts"; \
+	    echo "cycles exactly, so these figures do not depend on the machine's load)."; echo; \
+	    echo "    $$line"; echo; \
+	    echo "At 16 MHz: divide by 16 000 for ms. A signed command costs one HMAC (4 blocks); see"; \
+	    echo "docs/security.md for what this means for uplink signing."; } > $(SHA_BENCH_DOC); \
+	  echo "written to docs/benchmarks/signing.md"
 bench-trig: $(BUILD)/bench/trig_bench.elf
 	@timeout 20 $(SIMAVR) -m $(MCU) -f 16000000 $< 2>&1 | grep -a -m1 -o 'trig_update cycles[^.]*' || true
 
@@ -174,7 +183,7 @@ HOST_INC := -Isrc -I$(PROTO_DIR) -Itest/test_host
 HOST_CFLAGS   := -std=c99 -O1 -g $(HOST_INC) -Wall -Wextra -Werror -MMD -MP
 HOST_CXXFLAGS := -std=c++17 -O1 -g $(HOST_INC) -Wall -Wextra -MMD -MP -DNL_VECTORS_DIR='"$(CURDIR)/../../protocol/vectors"'
 # The logic modules only: no Arduino code is compiled for the host.
-HOST_SRC_C := src/lidar.c src/trig.c src/mode.c src/settings.c src/link.c src/app.c src/sha256.c src/sign.c
+HOST_SRC_C := src/lidar.c src/trig.c src/mode.c src/settings.c src/link.c src/app.c src/sha256.c src/sign.c src/nv.c
 HOST_OBJ   := $(patsubst src/%.c,$(BUILD)/host/%.o,$(HOST_SRC_C)) \
               $(patsubst $(PROTO_DIR)/%.c,$(BUILD)/host/proto_%.o,$(PROTO_C)) \
               $(patsubst test/test_host/%.cpp,$(BUILD)/host/test_%.o,$(wildcard test/test_host/*.cpp))
@@ -201,7 +210,7 @@ CLANG   ?= clang
 CLANGXX ?= clang++
 FUZZ_SECONDS ?= 10
 FUZZ_SAN := -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
-FUZZ_C   := src/sign.c src/sha256.c $(PROTO_C)
+FUZZ_C   := src/sign.c src/sha256.c src/nv.c $(PROTO_C)
 $(BUILD)/fuzz/fuzz_sign: test/fuzz/fuzz_sign.cpp $(FUZZ_C) $(wildcard src/*.h) $(wildcard $(PROTO_DIR)/*.h)
 	@mkdir -p $(@D)
 	for c in $(FUZZ_C); do $(CLANG) -std=c99 -g -O1 -Wall -Wextra -Werror $(subst fuzzer,fuzzer-no-link,$(FUZZ_SAN)) \

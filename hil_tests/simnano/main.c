@@ -20,6 +20,7 @@
 #include "sim_io.h"
 #include "avr_eeprom.h"
 #include "avr_watchdog.h"
+#include "avr_ioport.h"
 
 #define MCUSR_ADDR 0x54	/* data-space address of MCUSR on the ATmega328P */
 #define MCUSR_WDRF (1 << 3)
@@ -176,7 +177,8 @@ static void usage(FILE *out)
 		"  --ber X --drop X --burst P:LEN --latency MS   link impairments and radio latency\n"
 		"  --report S           print the simulated time every S simulated seconds (default 0.1; 0 off)\n"
 		"  --uart-log FILE      log every UART byte with its simulated time\n"
-		"  --no-stdin           no control channel (stdin is not read, its end does not quit)\n");
+		"  --no-stdin           no control channel (stdin is not read, its end does not quit)\n"
+		"  --pair-jumper        the PAIR jumper is in (D4 to GND): the firmware opens its pairing window\n");
 }
 
 static int parse_burst(const char *text, double *p, int *len)
@@ -262,10 +264,11 @@ int main(int argc, char **argv)
 		{"ber", required_argument, 0, 'b'}, {"drop", required_argument, 0, 'd'},
 		{"burst", required_argument, 0, 'B'}, {"latency", required_argument, 0, 'l'},
 		{"report", required_argument, 0, 'r'}, {"uart-log", required_argument, 0, 'L'},
-		{"no-stdin", no_argument, 0, 'N'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0},
+		{"no-stdin", no_argument, 0, 'N'}, {"pair-jumper", no_argument, 0, 'J'},
+		{"help", no_argument, 0, 'h'}, {0, 0, 0, 0},
 	};
 	const char *pty_path = NULL, *profile = NULL, *uart_log = NULL;
-	int live_port = 0, use_stdin = 1, start_paused = 0;
+	int live_port = 0, use_stdin = 1, start_paused = 0, pair_jumper = 0;
 	double speed = 1.0, until = -1, noise = 1.0, ber = 0, drop = 0, burst = 0, latency_ms = 0, report = 0.1;
 	int burst_len = 0;
 	uint64_t seed = 1;
@@ -294,6 +297,7 @@ int main(int argc, char **argv)
 		case 'r': report = atof(optarg); break;
 		case 'L': uart_log = optarg; break;
 		case 'N': use_stdin = 0; break;
+		case 'J': pair_jumper = 1; break;
 		case 'h': usage(stdout); return 0;
 		default: usage(stderr); return 2;
 		}
@@ -338,6 +342,13 @@ int main(int argc, char **argv)
 	sim.eeprom_size = 1024;
 	sim.avr->data[MCUSR_ADDR] |= 1;	/* PORF: this simavr leaves it to the board */
 	avr_register_io(sim.avr, &reset_watch);
+	/* the PAIR jumper (firmware pins.h: D4 = PD4 to GND): the pin reads low whatever the pull-up */
+	if (pair_jumper) {
+		/* an external driver on PD4: simavr then reads it low even with the pull-up on */
+		avr_ioport_external_t jumper = {.name = 'D', .mask = 1 << 4, .value = 0};
+		avr_ioctl(sim.avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('D'), &jumper);
+		avr_raise_irq(avr_io_getirq(sim.avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 4), 0);
+	}
 
 	truth_init(&sim.truth);
 	if (lidar_init(&sim.lidar, sim.avr, &sim.truth, seed) < 0 ||

@@ -11,6 +11,25 @@ import pytest
 # --- simulated Nano (hilrig.nano) -------------------------------------------------------------
 
 
+@pytest.fixture(scope="session", autouse=True)
+def rig_link_key(tmp_path_factory):
+    """The ground station in the rig (its CLI in subprocesses too) signs with the simulated Nanos'
+    key: a key file holding ``hilrig.nano.RIG_KEY``, named by ``$GROUNDSTATION_LINK_KEY``."""
+    import os
+
+    from groundstation.signing import KEY_ENV, save_key
+    from hilrig.nano import RIG_KEY
+
+    path = save_key(RIG_KEY, tmp_path_factory.mktemp("linkkey") / "link.key")
+    old = os.environ.get(KEY_ENV)
+    os.environ[KEY_ENV] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop(KEY_ENV, None)
+    else:
+        os.environ[KEY_ENV] = old
+
+
 @pytest.fixture(scope="session")
 def simnano_build():
     """``make -C hil_tests build`` once: simnano, and firmware.elf when it is missing or stale."""

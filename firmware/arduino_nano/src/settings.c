@@ -55,8 +55,7 @@ static void settings_serialise(const settings_t *s, uint8_t *b)
 uint8_t settings_load(settings_t *s)
 {
     uint8_t b[SETTINGS_EEPROM_SIZE];
-    for (uint8_t i = 0; i < SETTINGS_EEPROM_SIZE; i++)
-        b[i] = nv_read(SETTINGS_EEPROM_ADDR + i);
+    nv_read_block(SETTINGS_EEPROM_ADDR, b, SETTINGS_EEPROM_SIZE);
     settings_t e;
     if (b[0] == SETTINGS_VERSION && nl_get_u16(b + 12) == nl_crc16(b, 12)) {
         for (uint8_t i = 0; i < 3; i++)
@@ -79,10 +78,5 @@ uint8_t settings_save(const settings_t *s)
 {
     uint8_t b[SETTINGS_EEPROM_SIZE];
     settings_serialise(s, b);
-    for (uint8_t i = 0; i < SETTINGS_EEPROM_SIZE; i++)
-        nv_update(SETTINGS_EEPROM_ADDR + i, b[i]);
-    for (uint8_t i = 0; i < SETTINGS_EEPROM_SIZE; i++)
-        if (nv_read(SETTINGS_EEPROM_ADDR + i) != b[i])
-            return 0;
-    return 1;
+    return nv_write_block(SETTINGS_EEPROM_ADDR, b, SETTINGS_EEPROM_SIZE);
 }

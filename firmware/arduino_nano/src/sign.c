@@ -43,9 +43,7 @@ static void sign_stamp_add(uint8_t *dst, const uint8_t *src, uint32_t add)
 static uint8_t sign_mark_read(uint8_t slot, uint8_t *stamp)
 {
     uint8_t b[SIGN_MARK_SLOT];
-    uint16_t addr = (uint16_t)(SIGN_MARK_ADDR + slot * SIGN_MARK_SLOT);
-    for (uint8_t i = 0; i < SIGN_MARK_SLOT; i++)
-        b[i] = nv_read((uint16_t)(addr + i));
+    nv_read_block((uint16_t)(SIGN_MARK_ADDR + slot * SIGN_MARK_SLOT), b, SIGN_MARK_SLOT);
     if (nl_get_u16(b + NL_SIGN_STAMP_LEN) != nl_crc16(b, NL_SIGN_STAMP_LEN))
         return 0;
     sign_stamp_copy(stamp, b);
@@ -55,22 +53,15 @@ static uint8_t sign_mark_read(uint8_t slot, uint8_t *stamp)
 static uint8_t sign_mark_write(uint8_t slot, const uint8_t *stamp)
 {
     uint8_t b[SIGN_MARK_SLOT];
-    uint16_t addr = (uint16_t)(SIGN_MARK_ADDR + slot * SIGN_MARK_SLOT);
     sign_stamp_copy(b, stamp);
     nl_put_u16(b + NL_SIGN_STAMP_LEN, nl_crc16(b, NL_SIGN_STAMP_LEN));
-    for (uint8_t i = 0; i < SIGN_MARK_SLOT; i++)
-        nv_update((uint16_t)(addr + i), b[i]);
-    for (uint8_t i = 0; i < SIGN_MARK_SLOT; i++)
-        if (nv_read((uint16_t)(addr + i)) != b[i])
-            return 0;
-    return 1;
+    return nv_write_block((uint16_t)(SIGN_MARK_ADDR + slot * SIGN_MARK_SLOT), b, SIGN_MARK_SLOT);
 }
 
 static void sign_load(sign_t *s)
 {
     uint8_t b[SIGN_KEY_RECORD];
-    for (uint8_t i = 0; i < SIGN_KEY_RECORD; i++)
-        b[i] = nv_read((uint16_t)(SIGN_KEY_ADDR + i));
+    nv_read_block(SIGN_KEY_ADDR, b, SIGN_KEY_RECORD);
     s->has_key = b[0] == SIGN_KEY_VERSION && nl_get_u16(b + 1 + NL_KEY_BYTES) == nl_crc16(b, 1 + NL_KEY_BYTES);
     for (uint8_t i = 0; i < NL_KEY_BYTES; i++)
         s->key[i] = s->has_key ? b[1 + i] : 0;
@@ -102,7 +93,7 @@ void sign_init(sign_t *s, uint32_t now_ms, uint8_t pair_jumper)
     s->replayed = 0;
     s->old = 0;
     s->throttled = 0;
-    s->last_check_ms = now_ms - NL_SIGN_CHECK_GAP_MS;
+    s->last_refusal_ms = now_ms - NL_SIGN_CHECK_GAP_MS;
 }
 
 uint8_t sign_set_key(sign_t *s, const uint8_t key[NL_KEY_BYTES])
@@ -112,15 +103,11 @@ uint8_t sign_set_key(sign_t *s, const uint8_t key[NL_KEY_BYTES])
     for (uint8_t i = 0; i < NL_KEY_BYTES; i++)
         b[1 + i] = key[i];
     nl_put_u16(b + 1 + NL_KEY_BYTES, nl_crc16(b, 1 + NL_KEY_BYTES));
-    for (uint8_t i = 0; i < SIGN_KEY_RECORD; i++)
-        nv_update((uint16_t)(SIGN_KEY_ADDR + i), b[i]);
+    uint8_t ok = nv_write_block(SIGN_KEY_ADDR, b, SIGN_KEY_RECORD);
     /* A new key starts a new timestamp space: frames signed with the old key fail the mac. */
     uint8_t zero[NL_SIGN_STAMP_LEN] = {0, 0, 0, 0, 0, 0};
-    uint8_t ok = sign_mark_write(0, zero) & sign_mark_write(1, zero);
-    sign_load(s);
-    for (uint8_t i = 0; i < NL_KEY_BYTES; i++)
-        ok &= s->key[i] == key[i];
-    ok &= s->has_key;
+    ok &= sign_mark_write(0, zero) & sign_mark_write(1, zero);
+    sign_load(s); /* the write read back right, so this is the new key */
     sign_stamp_copy(s->newest, s->mark);
     for (uint8_t i = 0; i < SIGN_STREAMS; i++)
         s->streams[i].used = 0;
@@ -183,15 +170,19 @@ sign_result_t sign_check(sign_t *s, const nl_frame_t *f, uint32_t now_ms)
         s->unsigned_frames++;
         return SIGN_UNSIGNED;
     }
+    /* Only a refused check closes the gate for NL_SIGN_CHECK_GAP_MS: the ground station's own
+     * commands follow each other freely, a stranger's frames (bad macs, replays) cost at most
+     * one 24 ms check per gap. Set now, put back when the frame is accepted. */
+    uint32_t refused_before = s->last_refusal_ms;
+    if ((uint32_t)(now_ms - refused_before) < NL_SIGN_CHECK_GAP_MS) {
+        s->throttled++;
+        return SIGN_THROTTLED;
+    }
+    s->last_refusal_ms = now_ms;
     const uint8_t link_id = sig[0];
     const uint8_t *stamp = sig + NL_SIGN_LINK_ID_LEN;
     const uint8_t *mac = stamp + NL_SIGN_STAMP_LEN;
 
-    if ((uint32_t)(now_ms - s->last_check_ms) < NL_SIGN_CHECK_GAP_MS) {
-        s->throttled++;
-        return SIGN_THROTTLED;
-    }
-    s->last_check_ms = now_ms;
     /* The mac first: an unauthenticated timestamp must not tell a stranger anything, nor move
      * any state. 4 SHA-256 blocks, 390 000 cycles (README: figures). */
     uint8_t digest[SHA256_DIGEST_LEN];
@@ -230,5 +221,7 @@ sign_result_t sign_check(sign_t *s, const nl_frame_t *f, uint32_t now_ms)
     sign_stamp_copy(t->last, stamp);
     if (sign_stamp_cmp(stamp, s->newest) > 0)
         sign_stamp_copy(s->newest, stamp);
+    s->last_refusal_ms = refused_before;
     return SIGN_OK;
 }
+

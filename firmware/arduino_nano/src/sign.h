@@ -45,7 +45,7 @@ typedef enum {
     SIGN_BAD_SIGNATURE, /* wrong mac, or no key on the Nano */
     SIGN_REPLAYED,      /* the timestamp of the last accepted frame of that link again */
     SIGN_OLD,           /* an older timestamp */
-    SIGN_THROTTLED,     /* not checked: less than NL_SIGN_CHECK_GAP_MS after the last mac check */
+    SIGN_THROTTLED,     /* not checked: less than NL_SIGN_CHECK_GAP_MS after the last refusal */
     SIGN_STORAGE        /* the new high-water mark could not be written */
 } sign_result_t;
 
@@ -70,7 +70,7 @@ typedef struct {
     uint16_t replayed;
     uint16_t old;
     uint16_t throttled;
-    uint32_t last_check_ms;            /* when the last mac was computed */
+    uint32_t last_refusal_ms;          /* when the last signed frame was refused */
 } sign_t;
 
 /* Load key and mark from EEPROM; pair_jumper: the PAIR jumper was in at
@@ -80,9 +80,10 @@ void sign_init(sign_t *s, uint32_t now_ms, uint8_t pair_jumper);
 /* Check a downlink command frame (delivered by the decoder, so its CRC and
  * length are right) at now_ms. SIGN_OK: carry it out. Anything else: refuse
  * it silently (the counter is already incremented). One mac check costs
- * ~24 ms of CPU (README): at most one per NL_SIGN_CHECK_GAP_MS is made, so
- * a stranger's flood of signed-looking frames takes at most a quarter of
- * the loop from the LIDAR (it can still delay real commands: retries). */
+ * ~24 ms of CPU (README): after a refused one, no other is made for
+ * NL_SIGN_CHECK_GAP_MS, so a stranger's flood of signed-looking or replayed
+ * frames takes at most a quarter of the loop from the LIDAR (it can still
+ * delay real commands: the ground station retries). */
 sign_result_t sign_check(sign_t *s, const nl_frame_t *f, uint32_t now_ms);
 
 /* 1 while SET_KEY may be carried out. */

@@ -4,7 +4,7 @@ by the simulated AR.Drone 2.0's LIDAR, both on the same clock.
 ::
 
     with ClosedLoop("side-1-left-d0", workdir=folder) as rig:
-        link = Link(rig.port).open()      # the Nano's UART, as the XBee's serial port
+        link = Link(rig.port, signer=Signer(RIG_KEY)).open()      # the Nano's UART, as the XBee's serial port
         rig.resume()                      # the Nano was held paused so that its BOOT is not missed
         drone = ARDrone(rig.address, video_latency=rig.latency_s).connect()
 
@@ -229,6 +229,9 @@ def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0
     from groundstation.drone import ARDrone
     from groundstation.link import Link
     from groundstation.mission.config import MissionConfig
+    from groundstation.signing import Signer
+
+    from .nano import RIG_KEY
     from groundstation.mission.runner import Runner
     from groundstation.vision import Analyzer
 
@@ -242,7 +245,7 @@ def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0
     cfg = dataclasses.replace(cfg, goal_m=round(sc.goal - sc.start.x, 3)).validate()
     vision_options = dict(vision_options or {})
     with rig:
-        link = Link(rig.port).open()
+        link = Link(rig.port, signer=Signer(RIG_KEY)).open()
         try:
             rig.resume()
             drone = ARDrone(rig.address, video_latency=rig.latency_s, connect_timeout=5.0 / max(speed, 0.2))

@@ -146,8 +146,11 @@ TEST(HmacSha256, ProtocolSignedVectors)
         uint64_t stamp = v.at("timestamp").get<uint64_t>();
         EXPECT_EQ(sign_check(&s, &f, 0), stamp == 0 ? SIGN_OLD : SIGN_OK) << v.at("name");
         frame[6] ^= 0x10; /* a field or the signature block changed (CRC not re-made: not the point here) */
-        EXPECT_EQ(sign_check(&s, &f, 50), SIGN_THROTTLED) << v.at("name") << ": one mac check per 100 ms";
-        EXPECT_EQ(sign_check(&s, &f, NL_SIGN_CHECK_GAP_MS), SIGN_BAD_SIGNATURE) << v.at("name");
+        const uint32_t t = NL_SIGN_CHECK_GAP_MS;
+        EXPECT_EQ(sign_check(&s, &f, t), SIGN_BAD_SIGNATURE) << v.at("name");
+        EXPECT_EQ(sign_check(&s, &f, 2 * t - 1), SIGN_THROTTLED) << v.at("name")
+            << ": no mac check within 100 ms of a refusal";
+        EXPECT_EQ(sign_check(&s, &f, 2 * t), SIGN_BAD_SIGNATURE) << v.at("name");
     }
 }
 
@@ -292,6 +295,17 @@ TEST_F(SignTest, AFloodIsThrottledAndTheLoopGoesOn)
     EXPECT_LE(h.rx_bad_signature, 4);
     EXPECT_EQ(a.mode.mode, NL_OP_MODE_ACTIVE);
     EXPECT_EQ(send(frame_ping(60)).size(), 1u) << "after the flood, a real command goes through";
+}
+
+TEST_F(SignTest, CommandsBackToBackAreNotThrottled)
+{
+    boot();
+    uart_inject(frame_ping(1));
+    uart_inject(frame_set_mode(2, NL_OP_MODE_PASSIVE));
+    uart_inject(frame_get_config(3));
+    run(20);
+    EXPECT_EQ(answers(0).size(), 3u);
+    EXPECT_EQ(a.mode.mode, NL_OP_MODE_PASSIVE);
 }
 
 TEST_F(SignTest, GarbageBytesReachHealth)

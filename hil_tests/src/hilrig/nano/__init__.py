@@ -6,7 +6,8 @@ How the rig works, the profile format and the commands: docs/hil.md.
 """
 
 from .flight import Flight
+from .keys import RIG_KEY, eeprom_image, provision
 from .profile import Profile
 from .sim import SIMNANO, FIRMWARE_ELF, SimEvent, SimNano, SimNanoError, build
 
-__all__ = ["Flight", "Profile", "SimNano", "SimNanoError", "SimEvent", "SIMNANO", "FIRMWARE_ELF", "build"]
+__all__ = ["RIG_KEY", "eeprom_image", "provision", "Flight", "Profile", "SimNano", "SimNanoError", "SimEvent", "SIMNANO", "FIRMWARE_ELF", "build"]

@@ -10,18 +10,25 @@ from __future__ import annotations
 import time
 
 from groundstation.link import Link
+from groundstation.signing import Signer
 
 from .sim import SimNano, SimNanoError
 
 
 class Flight:
-    """``Flight(**simnano_options)``; ``run(seconds)``; ``messages(Trigger)``; ``close()``."""
+    """``Flight(**simnano_options)``; ``run(seconds)``; ``messages(Trigger)``; ``close()``.
+
+    The link signs its commands with the simulated Nano's key (``link_key``, the rig's by default).
+    """
 
     def __init__(self, *, link_options=None, **sim_options):
         sim_options.setdefault("paused", True)
         self.sim = SimNano(**sim_options).start()
+        link_options = dict(link_options or {})
+        if "signer" not in link_options and self.sim.link_key is not None:
+            link_options["signer"] = Signer(self.sim.link_key)
         try:
-            self.link = Link(self.sim.port, **(link_options or {})).open()
+            self.link = Link(self.sim.port, **link_options).open()
         except Exception:
             self.sim.stop()
             raise

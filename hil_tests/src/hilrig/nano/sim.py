@@ -17,6 +17,8 @@ import tempfile
 import threading
 import time
 
+from .keys import RIG_KEY, provision
+
 HIL_TESTS = pathlib.Path(__file__).resolve().parents[3]
 REPO = HIL_TESTS.parent
 SIMNANO = HIL_TESTS / "build" / "simnano"
@@ -67,7 +69,13 @@ class SimNano:
         Start paused, so that a reader can open the pty before the BOOT frame goes out; then
         ``resume()`` or ``run(seconds)``.
     eeprom : path, optional
-        EEPROM file, loaded at start and saved on change (it survives AVR resets either way).
+        EEPROM file, loaded at start and saved on change (it survives AVR resets either way). A
+        missing file is created holding ``link_key``; without one, ``workdir/eeprom.bin`` is.
+    link_key : bytes or None
+        The link key the simulated Nano holds (``hilrig.nano.RIG_KEY`` by default; None: a blank
+        EEPROM, no key, every command refused).
+    pair_jumper : bool
+        The PAIR jumper is in at boot: the firmware opens its pairing window.
     workdir : path, optional
         Where the pty symlink (``port``) and the logs go; a temporary folder by default.
     **options
@@ -78,7 +86,7 @@ class SimNano:
     def __init__(self, *, profile=None, fast=True, paused=True, eeprom=None, workdir=None,
                  firmware=None, binary=None, seed=1, noise=None, ber=None, drop=None, burst=None,
                  latency_ms=None, live_udp=None, until=None, report=0.05, uart_log=None, speed=None,
-                 start_timeout=10.0):
+                 start_timeout=10.0, link_key=RIG_KEY, pair_jumper=False):
         self._own_dir = None
         if workdir is None:
             self._own_dir = tempfile.TemporaryDirectory(prefix="simnano-")
@@ -92,6 +100,12 @@ class SimNano:
             profile = profile.write(self.workdir / "profile.txt")
         self.profile = profile
         self.uart_log = uart_log
+        self.link_key = link_key
+        if eeprom is None and link_key is not None:
+            eeprom = self.workdir / "eeprom.bin"
+        if eeprom is not None and link_key is not None:
+            provision(eeprom, link_key)
+        self.eeprom = eeprom
         args = [str(self.binary), "--pty", self.port, "--seed", str(seed), "--report", str(report)]
         if fast:
             args.append("--fast")
@@ -99,6 +113,8 @@ class SimNano:
             args += ["--speed", str(speed)]
         if paused:
             args.append("--paused")
+        if pair_jumper:
+            args.append("--pair-jumper")
         if profile is not None:
             args += ["--profile", str(profile)]
         if eeprom is not None:
