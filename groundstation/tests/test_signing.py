@@ -100,8 +100,8 @@ def test_the_link_signs_every_command(tmp_path):
 
     signing.save_key(KEY, tmp_path / "k")
     with Link("spy", open_port=lambda *a: Spy(), key_file=tmp_path / "k") as link:
-        link.send(p.Ping())
-        link.send(p.SetMode(mode=p.OpMode.ACTIVE))
+        link.commander.post(p.Ping())
+        link.commander.post(p.SetMode(mode=p.OpMode.ACTIVE))
     assert len(sent) == 2
     for frame in sent:
         assert p.verify_signature(frame, KEY)

@@ -31,8 +31,8 @@ def register(subparsers) -> None:
 def _wait_health(link, seconds):
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
-        if link.last_health is not None:
-            return link.last_health
+        if link.commander.last_health is not None:
+            return link.commander.last_health
         link.get(timeout=0.1)
     return None
 
@@ -59,13 +59,13 @@ def run(args) -> int:
                 "the Nano's pairing window is not open: put the PAIR jumper (D4 to GND), unplug the XBee, connect "
                 "the Nano by USB, reset it, then run pair within two minutes (docs/security.md)")
         try:
-            link.send_command(signing.key_to_set_key(key), timeout=args.timeout)
+            link.commander.send(signing.key_to_set_key(key), timeout=args.timeout).check()
         except CommandRefused as exc:
             # A retry after a lost ACK finds the window closed by the first SET_KEY: the PING below decides.
             if exc.nack.reason != NackReason.BAD_STATE:
                 raise GroundStationError(f"the Nano could not store the key: {exc}") from None
         try:
-            link.send_command(Ping(), timeout=max(args.timeout, 0.2))
+            link.commander.send(Ping(), timeout=max(args.timeout, 0.2)).check()
         except LinkError as exc:
             raise GroundStationError(f"the Nano did not accept a command signed with the new key ({exc}); "
                                      f"nothing written: reset the Nano with the jumper in and pair again") from None
