@@ -71,6 +71,20 @@ def test_timestamps_follow_the_clock_strictly_increase_and_respect_the_nanos_flo
     assert s.next_timestamp() >= floor + 1 + p.SIGN_RESERVE_S * signing.TICKS_PER_S
 
 
+def test_a_forged_health_cannot_push_the_timestamps_far_ahead():
+    # the uplink is not signed: a stranger's HEALTH must not move us to the end of the 48-bit range
+    s = signing.Signer(KEY, clock=lambda: 1_700_000_000.0)
+    now = s.next_timestamp()
+
+    def health(floor):
+        return p.Health(0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, p.KeyState.SET, floor & 0xFFFFFFFF, floor >> 32)
+
+    assert not s.note_health(health((1 << 48) - 1)) and s.ignored_floors == 1
+    assert s.next_timestamp() == now + 1
+    near = now + 100 * signing.TICKS_PER_S  # a Nano's mark, 100 s ahead: taken
+    assert s.note_health(health(near)) and s.next_timestamp() == near + 1
+
+
 def test_signer_frames_verify_and_decode():
     s = signing.Signer(KEY, link_id=7)
     frame = s.encode(p.SetMode(mode=p.OpMode.PASSIVE), seq=3)
@@ -130,3 +144,17 @@ def test_pair_without_a_nano_says_so(tmp_path, capsys):
     assert main(["pair", "--port", "loop://", "--key-file", str(tmp_path / "k")]) != 0
     err = capsys.readouterr().err
     assert "no HEALTH" in err and not (tmp_path / "k").exists()
+
+
+def test_unanswered_commands_say_why_from_the_last_health():
+    from groundstation.link import Commander
+
+    commander = Commander(lambda frame, what: None, signer=signing.Signer(KEY))
+    no_key = p.Health(0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, p.KeyState.NONE, 0, 0)
+    commander.deliver(no_key)
+    outcome = commander.send(p.Ping(), timeout=0.01, retries=0)
+    assert not outcome.ok and "no link key" in outcome.detail and "groundstation pair" in outcome.detail
+    wrong = p.Health(0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 3, 0, 0, 0, p.KeyState.SET, 0, 0)
+    commander.deliver(wrong)
+    outcome = commander.send(p.Ping(), timeout=0.01, retries=0)
+    assert "refused 3 badly signed" in outcome.detail

@@ -30,6 +30,9 @@ KEY_ENV = "GROUNDSTATION_LINK_KEY"
 TICKS_PER_S = 1_000_000 // g.SIGN_TICK_US
 DEFAULT_LINK_ID = 1
 PAIR_HINT = "pair the Nano first: groundstation pair --port PORT (docs/security.md)"
+# A Nano's floor is at most its newest accepted timestamp + SIGN_RESERVE_S (its EEPROM mark), and a
+# Nano reset twice in a row jumps once more: a floor further ahead than this did not come from it.
+MAX_FLOOR_LEAD_S = 3 * g.SIGN_RESERVE_S
 
 
 class KeyFileError(GroundStationError):
@@ -150,6 +153,7 @@ class Signer:
         self._clock = clock
         self._last = -1
         self._floor = -1
+        self.ignored_floors = 0
         self._lock = threading.Lock()
         self.path: pathlib.Path | None = None
 
@@ -168,11 +172,21 @@ class Signer:
             self._last = stamp
             return stamp
 
-    def note_health(self, health) -> None:
-        """Take the Nano's timestamp floor from a HEALTH message."""
+    def note_health(self, health) -> bool:
+        """Take the Nano's timestamp floor from a HEALTH message; returns whether it was taken.
+
+        The uplink is not signed, so a HEALTH may be a stranger's: a floor further ahead of this
+        clock than a Nano can reserve (``MAX_FLOOR_LEAD_S``) is ignored, else one forged HEALTH
+        could push our timestamps to the end of their range and lock the link until a new pairing.
+        """
         floor = int(health.stamp_floor_lo) | int(health.stamp_floor_hi) << 32
         with self._lock:
+            limit = max(timestamp_now(self._clock()), self._last) + MAX_FLOOR_LEAD_S * TICKS_PER_S
+            if floor > limit:
+                self.ignored_floors += 1
+                return False
             self._floor = max(self._floor, floor)
+            return True
 
     def note_boot(self) -> None:
         """The Nano restarted: its floor may be up to SIGN_RESERVE_S ahead of our last timestamp."""
