@@ -174,7 +174,14 @@ def validate(spec: dict) -> None:
             raise DefinitionError(f"{name}: direction must be uplink or downlink")
         size = 0
         field_names = set()
+        defaulted = False
         for field in message["fields"]:
+            # "default" (Python only, not on the wire): lets code written before a field was added
+            # build the message; every field after a defaulted one needs one too.
+            if "default" in field:
+                defaulted = True
+            elif defaulted:
+                raise DefinitionError(f"{name}.{field['name']}: a field after one with a default needs a default")
             if field["type"] not in TYPES:
                 raise DefinitionError(f"{name}.{field['name']}: unknown type {field['type']}")
             if field["name"] in field_names or field["name"] == "seq":
@@ -524,7 +531,8 @@ def gen_python(spec: dict) -> str:
         w("")
         for f in m["fields"]:
             annot = camel(f["enum"]) if "enum" in f else "int"
-            w(f"    {f['name']}: {annot}")
+            default = f" = {f['default']}" if "default" in f else ""
+            w(f"    {f['name']}: {annot}{default}")
         w("    seq: int = _dc.field(default=0, compare=False)")
         if m["direction"] == "downlink":
             w("    signature: Signature | None = _dc.field(default=None, compare=False)")

@@ -301,15 +301,15 @@ class Health:
     rx_rejected: int
     mode: OpMode
     flags: DistFlag
-    rx_garbage: int
-    rx_unsigned: int
-    rx_bad_signature: int
-    rx_replayed: int
-    rx_old: int
-    rx_throttled: int
-    key_state: KeyState
-    stamp_floor_lo: int
-    stamp_floor_hi: int
+    rx_garbage: int = 0
+    rx_unsigned: int = 0
+    rx_bad_signature: int = 0
+    rx_replayed: int = 0
+    rx_old: int = 0
+    rx_throttled: int = 0
+    key_state: KeyState = 0
+    stamp_floor_lo: int = 0
+    stamp_floor_hi: int = 0
     seq: int = _dc.field(default=0, compare=False)
 
 
