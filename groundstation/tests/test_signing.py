@@ -141,7 +141,7 @@ def test_pair_refuses_a_missing_port_and_bad_arguments(tmp_path, capsys):
 
 
 def test_pair_without_a_nano_says_so(tmp_path, capsys):
-    assert main(["pair", "--port", "loop://", "--key-file", str(tmp_path / "k")]) != 0
+    assert main(["pair", "--port", "loop://", "--key-file", str(tmp_path / "k"), "--wait", "0.3"]) != 0
     err = capsys.readouterr().err
     assert "no HEALTH" in err and not (tmp_path / "k").exists()
 

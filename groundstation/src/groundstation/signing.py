@@ -189,9 +189,12 @@ class Signer:
             return True
 
     def note_boot(self) -> None:
-        """The Nano restarted: its floor may be up to SIGN_RESERVE_S ahead of our last timestamp."""
+        """The Nano restarted: its floor (its EEPROM mark) may be up to SIGN_RESERVE_S ahead of the
+        newest timestamp it accepted, ours or an earlier session's (opening a Nano's USB port resets
+        it): jump that far ahead of our clock and our last timestamp."""
         with self._lock:
-            self._floor = max(self._floor, self._last + g.SIGN_RESERVE_S * TICKS_PER_S)
+            base = max(self._last, timestamp_now(self._clock()))
+            self._floor = max(self._floor, base + g.SIGN_RESERVE_S * TICKS_PER_S)
 
     def encode(self, message, seq: int) -> bytes:
         """The signed frame of downlink ``message`` with ``seq``."""

@@ -12,7 +12,9 @@ import time
 
 from ..errors import CommandRefused, GroundStationError, LinkError
 
-HEALTH_WAIT_S = 2.5  # HEALTH comes once a second
+# HEALTH comes once a second, the first one a second after boot; opening a real Nano's USB port
+# resets it (DTR), and its bootloader waits up to ~2 s before the firmware starts.
+HEALTH_WAIT_S = 5.0
 
 
 def register(subparsers) -> None:
@@ -25,6 +27,8 @@ def register(subparsers) -> None:
                                          "~/.config/groundstation/link.key)")
     pair.add_argument("--baud", type=int, default=None, help="serial rate (default 57600)")
     pair.add_argument("--timeout", type=float, default=0.5, help="seconds per attempt (default %(default)s)")
+    pair.add_argument("--wait", type=float, default=HEALTH_WAIT_S,
+                      help="seconds to wait for the Nano's first HEALTH (default %(default)s)")
     pair.set_defaults(func=run)
 
 
@@ -44,15 +48,17 @@ def run(args) -> int:
 
     if args.timeout <= 0:
         raise ValueError(f"--timeout: {args.timeout:g} is not positive (seconds per attempt)")
+    if args.wait <= 0:
+        raise ValueError(f"--wait: {args.wait:g} is not positive (seconds)")
     baud = args.baud or BAUD_DEFAULT
     path = signing._key_path(args.key_file)
     key = signing.generate_key()
     signer = signing.Signer(key)
     link = Link(args.port, baud, reopen=False, signer=signer).open()
     try:
-        health = _wait_health(link, HEALTH_WAIT_S)
+        health = _wait_health(link, args.wait)
         if health is None:
-            raise LinkError(f"no HEALTH from the Nano on {args.port} within {HEALTH_WAIT_S:g} s: is it connected "
+            raise LinkError(f"no HEALTH from the Nano on {args.port} within {args.wait:g} s: is it connected "
                             f"by USB at {baud} baud and running this revision's firmware?")
         if health.key_state != KeyState.PAIRING:
             raise GroundStationError(
