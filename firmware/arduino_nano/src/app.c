@@ -173,7 +173,9 @@ static void app_cmd_set_key(app_t *a, uint32_t now_ms, const nl_frame_t *f)
         return;
     }
     /* key_0..key_7 are the key bytes as little-endian words: the payload is the key itself
-     * (unpacking into words and back costs 300 bytes of flash). */
+     * (unpacking into words and back costs 300 bytes of flash). Blocks for up to 51 EEPROM
+     * byte writes (key record and both marks, 3.4 ms each: 173 ms) inside the 250 ms watchdog;
+     * only in the pairing window, on the bench. */
     if (!sign_set_key(&a->sign, f->payload)) {
         app_send_nack(a, now_ms, f, NL_NACK_REASON_STORAGE);
         return;
