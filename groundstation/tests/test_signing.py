@@ -140,6 +140,14 @@ def test_pair_refuses_a_missing_port_and_bad_arguments(tmp_path, capsys):
     assert "--timeout" in capsys.readouterr().err
 
 
+def test_pair_checks_the_key_file_can_be_written_before_talking_to_the_nano(tmp_path, capsys):
+    (tmp_path / "dir").mkdir()
+    for bad in (tmp_path / "dir", "/proc/no/such/link.key"):
+        assert main(["pair", "--port", "loop://", "--key-file", str(bad), "--wait", "0.2"]) != 0
+        err = capsys.readouterr().err
+        assert "cannot write the link key" in err and "no HEALTH" not in err and "Traceback" not in err
+
+
 def test_pair_without_a_nano_says_so(tmp_path, capsys):
     assert main(["pair", "--port", "loop://", "--key-file", str(tmp_path / "k"), "--wait", "0.3"]) != 0
     err = capsys.readouterr().err

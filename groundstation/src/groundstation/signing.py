@@ -118,6 +118,23 @@ def save_key(key: bytes, path=None) -> pathlib.Path:
     return path
 
 
+def check_key_path_writable(path=None) -> pathlib.Path:
+    """Make sure a key can be written at ``path`` (creating its folder, mode 0700) before a Nano is
+    given the key: ``KeyFileError`` naming the path otherwise. Returns the path."""
+    path = _key_path(path)
+    if path.is_dir():
+        raise KeyFileError(f"cannot write the link key {path}: it is a folder")
+    probe = path.with_name(path.name + ".tmp")
+    try:
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise KeyFileError(f"cannot write the link key {path}: {exc}") from None
+    return path
+
+
 def timestamp_now(now: float | None = None) -> int:
     """The signature timestamp of ``now`` (Unix seconds, default the current time): 10 us units
     since 2015-01-01 00:00:00 UTC."""

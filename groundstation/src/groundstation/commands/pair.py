@@ -51,7 +51,7 @@ def run(args) -> int:
     if args.wait <= 0:
         raise ValueError(f"--wait: {args.wait:g} is not positive (seconds)")
     baud = args.baud or BAUD_DEFAULT
-    path = signing._key_path(args.key_file)
+    path = signing.check_key_path_writable(args.key_file)  # before the Nano gets a key we could not keep
     key = signing.generate_key()
     signer = signing.Signer(key)
     link = Link(args.port, baud, reopen=False, signer=signer).open()
