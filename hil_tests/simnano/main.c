@@ -20,6 +20,7 @@
 #include "sim_io.h"
 #include "avr_eeprom.h"
 #include "avr_watchdog.h"
+#include "avr_ioport.h"
 
 #define MCUSR_ADDR 0x54	/* data-space address of MCUSR on the ATmega328P */
 #define MCUSR_WDRF (1 << 3)
@@ -176,7 +177,8 @@ static void usage(FILE *out)
 		"  --ber X --drop X --burst P:LEN --latency MS   link impairments and radio latency\n"
 		"  --report S           print the simulated time every S simulated seconds (default 0.1; 0 off)\n"
 		"  --uart-log FILE      log every UART byte with its simulated time\n"
-		"  --no-stdin           no control channel (stdin is not read, its end does not quit)\n");
+		"  --no-stdin           no control channel (stdin is not read, its end does not quit)\n"
+		"  --pair-jumper        the PAIR jumper is in (D4 to GND): the firmware opens its pairing window\n");
 }
 
 static int parse_burst(const char *text, double *p, int *len)
@@ -254,7 +256,7 @@ static int read_stdin(sim_t *s)
 /* The command line, as given. */
 typedef struct options_t {
 	const char *pty_path, *profile, *uart_log;
-	int live_port, use_stdin, start_paused, burst_len;
+	int live_port, use_stdin, start_paused, burst_len, pair_jumper;
 	double speed, until, noise, ber, drop, burst, latency_ms, report;
 	uint64_t seed;
 	char elf_path[PATH_MAX];
@@ -272,7 +274,8 @@ static int parse_options(int argc, char **argv, options_t *o)
 		{"ber", required_argument, 0, 'b'}, {"drop", required_argument, 0, 'd'},
 		{"burst", required_argument, 0, 'B'}, {"latency", required_argument, 0, 'l'},
 		{"report", required_argument, 0, 'r'}, {"uart-log", required_argument, 0, 'L'},
-		{"no-stdin", no_argument, 0, 'N'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0},
+		{"no-stdin", no_argument, 0, 'N'}, {"pair-jumper", no_argument, 0, 'J'},
+		{"help", no_argument, 0, 'h'}, {0, 0, 0, 0},
 	};
 	*o = (options_t){.use_stdin = 1, .speed = 1.0, .until = -1, .noise = 1.0, .report = 0.1, .seed = 1};
 	for (int c; (c = getopt_long(argc, argv, "h", opts, NULL)) != -1;) {
@@ -299,6 +302,7 @@ static int parse_options(int argc, char **argv, options_t *o)
 		case 'r': o->report = atof(optarg); break;
 		case 'L': o->uart_log = optarg; break;
 		case 'N': o->use_stdin = 0; break;
+		case 'J': o->pair_jumper = 1; break;
 		case 'h': usage(stdout); return 0;
 		default: usage(stderr); return 2;
 		}
@@ -361,6 +365,13 @@ static int make_board(const options_t *o)
 		return -1;
 	}
 	sim.lidar.noise_sigma_cm = o->noise;
+	if (o->pair_jumper) {
+		/* the PAIR jumper (firmware pins.h: D4 = PD4 to GND): an external driver, so simavr reads
+		   the pin low even with the firmware's pull-up on */
+		avr_ioport_external_t jumper = {.name = 'D', .mask = 1 << 4, .value = 0};
+		avr_ioctl(sim.avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('D'), &jumper);
+		avr_raise_irq(avr_io_getirq(sim.avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 4), 0);
+	}
 	sim.bridge.impair = (bridge_impair_t){.ber = o->ber, .drop = o->drop, .burst = o->burst,
 		.burst_len = o->burst_len};
 	sim.bridge.latency_cycles = (uint64_t)(o->latency_ms * 1e-3 * SIM_FREQUENCY);

@@ -21,6 +21,7 @@ import dataclasses
 import pathlib
 import sys
 
+from . import signing
 from .checks import check_positive
 from .clock import FlightClock
 from .drone import ARDrone
@@ -56,6 +57,8 @@ class Devices:
         ``truth() -> {"x": .., "y": ..}``: the true pose of a simulated drone, logged.
     world : dict, optional
         What the trajectory picture draws besides the flight (a simulation's boxes, start, goal).
+    key_file : path, optional
+        The link key the commands are signed with (default: ``groundstation.signing.default_key_path``).
     """
 
     port: object
@@ -67,6 +70,7 @@ class Devices:
     on_link_open: object = None
     truth: object = None
     world: dict | None = None
+    key_file: object = None
 
 
 @dataclasses.dataclass
@@ -225,7 +229,9 @@ def build_flight(config: FlightConfig, devices: Devices, clock=None) -> Flight:
             raise ValueError(f"clock: {clock!r} has no {name} (see groundstation.clock.FlightClock)")
     folder = check_flight_config(config)
     _check_devices(devices)
-    link = Link(devices.port, clock_rate=clock.rate)   # ValueError for a bad port argument
+    # The key first: without one, one line saying to pair, before anything is connected.
+    signer = signing.Signer.from_key_file(devices.key_file)
+    link = Link(devices.port, clock_rate=clock.rate, signer=signer)   # ValueError for a bad port argument
     drone = ARDrone(devices.drone_address, video_latency=devices.video_latency_s,
                     connect_timeout=devices.connect_timeout_s, clock_rate=clock.rate, **devices.drone_ports)
     analyzer = Analyzer(**config.vision)

@@ -88,6 +88,7 @@ class ClosedLoop:
         self._tmp = None
         # nothing is created until start(): a refused argument leaves no folder behind
         self.workdir = None if workdir is None else pathlib.Path(workdir)
+        self.key_file = None   # the link key the ground station signs with (written at start)
         self.address = address
         self.seed = seed
         self.nano_options = dict(nano_options or {})
@@ -116,6 +117,12 @@ class ClosedLoop:
             self.lidar_port = free_udp_port()
             self.nano = SimNano(fast=False, speed=self.speed, paused=True, live_udp=self.lidar_port,
                                 workdir=self.workdir / "nano", seed=self.seed, **self.nano_options).start()
+            # the ground station signs with the simulated Nano's key (hilrig.nano.RIG_KEY by default)
+            self.key_file = None
+            if self.nano.link_key is not None:
+                from groundstation.signing import save_key
+
+                self.key_file = save_key(self.nano.link_key, self.workdir / "link.key")
             self.address = self.address or free_address()
             self.drone = SimDrone(address=self.address, scenario=self.scenario_name, latency_ms=self.latency_ms,
                                   lidar_udp=self.lidar_port, speed=self.speed, log_path=str(self.drone_log),
@@ -280,7 +287,7 @@ def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0
         flight = build_flight(flight_config, Devices(
             port=rig.port, drone_address=rig.address, video_latency_s=rig.latency_s,
             connect_timeout_s=5.0 / max(speed, 0.2), first_frame_timeout_s=5.0 / speed,
-            on_link_open=rig.resume, truth=rig.truth, world=world), clock)
+            on_link_open=rig.resume, truth=rig.truth, world=world, key_file=rig.key_file), clock)
         with flight.open():
             runner = flight.runner
             if on_runner is not None:

@@ -1,7 +1,9 @@
 """Commands to the Nano: send, wait for the ACK or NACK, retry; the outcome is a value.
 
-Each attempt is a new frame (a new SEQ); the first ACK or NACK naming one of the attempts ends the
-wait. The reader thread hands every ACK/NACK to :meth:`Commander.deliver`; the caller's thread
+Every frame is signed (protocol/SPEC.md section 11, ``groundstation.signing``) with the ``signer``
+given, else with the key file's key (a missing key file: ``KeyFileError`` saying to pair, before
+anything is sent). Each attempt is a new frame (a new SEQ, a new timestamp); the first ACK or NACK
+naming one of the attempts ends the wait. The reader thread hands every ACK/NACK to :meth:`Commander.deliver`; the caller's thread
 waits on a condition with deadlines on ``time.monotonic``::
 
     outcome = commander.send(SetMode(mode=OpMode.ACTIVE), timeout=0.5, retries=3)
@@ -16,8 +18,9 @@ import dataclasses
 import threading
 import time
 
+from .. import signing
 from ..errors import CommandRefused, GroundStationError, LinkError, ProtocolError
-from ..protocol import Ack, Encoder, Nack, NackReason
+from ..protocol import Ack, Boot, Encoder, Health, KeyState, Nack, NackReason
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,9 +71,14 @@ class Commander:
         ``status() -> str``: the port's state, for the messages.
     monotonic : callable
         The clock of the deadlines (``time.monotonic``).
+    signer : groundstation.signing.Signer, optional
+        Signs every frame. Default: one made from ``key_file`` when the first command goes out.
+    key_file : path, optional
+        The link key file (default :func:`groundstation.signing.default_key_path`).
     """
 
-    def __init__(self, write, *, problem=lambda: None, status=lambda: "", monotonic=time.monotonic):
+    def __init__(self, write, *, problem=lambda: None, status=lambda: "", monotonic=time.monotonic,
+                 signer=None, key_file=None):
         self._write = write
         self._problem = problem
         self._status = status
@@ -81,10 +89,23 @@ class Commander:
         self._answers: dict[int, object] = {}   # downlink seq -> ACK/NACK answering it
         self._waiting: set[int] = set()
         self.counters = {"commands": 0, "retries": 0}
+        self.signer = signer
+        self.key_file = key_file
+        self.last_health: Health | None = None
 
     # -- the reader thread's side ----------------------------------------------------------------
     def deliver(self, message) -> None:
-        """An ACK or NACK from the Nano (anything else is ignored)."""
+        """A message from the Nano: ACK and NACK answer commands; HEALTH and BOOT move the
+        signer's timestamps above the Nano's floor (anything else is ignored)."""
+        if isinstance(message, Health):
+            self.last_health = message
+            if self.signer is not None:
+                self.signer.note_health(message)
+            return
+        if isinstance(message, Boot):
+            if self.signer is not None:
+                self.signer.note_boot()
+            return
         if not isinstance(message, (Ack, Nack)):
             return
         with self._cond:
@@ -98,11 +119,23 @@ class Commander:
             self._cond.notify_all()
 
     # -- the caller's side -----------------------------------------------------------------------
+    def ensure_signer(self) -> "signing.Signer":
+        """The signer, loaded from the key file at the first use (``KeyFileError`` saying to pair)."""
+        with self._encode_lock:
+            if self.signer is None:
+                self.signer = signing.Signer.from_key_file(self.key_file)
+                if self.last_health is not None:
+                    self.signer.note_health(self.last_health)
+            return self.signer
+
     def post(self, message) -> int:
-        """Sends one frame without waiting; returns its SEQ. ``LinkError`` when the port is not there."""
+        """Sends one signed frame without waiting; returns its SEQ. ``LinkError`` when the port is
+        not there, ``KeyFileError`` when there is no key to sign with."""
+        signer = self.ensure_signer()
         with self._encode_lock:
             seq = self._encoder.next_seq
-            frame = self._encoder.encode(message)
+            frame = signer.encode(message, seq)
+            self._encoder.next_seq = (seq + 1) & 0xFF
             self._write(frame, message.NAME)
             return seq
 
@@ -118,6 +151,7 @@ class Commander:
         problem = self._problem()
         if problem:
             return CommandOutcome(name, False, None, 0, problem, ProtocolError(problem))
+        self.ensure_signer()  # no key: KeyFileError now, not a silence taken for a lost link
         self.counters["commands"] += 1
         seqs: list[int] = []
         attempts = 0
@@ -137,7 +171,8 @@ class Commander:
                 for s in seqs:
                     self._waiting.discard(s)
                     self._answers.pop(s, None)
-        detail = f"no ACK for {name} after {retries + 1} attempts of {timeout:g} s ({self._status()})"
+        detail = (f"no ACK for {name} after {retries + 1} attempts of {timeout:g} s ({self._status()})"
+                  f"{self._signing_hint()}")
         return CommandOutcome(name, False, None, attempts, detail, LinkError(detail))
 
     def _attempt(self, message, seqs: list, timeout: float):
@@ -158,6 +193,19 @@ class Commander:
                 if left <= 0:
                     return None
                 self._cond.wait(left)
+
+    def _signing_hint(self) -> str:
+        """Why the Nano may have ignored the commands, from its last HEALTH (it answers no refused one)."""
+        h = self.last_health
+        if h is None:
+            return ""
+        if h.key_state == KeyState.NONE:
+            return f"; the Nano has no link key: {signing.PAIR_HINT}"
+        if h.rx_bad_signature:
+            where = self.signer.path if self.signer is not None and self.signer.path else "this ground station's key"
+            return (f"; the Nano refused {h.rx_bad_signature} badly signed command(s) since its boot: unless a "
+                    f"stranger sent them, its key differs from {where}: {signing.PAIR_HINT}")
+        return ""
 
     @staticmethod
     def _outcome(message, answer, attempts: int) -> CommandOutcome:

@@ -47,16 +47,20 @@ class Link:
         See :class:`~.transport.SerialTransport`.
     clock_rate : float
         Nano seconds per local second (1 for real hardware; see ``groundstation.clock``).
+    signer, key_file
+        What signs the commands (see :class:`~.commander.Commander`): a
+        :class:`groundstation.signing.Signer`, else the key file's key.
     """
 
     def __init__(self, port, baudrate: int = BAUD_DEFAULT, *, on_message=None, on_status=None,
                  reopen: bool = True, backoff=(0.05, 0.5), read_timeout: float = 0.02,
-                 open_port=open_serial, queue_size: int = 100000, clock_rate: float = 1.0):
+                 open_port=open_serial, queue_size: int = 100000, clock_rate: float = 1.0, signer=None,
+                 key_file=None):
         self.transport = SerialTransport(port, baudrate, read_timeout=read_timeout, backoff=backoff,
                                          open_port=open_port, on_status=on_status, reopen=reopen)
         self.session = Session(clock_rate=clock_rate)
         self.commander = Commander(self.transport.write, problem=lambda: self.session.problem,
-                                   status=lambda: self.transport.status_text)
+                                   status=lambda: self.transport.status_text, signer=signer, key_file=key_file)
         self.port = self.transport.name
         self.on_message = on_message
         self._queue: queue.Queue = queue.Queue(queue_size)
