@@ -8,7 +8,7 @@ import pytest
 
 from groundstation.cli import main as cli_main
 from groundstation.drone.pave import FrameType, PaveParser, pack_header, split_stream
-from groundstation.drone.video import HOT_FRAMES, FrameBuffer, VideoPipeline, decode_file, iter_decode
+from groundstation.drone.video import HOT_FRAMES, FrameBuffer, H264Decoder, VideoPipeline, decode_file, iter_decode
 from groundstation.errors import VideoError
 
 DATA = pathlib.Path(__file__).parent / "data" / "ardrone"
@@ -89,30 +89,65 @@ def test_join_mid_frame_skips_to_the_next_idr():
     assert stats["garbage_bytes"] > 0 and stats["skipped_until_key"] > 0
 
 
-@pytest.mark.parametrize("garbage", [b"\x00" * 7, b"PaV", b"PaVEPaVE" + bytes(100), bytes(range(256)) * 3])
-def test_garbage_between_frames_resyncs_and_waits_for_idr(garbage):
+# Junk of the kinds a stream can carry between frames: zeros, a torn signature, a signature followed
+# by nonsense, every byte value, a lone byte, a reversed signature.
+JUNK = [b"\x00" * 7, b"PaV", b"PaVEPaVE" + bytes(100), bytes(range(256)) * 3, b"\xff", b"EVaP" * 3]
+
+
+def _with_junk(data, junk=JUNK, start=0):
+    """``data``'s complete frames from frame ``start`` on, with a piece of junk after every frame."""
+    offsets = _offsets(data) + [len(data)]
+    pieces = []
+    for k, (a, b) in enumerate(zip(offsets[start:], offsets[start + 1:])):
+        pieces += [data[a:b], junk[k % len(junk)]]
+    return b"".join(pieces)
+
+
+@pytest.mark.parametrize("garbage", JUNK[:4])
+def test_garbage_between_complete_frames_loses_no_frame(garbage):
     offsets = _offsets(PAVE64)
     cut = offsets[8]
     data = PAVE64[:cut] + garbage + PAVE64[cut:]
     frames, stats = split_stream(data)
-    numbers = [f.frame_number for f in frames]
-    assert numbers == list(range(17565, 17570)) + [17580, 17581]  # after the garbage: wait for the IDR
+    assert [f.frame_number for f in frames] == list(range(17565, 17582))  # nothing waits for the IDR
     assert stats["resyncs"] >= 1 and stats["garbage_bytes"] >= len(garbage) - 3
     decoded, dstats = decode_file(data)
-    assert len(decoded) == 7 and dstats["decode_errors"] == 0
+    assert len(decoded) == 17 and dstats["decode_errors"] == 0 and dstats["reference_gaps"] == 0
+
+
+@pytest.mark.parametrize("chunk", [1, 997, 1 << 30])
+@pytest.mark.parametrize("capture,start", [(PAVE64, 0), (PAVE64, 3), (PAVE68, 0)])
+def test_junk_after_every_frame_decodes_every_frame(capture, start, chunk):
+    # pave.bin from frame 0: as recorded, joined mid-GOP (3 P-frames whose references were never
+    # received come before the first IDR); from frame 3: from the IDR on. Either way every frame
+    # from the first IDR on decodes, to the same pictures as without the junk.
+    data = _with_junk(capture, start=start)
+    parser, decoder = PaveParser(), H264Decoder()
+    frames = []
+    for i in range(0, len(data), chunk):
+        for pave in parser.feed(data[i:i + chunk]):
+            frames += [(pave.frame_number, picture) for picture in decoder.decode(pave)]
+    reference, _ = decode_file(capture)
+    assert [n for n, _ in frames] == [f.frame_number for f in reference] and len(frames) in (17, 5)
+    assert decoder.errors == 0 and decoder.reference_gaps == 0 and parser.stats["resyncs"] >= len(frames) - 1
+    for (_, picture), want in zip(frames, reference):
+        assert np.array_equal(picture.to_ndarray(format="bgr24")[:360], want.image)
 
 
 @pytest.mark.parametrize("chunk", [1, 1460, 1 << 30])
-def test_truncated_frame_is_dropped_and_the_next_header_found(chunk):
+def test_truncated_frame_is_dropped_and_the_decoder_decides(chunk):
     offsets = _offsets(PAVE64)
     # Cut frame 10 (number 17572) short by 500 bytes: its header promises more than precedes frame 11.
     data = PAVE64[:offsets[11] - 500] + PAVE64[offsets[11]:]
-    parser = PaveParser()
+    parser, decoder = PaveParser(), H264Decoder()
     frames = [f for i in range(0, len(data), chunk) for f in parser.feed(data[i:i + chunk])]
-    stats = parser.stats
-    assert stats["truncated"] == 1
+    assert parser.stats["truncated"] == 1
     numbers = [f.frame_number for f in frames]
-    assert numbers == list(range(17565, 17572)) + [17580, 17581]  # cut frame gone; P-frames wait for the IDR
+    assert numbers == list(range(17565, 17572)) + list(range(17573, 17582))  # only the cut frame is gone
+    # 17572 was a reference picture: the H.264 frame_num says so, and the P-frames wait for the IDR.
+    decoded = [f.frame_number for f in frames if decoder.decode(f)]
+    assert decoded == list(range(17565, 17572)) + [17580, 17581]
+    assert decoder.reference_gaps == 1 and decoder.errors == 0
 
 
 def test_header_with_a_huge_size_does_not_hold_back_the_stream():

@@ -90,6 +90,32 @@ def test_client_reconnects_after_silence_and_close_and_resyncs():
     assert arrivals == sorted(arrivals) and all(f.decoded_at >= f.arrival for f in buffer.snapshot())
 
 
+def test_client_over_tcp_with_junk_between_frames_decodes_every_frame():
+    # The real capture served as a drone with a noisy stream would: a few junk bytes after every
+    # complete frame. Joined mid-GOP (3 P-frames before the first IDR), then again from the IDR on.
+    offsets = _offsets(PAVE64) + [len(PAVE64)]
+    chunks = [PAVE64[a:b] for a, b in zip(offsets, offsets[1:])]
+    junk = [b"\x00" * 5, b"PaV", b"PaVE" + bytes(60), bytes(range(7, 40))]
+    noisy = b"".join(c + junk[k % len(junk)] for k, c in enumerate(chunks))
+    from_idr = b"".join(c + junk[k % len(junk)] for k, c in enumerate(chunks[3:]))
+    server = StreamServer([(noisy, "close"), (from_idr, "stall")])
+    buffer = FrameBuffer(capacity=64)
+    client = VideoClient("127.0.0.1", server.port, VideoPipeline(buffer), silence=0.5)
+    client.start()
+    try:
+        assert buffer.wait_total(34, timeout=20.0), f"{buffer.total} frames, {client.pipeline.stats}"
+        assert client.pipeline.drain(5.0)
+    finally:
+        client.stop()
+        server.close()
+    numbers = [f.frame_number for f in buffer.snapshot()]
+    assert numbers == list(range(17565, 17582)) * 2  # every frame from the first IDR on, both times
+    stats = client.pipeline.stats
+    assert stats["decode_errors"] == 0 and stats["reference_gaps"] == 0 and stats["resyncs"] >= 30
+    assert stats["skipped_until_key"] == 3  # only the P-frames before the first IDR
+    assert all(f.image.shape == (360, 640, 3) for f in buffer.snapshot()[-2:])
+
+
 def test_client_retries_until_the_server_exists():
     # Reserve a port, then start serving on it only after the client has failed once.
     probe = socket.socket()

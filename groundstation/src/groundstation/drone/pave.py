@@ -11,10 +11,13 @@ chapter 7.3; ``parrot_video_encapsulation_t``)::
     48 advertised_size u32                   52 reserved (12 bytes)                   = 64 bytes
 
 Newer firmware sends 68-byte headers; ``header_size`` is honoured, whatever it says (within reason).
-The parser resynchronises on the next ``b"PaVE"`` after garbage, a bad header or a truncated frame,
-and then drops frames until an I or IDR frame: a P-frame whose reference was lost decodes to smears.
-A gap in the PaVE frame numbers alone is only counted (``stats["gaps"]``): whether the frames that
-follow can be decoded is decided by the decoder from the H.264 ``frame_num`` (``h264.py``).
+The parser resynchronises on the next ``b"PaVE"`` after garbage, a bad header or a truncated frame.
+Losing sync is not losing a frame: garbage between two complete frames costs nothing, and the frames
+behind it are handed on. Whether a frame really went missing (a truncated frame is dropped) and the
+frames that follow refer to it is decided by the decoder from the H.264 ``frame_num`` where the PaVE
+numbers jump (``h264.py``, ``video.H264Decoder``); a gap in the PaVE numbers alone is only counted
+(``stats["gaps"]``). The parser itself waits for an I or IDR frame only where there is no reference
+at all: at the start of a stream and after :meth:`PaveParser.resync` (a reconnect).
 """
 
 from __future__ import annotations
@@ -117,8 +120,10 @@ class PaveParser:
 
     ``feed(data, arrival)`` returns the complete frames that are ready to decode. ``stats`` counts
     ``frames`` (returned), ``garbage_bytes`` (skipped while searching a header), ``resyncs``,
-    ``truncated`` (a frame cut short by the next header), ``skipped_until_key`` (frames dropped
-    while waiting for an I/IDR frame), ``advertisements``, ``header_sizes`` (size -> count).
+    ``truncated`` (a frame cut short by the next header, dropped), ``skipped_until_key`` (frames
+    dropped while waiting for the first I/IDR frame, or the first after :meth:`resync`),
+    ``advertisements``, ``gaps`` (jumps in the PaVE numbers), ``header_sizes`` (size -> count).
+    ``wait_for_key=False`` hands on every frame from the first one (for tools that look at headers).
     """
 
     def __init__(self, *, wait_for_key: bool = True) -> None:
@@ -137,18 +142,25 @@ class PaveParser:
         return len(self._buf)
 
     def resync(self) -> None:
-        """Forget the partial frame (e.g. after a reconnect) and wait for a key frame again."""
+        """Forget the partial frame (e.g. after a reconnect) and wait for a key frame again.
+
+        A new connection may start anywhere in the drone's stream, so unlike garbage inside one
+        stream (see :meth:`_lost_sync`) this waits for an I or IDR frame.
+        """
         if self._buf:
             self.stats["garbage_bytes"] += len(self._buf)
         self._buf.clear()
         self._scanned = 0
         self._head = None
         self._lost_sync()
-
-    def _lost_sync(self) -> None:
-        self.stats["resyncs"] += 1
         if self._wait_for_key:
             self._need_key = True
+
+    def _lost_sync(self) -> None:
+        # Counted only. Waiting for a key frame here would drop a whole GOP after a few junk bytes
+        # between complete frames, although nothing was lost; when a frame was lost (truncated and
+        # dropped), the PaVE numbers jump and the decoder checks the H.264 frame_num.
+        self.stats["resyncs"] += 1
 
     def _skip_to_signature(self, start: int) -> None:
         """Drop bytes up to the next possible ``PaVE`` at or after ``start``."""
