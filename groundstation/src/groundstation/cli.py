@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "groundstation.commands.analyze",
     "groundstation.commands.drone",
     "groundstation.commands.fly",
+    "groundstation.commands.xbee",
 )
 
 EXIT_USAGE = 2

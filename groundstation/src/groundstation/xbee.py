@@ -1,0 +1,293 @@
+"""XBee Pro S1 (802.15.4) set-up and status over the radio's AT command mode.
+
+The two radios of the link run in transparent mode (``AP=0``): bytes in on one serial port come
+out of the other. Digi's ``digi-xbee`` library talks to a radio through API frames only: on a radio
+with ``AP=0`` its ``XBeeDevice.open()`` enters command mode just to read ``AP`` and then raises
+``InvalidOperatingModeException`` (digi/xbee/devices.py, ``_do_open``), and every
+``get_parameter``/``set_parameter``/``write_changes`` is an API frame the radio would forward over
+the air as data. Switching the radios to API mode for the set-up and back would leave a radio in
+API mode (silent on the link) whenever the set-up is interrupted. So this module uses digi-xbee for
+what fits (its serial port class with exclusive access, its hardware-version and baud-rate tables)
+and does the AT command mode itself, as the product manual (XBee/XBee-PRO RF Modules, 802.15.4,
+"AT Command Mode") describes: silence for the guard time ``GT`` (1 s by default), ``+++``, silence
+again, ``OK\\r``; then ``AT<cmd>[param]\\r`` lines answered by a value (hex, no leading zeros),
+``OK\\r`` or ``ERROR\\r``; ``ATWR`` writes to non-volatile memory, ``ATCN`` leaves command mode and
+applies the changes (a new ``BD`` takes effect only then). ``KY`` is write-only: a query answers
+``OK``, never the key.
+
+:func:`open_radio` finds the baud rate the radio answers at (the link's 57600 first, then the usual
+rates); :func:`read_status` reads what ``groundstation xbee status`` shows; :func:`configure`
+writes, stores and verifies one radio of the pair (``groundstation xbee setup``).
+"""
+
+from __future__ import annotations
+
+import secrets
+import time
+from dataclasses import dataclass
+
+import serial
+from digi.xbee.models.hw import HardwareVersion
+from digi.xbee.profile import FirmwareBaudrate
+from digi.xbee.serial import XBeeSerialPort
+
+from .checks import check_range
+from .errors import LinkError
+
+LINK_BAUD = 57600                       # the Nano's UART rate on the link (firmware config)
+LINK_BD = FirmwareBaudrate.BD_57600.index  # 6
+# The rates tried to find a radio, in that order: the link's, the factory default, then the others
+# an XBee 802.15.4 supports (BD 0-7).
+USUAL_BAUDS = (57600, 9600, 115200, 38400, 19200, 4800, 2400, 1200)
+GUARD_TIME_S = 1.0                      # GT default 0x3E8 ms: silence needed before and after "+++"
+GUARD_MARGIN_S = 0.1                    # on top of the guard time: USB adapters buffer a little
+COMMAND_TIMEOUT_S = 1.0                 # an AT command is answered within a few ms; this is generous
+NODE_NAME_MAX = 20                      # NI: 1-20 printable ASCII characters, no leading space
+KEY_BYTES = 16                          # KY: AES-128
+CHANNELS = (0x0C, 0x17)                 # CH range both the XBee (0x0B-0x1A) and the PRO (0x0C-0x17) take
+DEFAULT_CHANNEL = 0x0F                  # 2425 MHz: in the gap between Wi-Fi channels 1 and 6 (the drone's Wi-Fi)
+NO_PACKET_RSSI = 0                      # DB before any packet was received
+
+
+class XBeeError(LinkError):
+    """The radio is missing, does not answer, or refused or lost a setting."""
+
+
+@dataclass(frozen=True)
+class RadioStatus:
+    """What a radio reports in command mode (numbers as the radio gives them)."""
+
+    port: str
+    baud: int                # the rate it answered at
+    firmware: int            # VR, e.g. 0x10EF for 802.15.4 firmware 10EF
+    hardware: int            # HV, e.g. 0x1842 for an XBee-PRO S1
+    channel: int             # CH
+    pan_id: int              # ID
+    encryption: bool         # EE
+    baud_setting: int        # BD index (6 = 57600)
+    api_mode: int            # AP (0 = transparent)
+    node_name: str           # NI
+    rssi_dbm: int | None     # -DB of the last packet received, None before any
+    serial_number: int       # SH << 32 | SL
+
+    @property
+    def hardware_name(self) -> str:
+        version = HardwareVersion.get(self.hardware >> 8)
+        return version.description if version is not None else "unknown hardware"
+
+    @property
+    def baud_setting_rate(self) -> int | None:
+        rate = FirmwareBaudrate.get(self.baud_setting)
+        return rate.baudrate if rate is not None else None
+
+    def problems(self) -> list[str]:
+        """Why this radio cannot carry the link, one phrase each (empty when it can)."""
+        found = []
+        if self.baud != LINK_BAUD:
+            found.append(f"it answers at {self.baud} baud, the link runs at {LINK_BAUD}")
+        if self.api_mode != 0:
+            found.append(f"it is in API mode (AP={self.api_mode}), the link needs transparent mode (AP=0)")
+        if not self.encryption:
+            found.append("AES encryption is off (EE=0)")
+        return found
+
+
+class ATCommandMode:
+    """One radio's AT command mode on a serial port: enter, commands, exit.
+
+    ``clock`` and ``sleep`` are injectable for tests; ``guard_time`` must be at least the radio's
+    GT. The port is opened with exclusive access, so a running ``groundstation link`` is not
+    disturbed by a set-up on the same port.
+    """
+
+    def __init__(self, port: str, baud: int, *, guard_time: float = GUARD_TIME_S,
+                 clock=time.monotonic, sleep=time.sleep) -> None:
+        self.port_name = port
+        self.baud = baud
+        self.guard_time = check_range(guard_time, "guard_time", 0.0, 10.0)
+        self.clock = clock
+        self.sleep = sleep
+        self._serial = XBeeSerialPort(baud, port, timeout=0.02)
+        try:
+            self._serial.open()
+        except serial.SerialException as exc:
+            raise XBeeError(f"XBee port {port}: cannot open it ({_reason(exc)}); is the radio plugged in?") from None
+        self.in_command_mode = False
+
+    def close(self) -> None:
+        self._serial.close()
+
+    def __enter__(self) -> "ATCommandMode":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        try:
+            if self.in_command_mode:
+                self.exit()
+        except (XBeeError, serial.SerialException, OSError):
+            pass  # leaving anyway: the radio drops out of command mode after CT (10 s) on its own
+        finally:
+            self.close()
+
+    def set_baud(self, baud: int) -> None:
+        self.baud = baud
+        self._serial.baudrate = baud
+
+    def enter(self) -> bool:
+        """Send ``+++`` between two guard times; True when the radio answered ``OK``."""
+        ser = self._serial
+        ser.reset_input_buffer()
+        self.sleep(self.guard_time + GUARD_MARGIN_S)
+        ser.reset_input_buffer()  # whatever came over the air meanwhile is not an answer
+        ser.write(b"+++")
+        ser.flush()
+        answer = self._read_line(self.guard_time + GUARD_MARGIN_S + COMMAND_TIMEOUT_S)
+        self.in_command_mode = answer is not None and answer.endswith("OK")
+        return self.in_command_mode
+
+    def command(self, name: str, parameter: str = "") -> str:
+        """Send ``AT<name><parameter>``; the answer line (without CR), or :class:`XBeeError`."""
+        line = f"AT{name}{parameter}\r".encode("ascii")
+        self._serial.write(line)
+        self._serial.flush()
+        answer = self._read_line(COMMAND_TIMEOUT_S)
+        if answer is None:
+            raise XBeeError(f"XBee on {self.port_name}: no answer to AT{name} (radio left command mode?)")
+        if answer == "ERROR":
+            shown = f"AT{name} {parameter}" if name != "KY" else "ATKY (key not shown)"
+            raise XBeeError(f"XBee on {self.port_name}: the radio refused {shown.strip()}")
+        return answer
+
+    def query(self, name: str) -> int:
+        """A numeric register (hex on the wire)."""
+        answer = self.command(name)
+        try:
+            return int(answer, 16)
+        except ValueError:
+            raise XBeeError(f"XBee on {self.port_name}: AT{name} answered {answer!r}, not a hex number") from None
+
+    def set(self, name: str, parameter: str) -> None:
+        answer = self.command(name, parameter)
+        if answer != "OK":
+            raise XBeeError(f"XBee on {self.port_name}: AT{name} answered {answer!r}, expected OK")
+
+    def exit(self) -> None:
+        """ATCN: leave command mode; pending changes (a new BD too) take effect now."""
+        self.in_command_mode = False
+        self.set("CN", "")
+
+    def _read_line(self, timeout: float) -> str | None:
+        deadline = self.clock() + timeout
+        data = bytearray()
+        while self.clock() < deadline:
+            chunk = self._serial.read(64)
+            if chunk:
+                data += chunk
+                if b"\r" in data:
+                    line = data[:data.index(b"\r")]
+                    # Drop stray bytes from the air that arrived just before the answer.
+                    return line.decode("ascii", "replace").strip("\x00\n ")
+        return None
+
+
+def _reason(exc: Exception) -> str:
+    text = str(exc)
+    if "No such file" in text or "could not open port" in text and "2]" in text:
+        return "no such device"
+    if "Permission denied" in text:
+        return "permission denied (add yourself to the dialout group)"
+    if "Resource temporarily unavailable" in text or "exclusively lock" in text:
+        return "in use by another program"
+    return text
+
+
+def open_radio(port: str, *, bauds=USUAL_BAUDS, guard_time: float = GUARD_TIME_S,
+               clock=time.monotonic, sleep=time.sleep, progress=None) -> ATCommandMode:
+    """The radio on ``port`` in command mode, at the first of ``bauds`` where it answers ``+++``.
+
+    ``progress(baud)`` is called before each attempt (each costs two guard times).
+    """
+    radio = ATCommandMode(port, bauds[0], guard_time=guard_time, clock=clock, sleep=sleep)
+    try:
+        for baud in bauds:
+            if progress is not None:
+                progress(baud)
+            radio.set_baud(baud)
+            if radio.enter():
+                return radio
+    except (serial.SerialException, OSError) as exc:
+        radio.close()
+        raise XBeeError(f"XBee port {port}: {_reason(exc)}") from None
+    radio.close()
+    tried = ", ".join(map(str, bauds))
+    raise XBeeError(f"XBee on {port}: no answer to +++ at {tried} baud "
+                    "(is it an XBee 802.15.4 radio, powered, not in API mode?)")
+
+
+def read_status(radio: ATCommandMode) -> RadioStatus:
+    """Every register ``groundstation xbee status`` shows, from a radio in command mode."""
+    q = radio.query
+    rssi = q("DB")
+    return RadioStatus(port=radio.port_name, baud=radio.baud, firmware=q("VR"), hardware=q("HV"),
+                       channel=q("CH"), pan_id=q("ID"), encryption=bool(q("EE")), baud_setting=q("BD"),
+                       api_mode=q("AP"), node_name=radio.command("NI"),
+                       rssi_dbm=None if rssi == NO_PACKET_RSSI else -rssi,
+                       serial_number=q("SH") << 32 | q("SL"))
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """What both radios of the pair get; ``key`` is never shown or read back."""
+
+    channel: int
+    pan_id: int
+    key: bytes
+
+    @classmethod
+    def generate(cls, channel: int = DEFAULT_CHANNEL, pan_id: int | None = None) -> "LinkSettings":
+        """Fresh settings: a random AES-128 key and, unless given, a random PAN ID."""
+        check_range(channel, "channel", *CHANNELS)
+        if pan_id is None:
+            pan_id = secrets.randbelow(0xFFFF)  # 0..0xFFFE: 0xFFFF would mean "any PAN"
+            if pan_id == 0x3332:               # the factory default: any stranger's radio has it
+                pan_id ^= 0x8000
+        check_range(pan_id, "pan_id", 0, 0xFFFE)
+        return cls(channel, pan_id, secrets.token_bytes(KEY_BYTES))
+
+
+def check_node_name(name: str, parameter: str = "node_name") -> str:
+    """``name`` when the radio takes it as NI, else ``ValueError`` naming ``parameter``."""
+    if not 1 <= len(name) <= NODE_NAME_MAX:
+        raise ValueError(f"{parameter}: {name!r} must have 1 to {NODE_NAME_MAX} characters")
+    if name.startswith(" ") or "," in name or not all(" " <= c <= "~" for c in name):
+        raise ValueError(f"{parameter}: {name!r} must be printable ASCII, no comma, not starting with a space")
+    return name
+
+
+def configure(radio: ATCommandMode, settings: LinkSettings, node_name: str, *,
+              verify_bauds=(LINK_BAUD,)) -> RadioStatus:
+    """Write the link's settings into one radio (in command mode), store them (WR), verify.
+
+    The radio is then left in transparent mode at 57600 baud; the returned status was read back
+    after entering command mode again at that rate, so it shows what the radio really kept.
+    """
+    check_node_name(node_name)
+    writes = [("CH", f"{settings.channel:X}"), ("ID", f"{settings.pan_id:X}"), ("AP", "0"),
+              ("EE", "1"), ("KY", settings.key.hex().upper()), ("NI", node_name), ("BD", f"{LINK_BD:X}")]
+    for name, value in writes:
+        radio.set(name, value)
+    radio.set("WR", "")
+    radio.exit()  # the new BD takes effect here
+    radio.set_baud(verify_bauds[0])
+    if not radio.enter():
+        raise XBeeError(f"XBee on {radio.port_name}: no answer at {LINK_BAUD} baud after the set-up "
+                        "(the baud rate change did not take)")
+    status = read_status(radio)
+    expected = {"channel": settings.channel, "pan_id": settings.pan_id, "encryption": True,
+                "baud_setting": LINK_BD, "api_mode": 0, "node_name": node_name}
+    wrong = [f"{field} is {getattr(status, field)!r}, not {want!r}" for field, want in expected.items()
+             if getattr(status, field) != want]
+    if wrong:
+        raise XBeeError(f"XBee on {radio.port_name}: read back after writing: " + "; ".join(wrong))
+    radio.exit()
+    return status

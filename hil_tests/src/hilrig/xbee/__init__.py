@@ -1,0 +1,6 @@
+"""A simulated XBee-PRO S1 radio in AT command mode on a pty (``groundstation xbee`` tests)."""
+
+from .device import SimXBee
+from .model import BAUD_RATES, XBeeModel
+
+__all__ = ["BAUD_RATES", "SimXBee", "XBeeModel"]

@@ -1,0 +1,101 @@
+"""The simulated XBee on a pty: the host opens ``port`` as it would ``/dev/ttyUSB0``.
+
+A thread moves bytes between the pty and an :class:`~hilrig.xbee.model.XBeeModel` and lets time
+pass for it (the guard times). The model hears the host only at its own baud rate: the rate the
+host set on its end is read from the pty's termios, as the radio's UART would sample the line.
+Answers sent while the host listens at another rate arrive as junk, as they would on a real wire.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import termios
+import threading
+import time
+import tty
+
+from .model import XBeeModel
+
+_SPEEDS = {getattr(termios, f"B{rate}"): rate for rate in
+           (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400)}
+_POLL_S = 0.005
+
+
+class SimXBee:
+    """An XBee-PRO S1 on a pty. Use as a context manager; ``port`` is the device path to open.
+
+    ``model`` is the radio behind the port; :meth:`swap` replaces it (unplugging one radio from
+    the USB adapter and plugging in another). ``model`` keyword arguments build the first one.
+    """
+
+    def __init__(self, model: XBeeModel | None = None, **model_args) -> None:
+        self.model = model if model is not None else XBeeModel(**model_args)
+        self._lock = threading.Lock()
+        self._master, slave = os.openpty()
+        tty.setraw(self._master)
+        self.port = os.ttyname(slave)
+        # Held open so that the master never sees a hang-up between two host sessions, and so that
+        # the host's baud rate can be read.
+        self._slave = slave
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sim-xbee", daemon=True)
+        self.errors: list[BaseException] = []
+
+    def start(self) -> "SimXBee":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def __enter__(self) -> "SimXBee":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def swap(self, model: XBeeModel) -> XBeeModel:
+        """Put another radio behind the port; returns the one taken out."""
+        with self._lock:
+            old, self.model = self.model, model
+        return old
+
+    def host_baud(self) -> int | None:
+        try:
+            return _SPEEDS.get(termios.tcgetattr(self._slave)[4])
+        except termios.error:
+            return None
+
+    def _send(self, data: bytes, radio_baud: int) -> None:
+        if not data:
+            return
+        if self.host_baud() != radio_baud:
+            data = bytes(0xF0 if b & 1 else 0x00 for b in data)  # framing errors on the host's side
+        os.write(self._master, data)
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                ready, _, _ = select.select([self._master], [], [], _POLL_S)
+                now = time.monotonic()
+                with self._lock:
+                    model = self.model
+                    if ready:
+                        try:
+                            data = os.read(self._master, 4096)
+                        except OSError:
+                            data = b""
+                        # The answer to ATCN goes out at the old rate, before a new BD takes effect.
+                        baud = model.baud
+                        self._send(model.feed(data, now, self.host_baud()), baud)
+                    self._send(model.tick(now), model.baud)
+        except BaseException as exc:  # a test must see it rather than a silent radio
+            self.errors.append(exc)
+            raise
