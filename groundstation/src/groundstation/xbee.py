@@ -141,7 +141,9 @@ class ATCommandMode:
         ser.reset_input_buffer()  # whatever came over the air meanwhile is not an answer
         ser.write(b"+++")
         ser.flush()
-        answer = self._read_line(self.guard_time + GUARD_MARGIN_S + COMMAND_TIMEOUT_S)
+        # The OK comes one guard time after the last '+'; half a guard time more (at least 0.2 s)
+        # covers a slow USB adapter without making the search over eight baud rates slow.
+        answer = self._read_line(self.guard_time + GUARD_MARGIN_S + max(0.2, self.guard_time / 2))
         self.in_command_mode = answer is not None and answer.endswith("OK")
         return self.in_command_mode
 

@@ -10,7 +10,6 @@ again on both radios.
 
 from __future__ import annotations
 
-import sys
 import time
 
 from .. import xbee
@@ -55,7 +54,7 @@ def register(subparsers) -> None:
 
 def _progress(port):
     def show(baud):
-        print(f"  trying {port} at {baud} baud ...", file=sys.stderr, flush=True)
+        print(f"  trying {port} at {baud} baud ...", flush=True)
     return show
 
 
@@ -88,8 +87,9 @@ def _status(args) -> int:
     return 0
 
 
-def _configure_one(port, settings, name, guard_time, label, *, expect_other_than=None):
-    with xbee.open_radio(port, guard_time=guard_time, progress=_progress(port)) as radio:
+def _configure_one(port, settings, name, guard_time, label, *, expect_other_than=None, baud=None):
+    bauds = xbee.USUAL_BAUDS if baud is None else (baud, *(b for b in xbee.USUAL_BAUDS if b != baud))
+    with xbee.open_radio(port, bauds=bauds, guard_time=guard_time, progress=_progress(port)) as radio:
         before = xbee.read_status(radio)
         if expect_other_than is not None and before.serial_number == expect_other_than:
             raise xbee.XBeeError(f"{label} radio on {port} is the first one again (serial "
@@ -102,7 +102,7 @@ def _configure_one(port, settings, name, guard_time, label, *, expect_other_than
 
 
 def _wait_for_other_radio(port, serial_number, guard_time, timeout):
-    """--yes on one port: poll until a radio with another serial number answers there."""
+    """--yes on one port: poll until a radio with another serial number answers; its baud rate."""
     deadline = time.monotonic() + timeout
     print(f"unplug the first radio and plug in the second on {port}; waiting up to {timeout:g} s ...",
           flush=True)
@@ -110,7 +110,7 @@ def _wait_for_other_radio(port, serial_number, guard_time, timeout):
         try:
             with xbee.open_radio(port, guard_time=guard_time) as radio:
                 if xbee.read_status(radio).serial_number != serial_number:
-                    return
+                    return radio.baud
         except xbee.XBeeError:
             pass  # unplugged, or the new radio not powered yet
         time.sleep(SWAP_POLL_S)
@@ -126,9 +126,10 @@ def _setup(args) -> int:
                                           None if args.pan_id is None else check_range(args.pan_id, "--pan-id", 0, 0xFFFE))
     first = _configure_one(args.port, settings, first_name, args.guard_time, "first")
     second_port = args.second_port or args.port
+    baud = None
     if args.second_port is None:
         if args.yes:
-            _wait_for_other_radio(args.port, first.serial_number, args.guard_time, args.swap_timeout)
+            baud = _wait_for_other_radio(args.port, first.serial_number, args.guard_time, args.swap_timeout)
         else:
             try:
                 input(f"unplug the first radio, plug the second into {args.port}, then press Enter: ")
@@ -136,7 +137,7 @@ def _setup(args) -> int:
                 raise xbee.XBeeError("the second radio was not configured: no answer to the prompt "
                                      "(pass --second-port PORT or --yes)") from None
     _configure_one(second_port, settings, second_name, args.guard_time, "second",
-                   expect_other_than=first.serial_number)
+                   expect_other_than=first.serial_number, baud=baud)
     print("both radios: same channel, PAN ID and a new AES key (not shown, not stored); "
           "to rotate the key, run this again on both")
     return 0

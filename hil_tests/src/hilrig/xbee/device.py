@@ -62,9 +62,15 @@ class SimXBee:
         self.stop()
 
     def swap(self, model: XBeeModel) -> XBeeModel:
-        """Put another radio behind the port; returns the one taken out."""
+        """Put another radio behind the port; returns the one taken out.
+
+        Both are power-cycled, as unplugging and plugging in a USB adapter does: the one taken out
+        keeps only what it stored (ATWR), the new one starts in data mode.
+        """
         with self._lock:
             old, self.model = self.model, model
+            old.power_cycle()
+            model.power_cycle()
         return old
 
     def host_baud(self) -> int | None:
