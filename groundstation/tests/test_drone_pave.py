@@ -150,6 +150,17 @@ def test_truncated_frame_is_dropped_and_the_decoder_decides(chunk):
     assert decoder.reference_gaps == 1 and decoder.errors == 0
 
 
+def test_cut_short_frame_followed_closely_by_a_header_is_still_found():
+    # Frame 100's header promises 100 bytes more than it has: frames 101 and 102 (84 bytes each)
+    # lie inside that extent, and frame 103's header just after it, where junk would sit. Only the
+    # header of frame 101 there would prove frame 100 whole.
+    real = split_stream(PAVE64)[0][0]
+    tiny = [pack_header(20, n, n, FrameType.I) + bytes(range(20)) for n in (101, 102, 103, 104)]
+    data = pack_header(len(real.payload) + 100, 100, 100, FrameType.IDR) + real.payload + b"".join(tiny)
+    frames, stats = split_stream(data)
+    assert stats["truncated"] == 1 and [f.frame_number for f in frames] == [101, 102, 103, 104]
+
+
 def test_header_with_a_huge_size_does_not_hold_back_the_stream():
     # A corrupt header that promises 4 MB: the frames behind it must come out long before 4 MB arrive.
     bogus = pack_header(4 * 1024 * 1024 - 1, 1, 1, FrameType.P)

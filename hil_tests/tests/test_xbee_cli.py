@@ -50,6 +50,9 @@ def test_setup_both_radios_on_two_ports_then_status(capsys):
         key = assert_link_ready(first, "groundstation")
         assert_link_ready(second, "drone-nano", key)
         assert first.stored.numbers["ID"] == second.stored.numbers["ID"] == 0x1A2B
+        # Each sends to the other only: ground station MY 1 -> DL 2, Nano MY 2 -> DL 1.
+        assert [first.stored.numbers[k] for k in ("MY", "DH", "DL")] == [1, 0, 2]
+        assert [second.stored.numbers[k] for k in ("MY", "DH", "DL")] == [2, 0, 1]
         assert f"{key:X}" not in out + err and f"{key:x}" not in out + err  # the key is never shown
         assert "found at 9600 baud" in out and "found at 57600 baud" in out
         assert "written and read back" in out
@@ -61,6 +64,7 @@ def test_setup_both_radios_on_two_ports_then_status(capsys):
         for expected in ("firmware    10EF (802.15.4)", "hardware    1842 (XBP24-Axx-xx)", "channel     0x0F",
                          "PAN ID      0x1A2B", "encryption  on", "baud        57600 (BD=6)",
                          "mode        transparent (AP=0)", "node name   drone-nano", "last RSSI   -47 dBm",
+                         "address     MY 0x2, sends to DH/DL 0x1",
                          "answered at 57600 baud"):
             assert expected in out, out
 

@@ -69,6 +69,8 @@ class RadioStatus:
     node_name: str           # NI
     rssi_dbm: int | None     # -DB of the last packet received, None before any
     serial_number: int       # SH << 32 | SL
+    address: int = 0         # MY, its own 16-bit address
+    destination: int = 0     # DH << 32 | DL, where it sends
 
     @property
     def hardware_name(self) -> str:
@@ -234,7 +236,7 @@ def read_status(radio: ATCommandMode) -> RadioStatus:
                        channel=q("CH"), pan_id=q("ID"), encryption=bool(q("EE")), baud_setting=q("BD"),
                        api_mode=q("AP"), node_name=radio.command("NI"),
                        rssi_dbm=None if rssi == NO_PACKET_RSSI else -rssi,
-                       serial_number=q("SH") << 32 | q("SL"))
+                       serial_number=q("SH") << 32 | q("SL"), address=q("MY"), destination=q("DH") << 32 | q("DL"))
 
 
 @dataclass(frozen=True)
@@ -266,27 +268,35 @@ def check_node_name(name: str, parameter: str = "node_name") -> str:
     return name
 
 
+# 16-bit addresses (MY) of the pair: each radio sends to the other only (DH 0, DL = the other's MY).
+GROUND_ADDRESS, NANO_ADDRESS = 1, 2
+
+
 def configure(radio: ATCommandMode, settings: LinkSettings, node_name: str, *,
-              verify_bauds=(LINK_BAUD,)) -> RadioStatus:
+              address: int = GROUND_ADDRESS, destination: int = NANO_ADDRESS) -> RadioStatus:
     """Write the link's settings into one radio (in command mode), store them (WR), verify.
 
     The radio is then left in transparent mode at 57600 baud; the returned status was read back
     after entering command mode again at that rate, so it shows what the radio really kept.
     """
     check_node_name(node_name)
-    writes = [("CH", f"{settings.channel:X}"), ("ID", f"{settings.pan_id:X}"), ("AP", "0"),
+    check_range(address, "address", 0, 0xFFFE)
+    check_range(destination, "destination", 0, 0xFFFE)
+    writes = [("CH", f"{settings.channel:X}"), ("ID", f"{settings.pan_id:X}"), ("MY", f"{address:X}"),
+              ("DH", "0"), ("DL", f"{destination:X}"), ("AP", "0"),
               ("EE", "1"), ("KY", settings.key.hex().upper()), ("NI", node_name), ("BD", f"{LINK_BD:X}")]
     for name, value in writes:
         radio.set(name, value)
     radio.set("WR", "")
     radio.exit()  # the new BD takes effect here
-    radio.set_baud(verify_bauds[0])
+    radio.set_baud(LINK_BAUD)
     if not radio.enter():
         raise XBeeError(f"XBee on {radio.port_name}: no answer at {LINK_BAUD} baud after the set-up "
                         "(the baud rate change did not take)")
     status = read_status(radio)
     expected = {"channel": settings.channel, "pan_id": settings.pan_id, "encryption": True,
-                "baud_setting": LINK_BD, "api_mode": 0, "node_name": node_name}
+                "baud_setting": LINK_BD, "api_mode": 0, "node_name": node_name, "address": address,
+                "destination": destination}
     wrong = [f"{field} is {getattr(status, field)!r}, not {want!r}" for field, want in expected.items()
              if getattr(status, field) != want]
     if wrong:

@@ -30,8 +30,10 @@ def register(subparsers) -> None:
 
     setup = sub.add_parser("setup", help="configure both radios of the pair, one after the other",
                            description=__doc__.split("\n\n")[1])
-    setup.add_argument("--port", required=True, help="serial port of the USB adapter holding the first radio")
-    setup.add_argument("--second-port", help="port of the second radio (default: the same port, after a swap)")
+    setup.add_argument("--port", required=True,
+                       help="serial port of the USB adapter holding the first radio (the ground station's)")
+    setup.add_argument("--second-port", help="port of the second radio, the Nano's (default: the same port, "
+                                             "after a swap)")
     setup.add_argument("--yes", action="store_true",
                        help="do not prompt for the swap: wait until a different radio answers on --port")
     setup.add_argument("--channel", type=_int, default=xbee.DEFAULT_CHANNEL,
@@ -71,6 +73,7 @@ def _describe(status: xbee.RadioStatus) -> list[str]:
         f"baud        {rate if rate else 'unknown'} (BD={status.baud_setting})",
         f"mode        {'transparent' if status.api_mode == 0 else 'API'} (AP={status.api_mode})",
         f"node name   {status.node_name}",
+        f"address     MY 0x{status.address:X}, sends to DH/DL 0x{status.destination:X}",
         f"last RSSI   {rssi}",
         f"serial      {status.serial_number >> 32:08X} {status.serial_number & 0xFFFFFFFF:08X}",
     ]
@@ -87,7 +90,8 @@ def _status(args) -> int:
     return 0
 
 
-def _configure_one(port, settings, name, guard_time, label, *, expect_other_than=None, baud=None):
+def _configure_one(port, settings, name, guard_time, label, *, address, destination, expect_other_than=None,
+                   baud=None):
     bauds = xbee.USUAL_BAUDS if baud is None else (baud, *(b for b in xbee.USUAL_BAUDS if b != baud))
     with xbee.open_radio(port, bauds=bauds, guard_time=guard_time, progress=_progress(port)) as radio:
         before = xbee.read_status(radio)
@@ -95,7 +99,7 @@ def _configure_one(port, settings, name, guard_time, label, *, expect_other_than
             raise xbee.XBeeError(f"{label} radio on {port} is the first one again (serial "
                                  f"{before.serial_number:016X}): plug in the other radio")
         print(f"{label} radio: {before.hardware_name}, firmware {before.firmware:X}, found at {radio.baud} baud")
-        status = xbee.configure(radio, settings, name)
+        status = xbee.configure(radio, settings, name, address=address, destination=destination)
     print(f"{label} radio: channel 0x{status.channel:02X}, PAN 0x{status.pan_id:04X}, AES on, "
           f"{status.baud_setting_rate} baud, transparent, name {status.node_name!r}: written and read back")
     return status
@@ -124,7 +128,8 @@ def _setup(args) -> int:
     second_name = xbee.check_node_name(args.names[1], "--names")
     settings = xbee.LinkSettings.generate(check_range(args.channel, "--channel", *xbee.CHANNELS),
                                           None if args.pan_id is None else check_range(args.pan_id, "--pan-id", 0, 0xFFFE))
-    first = _configure_one(args.port, settings, first_name, args.guard_time, "first")
+    first = _configure_one(args.port, settings, first_name, args.guard_time, "first",
+                           address=xbee.GROUND_ADDRESS, destination=xbee.NANO_ADDRESS)
     second_port = args.second_port or args.port
     baud = None
     if args.second_port is None:
@@ -137,6 +142,7 @@ def _setup(args) -> int:
                 raise xbee.XBeeError("the second radio was not configured: no answer to the prompt "
                                      "(pass --second-port PORT or --yes)") from None
     _configure_one(second_port, settings, second_name, args.guard_time, "second",
+                   address=xbee.NANO_ADDRESS, destination=xbee.GROUND_ADDRESS,
                    expect_other_than=first.serial_number, baud=baud)
     print("both radios: same channel, PAN ID and a new AES key (not shown, not stored); "
           "to rotate the key, run this again on both")

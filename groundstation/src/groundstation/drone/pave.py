@@ -35,6 +35,7 @@ MAX_HEADER_SIZE = 256
 MAX_PAYLOAD = 4 * 1024 * 1024   # an AR.Drone 720p IDR frame is ~100 KB; anything this big is garbage
 MAX_DIMENSION = 4096
 SEARCH_SLACK = 32 * 1024        # bytes of a payload left unsearched until its end (or this much) arrives
+JUNK_WINDOW = 256               # junk after a frame, up to this long, spares the search of the frame
 
 CODEC_H264 = 4                  # MPEG4-AVC, the AR.Drone 2.0 codec
 CONTROL_ADVERTISEMENT = 1 << 0  # header announces a frame sent elsewhere: no payload follows here
@@ -113,6 +114,19 @@ def _header_at(buf, pos):
         return None
     fields = _HEAD.unpack_from(buf, pos)
     return fields if _plausible(fields) else None
+
+
+def _whole_before_junk(buf, end: int, size: int, number: int) -> bool:
+    """True when the header of frame ``number + 1`` starts within JUNK_WINDOW bytes after ``end``.
+
+    A frame cut short has the next frame's header inside its extent, so the first header after its
+    end carries a later number; junk between two complete frames leaves the numbers consecutive.
+    """
+    found = _find_signature(buf, end, min(size, end + JUNK_WINDOW + 4))
+    if found is None:
+        return False
+    fields = _header_at(buf, found)
+    return fields is not None and fields[9] == (number + 1) & 0xFFFFFFFF
 
 
 class PaveParser:
@@ -229,11 +243,14 @@ class PaveParser:
             # behind it. That skips the search, the parser's main cost, whenever frames arrive
             # faster than they are parsed (a burst after a stall), which is when the cost matters.
             # A frame still incomplete is searched only once SEARCH_SLACK bytes of it are unsearched.
+            # So is a frame followed by a few junk bytes and then the header of the next number.
             size = len(buf)
             limit = end if end < size else size
             if size < end and size - self._scanned < SEARCH_SLACK:
                 break
             if size >= end + 4 and buf[end:end + 4] == SIGNATURE:
+                inner = None
+            elif size >= end + MIN_HEADER_SIZE + 4 and _whole_before_junk(buf, end, size, fields[9]):
                 inner = None
             else:
                 start = self._scanned - 3 if self._scanned > 7 else 4

@@ -93,9 +93,14 @@ def x264_units(count: int) -> list[tuple[bytes, int]]:
     return units
 
 
-def pave_stream(units, *, header_size: int = 64) -> bytes:
+# Between complete frames in the "junk" stream, in turn: zeros, a torn signature, a signature
+# followed by nonsense, a few other bytes. Each costs the parser a resync and a search of the frame.
+JUNK = (b"\x00" * 5, b"PaV", b"PaVE" + bytes(12), b"\x17\x42\xff")
+
+
+def pave_stream(units, *, header_size: int = 64, junk: bool = False) -> bytes:
     return b"".join(pack_header(len(p), 1000 + k, 5000 + round(k * 1000 / FPS), t, header_size=header_size) + p
-                    for k, (p, t) in enumerate(units))
+                    + (JUNK[k % len(JUNK)] if junk else b"") for k, (p, t) in enumerate(units))
 
 
 # -- 1. throughput ----------------------------------------------------------------------------------
@@ -188,8 +193,9 @@ def run_ingest(stream: bytes, expected: int) -> tuple[float, float]:
     return buffer.total / elapsed, buffer.total / cpu
 
 
-def throughput(units, repeat: int) -> dict:
-    stream = pave_stream(units)
+def throughput(units, repeat: int, *, junk: bool = False) -> dict:
+    """Best rates of the three modes; the ingest modes must decode every frame (junk or not)."""
+    stream = pave_stream(units, junk=junk)
     runs = {"base": [], "feed": [], "tcp": []}
     for _ in range(repeat):
         runs["base"].append(run_decode_alone(units))
@@ -359,9 +365,10 @@ def main(argv=None) -> int:
     lines = []
     print("throughput: decoding alone vs ingest (PaVE parse + decoder thread + ring buffer)")
     results = {}
-    for name, units in (("real AR.Drone 2.0 capture (pave.bin GOP, repeated)", capture_units(args.frames)),
-                        ("libx264 640x360, IDR every 15", x264_units(args.frames))):
-        r = throughput(units, args.repeat)
+    for name, units, junk in (("real AR.Drone 2.0 capture (pave.bin GOP, repeated)", capture_units(args.frames), False),
+                              ("the same, 3-16 junk bytes after every frame", capture_units(args.frames), True),
+                              ("libx264 640x360, IDR every 15", x264_units(args.frames), False)):
+        r = throughput(units, args.repeat, junk=junk)
         results[name] = r
         print(f"  {name}: decode alone {r['base']:.0f} fps ({r['base_cpu']:.0f} per CPU s); ingest 1460-byte reads "
               f"{r['feed']:.0f} ({r['feed_cpu']:.0f}), ratio {r['ratio_feed']:.2f} ({r['ratio_feed_cpu']:.2f} per CPU s); "
@@ -379,7 +386,9 @@ def main(argv=None) -> int:
               "uses BLAS; their idle spinning would otherwise be counted against whichever mode runs). "
               f"Best of {args.repeat} alternated runs. Frames per wall-clock second, and in brackets frames per "
               "CPU second of the whole process (all threads): on this shared 2-core machine the wall clock "
-              "mostly measures the other users, the CPU time is steady.", "",
+              "mostly measures the other users, the CPU time is steady. The junk row checks that garbage "
+              "between complete frames loses no frame (every ingest run must decode all of them) and what "
+              "the resync after each frame costs.", "",
               "| stream | frames | decode alone | ingest, 1460-byte reads | ratio (target >= 0.9) | "
               "VideoClient over TCP | ratio |",
               "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
