@@ -144,6 +144,9 @@ def test_missing_port_and_bad_arguments(capsys, tmp_path):
     assert code == 1 and "cannot open it (no such device)" in one_error_line(err)
     code, _out, err = run(capsys, "setup", "--port", str(tmp_path / "ttyUSB9"))
     assert code == 1 and "ttyUSB9" in one_error_line(err)
+    with SimXBee(radio()) as sim:  # the second radio missing: the first is left untouched
+        code, _out, err = run(capsys, "setup", "--port", sim.port, "--second-port", str(tmp_path / "ttyUSB9"))
+        assert code == 1 and "ttyUSB9" in one_error_line(err) and sim.model.stored.numbers["EE"] == 0
     for bad in (["--channel", "0x30"], ["--pan-id", "0xFFFF"], ["--names", "a,b", "c"], ["--names", "x" * 21, "y"]):
         code, _out, err = run(capsys, "setup", "--port", str(tmp_path / "ttyUSB9"), *bad)
         assert code == 1, bad

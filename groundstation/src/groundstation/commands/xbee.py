@@ -128,6 +128,10 @@ def _setup(args) -> int:
     second_name = xbee.check_node_name(args.names[1], "--names")
     settings = xbee.LinkSettings.generate(check_range(args.channel, "--channel", *xbee.CHANNELS),
                                           None if args.pan_id is None else check_range(args.pan_id, "--pan-id", 0, 0xFFFE))
+    if args.second_port is not None:
+        # Both radios answer before either is changed: a pair with one new key is a broken link.
+        with xbee.open_radio(args.second_port, guard_time=args.guard_time, progress=_progress(args.second_port)):
+            pass
     first = _configure_one(args.port, settings, first_name, args.guard_time, "first",
                            address=xbee.GROUND_ADDRESS, destination=xbee.NANO_ADDRESS)
     second_port = args.second_port or args.port
@@ -140,10 +144,14 @@ def _setup(args) -> int:
                 input(f"unplug the first radio, plug the second into {args.port}, then press Enter: ")
             except EOFError:
                 raise xbee.XBeeError("the second radio was not configured: no answer to the prompt "
-                                     "(pass --second-port PORT or --yes)") from None
-    _configure_one(second_port, settings, second_name, args.guard_time, "second",
-                   address=xbee.NANO_ADDRESS, destination=xbee.GROUND_ADDRESS,
-                   expect_other_than=first.serial_number, baud=baud)
+                                     "(pass --second-port PORT or --yes); run the set-up again for both") from None
+    try:
+        _configure_one(second_port, settings, second_name, args.guard_time, "second",
+                       address=xbee.NANO_ADDRESS, destination=xbee.GROUND_ADDRESS,
+                       expect_other_than=first.serial_number, baud=baud)
+    except xbee.XBeeError as exc:
+        raise xbee.XBeeError(f"{exc}; the first radio has the new key already: run the set-up again "
+                             "for both") from None
     print("both radios: same channel, PAN ID and a new AES key (not shown, not stored); "
           "to rotate the key, run this again on both")
     return 0
