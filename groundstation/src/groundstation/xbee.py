@@ -27,15 +27,12 @@ import time
 from dataclasses import dataclass
 
 import serial
-from digi.xbee.models.hw import HardwareVersion
-from digi.xbee.profile import FirmwareBaudrate
-from digi.xbee.serial import XBeeSerialPort
 
 from .checks import check_range
 from .errors import LinkError
 
 LINK_BAUD = 57600                       # the Nano's UART rate on the link (firmware config)
-LINK_BD = FirmwareBaudrate.BD_57600.index  # 6
+LINK_BD = 6                             # BD index of 57600 (digi.xbee.profile.FirmwareBaudrate)
 # The rates tried to find a radio, in that order: the link's, the factory default, then the others
 # an XBee 802.15.4 supports (BD 0-7).
 USUAL_BAUDS = (57600, 9600, 115200, 38400, 19200, 4800, 2400, 1200)
@@ -74,11 +71,15 @@ class RadioStatus:
 
     @property
     def hardware_name(self) -> str:
+        from digi.xbee.models.hw import HardwareVersion  # digi-xbee takes ~0.3 s to import: only when used
+
         version = HardwareVersion.get(self.hardware >> 8)
         return version.description if version is not None else "unknown hardware"
 
     @property
     def baud_setting_rate(self) -> int | None:
+        from digi.xbee.profile import FirmwareBaudrate
+
         rate = FirmwareBaudrate.get(self.baud_setting)
         return rate.baudrate if rate is not None else None
 
@@ -109,6 +110,8 @@ class ATCommandMode:
         self.guard_time = check_range(guard_time, "guard_time", 0.0, 10.0)
         self.clock = clock
         self.sleep = sleep
+        from digi.xbee.serial import XBeeSerialPort
+
         self._serial = XBeeSerialPort(baud, port, timeout=0.02)
         try:
             self._serial.open()
