@@ -69,6 +69,20 @@ def test_setup_both_radios_on_two_ports_then_status(capsys):
             assert expected in out, out
 
 
+def test_setup_and_status_while_the_other_radio_keeps_sending(capsys):
+    # The Nano's radio is on and sends its frames (binary, CRs included) ten times a second: they
+    # come out of this radio's port until it is in command mode, right up to the OK.
+    chatter = bytes([0xA5, 0x0D, 0x5A, 0x0D, 0x4F, 0x4B, 0x0D, 0x00])  # CRs, and an "OK\r" inside a frame
+    first = radio(chatter=chatter, chatter_period=0.02)
+    with SimXBee(first) as a, SimXBee(radio(serial_number=9)) as b:
+        code, _out, err = run(capsys, "setup", "--port", a.port, "--second-port", b.port)
+        assert code == 0, err
+        code, out, err = run(capsys, "status", "--port", a.port)
+    assert code == 0, err
+    assert "encryption  on" in out and "last RSSI   -61 dBm" in out
+    assert_link_ready(first, "groundstation")
+
+
 def test_setup_on_one_port_with_the_prompt(capsys, monkeypatch):
     first, second = radio(), radio(serial_number=0x0013A20040FFEE02)
     with SimXBee(first) as sim:

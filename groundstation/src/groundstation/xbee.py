@@ -38,6 +38,7 @@ LINK_BD = 6                             # BD index of 57600 (digi.xbee.profile.F
 USUAL_BAUDS = (57600, 9600, 115200, 38400, 19200, 4800, 2400, 1200)
 GUARD_TIME_S = 1.0                      # GT default 0x3E8 ms: silence needed before and after "+++"
 GUARD_MARGIN_S = 0.1                    # on top of the guard time: USB adapters buffer a little
+QUIET_S = 0.15                          # silence after the OK that proves command mode (Nano frames: 10 Hz)
 COMMAND_TIMEOUT_S = 1.0                 # an AT command is answered within a few ms; this is generous
 NODE_NAME_MAX = 20                      # NI: 1-20 printable ASCII characters, no leading space
 KEY_BYTES = 16                          # KY: AES-128
@@ -118,6 +119,7 @@ class ATCommandMode:
         except serial.SerialException as exc:
             raise XBeeError(f"XBee port {port}: cannot open it ({_reason(exc)}); is the radio plugged in?") from None
         self.in_command_mode = False
+        self._lines = bytearray()  # read but not yet returned by _read_line
 
     def close(self) -> None:
         self._serial.close()
@@ -141,16 +143,38 @@ class ATCommandMode:
     def enter(self) -> bool:
         """Send ``+++`` between two guard times; True when the radio answered ``OK``."""
         ser = self._serial
-        ser.reset_input_buffer()
         self.sleep(self.guard_time + GUARD_MARGIN_S)
         ser.reset_input_buffer()  # whatever came over the air meanwhile is not an answer
+        self._lines.clear()
         ser.write(b"+++")
         ser.flush()
         # The OK comes one guard time after the last '+'; half a guard time more (at least 0.2 s)
-        # covers a slow USB adapter without making the search over eight baud rates slow.
-        answer = self._read_line(self.guard_time + GUARD_MARGIN_S + max(0.2, self.guard_time / 2))
-        self.in_command_mode = answer is not None and answer.endswith("OK")
-        return self.in_command_mode
+        # covers a slow USB adapter without making the search over eight baud rates slow. Until
+        # then the other radio's packets still come out (the Nano sends ten a second): lines of
+        # binary junk, possibly glued to the front of the OK, and which may hold "OK\r" itself. So
+        # an OK counts only from 0.9 guard times after the "+++" (the radio waits the whole guard
+        # time), and only when the port then stays quiet: in command mode the radio forwards nothing.
+        sent = self.clock()
+        deadline = sent + self.guard_time + GUARD_MARGIN_S + max(0.2, self.guard_time / 2)
+        while True:
+            answer = self._read_line(deadline - self.clock())
+            if answer is None:
+                return False
+            if answer.endswith("OK") and self.clock() - sent >= 0.9 * self.guard_time and self._quiet():
+                self.in_command_mode = True
+                return True
+
+    def _quiet(self) -> bool:
+        """True when nothing arrives for QUIET_S (the other radio sends every 100 ms or more often)."""
+        if self._lines:
+            return False
+        deadline = self.clock() + QUIET_S
+        while self.clock() < deadline:
+            data = self._serial.read(64)
+            if data:
+                self._lines += data
+                return False
+        return True
 
     def command(self, name: str, parameter: str = "") -> str:
         """Send ``AT<name><parameter>``; the answer line (without CR), or :class:`XBeeError`."""
@@ -184,17 +208,17 @@ class ATCommandMode:
         self.set("CN", "")
 
     def _read_line(self, timeout: float) -> str | None:
+        """The next CR-terminated line (bytes after it are kept for the next call), or None."""
         deadline = self.clock() + timeout
-        data = bytearray()
-        while self.clock() < deadline:
-            chunk = self._serial.read(64)
-            if chunk:
-                data += chunk
-                if b"\r" in data:
-                    line = data[:data.index(b"\r")]
-                    # Drop stray bytes from the air that arrived just before the answer.
-                    return line.decode("ascii", "replace").strip("\x00\n ")
-        return None
+        buffer = self._lines
+        while b"\r" not in buffer:
+            if self.clock() >= deadline:
+                return None
+            buffer += self._serial.read(64)
+        end = buffer.index(b"\r")
+        line = bytes(buffer[:end])
+        del buffer[:end + 1]
+        return line.decode("ascii", "replace").strip("\x00\n ")
 
 
 def _reason(exc: Exception) -> str:

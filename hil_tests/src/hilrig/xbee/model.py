@@ -59,13 +59,18 @@ class XBeeModel:
     """The radio's serial-side behaviour; ``feed(data, now)`` and ``tick(now)`` return bytes to send.
 
     ``now`` is in seconds on any monotonic clock. ``answers=False`` makes a radio that hears
-    nothing (unpowered, wrong wiring): it never answers.
+    nothing (unpowered, wrong wiring): it never answers. ``chatter``, when given, is a packet the
+    other radio of the pair sends every ``chatter_period`` seconds (the Nano's frames), which comes
+    out of the serial port whenever the radio is not in command mode.
     """
 
     def __init__(self, *, firmware: int = 0x10EF, hardware: int = 0x1842, serial_number: int = 0x0013A20040A1B2C3,
-                 baud: int = 9600, guard_time_ms: int = 0x3E8, answers: bool = True) -> None:
+                 baud: int = 9600, guard_time_ms: int = 0x3E8, answers: bool = True,
+                 chatter: bytes = b"", chatter_period: float = 0.1) -> None:
         self.firmware, self.hardware, self.serial_number = firmware, hardware, serial_number
         self.answers = answers
+        self.chatter, self.chatter_period = chatter, chatter_period
+        self._next_chatter = 0.0
         self.stored = Settings()            # non-volatile memory
         self.stored.numbers["BD"] = BAUD_RATES.index(baud)
         self.stored.numbers["GT"] = guard_time_ms
@@ -129,6 +134,9 @@ class XBeeModel:
             return b"OK\r"
         if self.command_mode and now - self._last_command >= self.command_timeout:
             self._leave()
+        if self.chatter and now >= self._next_chatter:
+            self._next_chatter = now + self.chatter_period
+            return self.receive(self.chatter, rssi_dbm=-61)
         return b""
 
     def _byte(self, byte: int, now: float) -> bytes:
