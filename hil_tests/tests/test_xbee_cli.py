@@ -158,6 +158,8 @@ def test_missing_port_and_bad_arguments(capsys, tmp_path):
     assert code == 1 and "cannot open it (no such device)" in one_error_line(err)
     code, _out, err = run(capsys, "setup", "--port", str(tmp_path / "ttyUSB9"))
     assert code == 1 and "ttyUSB9" in one_error_line(err)
+    code, _out, err = run(capsys, "status", "--port", str(tmp_path))
+    assert code == 1 and "not a serial port" in one_error_line(err)
     with SimXBee(radio()) as sim:  # the second radio missing: the first is left untouched
         code, _out, err = run(capsys, "setup", "--port", sim.port, "--second-port", str(tmp_path / "ttyUSB9"))
         assert code == 1 and "ttyUSB9" in one_error_line(err) and sim.model.stored.numbers["EE"] == 0

@@ -229,6 +229,8 @@ def _reason(exc: Exception) -> str:
         return "permission denied (add yourself to the dialout group)"
     if "Resource temporarily unavailable" in text or "exclusively lock" in text:
         return "in use by another program"
+    if "Inappropriate ioctl" in text or "Is a directory" in text:
+        return "not a serial port"
     return text
 
 
