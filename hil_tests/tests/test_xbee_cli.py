@@ -10,7 +10,7 @@ import time
 import pytest
 
 from groundstation.cli import main
-from hilrig.xbee import SimXBee, XBeeModel
+from hilrig.xbee import Air, SimXBee, XBeeModel
 
 GT_MS = 50
 FAST = ["--guard-time", str(GT_MS / 1000)]
@@ -45,8 +45,10 @@ def assert_link_ready(model, name, key=None):
 def test_setup_both_radios_on_two_ports_then_status(capsys):
     first, second = radio(baud=9600), radio(baud=57600, serial_number=0x0013A20040FFEE01)
     with SimXBee(first) as a, SimXBee(second) as b:
+        Air(a, b)
         code, out, err = run(capsys, "setup", "--port", a.port, "--second-port", b.port, "--pan-id", "0x1A2B")
         assert code == 0, err
+        assert "each radio received what the other sent" in out
         key = assert_link_ready(first, "groundstation")
         assert_link_ready(second, "drone-nano", key)
         assert first.stored.numbers["ID"] == second.stored.numbers["ID"] == 0x1A2B
@@ -75,12 +77,33 @@ def test_setup_and_status_while_the_other_radio_keeps_sending(capsys):
     chatter = bytes([0xA5, 0x0D, 0x5A, 0x0D, 0x4F, 0x4B, 0x0D, 0x00])  # CRs, and an "OK\r" inside a frame
     first = radio(chatter=chatter, chatter_period=0.02)
     with SimXBee(first) as a, SimXBee(radio(serial_number=9)) as b:
+        Air(a, b)
         code, _out, err = run(capsys, "setup", "--port", a.port, "--second-port", b.port)
         assert code == 0, err
         code, out, err = run(capsys, "status", "--port", a.port)
     assert code == 0, err
     assert "encryption  on" in out and "last RSSI   -61 dBm" in out
     assert_link_ready(first, "groundstation")
+
+
+def test_setup_finds_radios_that_do_not_hear_each_other(capsys, monkeypatch):
+    # The second radio silently keeps its old key (a radio that answers OK to ATKY but ignores it):
+    # everything reads back right, only the over-the-air check can tell.
+    second = radio(serial_number=0x0013A20040FFEE04)
+    original = second._command
+
+    def deaf_to_key(part):
+        if part[:2].upper() == "KY":
+            second.log.append("ATKY")
+            return "OK", False
+        return original(part)
+
+    monkeypatch.setattr(second, "_command", deaf_to_key)
+    with SimXBee(radio()) as a, SimXBee(second) as b:
+        Air(a, b)
+        code, out, err = run(capsys, "setup", "--port", a.port, "--second-port", b.port)
+    assert code == 1 and "written and read back" in out
+    assert "do not hear each other" in one_error_line(err)
 
 
 def test_setup_on_one_port_with_the_prompt(capsys, monkeypatch):
@@ -182,6 +205,7 @@ def test_a_refused_setting_is_one_line_and_the_key_stays_hidden(capsys, refused,
 
     monkeypatch.setattr(model, "_command", refuse)
     with SimXBee(model) as a, SimXBee(radio(serial_number=7)) as b:
+        Air(a, b)
         code, _out, err = run(capsys, "setup", "--port", a.port, "--second-port", b.port)
     line = one_error_line(err)
     assert code == 1 and "refused AT" + refused in line

@@ -332,3 +332,45 @@ def configure(radio: ATCommandMode, settings: LinkSettings, node_name: str, *,
         raise XBeeError(f"XBee on {radio.port_name}: read back after writing: " + "; ".join(wrong))
     radio.exit()
     return status
+
+
+def _send_and_expect(sender, receiver, timeout: float, clock) -> bool:
+    token = b"xbee-check-" + secrets.token_hex(6).encode("ascii")  # no "+": never a command sequence
+    receiver.reset_input_buffer()
+    sender.write(token)
+    sender.flush()
+    deadline = clock() + timeout
+    seen = bytearray()
+    while clock() < deadline:
+        seen += receiver.read(64)
+        if token in seen:
+            return True
+    return False
+
+
+def check_pair(first_port: str, second_port: str, *, timeout: float = 2.0, clock=time.monotonic) -> None:
+    """Send a random token through each radio and expect it out of the other; XBeeError if not.
+
+    The only proof that both radios got the same key: ``KY`` cannot be read back, and a radio with
+    another key drops the packets. Both radios must be in data mode, at 57600 baud.
+    """
+    from digi.xbee.serial import XBeeSerialPort
+
+    ports = []
+    try:
+        for name in (first_port, second_port):
+            port = XBeeSerialPort(LINK_BAUD, name, timeout=0.02)
+            try:
+                port.open()
+            except serial.SerialException as exc:
+                raise XBeeError(f"XBee port {name}: cannot open it ({_reason(exc)})") from None
+            ports.append(port)
+        first, second = ports
+        for sender, receiver, direction in ((first, second, f"{first_port} -> {second_port}"),
+                                            (second, first, f"{second_port} -> {first_port}")):
+            if not _send_and_expect(sender, receiver, timeout, clock):
+                raise XBeeError(f"the radios do not hear each other ({direction}): different key, channel, "
+                                "PAN or address, or out of range")
+    finally:
+        for port in ports:
+            port.close()

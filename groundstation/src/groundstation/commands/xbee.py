@@ -152,6 +152,12 @@ def _setup(args) -> int:
     except xbee.XBeeError as exc:
         raise xbee.XBeeError(f"{exc}; the first radio has the new key already: run the set-up again "
                              "for both") from None
+    if args.second_port is not None:
+        xbee.check_pair(args.port, args.second_port)
+        print("over the air: each radio received what the other sent (same key, channel, PAN, addresses)")
+    else:
+        print("over the air: checked once both are in place (groundstation listen on the ground radio "
+              "shows the Nano's frames; xbee status shows the RSSI of the last packet)")
     print("both radios: same channel, PAN ID and a new AES key (not shown, not stored); "
           "to rotate the key, run this again on both")
     return 0

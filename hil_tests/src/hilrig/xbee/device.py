@@ -41,6 +41,8 @@ class SimXBee:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sim-xbee", daemon=True)
         self.errors: list[BaseException] = []
+        self.air: Air | None = None  # set by Air
+        self._sent = len(self.model.air)  # bytes of model.air already carried
 
     def start(self) -> "SimXBee":
         self._thread.start()
@@ -71,7 +73,15 @@ class SimXBee:
             old, self.model = self.model, model
             old.power_cycle()
             model.power_cycle()
+            self._sent = len(model.air)
         return old
+
+    def deliver(self, data: bytes, sender, rssi_dbm: int) -> None:
+        """A packet on the air, sent with ``sender``'s settings: out of this port if the radio hears it."""
+        with self._lock:
+            model = self.model
+            if model.hears(sender):
+                self._send(model.receive(data, rssi_dbm), model.baud)
 
     def host_baud(self) -> int | None:
         try:
@@ -102,6 +112,30 @@ class SimXBee:
                         baud = model.baud
                         self._send(model.feed(data, now, self.host_baud()), baud)
                     self._send(model.tick(now), model.baud)
+                    outgoing = bytes(model.air[self._sent:])
+                    self._sent = len(model.air)
+                    settings = model.active.copy()
+                if outgoing and self.air is not None:
+                    self.air.carry(self, outgoing, settings)  # outside the lock: the peer takes its own
         except BaseException as exc:  # a test must see it rather than a silent radio
             self.errors.append(exc)
             raise
+
+
+class Air:
+    """The radio channel between simulated radios: what one sends reaches those that hear it.
+
+    ``Air(a, b)`` links two :class:`SimXBee`; a packet goes to every other radio whose settings
+    match the sender's (:meth:`XBeeModel.hears`: channel, PAN, address, key), at ``rssi_dbm``.
+    """
+
+    def __init__(self, *sims: SimXBee, rssi_dbm: int = -48) -> None:
+        self.sims = sims
+        self.rssi_dbm = rssi_dbm
+        for sim in sims:
+            sim.air = self
+
+    def carry(self, sender: SimXBee, data: bytes, settings) -> None:
+        for sim in self.sims:
+            if sim is not sender:
+                sim.deliver(data, settings, self.rssi_dbm)

@@ -3,8 +3,10 @@
 What it follows, from the product manual (XBee/XBee-PRO RF Modules, 802.15.4, "AT Command Mode"
 and the command reference):
 
-- Transparent mode: bytes in are sent over the air (kept in ``air``); :meth:`receive` puts bytes
-  from the air on the serial side and sets DB, the RSSI of the last packet.
+- Transparent mode: bytes in are sent over the air (appended to ``air``; ``hilrig.xbee.Air`` carries
+  them to the other radios that would hear them); :meth:`receive` puts bytes from the air on the
+  serial side and sets DB, the RSSI of the last packet. The characters of a ``+++`` are held back
+  and dropped when command mode follows.
 - ``+++``: ``GT`` of silence before, the three command characters ``CC`` each less than ``GT``
   apart, ``GT`` of silence after; then ``OK\\r``. A byte inside the sequence makes it data.
 - In command mode, ``AT<cmd>[ ][param]\\r``, several separated by commas. A query answers the value
@@ -87,6 +89,7 @@ class XBeeModel:
         self._last_byte = float("-inf")     # time of the last byte heard
         self._plus = 0                      # command characters of a possible "+++" so far
         self._plus_done_at = None           # time the third one arrived
+        self._held = bytearray()            # those characters: sent as data only if no command mode follows
         self._last_command = 0.0
         self._line = bytearray()
 
@@ -102,6 +105,20 @@ class XBeeModel:
     def command_timeout(self) -> float:
         return self.active.numbers["CT"] / 10.0
 
+    def hears(self, sender: Settings) -> bool:
+        """Whether a packet sent with ``sender``'s settings reaches this radio's serial port.
+
+        Same channel and PAN, addressed to this radio (DH 0 and DL = its MY, or DL 0xFFFF for all),
+        and the same encryption: a packet with another key (or none) fails 802.15.4 security and
+        is dropped.
+        """
+        mine, theirs = self.active.numbers, sender.numbers
+        if not self.answers or mine["CH"] != theirs["CH"] or mine["ID"] != theirs["ID"]:
+            return False
+        if theirs["DL"] != 0xFFFF and (theirs["DH"] != 0 or theirs["DL"] != mine["MY"]):
+            return False
+        return mine["EE"] == theirs["EE"] and (not mine["EE"] or self.active.key == sender.key)
+
     def receive(self, data: bytes, rssi_dbm: int = -40) -> bytes:
         """A packet from the air: its bytes for the serial side (none in command mode); sets DB."""
         self.rssi = min(0xFF, -rssi_dbm)
@@ -116,6 +133,7 @@ class XBeeModel:
             # Framing errors: the UART delivers junk bytes, which break a "+++" and reset the guard.
             self._last_byte = now
             self._plus, self._plus_done_at = 0, None
+            self._held.clear()
             return b""
         out = bytearray()
         for byte in data:
@@ -126,8 +144,11 @@ class XBeeModel:
         """Time passing: the OK after a "+++", the command mode timeout."""
         if not self.answers:
             return b""
+        if 0 < self._plus < 3 and now - self._last_byte >= self.guard_time:
+            self._flush_held()  # "+" or "++" and then silence: data after all
         if self._plus_done_at is not None and now - self._plus_done_at >= self.guard_time:
             self._plus, self._plus_done_at = 0, None
+            self._held.clear()  # the command sequence is not sent over the air
             self.command_mode = True
             self._last_command = now
             self._line.clear()
@@ -152,19 +173,22 @@ class XBeeModel:
             return b""
         command_char = self.active.numbers["CC"]
         if self._plus_done_at is not None:
-            # A byte within the guard time after "+++": it was data after all.
-            self._plus, self._plus_done_at = 0, None
-        if byte == command_char:
-            if self._plus == 0 and quiet >= self.guard_time or 0 < self._plus < 3 and quiet < self.guard_time:
-                self._plus += 1
-                if self._plus == 3:
-                    self._plus_done_at = now
-            else:
-                self._plus = 0
-        else:
-            self._plus = 0
-        self.air.append(byte)  # data (the "+++" too, as the real radio buffers then sends it)
+            self._flush_held()  # a byte within the guard time after "+++": it was data after all
+        if byte == command_char and (self._plus == 0 and quiet >= self.guard_time
+                                     or 0 < self._plus < 3 and quiet < self.guard_time):
+            self._plus += 1
+            self._held.append(byte)
+            if self._plus == 3:
+                self._plus_done_at = now
+            return b""
+        self._flush_held()
+        self.air.append(byte)
         return b""
+
+    def _flush_held(self) -> None:
+        self.air += self._held
+        self._held.clear()
+        self._plus, self._plus_done_at = 0, None
 
     def _leave(self) -> None:
         """CN or CT: apply the pending settings (a new BD included) and go back to data."""
