@@ -260,7 +260,13 @@ def open_radio(port: str, *, bauds=USUAL_BAUDS, guard_time: float = GUARD_TIME_S
 def read_status(radio: ATCommandMode) -> RadioStatus:
     """Every register ``groundstation xbee status`` shows, from a radio in command mode."""
     q = radio.query
-    rssi = q("DB")
+    try:
+        rssi = q("DB")
+    except XBeeError as exc:
+        # Some firmware answers ERROR to DB until a packet has been received.
+        if "refused" not in str(exc):
+            raise
+        rssi = NO_PACKET_RSSI
     return RadioStatus(port=radio.port_name, baud=radio.baud, firmware=q("VR"), hardware=q("HV"),
                        channel=q("CH"), pan_id=q("ID"), encryption=bool(q("EE")), baud_setting=q("BD"),
                        api_mode=q("AP"), node_name=radio.command("NI"),
