@@ -51,6 +51,10 @@ class XBeeError(LinkError):
     """The radio is missing, does not answer, or refused or lost a setting."""
 
 
+class XBeeRefused(XBeeError):
+    """The radio answered ERROR to a command."""
+
+
 @dataclass(frozen=True)
 class RadioStatus:
     """What a radio reports in command mode (numbers as the radio gives them)."""
@@ -186,7 +190,7 @@ class ATCommandMode:
             raise XBeeError(f"XBee on {self.port_name}: no answer to AT{name} (radio left command mode?)")
         if answer == "ERROR":
             shown = f"AT{name} {parameter}" if name != "KY" else "ATKY (key not shown)"
-            raise XBeeError(f"XBee on {self.port_name}: the radio refused {shown.strip()}")
+            raise XBeeRefused(f"XBee on {self.port_name}: the radio refused {shown.strip()}")
         return answer
 
     def query(self, name: str) -> int:
@@ -262,10 +266,7 @@ def read_status(radio: ATCommandMode) -> RadioStatus:
     q = radio.query
     try:
         rssi = q("DB")
-    except XBeeError as exc:
-        # Some firmware answers ERROR to DB until a packet has been received.
-        if "refused" not in str(exc):
-            raise
+    except XBeeRefused:  # some firmware answers ERROR to DB until a packet has been received
         rssi = NO_PACKET_RSSI
     return RadioStatus(port=radio.port_name, baud=radio.baud, firmware=q("VR"), hardware=q("HV"),
                        channel=q("CH"), pan_id=q("ID"), encryption=bool(q("EE")), baud_setting=q("BD"),
