@@ -134,6 +134,18 @@ def test_junk_after_every_frame_decodes_every_frame(capture, start, chunk):
         assert np.array_equal(picture.to_ndarray(format="bgr24")[:360], want.image)
 
 
+@pytest.mark.parametrize("junk", [b"\x00" * 7, bytes(range(40))])
+def test_junk_inside_a_frame_is_a_decode_error_not_smeared_pictures(junk):
+    # Junk inside frame 17570's payload: its header still frames it, but its slice is cut short
+    # (and its tail is taken for junk between frames). FFmpeg would conceal that silently; the
+    # decoder makes it an error and waits for the next IDR, the P-frames behind it never decode.
+    offsets = _offsets(PAVE64)
+    inside = offsets[8] + 64 + 700
+    frames, stats = decode_file(PAVE64[:inside] + junk + PAVE64[inside:])
+    assert [f.frame_number for f in frames] == list(range(17565, 17570)) + [17580, 17581]
+    assert stats["decode_errors"] == 1 and stats["reference_gaps"] == 0
+
+
 @pytest.mark.parametrize("chunk", [1, 1460, 1 << 30])
 def test_truncated_frame_is_dropped_and_the_decoder_decides(chunk):
     offsets = _offsets(PAVE64)

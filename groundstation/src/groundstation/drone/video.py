@@ -110,7 +110,8 @@ class H264Decoder:
     """H.264 access units in, PyAV frames out.
 
     A decode error, or a missing reference picture, makes it wait for the next key frame: FFmpeg
-    would conceal the hole and return smeared pictures without an error. Where the PaVE frame
+    would conceal the hole and return smeared pictures without an error. A damaged slice (junk
+    inside a frame) is made a decode error (``err_detect=explode``). Where the PaVE frame
     numbers jump, the H.264 ``frame_num`` of the two access units decides whether a reference is
     really missing (``h264.references_present``): a capture the drone skipped before encoding loses
     nothing, and waiting for the next IDR would throw away up to a GOP of good frames.
@@ -138,6 +139,11 @@ class H264Decoder:
         # total_slices 1) while their per-frame wake-ups cost CPU (~3 %, hilrig.bench video) and make
         # CPU-time figures noisy. 640x360 decodes in 0.2-0.5 ms on one core.
         ctx.thread_count = 1
+        # "explode": a slice that does not parse to its end is an error, not a concealed picture.
+        # Junk inside a frame (rather than between frames) leaves the framing intact but cuts the
+        # slice short; without this FFmpeg conceals it silently and smears every frame up to the
+        # next IDR. The real captures decode without a single such error.
+        ctx.options = {"err_detect": "explode"}
         return ctx
 
     def reset(self) -> None:
