@@ -212,3 +212,17 @@ def test_a_refused_setting_is_one_line_and_the_key_stays_hidden(capsys, refused,
     if refused == "KY":
         assert "key not shown" in line and len(line) < 120
     assert model.stored.numbers["EE"] == 0  # nothing written before the failure
+
+
+def test_adapter_unplugged_in_the_middle_is_one_line(capsys, monkeypatch):
+    model = radio()
+    original = model._command
+    with SimXBee(model) as sim:
+        def pulled(part):
+            if part[:2].upper() == "ID":
+                sim.unplug()
+            return original(part)
+
+        monkeypatch.setattr(model, "_command", pulled)
+        code, _out, err = run(capsys, "status", "--port", sim.port)
+    assert code == 1 and "lost in the middle" in one_error_line(err)

@@ -146,6 +146,14 @@ class ATCommandMode:
 
     def enter(self) -> bool:
         """Send ``+++`` between two guard times; True when the radio answered ``OK``."""
+        with self._port_errors():
+            return self._enter()
+
+    def _port_errors(self):
+        """Context: an adapter unplugged in the middle becomes one XBeeError naming the port."""
+        return _PortErrors(self.port_name)
+
+    def _enter(self) -> bool:
         ser = self._serial
         self.sleep(self.guard_time + GUARD_MARGIN_S)
         ser.reset_input_buffer()  # whatever came over the air meanwhile is not an answer
@@ -183,9 +191,10 @@ class ATCommandMode:
     def command(self, name: str, parameter: str = "") -> str:
         """Send ``AT<name><parameter>``; the answer line (without CR), or :class:`XBeeError`."""
         line = f"AT{name}{parameter}\r".encode("ascii")
-        self._serial.write(line)
-        self._serial.flush()
-        answer = self._read_line(COMMAND_TIMEOUT_S)
+        with self._port_errors():
+            self._serial.write(line)
+            self._serial.flush()
+            answer = self._read_line(COMMAND_TIMEOUT_S)
         if answer is None:
             raise XBeeError(f"XBee on {self.port_name}: no answer to AT{name} (radio left command mode?)")
         if answer == "ERROR":
@@ -225,6 +234,18 @@ class ATCommandMode:
         return line.decode("ascii", "replace").strip("\x00\n ")
 
 
+class _PortErrors:
+    def __init__(self, port: str) -> None:
+        self.port = port
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, kind, exc, _tb) -> None:
+        if exc is not None and isinstance(exc, (serial.SerialException, OSError)):
+            raise XBeeError(f"XBee port {self.port}: lost in the middle ({_reason(exc)}); unplugged?") from None
+
+
 def _reason(exc: Exception) -> str:
     text = str(exc)
     if "No such file" in text or "could not open port" in text and "2]" in text:
@@ -255,6 +276,9 @@ def open_radio(port: str, *, bauds=USUAL_BAUDS, guard_time: float = GUARD_TIME_S
     except (serial.SerialException, OSError) as exc:
         radio.close()
         raise XBeeError(f"XBee port {port}: {_reason(exc)}") from None
+    except XBeeError:
+        radio.close()
+        raise
     radio.close()
     tried = ", ".join(map(str, bauds))
     raise XBeeError(f"XBee on {port}: no answer to +++ at {tried} baud "

@@ -115,7 +115,7 @@ def _wait_for_other_radio(port, serial_number, guard_time, timeout):
             with xbee.open_radio(port, guard_time=guard_time) as radio:
                 if xbee.read_status(radio).serial_number != serial_number:
                     return radio.baud
-        except xbee.XBeeError:
+        except (xbee.XBeeError, OSError):
             pass  # unplugged, or the new radio not powered yet
         time.sleep(SWAP_POLL_S)
     raise xbee.XBeeError(f"no second radio appeared on {port} within {timeout:g} s (the first one is still there?)")

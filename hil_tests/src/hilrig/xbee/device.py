@@ -39,6 +39,7 @@ class SimXBee:
         # the host's baud rate can be read.
         self._slave = slave
         self._stop = threading.Event()
+        self._unplugged = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sim-xbee", daemon=True)
         self.errors: list[BaseException] = []
         self.air: Air | None = None  # set by Air
@@ -52,10 +53,11 @@ class SimXBee:
         self._stop.set()
         self._thread.join(timeout=2.0)
         for fd in (self._master, self._slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+            if fd >= 0:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
 
     def __enter__(self) -> "SimXBee":
         return self.start()
@@ -83,6 +85,10 @@ class SimXBee:
             if model.hears(sender):
                 self._send(model.receive(data, rssi_dbm), model.baud)
 
+    def unplug(self) -> None:
+        """Pull the USB adapter out: the port goes away (the host's reads fail). Callable from a model hook."""
+        self._unplugged.set()
+
     def host_baud(self) -> int | None:
         try:
             return _SPEEDS.get(termios.tcgetattr(self._slave)[4])
@@ -99,6 +105,11 @@ class SimXBee:
     def _run(self) -> None:
         try:
             while not self._stop.is_set():
+                if self._unplugged.is_set():
+                    for fd in (self._master, self._slave):
+                        os.close(fd)
+                    self._master = self._slave = -1
+                    return
                 ready, _, _ = select.select([self._master], [], [], _POLL_S)
                 now = time.monotonic()
                 with self._lock:
