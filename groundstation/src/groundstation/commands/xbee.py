@@ -19,7 +19,7 @@ SWAP_TIMEOUT_S = 120.0   # --yes: how long to wait for the second radio on the s
 SWAP_POLL_S = 0.5
 
 
-def _int(text: str) -> int:
+def integer(text: str) -> int:
     return int(text, 0)  # 15, 0x0F and 0o17 alike
 
 
@@ -36,9 +36,9 @@ def register(subparsers) -> None:
                                              "after a swap)")
     setup.add_argument("--yes", action="store_true",
                        help="do not prompt for the swap: wait until a different radio answers on --port")
-    setup.add_argument("--channel", type=_int, default=xbee.DEFAULT_CHANNEL,
+    setup.add_argument("--channel", type=integer, default=xbee.DEFAULT_CHANNEL,
                        help=f"802.15.4 channel 0x0C-0x17 (default 0x{xbee.DEFAULT_CHANNEL:02X})")
-    setup.add_argument("--pan-id", type=_int, help="PAN ID 0-0xFFFE (default: random)")
+    setup.add_argument("--pan-id", type=integer, help="PAN ID 0-0xFFFE (default: random)")
     setup.add_argument("--names", nargs=2, default=("groundstation", "drone-nano"), metavar=("FIRST", "SECOND"),
                        help="node names (NI) of the two radios (default: %(default)s)")
     setup.add_argument("--swap-timeout", type=float, default=SWAP_TIMEOUT_S,
