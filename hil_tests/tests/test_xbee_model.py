@@ -116,3 +116,11 @@ def test_re_restores_defaults_and_ac_applies(line):
     assert at(radio, line, t) == b"OK\r"
     assert at(radio, "ATCH", t) == (b"C\r" if line == "ATRE" else b"15\r")
     assert radio.active.numbers["CH"] == (0x0C if line == "ATRE" else 0x15)
+
+
+def test_standalone_simulator_refuses_a_bad_guard_time(capsys):
+    from hilrig.xbee.__main__ import main
+
+    assert main(["--guard-time-ms", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--guard-time-ms" in err[0]
