@@ -126,8 +126,8 @@ def _setup(args) -> int:
     check_range(args.swap_timeout, "--swap-timeout", 0.0, 3600.0)
     first_name = xbee.check_node_name(args.names[0], "--names")
     second_name = xbee.check_node_name(args.names[1], "--names")
-    settings = xbee.LinkSettings.generate(check_range(args.channel, "--channel", *xbee.CHANNELS),
-                                          None if args.pan_id is None else check_range(args.pan_id, "--pan-id", 0, 0xFFFE))
+    pan_id = None if args.pan_id is None else check_range(args.pan_id, "--pan-id", 0, 0xFFFE)
+    settings = xbee.LinkSettings.generate(check_range(args.channel, "--channel", *xbee.CHANNELS), pan_id)
     if args.second_port is not None:
         # Both radios answer before either is changed: a pair with one new key is a broken link.
         with xbee.open_radio(args.second_port, guard_time=args.guard_time, progress=_progress(args.second_port)):
