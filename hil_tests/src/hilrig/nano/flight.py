@@ -10,18 +10,25 @@ from __future__ import annotations
 import time
 
 from groundstation.link import Link
+from groundstation.signing import Signer
 
 from .sim import SimNano, SimNanoError
 
 
 class Flight:
-    """``Flight(**simnano_options)``; ``run(seconds)``; ``messages(Trigger)``; ``close()``."""
+    """``Flight(**simnano_options)``; ``run(seconds)``; ``messages(Trigger)``; ``close()``.
+
+    The link signs its commands with the simulated Nano's key (``link_key``, the rig's by default).
+    """
 
     def __init__(self, *, link_options=None, **sim_options):
         sim_options.setdefault("paused", True)
         self.sim = SimNano(**sim_options).start()
+        link_options = dict(link_options or {})
+        if "signer" not in link_options and self.sim.link_key is not None:
+            link_options["signer"] = Signer(self.sim.link_key)
         try:
-            self.link = Link(self.sim.port, **(link_options or {})).open()
+            self.link = Link(self.sim.port, **link_options).open()
         except Exception:
             self.sim.stop()
             raise
@@ -53,10 +60,10 @@ class Flight:
         deadline = time.monotonic() + timeout
         while True:
             delivered = self.sim.stats()["link"]["up_delivered"]
-            if self.link.counters["bytes_in"] >= delivered:
+            if self.link.session.counters["bytes_in"] >= delivered:
                 break
             if time.monotonic() > deadline:
-                raise SimNanoError(f"the link read {self.link.counters['bytes_in']} of {delivered} bytes")
+                raise SimNanoError(f"the link read {self.link.session.counters['bytes_in']} of {delivered} bytes")
             time.sleep(0.01)
         self.received.extend(self.link.drain())
 
@@ -65,9 +72,10 @@ class Flight:
         return [r.message for r in self.received if not kinds or isinstance(r.message, kinds)]
 
     def command(self, message, **kw):
-        """``link.send_command`` while the simulation runs (a paused Nano cannot answer)."""
+        """``link.commander.send(...).check()`` while the simulation runs (a paused Nano cannot answer):
+        the ACK, or ``CommandRefused`` / ``LinkError``."""
         self.sim.resume()
         try:
-            return self.link.send_command(message, **kw)
+            return self.link.commander.send(message, **kw).check()
         finally:
             self.sim.pause()
