@@ -226,3 +226,17 @@ def test_adapter_unplugged_in_the_middle_is_one_line(capsys, monkeypatch):
         monkeypatch.setattr(model, "_command", pulled)
         code, _out, err = run(capsys, "status", "--port", sim.port)
     assert code == 1 and "lost in the middle" in one_error_line(err)
+
+
+def test_radio_left_in_api_mode_is_found_and_set_back_to_transparent(capsys):
+    # Command mode is open whatever AP says (802.15.4 firmware): status names the mode, setup fixes it.
+    api = radio(baud=57600)
+    api.stored.numbers["AP"] = 1
+    api.power_cycle()
+    with SimXBee(api) as a, SimXBee(radio(serial_number=11)) as b:
+        Air(a, b)
+        code, out, err = run(capsys, "status", "--port", a.port)
+        assert code == 1 and "mode        API (AP=1)" in out and "API mode (AP=1)" in one_error_line(err)
+        code, _out, err = run(capsys, "setup", "--port", a.port, "--second-port", b.port)
+    assert code == 0, err
+    assert_link_ready(api, "groundstation")

@@ -13,7 +13,8 @@ and does the AT command mode itself, as the product manual (XBee/XBee-PRO RF Mod
 again, ``OK\\r``; then ``AT<cmd>[param]\\r`` lines answered by a value (hex, no leading zeros),
 ``OK\\r`` or ``ERROR\\r``; ``ATWR`` writes to non-volatile memory, ``ATCN`` leaves command mode and
 applies the changes (a new ``BD`` takes effect only then). ``KY`` is write-only: a query answers
-``OK``, never the key.
+``OK``, never the key. Command mode is open in API mode too (802.15.4 firmware: "+++" answers OK
+whatever ``AP`` says), so a radio left in API mode is found the same way and set back to ``AP=0``.
 
 :func:`open_radio` finds the baud rate the radio answers at (the link's 57600 first, then the usual
 rates); :func:`read_status` reads what ``groundstation xbee status`` shows; :func:`configure`
@@ -282,7 +283,7 @@ def open_radio(port: str, *, bauds=USUAL_BAUDS, guard_time: float = GUARD_TIME_S
     radio.close()
     tried = ", ".join(map(str, bauds))
     raise XBeeError(f"XBee on {port}: no answer to +++ at {tried} baud "
-                    "(is it an XBee 802.15.4 radio, powered, not in API mode?)")
+                    "(is it an XBee 802.15.4 radio, powered, with the factory guard time?)")
 
 
 def read_status(radio: ATCommandMode) -> RadioStatus:
