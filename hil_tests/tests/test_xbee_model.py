@@ -54,6 +54,7 @@ def test_queries_answer_hex_without_leading_zeros_and_errors():
     assert at(radio, "ATCHzz", t) == b"ERROR\r"
     assert at(radio, "ATVR 1", t) == b"ERROR\r"  # read-only
     assert at(radio, "hello", t) == b"ERROR\r"
+    assert at(radio, "AT", t) == b"OK\r"
     assert at(radio, "ATCH 11,ID 1234,CH", t) == b"OK\rOK\r11\r"  # comma-separated commands
 
 

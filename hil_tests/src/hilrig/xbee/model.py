@@ -205,6 +205,8 @@ class XBeeModel:
             return b"ERROR\r"
         out = bytearray()
         body = text[2:]
+        if not body:
+            return b"OK\r"  # a bare "AT": the radio is listening
         for part in body.split(","):
             answer, leave = self._command(part)
             out += answer.encode("ascii") + b"\r"
