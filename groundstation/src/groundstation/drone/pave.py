@@ -11,10 +11,13 @@ chapter 7.3; ``parrot_video_encapsulation_t``)::
     48 advertised_size u32                   52 reserved (12 bytes)                   = 64 bytes
 
 Newer firmware sends 68-byte headers; ``header_size`` is honoured, whatever it says (within reason).
-The parser resynchronises on the next ``b"PaVE"`` after garbage, a bad header or a truncated frame,
-and then drops frames until an I or IDR frame: a P-frame whose reference was lost decodes to smears.
-A gap in the PaVE frame numbers alone is only counted (``stats["gaps"]``): whether the frames that
-follow can be decoded is decided by the decoder from the H.264 ``frame_num`` (``h264.py``).
+The parser resynchronises on the next ``b"PaVE"`` after garbage, a bad header or a truncated frame.
+Losing sync is not losing a frame: garbage between two complete frames costs nothing, and the frames
+behind it are handed on. Whether a frame really went missing (a truncated frame is dropped) and the
+frames that follow refer to it is decided by the decoder from the H.264 ``frame_num`` where the PaVE
+numbers jump (``h264.py``, ``video.H264Decoder``); a gap in the PaVE numbers alone is only counted
+(``stats["gaps"]``). The parser itself waits for an I or IDR frame only where there is no reference
+at all: at the start of a stream and after :meth:`PaveParser.resync` (a reconnect).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ MAX_HEADER_SIZE = 256
 MAX_PAYLOAD = 4 * 1024 * 1024   # an AR.Drone 720p IDR frame is ~100 KB; anything this big is garbage
 MAX_DIMENSION = 4096
 SEARCH_SLACK = 32 * 1024        # bytes of a payload left unsearched until its end (or this much) arrives
+JUNK_WINDOW = 256               # junk after a frame, up to this long, spares the search of the frame
 
 CODEC_H264 = 4                  # MPEG4-AVC, the AR.Drone 2.0 codec
 CONTROL_ADVERTISEMENT = 1 << 0  # header announces a frame sent elsewhere: no payload follows here
@@ -112,13 +116,28 @@ def _header_at(buf, pos):
     return fields if _plausible(fields) else None
 
 
+def _whole_before_junk(buf, end: int, size: int, number: int) -> bool:
+    """True when the header of frame ``number + 1`` starts within JUNK_WINDOW bytes after ``end``.
+
+    A frame cut short has the next frame's header inside its extent, so the first header after its
+    end carries a later number; junk between two complete frames leaves the numbers consecutive.
+    """
+    found = _find_signature(buf, end, min(size, end + JUNK_WINDOW + 4))
+    if found is None:
+        return False
+    fields = _header_at(buf, found)
+    return fields is not None and fields[9] == (number + 1) & 0xFFFFFFFF
+
+
 class PaveParser:
     """Byte-stream to :class:`PaveFrame` list; never raises on stream content.
 
     ``feed(data, arrival)`` returns the complete frames that are ready to decode. ``stats`` counts
     ``frames`` (returned), ``garbage_bytes`` (skipped while searching a header), ``resyncs``,
-    ``truncated`` (a frame cut short by the next header), ``skipped_until_key`` (frames dropped
-    while waiting for an I/IDR frame), ``advertisements``, ``header_sizes`` (size -> count).
+    ``truncated`` (a frame cut short by the next header, dropped), ``skipped_until_key`` (frames
+    dropped while waiting for the first I/IDR frame, or the first after :meth:`resync`),
+    ``advertisements``, ``gaps`` (jumps in the PaVE numbers), ``header_sizes`` (size -> count).
+    ``wait_for_key=False`` hands on every frame from the first one (for tools that look at headers).
     """
 
     def __init__(self, *, wait_for_key: bool = True) -> None:
@@ -137,18 +156,25 @@ class PaveParser:
         return len(self._buf)
 
     def resync(self) -> None:
-        """Forget the partial frame (e.g. after a reconnect) and wait for a key frame again."""
+        """Forget the partial frame (e.g. after a reconnect) and wait for a key frame again.
+
+        A new connection may start anywhere in the drone's stream, so unlike garbage inside one
+        stream (see :meth:`_lost_sync`) this waits for an I or IDR frame.
+        """
         if self._buf:
             self.stats["garbage_bytes"] += len(self._buf)
         self._buf.clear()
         self._scanned = 0
         self._head = None
         self._lost_sync()
-
-    def _lost_sync(self) -> None:
-        self.stats["resyncs"] += 1
         if self._wait_for_key:
             self._need_key = True
+
+    def _lost_sync(self) -> None:
+        # Counted only. Waiting for a key frame here would drop a whole GOP after a few junk bytes
+        # between complete frames, although nothing was lost; when a frame was lost (truncated and
+        # dropped), the PaVE numbers jump and the decoder checks the H.264 frame_num.
+        self.stats["resyncs"] += 1
 
     def _skip_to_signature(self, start: int) -> None:
         """Drop bytes up to the next possible ``PaVE`` at or after ``start``."""
@@ -217,11 +243,14 @@ class PaveParser:
             # behind it. That skips the search, the parser's main cost, whenever frames arrive
             # faster than they are parsed (a burst after a stall), which is when the cost matters.
             # A frame still incomplete is searched only once SEARCH_SLACK bytes of it are unsearched.
+            # So is a frame followed by a few junk bytes and then the header of the next number.
             size = len(buf)
             limit = end if end < size else size
             if size < end and size - self._scanned < SEARCH_SLACK:
                 break
             if size >= end + 4 and buf[end:end + 4] == SIGNATURE:
+                inner = None
+            elif size >= end + MIN_HEADER_SIZE + 4 and _whole_before_junk(buf, end, size, fields[9]):
                 inner = None
             else:
                 start = self._scanned - 3 if self._scanned > 7 else 4
