@@ -79,6 +79,12 @@ class Decision:
         Stage results (reference steps, region ratios, hull, clusters) for reports and drawing.
     shape : tuple of int
         (H, W) of the frames.
+    lateral_offset_m : float or None
+        The sidestep (m, positive LEFT) that puts the drone in the free corridor beside the
+        frontal obstacle (free-space method); None otherwise or when side is "none".
+    depth_m, depth_sigma_m : ndarray, shape (N,), or None
+        Depth at frame 3 of each point and its standard deviation (m; NaN for rejected points),
+        from the expansion cues (free-space method).
     """
 
     side: str
@@ -95,6 +101,9 @@ class Decision:
     notes: list
     details: dict
     shape: tuple
+    lateral_offset_m: float | None = None
+    depth_m: np.ndarray | None = None
+    depth_sigma_m: np.ndarray | None = None
 
     def counts(self) -> dict:
         """Number of points of each label."""
@@ -106,6 +115,7 @@ class Decision:
             "side": self.side,
             "bearing_deg": None if self.bearing_deg is None else round(self.bearing_deg, 3),
             "target_px": None if self.target_px is None else [round(float(v), 1) for v in self.target_px],
+            "lateral_offset_m": None if self.lateral_offset_m is None else round(float(self.lateral_offset_m), 3),
             "confidence": round(float(self.confidence), 3),
             "reason": self.reason,
             "detector": self.detector,
@@ -116,12 +126,20 @@ class Decision:
             "notes": list(self.notes),
             "details": _jsonable(self.details),
         }
+        if self.depth_m is not None:
+            z = self.depth_m[np.isfinite(self.depth_m)]
+            out["depth"] = {"points": int(z.size), "nearest_m": round(float(z.min()), 3) if z.size else None,
+                            "median_m": round(float(np.median(z)), 3) if z.size else None}
         if points:
             out["points"] = [
                 {"x": round(float(x), 1), "y": round(float(y), 1), "label": _LABEL_NAMES[int(l)],
                  "section": SECTION_NAMES[int(s)]}
                 for (x, y), l, s in zip(self.points, self.labels, self.sections)
             ]
+            if self.depth_m is not None:
+                for p, z, sz in zip(out["points"], self.depth_m, self.depth_sigma_m):
+                    p["depth_m"] = round(float(z), 3) if np.isfinite(z) else None
+                    p["depth_sigma_m"] = round(float(sz), 3) if np.isfinite(sz) else None
         return out
 
     def to_json(self, *, points: bool = True, indent=None) -> str:

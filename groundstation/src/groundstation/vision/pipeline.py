@@ -15,15 +15,23 @@ from ..errors import VisionError
 from . import baseline as _baseline
 from ._checks import as_gray
 from ._threads import single_threaded
+from .camera import CameraModel, get_camera, load_camera
 from .decision import HFOV_DEG, Decision, bearing_deg
+from .depth import estimate_depths
+from .freespace import free_space_bands, point_roles
+from .safepath import DRONE_WIDTH_M, choose_path
 from .features import detect_features, resolve_detector
 from .matching import MIN_SCALE_RATIO, RATIO, chain, geometric_inliers, match_link, scale_consistent
 from .path import N_CLUSTERS, RANDOM_STATE, apply_hull_rule, densest_cluster
-from .regions import (FREE, LEFT, MIDDLE, MIDDLE_FRACTION, OBSTACLE_FRACTION, PAIRINGS, RIGHT,
+from .regions import (FREE, LEFT, MIDDLE, MIDDLE_FRACTION, OBSTACLE, OBSTACLE_FRACTION, PAIRINGS, RIGHT,
                       SECTION_NAMES, TIE_BREAKS, SectionRatios, assign_sections, choose_side, fuse)
 from .template import REFERENCE_DISTANCE_CM, get_template
 
-METHODS = ("paper", "baseline")
+METHODS = ("free-space", "paper", "baseline")
+NOMINAL_LIDAR_CM = (150.0, 135.0, 120.0)
+# The passage beside the frontal obstacle runs to this far past its front face (m): the box's
+# depth is unknown; the catalogue's boxes are 0.5 m deep and its lanes end 0.5 m past them.
+PASS_LENGTH_M = 1.0
 BASIS_SCORE = {"opposite": 0.3, "stepped": 0.2, "evidence": 0.2, "one-sided": 0.15, "ratio": 0.05, "unseen": 0.0}
 MIN_TRACKS = 6
 # Below this many tracks the confidence is scaled down proportionally: the region ratios of a
@@ -53,8 +61,9 @@ class Analyzer:
     ----------
     detector : {"sift", "surf", "orb", "akaze"}
         Keypoint detector; "surf" falls back to SIFT (with a note) when this OpenCV lacks it.
-    method : {"paper", "baseline"}
-        The first paper's region classification, or the second paper's Algorithm 1.
+    method : {"free-space", "paper", "baseline"}
+        Metric depth, free space and the corridor the drone fits through (default); the first
+        paper's region classification; or the second paper's Algorithm 1.
     template : {"geometric", "table3"} or Template
         Reference distance-ratio template.
     reference_distance_cm : float
@@ -80,6 +89,13 @@ class Analyzer:
     motion_prior : bool
         Search matches around the position predicted by the fitted frame-to-frame motion
         (default), or in a plain window of 20% of the frame width (see ``matching``).
+    camera : None, "pinhole", "ardrone2", CameraModel or path
+        The camera model keypoints are undistorted with (free-space method); None: an ideal
+        pinhole of ``hfov_deg``.
+    pass_length_m : float
+        How far past the frontal obstacle's face the passage must be free (m).
+    drone_width_m : float
+        The drone's width (m; 0.52 with the indoor hull).
 
     Examples
     --------
@@ -89,12 +105,13 @@ class Analyzer:
     'left'
     """
 
-    def __init__(self, *, detector: str = "sift", method: str = "paper", template="geometric",
+    def __init__(self, *, detector: str = "sift", method: str = "free-space", template="geometric",
                  reference_distance_cm: float = REFERENCE_DISTANCE_CM, hfov_deg: float = HFOV_DEG,
                  fraction: float = OBSTACLE_FRACTION, middle_fraction: float = MIDDLE_FRACTION,
                  n_clusters: int = N_CLUSTERS, random_state: int = RANDOM_STATE,
                  min_scale_ratio: float = MIN_SCALE_RATIO, ratio: float = RATIO,
-                 pairing: str = "local", tie_break: str = "evidence", motion_prior: bool = True):
+                 pairing: str = "local", tie_break: str = "evidence", motion_prior: bool = True,
+                 camera=None, pass_length_m: float = PASS_LENGTH_M, drone_width_m: float = DRONE_WIDTH_M):
         self.method = check_choice(method, "method", METHODS)
         self.detector, note = resolve_detector(detector)
         self.requested_detector = detector
@@ -110,6 +127,12 @@ class Analyzer:
         self.pairing = check_choice(pairing, "pairing", PAIRINGS)
         self.tie_break = check_choice(tie_break, "tie_break", TIE_BREAKS)
         self.motion_prior = check_choice(motion_prior, "motion_prior", (True, False))
+        # A camera file is read (and a bad one refused) now, not after frame 3.
+        self.camera = camera if camera in (None, "pinhole", "ardrone2") else get_camera(camera, 640, 360)
+        if camera not in (None, "pinhole", "ardrone2") and not isinstance(camera, CameraModel):
+            self.camera = load_camera(camera)
+        self.pass_length_m = check_range(pass_length_m, "pass_length_m", 0.0, 10.0)
+        self.drone_width_m = check_range(drone_width_m, "drone_width_m", 0.05, 5.0)
         self._notes = [note] if note else []
         self.reset()
 
@@ -119,10 +142,11 @@ class Analyzer:
         self._shape = None
         self._link12 = None
         self._timings = {}
+        self._lidar_cm = list(NOMINAL_LIDAR_CM)
         self._next = 1
 
     # -- incremental part ------------------------------------------------------------------
-    def add(self, frame, index: int) -> None:
+    def add(self, frame, index: int, lidar_cm: float | None = None) -> None:
         """Process frame ``index`` (1, 2 or 3) as soon as it is captured.
 
         Frames must come in order; adding frame 1 again starts a new approach.
@@ -132,6 +156,10 @@ class Analyzer:
         frame : ndarray, shape (H, W) or (H, W, 3)
             Grey or BGR image; the three frames must have the same size.
         index : {1, 2, 3}
+        lidar_cm : float, optional
+            The LIDAR's reading when the frame was captured (cm); default the nominal 150, 135
+            or 120. The free-space method takes its steps from these and anchors the depth on
+            the last one.
 
         Raises
         ------
@@ -141,10 +169,17 @@ class Analyzer:
             When the frame size differs from frame 1.
         """
         check_choice(index, "index", (1, 2, 3))
+        if lidar_cm is not None:
+            check_range(lidar_cm, "lidar_cm", 10.0, 4000.0)
         if index == 1:
             self.reset()
         elif index != self._next:
             raise ValueError(f"index: frame {self._next} is expected next, got frame {index}")
+        if lidar_cm is not None:
+            if index > 1 and not lidar_cm < self._lidar_cm[index - 2]:
+                raise ValueError(f"lidar_cm: {lidar_cm:g} cm at frame {index} is not nearer than "
+                                 f"{self._lidar_cm[index - 2]:g} cm at frame {index - 1}")
+            self._lidar_cm[index - 1] = float(lidar_cm)
         t0 = time.perf_counter()
         gray = as_gray(frame, f"frame{index}")
         if index == 1:
@@ -159,7 +194,7 @@ class Analyzer:
         self._timings[f"features{index}"] = 1e3 * (t1 - t0)
         if index == 1:
             _warm_up()
-        if index == 2 and self.method == "paper":
+        if index == 2 and self.method != "baseline":
             with single_threaded():
                 i1, i2, stats = match_link(self._features[1], self._features[2], ratio=self.ratio,
                                            min_scale_ratio=self.min_scale_ratio, seed=self.random_state,
@@ -188,13 +223,14 @@ class Analyzer:
             decision.notes = self._notes + decision.notes
             return decision
         with single_threaded():
-            return self._decide_paper()
+            if self.method == "paper":
+                return self._decide_paper()
+            return self._decide_free_space()
 
     # -- the paper's method ----------------------------------------------------------------
-    def _decide_paper(self) -> Decision:
+    def _tracks(self, timings):
+        """Tracks 1 -> 2 -> 3 (keypoint indices per frame) and the details of the matching."""
         f1, f2, f3 = self._features[1], self._features[2], self._features[3]
-        timings = dict(self._timings)
-        h, w = self._shape
         t0 = time.perf_counter()
         i1, i2, stats12 = self._link12
         # The paper matches the frame-2 points already matched to frame 1 onto frame 3.
@@ -210,8 +246,15 @@ class Analyzer:
         details = {
             "keypoints": [len(f1), len(f2), len(f3)],
             "link12": vars(stats12), "link23": vars(stats23), "tracks": int(len(t3)),
-            "template": self.template.name,
         }
+        return t1, t2, t3, details
+
+    def _decide_paper(self) -> Decision:
+        f1, f2, f3 = self._features[1], self._features[2], self._features[3]
+        timings = dict(self._timings)
+        h, w = self._shape
+        t1, t2, t3, details = self._tracks(timings)
+        details["template"] = self.template.name
         p1, p2, p3 = f1.points[t1].astype(float), f2.points[t2].astype(float), f3.points[t3].astype(float)
         sections = assign_sections(p3[:, 0], w, middle_fraction=self.middle_fraction)
 
@@ -306,13 +349,81 @@ class Analyzer:
                         "paper", p3, labels, sections, timings, list(self._notes), details, (h, w))
 
 
+    # -- depth, free space and the corridor ----------------------------------------------------
+    def _decide_free_space(self) -> Decision:
+        f1, f2, f3 = self._features[1], self._features[2], self._features[3]
+        timings = dict(self._timings)
+        h, w = self._shape
+        t1, t2, t3, details = self._tracks(timings)
+        cam = get_camera(self.camera, w, h, self.hfov_deg)
+        details["camera"] = cam.name
+        raw3 = f3.points[t3].astype(float)
+        sections = assign_sections(raw3[:, 0], w, middle_fraction=self.middle_fraction)
+        l1, l2, l3 = (v / 100.0 for v in self._lidar_cm)
+        details["lidar_m"] = [l1, l2, l3]
+
+        def finish(side, reason, *, labels=None, conf=0.0, path=None, depth=None):
+            timings["after_frame3"] = timings["features3"] + sum(
+                timings.get(k, 0.0) for k in ("match23", "depth", "free_space", "path"))
+            lab = np.full(len(raw3), -1, np.int8) if labels is None else labels
+            bearing = target = offset = None
+            if path is not None and path.side != "none":
+                bearing, offset = path.bearing_deg, path.offset_m
+                ideal = np.array([[cam.cx - cam.fx * path.target_tan, cam.cy]])
+                x, y = cam.distort_points(ideal)[0]
+                target = (float(np.clip(x, 0, w - 1)), float(np.clip(y, 0, h - 1)))
+            return Decision(side, bearing, target, conf, reason, self.detector, "free-space", raw3, lab, sections,
+                            timings, list(self._notes), details, (h, w), lateral_offset_m=offset,
+                            depth_m=None if depth is None else depth.depth_m,
+                            depth_sigma_m=None if depth is None else depth.depth_sigma_m)
+
+        if len(raw3) < MIN_TRACKS:
+            return finish("none", f"only {len(raw3)} points could be tracked across the three frames (keypoints "
+                                  f"{len(f1)}/{len(f2)}/{len(f3)}; at least {MIN_TRACKS} needed): too little "
+                                  "texture, too much motion, or frames of different scenes: hover")
+        t0 = time.perf_counter()
+        p1 = cam.undistort_points(f1.points[t1])
+        p2 = cam.undistort_points(f2.points[t2])
+        p3 = cam.undistort_points(raw3)
+        tan3 = cam.tangents(p3)
+        depth = estimate_depths(p1, p2, p3, step13_m=l1 - l3, step23_m=l2 - l3, sizes1=f1.sizes[t1],
+                                sizes3=f3.sizes[t3], lidar_m=l3, tangents=tan3)
+        timings["depth"] = 1e3 * (time.perf_counter() - t0)
+        z = depth.depth_m
+        details["depth"] = {"anchor": depth.anchor, "inliers": int(depth.inlier.sum()),
+                            "median_m": float(np.nanmedian(z)) if depth.inlier.any() else None}
+        med = details["depth"]["median_m"]
+        if med is None or depth.inlier.sum() < MIN_TRACKS:
+            return finish("none", f"only {int(depth.inlier.sum())} tracks have a consistent depth: hover", depth=depth)
+        rho_med = float(np.nanmedian(depth.inverse_depth[depth.inlier]))
+        if rho_med * (l1 - l3) < MIN_EXPANSION - 1.0:
+            why = ("the scene contracts from frame 1 to frame 3: are the frames in capture order?" if rho_med < 0 else
+                   "the frames show no forward motion (repeated or stale frames?)")
+            return finish("none", f"{why} (median inverse depth {rho_med:.3f} 1/m): hover", depth=depth)
+        t0 = time.perf_counter()
+        pass_depth = l3 + self.pass_length_m
+        left_tan, right_tan = cam.edge_tangents()
+        space = free_space_bands(tan3, z, left_tan=left_tan, right_tan=right_tan, pass_depth_m=pass_depth)
+        obstacle, free = point_roles(tan3, z, pass_depth_m=pass_depth)
+        labels = np.where(obstacle, OBSTACLE, np.where(free, FREE, -1)).astype(np.int8)
+        timings["free_space"] = 1e3 * (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        path = choose_path(space, lidar_m=l3, left_tan=left_tan, right_tan=right_tan, drone_width_m=self.drone_width_m)
+        timings["path"] = 1e3 * (time.perf_counter() - t0)
+        details["free_space"] = space.as_dict()
+        details["path"] = path.as_dict()
+        conf = path.confidence * min(1.0, len(raw3) / FULL_EVIDENCE_TRACKS)
+        return finish(path.side, path.reason, labels=labels, conf=conf, path=path, depth=depth)
+
+
 def _median_ratio(section_ratios) -> float:
     values = [m[np.isfinite(m)] for m in section_ratios.matrices.values() if m.size]
     values = np.concatenate(values) if values else np.zeros(0)
     return float(np.median(values)) if values.size else float("nan")
 
 
-def analyze(frame1, frame2, frame3, *, detector: str = "sift", method: str = "paper", **options) -> Decision:
+def analyze(frame1, frame2, frame3, *, detector: str = "sift", method: str = "free-space", lidar_cm=None,
+            **options) -> Decision:
     """Analyse the three frames of an approach (150, 135 and 120 cm) and decide the safe side.
 
     Parameters
@@ -320,7 +431,9 @@ def analyze(frame1, frame2, frame3, *, detector: str = "sift", method: str = "pa
     frame1, frame2, frame3 : ndarray, shape (H, W) or (H, W, 3)
         Grey or BGR frames, the same size, in capture order.
     detector : {"sift", "surf", "orb", "akaze"}
-    method : {"paper", "baseline"}
+    method : {"free-space", "paper", "baseline"}
+    lidar_cm : sequence of 3 float, optional
+        The LIDAR's readings at the three frames (cm); default 150, 135, 120.
     **options
         Further :class:`Analyzer` parameters (template, fraction, ...).
 
@@ -329,6 +442,8 @@ def analyze(frame1, frame2, frame3, *, detector: str = "sift", method: str = "pa
     Decision
     """
     analyzer = Analyzer(detector=detector, method=method, **options)
+    if lidar_cm is not None and len(lidar_cm) != 3:
+        raise ValueError(f"lidar_cm: expected 3 readings, got {lidar_cm!r}")
     for index, frame in enumerate((frame1, frame2, frame3), start=1):
-        analyzer.add(frame, index)
+        analyzer.add(frame, index, None if lidar_cm is None else lidar_cm[index - 1])
     return analyzer.decide()

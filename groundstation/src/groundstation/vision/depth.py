@@ -1,0 +1,225 @@
+"""Metric depth of every tracked point from the expansion cues, anchored on the LIDAR.
+
+A surface at depth Z (frame 3) seen from a step s farther away (frame 1 or 2) looks
+``Z_earlier / Z = (Z + s) / Z`` times larger, so the distance ratio dR of a pair on it gives
+``Z = s / (dR - 1)``: the inverse depth ``rho = (dR - 1) / s`` is linear in the measured ratio,
+and the noise is Gaussian in rho, not in Z. Each point gets three estimates of rho:
+
+* the median distance ratio to its k nearest neighbours, frames 1 -> 3 (s = 30 cm),
+* the same frames 2 -> 3 (s = 15 cm),
+* its keypoint scale change 1 -> 3 (noisy, weighted accordingly),
+
+combined by inverse variance. A point whose 15 and 30 cm estimates disagree beyond their
+uncertainty, or that contracts, or that would be nearer than 20 cm, is an outlier (a wrong match).
+The neighbour ratios are invariant to the drone's small yaw, pitch and roll between frames (a
+shift and an in-plane rotation of the picture), which a per-point radial cue is not.
+
+The LIDAR anchors the scale: the points around the image centre, where its beam hits the frontal
+obstacle, must be at its reading. When their median disagrees with it beyond their uncertainty
+(e.g. a frame captured late, so the true step was not the nominal one) every depth is rescaled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..checks import check_points, check_range
+
+NEIGHBOURS = 8
+MIN_PAIR_DISTANCE_PX = 12.0
+# Keypoint localisation noise (pixels, one coordinate) in the floor of a ratio's uncertainty.
+LOCALISATION_PX = 0.5
+# SIFT's size estimate varies by several percent between frames: sigma of a scale ratio.
+SCALE_RATIO_SIGMA = 0.08
+MIN_DEPTH_M = 0.2
+OUTLIER_SIGMAS = 3.0
+MAX_RANGE_M = 20.0
+# The anchor: points within this tangent of the optical axis are on the LIDAR's obstacle.
+ANCHOR_TANGENT = 0.06
+ANCHOR_MIN_POINTS = 3
+ANCHOR_SCALE_LIMITS = (0.7, 1.4)
+
+
+@dataclasses.dataclass
+class DepthEstimate:
+    """Depth of each tracked point at frame 3.
+
+    Attributes
+    ----------
+    inverse_depth : ndarray, shape (N,)
+        rho (1/m); may be <= 0 for very far points.
+    sigma : ndarray, shape (N,)
+        Its standard deviation (1/m).
+    inlier : ndarray of bool, shape (N,)
+        False for the rejected (inconsistent) points.
+    anchor : dict
+        The LIDAR check: reading, measured depth, scale applied, points used.
+    """
+
+    inverse_depth: np.ndarray
+    sigma: np.ndarray
+    inlier: np.ndarray
+    anchor: dict
+
+    @property
+    def depth_m(self) -> np.ndarray:
+        """Depth (m) at frame 3, capped at MAX_RANGE_M; NaN for outliers."""
+        rho = np.maximum(self.inverse_depth, 1.0 / MAX_RANGE_M)
+        return np.where(self.inlier, 1.0 / rho, np.nan)
+
+    @property
+    def depth_sigma_m(self) -> np.ndarray:
+        """Standard deviation of the depth (m), by propagation sigma_Z = sigma_rho / rho^2, capped."""
+        rho = np.maximum(self.inverse_depth, 1.0 / MAX_RANGE_M)
+        return np.where(self.inlier, np.minimum(self.sigma / rho ** 2, MAX_RANGE_M), np.nan)
+
+
+def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: float = MIN_PAIR_DISTANCE_PX,
+                        distances_later=None):
+    """Median distance ratio of each point to its ``k`` nearest neighbours, with its uncertainty.
+
+    Parameters
+    ----------
+    earlier, later : array_like, shape (N, 2)
+        Positions (pixels, undistorted) of the same points in two frames.
+    k : int
+        Neighbours per point (nearest in the later frame, among those at least ``min_distance``
+        away in the earlier one).
+    min_distance : float
+        Pixels; nearer pairs are too noisy.
+    distances_later : ndarray, shape (N, N), optional
+        Precomputed pair distances of ``later``.
+
+    Returns
+    -------
+    ratio, sigma : ndarray, shape (N,)
+        NaN where a point has no usable neighbour.
+    """
+    a = check_points(earlier, "earlier")
+    b = check_points(later, "later")
+    if a.shape != b.shape:
+        raise ValueError(f"later: shape {b.shape} differs from earlier {a.shape}")
+    check_range(k, "k", 1, 1000)
+    n = len(a)
+    if n < 2:
+        return np.full(n, np.nan), np.full(n, np.nan)
+    d_a = np.hypot(np.subtract.outer(a[:, 0], a[:, 0]), np.subtract.outer(a[:, 1], a[:, 1]))
+    d_b = distances_later if distances_later is not None else np.hypot(
+        np.subtract.outer(b[:, 0], b[:, 0]), np.subtract.outer(b[:, 1], b[:, 1]))
+    usable = d_a >= max(min_distance, 1e-9)
+    key = np.where(usable, d_b, np.inf)
+    kk = min(k, n - 1)
+    nearest = np.argpartition(key, kk - 1, axis=1)[:, :kk] if kk < n - 1 else np.argsort(key, axis=1)[:, :kk]
+    rows = np.arange(n)[:, None]
+    ok = np.isfinite(key[rows, nearest])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(ok, d_b[rows, nearest] / d_a[rows, nearest], np.nan)
+        da = np.where(ok, d_a[rows, nearest], np.nan)
+    count = ok.sum(1)
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ratio = np.nanmedian(r, axis=1)
+            mad = np.nanmedian(np.abs(r - ratio[:, None]), axis=1)
+            typical = np.nanmedian(da, axis=1)
+    # The spread of the neighbours' ratios, but never below what the localisation noise of two
+    # points allows on the typical pair distance; the median of m values has ~1.25 / sqrt(m) of
+    # one value's sigma.
+    floor = np.sqrt(2.0) * LOCALISATION_PX * np.sqrt(2.0) / np.maximum(typical, 1e-9)
+    spread = np.maximum(1.4826 * mad, floor)
+    sigma = 1.25 * spread / np.sqrt(np.maximum(count, 1))
+    ratio[count == 0] = np.nan
+    sigma[count == 0] = np.nan
+    return ratio, sigma
+
+
+def inverse_depth_from_ratio(ratio, step_m):
+    """rho = (dR - 1) / s (1/m): the inverse depth at the later frame of a surface whose pairs
+    expanded by ``ratio`` over a step of ``step_m`` metres towards it."""
+    check_range(step_m, "step_m", 1e-4, 100.0)
+    return (np.asarray(ratio, float) - 1.0) / step_m
+
+
+def depth_from_ratio(ratio, step_m):
+    """Z = s / (dR - 1) (m) at the later frame; inf for dR <= 1."""
+    rho = inverse_depth_from_ratio(ratio, step_m)
+    with np.errstate(divide="ignore"):
+        return np.where(rho > 0, 1.0 / np.where(rho > 0, rho, 1.0), np.inf)
+
+
+def estimate_depths(p1, p2, p3, *, step13_m: float, step23_m: float, sizes1=None, sizes3=None,
+                    k: int = NEIGHBOURS, lidar_m: float | None = None, tangents=None) -> DepthEstimate:
+    """Depth at frame 3 of every track, fused from the 30 cm, 15 cm and scale cues.
+
+    Parameters
+    ----------
+    p1, p2, p3 : array_like, shape (N, 2)
+        Undistorted positions (pixels) of the tracks in frames 1, 2 and 3.
+    step13_m, step23_m : float
+        Distances flown between frames 1 and 3, 2 and 3 (m; the LIDAR's differences).
+    sizes1, sizes3 : array_like, shape (N,), optional
+        Keypoint sizes in frames 1 and 3 (the scale-change cue).
+    k : int
+        Neighbours of each point.
+    lidar_m : float, optional
+        LIDAR reading at frame 3 (m): the scale anchor and check.
+    tangents : ndarray, shape (N, 2), optional
+        Horizontal and vertical tangents of the frame-3 points (see ``CameraModel.tangents``),
+        to find the points on the LIDAR's beam.
+
+    Returns
+    -------
+    DepthEstimate
+    """
+    p1, p2, p3 = (check_points(p, name) for p, name in ((p1, "p1"), (p2, "p2"), (p3, "p3")))
+    if not p1.shape == p2.shape == p3.shape:
+        raise ValueError(f"p2, p3: shapes {p2.shape}, {p3.shape} differ from p1 {p1.shape}")
+    n = len(p3)
+    d3 = np.hypot(np.subtract.outer(p3[:, 0], p3[:, 0]), np.subtract.outer(p3[:, 1], p3[:, 1]))
+    r13, s13 = neighbour_expansion(p1, p3, k=k, distances_later=d3)
+    r23, s23 = neighbour_expansion(p2, p3, k=k, distances_later=d3)
+    rho13, sig13 = inverse_depth_from_ratio(r13, step13_m), s13 / step13_m
+    rho23, sig23 = inverse_depth_from_ratio(r23, step23_m), s23 / step23_m
+    estimates = [(rho13, sig13), (rho23, sig23)]
+    if sizes1 is not None and sizes3 is not None:
+        sr = np.asarray(sizes3, float) / np.maximum(np.asarray(sizes1, float), 1e-9)
+        estimates.append((inverse_depth_from_ratio(sr, step13_m), np.full(n, SCALE_RATIO_SIGMA / step13_m)))
+    num = np.zeros(n)
+    den = np.zeros(n)
+    for rho, sig in estimates:
+        ok = np.isfinite(rho) & np.isfinite(sig) & (sig > 0)
+        w = np.where(ok, 1.0 / np.where(ok, sig, 1.0) ** 2, 0.0)
+        num += w * np.where(ok, rho, 0.0)
+        den += w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+        sigma = np.where(den > 0, 1.0 / np.sqrt(np.where(den > 0, den, 1.0)), np.nan)
+    inlier = np.isfinite(rho)
+    both = np.isfinite(rho13) & np.isfinite(rho23)
+    disagree = both & (np.abs(rho13 - rho23) > OUTLIER_SIGMAS * np.hypot(sig13, sig23))
+    inlier &= ~disagree
+    inlier &= rho > -OUTLIER_SIGMAS * np.where(np.isfinite(sigma), sigma, 0.0)  # contracting: a wrong match
+    inlier &= rho < 1.0 / MIN_DEPTH_M
+    anchor = {"lidar_m": lidar_m, "points": 0, "measured_m": None, "scale": 1.0, "applied": False}
+    if lidar_m is not None and tangents is not None and n:
+        t = np.asarray(tangents, float)
+        on_beam = inlier & (np.abs(t[:, 0]) <= ANCHOR_TANGENT) & (np.abs(t[:, 1]) <= ANCHOR_TANGENT)
+        anchor["points"] = int(on_beam.sum())
+        if on_beam.sum() >= ANCHOR_MIN_POINTS:
+            rho_c = float(np.median(rho[on_beam]))
+            sig_c = 1.25 * float(np.sqrt(np.mean(sigma[on_beam] ** 2))) / np.sqrt(on_beam.sum())
+            if rho_c > 0:
+                anchor["measured_m"] = 1.0 / rho_c
+                scale = (1.0 / lidar_m) / rho_c
+                # Rescale only when the disagreement is real (beyond 2 sigma) and plausible.
+                if abs(1.0 / lidar_m - rho_c) > 2.0 * sig_c and \
+                        ANCHOR_SCALE_LIMITS[0] <= scale <= ANCHOR_SCALE_LIMITS[1]:
+                    rho = rho * scale
+                    sigma = sigma * scale
+                    anchor["scale"] = scale
+                    anchor["applied"] = True
+    return DepthEstimate(rho, sigma, inlier, anchor)

@@ -1,0 +1,138 @@
+"""Free space from the sparse depth: per image column band, the nearest depth and its confidence.
+
+Only what can touch the drone counts. A point is an obstacle of the flight when it is nearer than
+the passage depth (``pass_depth_m``: the LIDAR's frontal obstacle plus the length of the
+passage beside it) and within ``altitude_m`` of the camera's height; a point farther than the
+passage depth is evidence of free space when its line of sight stays within that altitude band
+all the way to the passage depth (so the far wall seen above a box says nothing about the box).
+
+Each band is then:
+
+* ``near`` (status 1): two or more obstacle points, or one and hardly any free evidence (one
+  point of a poor-texture box must not be outvoted by nothing);
+* ``far`` (status 0): not near, and at least :data:`MIN_FREE_POINTS` free-evidence points;
+* ``unknown`` (status -1): too few points. Featureless regions are unknown, not free.
+
+Bands are equal slices of the horizontal tangent ``u = (cx - x) / fx`` (positive left) of the
+undistorted frame, so each covers the same angle whatever the lens.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..checks import check_range
+
+N_BANDS = 16
+ALTITUDE_M = 0.35
+MIN_FREE_POINTS = 2
+NEAR, FAR, UNKNOWN = 1, 0, -1
+STATUS_NAMES = {NEAR: "near", FAR: "far", UNKNOWN: "unknown"}
+
+
+@dataclasses.dataclass
+class FreeSpace:
+    """The free-space map of frame 3, band by band (index 0 = leftmost).
+
+    Attributes
+    ----------
+    edges : ndarray, shape (B + 1,)
+        Band borders as horizontal tangents (positive left), decreasing from the left edge.
+    status : ndarray of int8, shape (B,)
+        NEAR, FAR or UNKNOWN.
+    nearest_m : ndarray, shape (B,)
+        Nearest depth of the band (m): of its obstacle points when near, of its free evidence
+        when far (its lower quartile); NaN when unknown.
+    confidence : ndarray, shape (B,)
+        In [0, 1]: how many points the band's status rests on.
+    n_near, n_far : ndarray of int, shape (B,)
+        Obstacle points and free-evidence points of each band.
+    pass_depth_m : float
+        The depth within which a point blocks the flight.
+    """
+
+    edges: np.ndarray
+    status: np.ndarray
+    nearest_m: np.ndarray
+    confidence: np.ndarray
+    n_near: np.ndarray
+    n_far: np.ndarray
+    pass_depth_m: float
+
+    def as_dict(self) -> dict:
+        return {"edges_tan": self.edges.tolist(), "status": [STATUS_NAMES[int(s)] for s in self.status],
+                "nearest_m": self.nearest_m.tolist(), "confidence": self.confidence.tolist(),
+                "near_points": self.n_near.tolist(), "free_points": self.n_far.tolist(),
+                "pass_depth_m": self.pass_depth_m}
+
+
+def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = ALTITUDE_M):
+    """Which points block the flight and which show free space.
+
+    Parameters
+    ----------
+    tangents : ndarray, shape (N, 2)
+        Horizontal (positive left) and vertical (positive up) tangents of each point.
+    depth_m : ndarray, shape (N,)
+        Depth at frame 3 (m); NaN for rejected points (neither role).
+    pass_depth_m, altitude_m : float
+
+    Returns
+    -------
+    obstacle, free : ndarray of bool, shape (N,)
+    """
+    t = np.asarray(tangents, float).reshape(-1, 2)
+    z = np.asarray(depth_m, float)
+    ok = np.isfinite(z)
+    zz = np.where(ok, z, 0.0)
+    obstacle = ok & (zz < pass_depth_m) & (np.abs(t[:, 1]) * zz <= altitude_m)
+    free = ok & (zz >= pass_depth_m) & (np.abs(t[:, 1]) * pass_depth_m <= altitude_m)
+    return obstacle, free
+
+
+def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pass_depth_m: float,
+                     altitude_m: float = ALTITUDE_M, n_bands: int = N_BANDS,
+                     min_free_points: int = MIN_FREE_POINTS) -> FreeSpace:
+    """The band map of :class:`FreeSpace`.
+
+    Parameters
+    ----------
+    tangents : ndarray, shape (N, 2)
+        Tangents of the points (see :func:`point_roles`).
+    depth_m : ndarray, shape (N,)
+    left_tan, right_tan : float
+        Horizontal tangents of the left and right frame edges (left_tan > right_tan).
+    pass_depth_m, altitude_m : float
+    n_bands, min_free_points : int
+    """
+    check_range(n_bands, "n_bands", 1, 512)
+    check_range(pass_depth_m, "pass_depth_m", 0.1, 100.0)
+    if not left_tan > right_tan:
+        raise ValueError(f"left_tan: {left_tan!r} must exceed right_tan {right_tan!r}")
+    t = np.asarray(tangents, float).reshape(-1, 2)
+    z = np.asarray(depth_m, float)
+    obstacle, free = point_roles(t, z, pass_depth_m=pass_depth_m, altitude_m=altitude_m)
+    edges = np.linspace(left_tan, right_tan, n_bands + 1)
+    # Band of each point by its tangent; the same rule mirrored for u < 0, so a picture flipped
+    # left to right gives the mirrored bands exactly.
+    width = (left_tan - right_tan) / n_bands
+    band = np.clip(np.floor((left_tan - t[:, 0]) / width).astype(int), 0, n_bands - 1) if len(t) else \
+        np.zeros(0, int)
+    status = np.full(n_bands, UNKNOWN, np.int8)
+    nearest = np.full(n_bands, np.nan)
+    conf = np.zeros(n_bands)
+    n_near = np.bincount(band[obstacle], minlength=n_bands)
+    n_far = np.bincount(band[free], minlength=n_bands)
+    for b in range(n_bands):
+        nn, nf = int(n_near[b]), int(n_far[b])
+        if nn >= 2 or (nn == 1 and nf < 2 * min_free_points):
+            status[b] = NEAR
+            nearest[b] = float(np.percentile(z[obstacle & (band == b)], 25))
+            conf[b] = min(1.0, nn / 3.0)
+        elif nf >= min_free_points:
+            status[b] = FAR
+            nearest[b] = float(np.percentile(z[free & (band == b)], 25))
+            conf[b] = min(1.0, nf / 6.0)
+    return FreeSpace(edges, status, nearest, conf, n_near, n_far, float(pass_depth_m))

@@ -1,0 +1,189 @@
+"""The safe path from the free-space map: the sidestep the drone fits through, and which side.
+
+In the horizontal plane of the flight (lateral position y, positive LEFT, and depth z, metres,
+camera at the origin) every band of the map that is not free puts an obstacle in the way:
+
+* a near band at depth R occupies the lateral interval ``[u_lo R, u_hi R]``;
+* an unknown band joined to the LIDAR's beam (a texture-less frontal obstacle) is taken to be
+  the frontal obstacle, at the LIDAR's reading;
+* any other unknown band is unknown at every depth from :data:`MIN_RANGE_M` to the passage
+  depth: whatever corridor its lines of sight cross there is not known to be free (evidence of
+  occlusion: a featureless area where the background should show);
+* the LIDAR's beam itself: something is at its reading straight ahead.
+
+A corridor ``[y - w/2, y + w/2]`` (w = the drone's width plus a margin each side) is free when it
+crosses none of these, lies within the field of view at the passage depth, and at least one far
+band shows free space through it there. Each side's sidestep is the smallest |y| that is free;
+its clearance is the nearest depth seen inside its corridor. The side with the larger clearance
+wins when the difference is beyond the depth noise; otherwise the shorter sidestep; ``none``
+(hover) when no side is free. Every rule is the mirror image of itself, so a scene flipped left
+to right gets the mirrored decision (only an exact tie goes left).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .freespace import FAR, NEAR, UNKNOWN, FreeSpace
+
+DRONE_WIDTH_M = 0.52      # AR.Drone 2.0 with the indoor hull
+SIDE_MARGIN_M = 0.12      # each side of the hull: depth noise and the drone's drift
+MIN_RANGE_M = 0.5         # nearer than this the camera sees too little to judge
+BEAM_HALF_WIDTH_M = 0.02  # LIDAR-Lite v3: 8 mrad divergence, a few cm at 1-2 m
+MAX_SIDESTEP_M = 3.0
+STEP_M = 0.01
+# Two clearances differ when their inverse depths differ by more than this (1/m): 2.4 m against
+# 5 m is 0.22; 5 m against 6 m is 0.03, within the noise of far points.
+CLEARANCE_MARGIN = 0.08
+SIDESTEP_MARGIN_M = 0.05
+CLEAR_M = 20.0  # clearance of a corridor in which nothing is seen
+
+
+@dataclasses.dataclass
+class SidePath:
+    """One side's best corridor."""
+
+    side: str
+    free: bool
+    offset_m: float | None      # lateral offset, positive left
+    clearance_m: float | None
+    evidence: int               # free-evidence points of the far bands the corridor crosses
+    reason: str
+
+
+@dataclasses.dataclass
+class SafePath:
+    side: str                    # "left", "right" or "none"
+    offset_m: float | None
+    bearing_deg: float | None
+    target_tan: float | None     # horizontal tangent of the corridor centre at the passage depth
+    confidence: float
+    reason: str
+    sides: dict
+    obstacles: list              # [[y_lo, y_hi, depth or None, kind], ...]
+
+    def as_dict(self) -> dict:
+        return {"side": self.side, "lateral_offset_m": self.offset_m, "bearing_deg": self.bearing_deg,
+                "confidence": self.confidence, "reason": self.reason,
+                "sides": {k: dataclasses.asdict(v) for k, v in self.sides.items()},
+                "obstacles": self.obstacles}
+
+
+def blocking_intervals(space: FreeSpace, lidar_m: float) -> list:
+    """The lateral intervals (m, positive left) the flight cannot cross, with their kind and depth."""
+    edges, status = space.edges, space.status
+    n = len(status)
+    centre = [b for b in range(n) if edges[b] >= 0.0 >= edges[b + 1]]
+    frontal = set()
+    for start in centre:
+        for step in (-1, 1):
+            b = start
+            while 0 <= b < n and status[b] != FAR:
+                frontal.add(b)
+                b += step
+    out = [[-BEAM_HALF_WIDTH_M, BEAM_HALF_WIDTH_M, float(lidar_m), "lidar"]]
+    d = space.pass_depth_m
+    for b in range(n):
+        u_hi, u_lo = float(edges[b]), float(edges[b + 1])
+        if status[b] == NEAR:
+            r = float(space.nearest_m[b])
+            out.append([u_lo * r, u_hi * r, r, "near"])
+        elif status[b] == UNKNOWN:
+            if b in frontal:
+                out.append([u_lo * lidar_m, u_hi * lidar_m, float(lidar_m), "frontal-unknown"])
+            else:
+                lo = min(u_lo * MIN_RANGE_M, u_lo * d)
+                hi = max(u_hi * MIN_RANGE_M, u_hi * d)
+                out.append([lo, hi, None, "unknown"])
+    return out
+
+
+def choose_path(space: FreeSpace, *, lidar_m: float, left_tan: float, right_tan: float,
+                drone_width_m: float = DRONE_WIDTH_M, margin_m: float = SIDE_MARGIN_M) -> SafePath:
+    """Pick the side and the lateral offset from the free-space map (see the module docstring).
+
+    Parameters
+    ----------
+    space : FreeSpace
+    lidar_m : float
+        LIDAR reading at frame 3 (m).
+    left_tan, right_tan : float
+        Horizontal tangents (positive left) of the frame's left and right edges.
+    drone_width_m, margin_m : float
+        The drone's width and the clearance wanted each side of it (m).
+
+    Returns
+    -------
+    SafePath
+    """
+    half = drone_width_m / 2.0 + margin_m
+    d = space.pass_depth_m
+    intervals = blocking_intervals(space, lidar_m)
+    iv = np.array([[a, b] for a, b, _, _ in intervals], float).reshape(-1, 2)
+    k = int(round(MAX_SIDESTEP_M / STEP_M))
+    magnitudes = STEP_M / 2.0 + STEP_M * np.arange(k)
+    edges, status = space.edges, space.status
+    sides = {}
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        y = sign * magnitudes
+        lo, hi = y - half, y + half
+        crossed = ((lo[:, None] < iv[None, :, 1]) & (hi[:, None] > iv[None, :, 0])).any(1) if len(iv) else \
+            np.zeros(len(y), bool)
+        in_view = (hi <= left_tan * d) & (lo >= right_tan * d)
+        # Free evidence at the passage depth: far bands whose tangent range meets the corridor's.
+        u_lo, u_hi = lo / d, hi / d
+        far = status == FAR
+        meets = (u_lo[:, None] < edges[None, :-1]) & (u_hi[:, None] > edges[None, 1:]) & far[None, :]
+        evidence = (meets * space.n_far[None, :]).sum(1)
+        ok = ~crossed & in_view & (evidence > 0)
+        if not ok.any():
+            why = ("no corridor within the field of view" if not in_view.any() else
+                   "every corridor crosses an obstacle or an area without features" if (~crossed & in_view).sum() == 0
+                   else "no free space is seen through the corridors that do not cross an obstacle")
+            sides[side] = SidePath(side, False, None, None, 0, why)
+            continue
+        i = int(np.argmax(ok))
+        offset = float(y[i])
+        seen = [r for a, b, r, kind in intervals if r is not None and kind != "lidar" and a < hi[i] and b > lo[i]]
+        for bnd in np.flatnonzero(meets[i]):
+            seen.append(float(space.nearest_m[bnd]))
+        clearance = min(seen) if seen else CLEAR_M
+        sides[side] = SidePath(side, True, offset, float(clearance), int(evidence[i]),
+                               f"a {2 * half:.2f} m corridor at {abs(offset):.2f} m to the {side} is free, "
+                               f"clearance {clearance:.1f} m")
+    left, right = sides["left"], sides["right"]
+    obstacles = [[round(a, 3), round(b, 3), None if r is None else round(r, 3), kind] for a, b, r, kind in intervals]
+    if not left.free and not right.free:
+        return SafePath("none", None, None, None, 0.0,
+                        f"no side is known to be free (left: {left.reason}; right: {right.reason}): hover",
+                        sides, obstacles)
+    if left.free != right.free:
+        chosen = left if left.free else right
+        other = right if left.free else left
+        basis = f"the {other.side} is not free ({other.reason})"
+        conf = 0.6 + 0.4 * min(1.0, chosen.evidence / 10.0)
+    else:
+        diff = 1.0 / left.clearance_m - 1.0 / right.clearance_m
+        step_diff = abs(left.offset_m) - abs(right.offset_m)
+        if abs(diff) > CLEARANCE_MARGIN:
+            chosen = left if diff < 0 else right
+            basis = (f"both sides are free; the {chosen.side} has the larger clearance "
+                     f"({left.clearance_m:.1f} m left, {right.clearance_m:.1f} m right)")
+            conf = 0.5 + 0.3 * min(1.0, abs(diff) / (3 * CLEARANCE_MARGIN))
+        elif abs(step_diff) > SIDESTEP_MARGIN_M:
+            chosen = left if step_diff < 0 else right
+            basis = (f"both sides are free with similar clearance; the {chosen.side} needs the shorter sidestep "
+                     f"({abs(left.offset_m):.2f} m left, {abs(right.offset_m):.2f} m right)")
+            conf = 0.35
+        else:
+            chosen = left if (left.clearance_m, -abs(left.offset_m)) >= (right.clearance_m, -abs(right.offset_m)) \
+                else right
+            basis = "both sides are free and alike"
+            conf = 0.25
+        conf *= 0.5 + 0.5 * min(1.0, min(left.evidence, right.evidence) / 10.0)
+    u_t = chosen.offset_m / d
+    return SafePath(chosen.side, chosen.offset_m, math.degrees(math.atan(u_t)), u_t, float(min(1.0, conf)),
+                    f"{basis}; {chosen.reason}", sides, obstacles)
