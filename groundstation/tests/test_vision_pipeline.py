@@ -53,7 +53,7 @@ def synthetic_frames(near_side="left", size=(360, 640)):
 @pytest.mark.parametrize("near,expected", [("left", "right"), ("right", "left")])
 def test_synthetic_expansion_avoids_the_near_panel(near, expected):
     frames, panel = synthetic_frames(near)
-    d = analyze(*frames)
+    d = analyze(*frames, method="paper")
     assert d.side == expected
     assert (d.bearing_deg < 0) == (expected == "right")
     x, y = np.round(d.points).astype(int).T
@@ -81,7 +81,7 @@ GOLDEN = {"side": "right", "bearing_deg": -27.6, "tracks": 124, "target_x": 598}
 def test_golden_rendered_scene():
     meta = json.loads((DATA / "scenes.json").read_text())["side1_left_d0"]
     assert meta["free_sides"] == ["right"]
-    d = analyze(*load("side1_left_d0"))
+    d = analyze(*load("side1_left_d0"), method="paper")
     assert d.side == GOLDEN["side"] == meta["preferred_side"]
     assert d.bearing_deg == pytest.approx(GOLDEN["bearing_deg"], abs=2.0)
     assert d.target_px[0] == pytest.approx(GOLDEN["target_x"], abs=15)
@@ -98,7 +98,7 @@ def test_golden_rendered_scene():
 
 
 def test_golden_texture_less_frontal_obstacle():
-    d = analyze(*load("frontal4"))
+    d = analyze(*load("frontal4"), method="paper")
     assert d.side in ("left", "right")
     # The texture-less box gives (almost) no points; the free region around it decides.
     assert (d.sections == MIDDLE).sum() <= 5
@@ -120,7 +120,7 @@ def test_other_detectors_and_baseline_run_on_the_scene():
 
 def test_analyzer_is_incremental_and_equals_analyze():
     frames = load("side1_left_d0")
-    a = Analyzer()
+    a = Analyzer(method="paper")
     a.add(frames[0], 1)
     with pytest.raises(ValueError, match="index: frame 2 is expected"):
         a.add(frames[2], 3)
@@ -130,7 +130,7 @@ def test_analyzer_is_incremental_and_equals_analyze():
         a.decide()
     a.add(frames[2], 3)
     d = a.decide()
-    ref = analyze(*frames)
+    ref = analyze(*frames, method="paper")
     assert d.side == ref.side and d.target_px == ref.target_px
     np.testing.assert_array_equal(d.labels, ref.labels)
     for k in ("features3", "match23", "classify", "path", "after_frame3"):

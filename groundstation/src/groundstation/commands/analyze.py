@@ -1,5 +1,6 @@
 """``groundstation analyze FRAME1 FRAME2 FRAME3``: the safe avoidance side from three frames;
-``groundstation calibrate``: the reference template fitted to one's own camera."""
+``groundstation calibrate``: the reference template fitted to one's own camera;
+``groundstation calibrate-camera``: the camera's intrinsics and distortion from checkerboard views."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import sys
 # Literal copies of groundstation.vision's DETECTORS, METHODS and TEMPLATE_NAMES (a test keeps
 # them equal): the vision package loads OpenCV, which other subcommands should not wait for.
 DETECTORS = ("sift", "surf", "orb", "akaze")
-METHODS = ("paper", "baseline")
+METHODS = ("free-space", "paper", "baseline")
 TEMPLATE_NAMES = ("geometric", "table3")
 
 
@@ -17,16 +18,24 @@ def register(subparsers) -> None:
         "analyze",
         help="decide the safe avoidance side from the three frames of an approach",
         description=(
-            "Classify the obstacle and free regions of the three frames captured at 150, 135 and "
-            "120 cm (the first paper's method, or the second paper's baseline) and print the safe "
-            "side, the target pixel and its bearing (degrees, positive to the left)."
+            "From the three frames captured at 150, 135 and 120 cm, estimate the depth of the "
+            "tracked points, map the free space and pick the corridor the drone fits through "
+            "(free-space, default), or classify the obstacle and free regions as the first paper "
+            "does (paper), or use the second paper's baseline; print the safe side, the lateral "
+            "offset (m, positive left), the target pixel and its bearing (degrees, positive left)."
         ),
     )
     p.add_argument("frames", nargs=3, metavar="FRAME", help="frames 1, 2 and 3 (PNG, JPEG, ...)")
     p.add_argument("--detector", choices=DETECTORS, default="sift",
                    help="keypoint detector (default sift; surf falls back to sift when absent)")
-    p.add_argument("--method", choices=METHODS, default="paper",
-                   help="paper: region classification (default); baseline: convex-hull growth")
+    p.add_argument("--method", choices=METHODS, default="free-space",
+                   help="free-space: depth map and corridor (default); paper: the first paper's region "
+                        "classification; baseline: convex-hull growth")
+    p.add_argument("--camera", default=None, metavar="pinhole|ardrone2|CAMERA.json",
+                   help="camera model for undistortion (free-space; default: a pinhole of --hfov; "
+                        "CAMERA.json from `groundstation calibrate-camera`)")
+    p.add_argument("--lidar-cm", type=float, nargs=3, default=None, metavar=("L1", "L2", "L3"),
+                   help="the LIDAR readings at the three frames (cm; default 150 135 120)")
     p.add_argument("--template", type=_template_arg, default="geometric", metavar="geometric|table3|FILE.json",
                    help="reference distance-ratio template (default geometric; FILE.json from "
                         "`groundstation calibrate`)")
@@ -57,6 +66,69 @@ def register(subparsers) -> None:
     c.add_argument("--name", default="calibrated", help="the template's name (default calibrated)")
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.set_defaults(func=run_calibrate)
+
+    k = subparsers.add_parser(
+        "calibrate-camera",
+        help="calibrate the camera's intrinsics and lens distortion from checkerboard pictures",
+        description=(
+            "Print a checkerboard, hold it in front of the drone's camera at 10 to 20 different "
+            "poses (tilted, near the corners of the frame, filling a good part of it) and save a "
+            "frame of each. The intrinsics and the radial/tangential distortion are fitted with "
+            "OpenCV's calibrateCamera and written as JSON for `analyze --camera FILE.json` and "
+            "the flight configuration."
+        ),
+    )
+    k.add_argument("frames", nargs="+", metavar="FRAME", help="pictures of the checkerboard")
+    k.add_argument("--pattern", default="9x6", metavar="COLSxROWS",
+                   help="inner corners of the board (default 9x6, OpenCV's sample board)")
+    k.add_argument("--square-mm", type=float, default=25.0, help="side of a square in mm (default 25)")
+    k.add_argument("--out", required=True, metavar="CAMERA.json", help="write the camera file here")
+    k.add_argument("--name", default="calibrated", help="the camera's name in the file")
+    k.add_argument("--json", action="store_true", help="print one JSON object")
+    k.set_defaults(func=run_calibrate_camera)
+
+
+def _pattern_arg(value: str) -> tuple:
+    parts = value.lower().split("x")
+    try:
+        cols, rows = (int(v) for v in parts)
+    except ValueError:
+        raise ValueError(f"pattern: expected COLSxROWS inner corners such as 9x6, got {value!r}") from None
+    if cols < 2 or rows < 2:
+        raise ValueError(f"pattern: {value!r} needs at least 2 inner corners each way")
+    return cols, rows
+
+
+def run_calibrate_camera(args) -> int:
+    import json
+    import pathlib
+
+    from ..errors import VisionError
+    from ..vision import read_frame
+    from ..vision.camera import calibrate_camera, save_camera
+
+    pattern = _pattern_arg(args.pattern)
+    if not args.square_mm > 0:
+        raise ValueError(f"square_mm: {args.square_mm!r} must be positive")
+    if not args.out.lower().endswith(".json"):
+        raise ValueError(f"out: {args.out} should end in .json")
+    if not pathlib.Path(args.out).parent.is_dir():
+        raise VisionError(f"{pathlib.Path(args.out).parent}: no such directory for the camera file")
+    frames = [read_frame(path) for path in args.frames]
+    progress = None if args.json else (lambda line: print(f"  {line}"))
+    camera, used = calibrate_camera(frames, pattern=pattern, square_m=args.square_mm / 1000.0,
+                                    names=args.frames, name=args.name, progress=progress)
+    save_camera(camera, args.out)
+    if args.json:
+        print(json.dumps({**camera.as_dict(), "used": used, "out": args.out}))
+        return 0
+    k1, k2, p1, p2, k3 = camera.dist
+    print(f"board found in {len(used)} of {len(frames)} frames; reprojection error {camera.rms_px:.3f} px")
+    print(f"fx {camera.fx:.2f}  fy {camera.fy:.2f}  cx {camera.cx:.2f}  cy {camera.cy:.2f}  "
+          f"({camera.width}x{camera.height})")
+    print(f"k1 {k1:+.5f}  k2 {k2:+.5f}  p1 {p1:+.6f}  p2 {p2:+.6f}  k3 {k3:+.5f}")
+    print(f"camera: {args.out} (use: groundstation analyze F1 F2 F3 --camera {args.out})")
+    return 0
 
 
 def _template_arg(value: str) -> str:
@@ -120,6 +192,11 @@ def run(args) -> int:
     options = {"hfov_deg": args.hfov}
     if args.method == "paper":
         options["template"] = args.template
+    if args.method == "free-space":
+        options["camera"] = args.camera
+        options["lidar_cm"] = args.lidar_cm
+    elif args.camera is not None or args.lidar_cm is not None:
+        raise ValueError(f"camera: --camera and --lidar-cm apply to --method free-space, not {args.method}")
     decision = analyze(*frames, detector=args.detector, method=args.method, **options)
     if args.annotate:
         write_annotation(args.annotate, frames[2], decision)
@@ -133,6 +210,8 @@ def run(args) -> int:
         else:
             x, y = decision.target_px
             print(f"side: {decision.side}")
+            if decision.lateral_offset_m is not None:
+                print(f"lateral offset: {decision.lateral_offset_m:+.2f} m (positive = left)")
             print(f"bearing: {decision.bearing_deg:+.1f} deg (positive = left)")
             print(f"target: ({x:.0f}, {y:.0f}) px")
             print(f"confidence: {decision.confidence:.2f}")

@@ -28,6 +28,17 @@ FILE_FORMAT = "groundstation-camera/1"
 # Checkerboard calibration: the inner-corner grid of OpenCV's sample pattern.
 DEFAULT_PATTERN = (9, 6)
 MIN_VIEWS = 3
+MORE_UNDISTORT_STEPS = 10
+
+
+def _distort_normalised(xy: np.ndarray, dist) -> np.ndarray:
+    """OpenCV's plumb-bob model on normalised coordinates (N, 2)."""
+    k1, k2, p1, p2, k3 = dist
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    return np.c_[x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                 y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,17 +105,21 @@ class CameraModel:
         p = check_points(points, "points")
         if not self.distorted or len(p) == 0:
             return p.copy()
-        out = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, np.asarray(self.dist), P=self.K)
-        return out.reshape(-1, 2).astype(np.float64)
+        xd = np.c_[(p[:, 0] - self.cx) / self.fx, (p[:, 1] - self.cy) / self.fy]
+        xu = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, np.asarray(self.dist)).reshape(-1, 2).astype(np.float64)
+        # OpenCV's 5 fixed-point iterations leave ~0.2 px at the corners of a lens as strong as the
+        # AR.Drone's (k1 = -0.5): a few more steps of the same correction.
+        for _ in range(MORE_UNDISTORT_STEPS):
+            xu += xd - _distort_normalised(xu, self.dist)
+        return np.c_[self.cx + self.fx * xu[:, 0], self.cy + self.fy * xu[:, 1]]
 
     def distort_points(self, points) -> np.ndarray:
         """Inverse of :meth:`undistort_points`: ideal pinhole pixels to the camera's pixels."""
         p = check_points(points, "points")
         if not self.distorted or len(p) == 0:
             return p.copy()
-        rays = np.c_[(p[:, 0] - self.cx) / self.fx, (p[:, 1] - self.cy) / self.fy, np.ones(len(p))]
-        out, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self.K, np.asarray(self.dist))
-        return out.reshape(-1, 2).astype(np.float64)
+        xd = _distort_normalised(np.c_[(p[:, 0] - self.cx) / self.fx, (p[:, 1] - self.cy) / self.fy], self.dist)
+        return np.c_[self.cx + self.fx * xd[:, 0], self.cy + self.fy * xd[:, 1]]
 
     def tangents(self, points) -> np.ndarray:
         """(N, 2): (cx - x) / fx (positive LEFT) and (cy - y) / fy (positive UP) of undistorted pixels."""

@@ -4,8 +4,9 @@ In the horizontal plane of the flight (lateral position y, positive LEFT, and de
 camera at the origin) every band of the map that is not free puts an obstacle in the way:
 
 * a near band at depth R occupies the lateral interval ``[u_lo R, u_hi R]``;
-* an unknown band joined to the LIDAR's beam (a texture-less frontal obstacle) is taken to be
-  the frontal obstacle, at the LIDAR's reading;
+* an unknown band joined to the LIDAR's beam (a texture-less frontal obstacle, or the plain
+  part of a textured one) is taken to be the frontal obstacle, at the LIDAR's reading; the run
+  from the beam ends at the first band with clear free evidence (:data:`FRONTAL_STOP_POINTS`);
 * any other unknown band is unknown at every depth from :data:`MIN_RANGE_M` to the passage
   depth: whatever corridor its lines of sight cross there is not known to be free (evidence of
   occlusion: a featureless area where the background should show);
@@ -39,7 +40,15 @@ STEP_M = 0.01
 # 5 m is 0.22; 5 m against 6 m is 0.03, within the noise of far points.
 CLEARANCE_MARGIN = 0.08
 SIDESTEP_MARGIN_M = 0.05
+# The frontal obstacle's extent: the bands from the LIDAR's beam outwards up to the first one
+# with at least this many free-evidence points (one or two far points between featureless bands
+# are the far wall glimpsed at the box's silhouette, not a gap).
+FRONTAL_STOP_POINTS = 3
 CLEAR_M = 20.0  # clearance of a corridor in which nothing is seen
+# Confidence that the chosen corridor is free: CONFIDENCE_FLOOR with the least evidence (one far
+# band with MIN_FREE_POINTS), 1.0 with FULL_EVIDENCE_POINTS free-evidence points through it.
+CONFIDENCE_FLOOR = 0.4
+FULL_EVIDENCE_POINTS = 12
 
 
 @dataclasses.dataclass
@@ -81,7 +90,7 @@ def blocking_intervals(space: FreeSpace, lidar_m: float) -> list:
     for start in centre:
         for step in (-1, 1):
             b = start
-            while 0 <= b < n and status[b] != FAR:
+            while 0 <= b < n and not (status[b] == FAR and space.n_far[b] >= FRONTAL_STOP_POINTS):
                 frontal.add(b)
                 b += step
     out = [[-BEAM_HALF_WIDTH_M, BEAM_HALF_WIDTH_M, float(lidar_m), "lidar"]]
@@ -164,7 +173,6 @@ def choose_path(space: FreeSpace, *, lidar_m: float, left_tan: float, right_tan:
         chosen = left if left.free else right
         other = right if left.free else left
         basis = f"the {other.side} is not free ({other.reason})"
-        conf = 0.6 + 0.4 * min(1.0, chosen.evidence / 10.0)
     else:
         diff = 1.0 / left.clearance_m - 1.0 / right.clearance_m
         step_diff = abs(left.offset_m) - abs(right.offset_m)
@@ -172,18 +180,16 @@ def choose_path(space: FreeSpace, *, lidar_m: float, left_tan: float, right_tan:
             chosen = left if diff < 0 else right
             basis = (f"both sides are free; the {chosen.side} has the larger clearance "
                      f"({left.clearance_m:.1f} m left, {right.clearance_m:.1f} m right)")
-            conf = 0.5 + 0.3 * min(1.0, abs(diff) / (3 * CLEARANCE_MARGIN))
         elif abs(step_diff) > SIDESTEP_MARGIN_M:
             chosen = left if step_diff < 0 else right
             basis = (f"both sides are free with similar clearance; the {chosen.side} needs the shorter sidestep "
                      f"({abs(left.offset_m):.2f} m left, {abs(right.offset_m):.2f} m right)")
-            conf = 0.35
         else:
             chosen = left if (left.clearance_m, -abs(left.offset_m)) >= (right.clearance_m, -abs(right.offset_m)) \
                 else right
             basis = "both sides are free and alike"
-            conf = 0.25
-        conf *= 0.5 + 0.5 * min(1.0, min(left.evidence, right.evidence) / 10.0)
+    # The confidence is that the chosen corridor is free: how much free space is seen through it.
+    conf = CONFIDENCE_FLOOR + (1.0 - CONFIDENCE_FLOOR) * min(1.0, chosen.evidence / FULL_EVIDENCE_POINTS)
     u_t = chosen.offset_m / d
     return SafePath(chosen.side, chosen.offset_m, math.degrees(math.atan(u_t)), u_t, float(min(1.0, conf)),
                     f"{basis}; {chosen.reason}", sides, obstacles)
