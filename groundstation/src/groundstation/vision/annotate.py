@@ -37,10 +37,12 @@ def annotate(frame3, decision, *, middle_fraction: float = MIDDLE_FRACTION) -> n
     img = cv2.cvtColor(as_gray(frame3, "frame3"), cv2.COLOR_GRAY2BGR)
     img = (img * 0.7).astype(np.uint8)  # dimmed so the marks stand out
     h, w = img.shape[:2]
+    details = decision.details or {}
+    if decision.depth_m is not None:
+        return _with_caption(_draw_depth(img, decision), decision, [])
     lo = int(round(w * (1 - middle_fraction) / 2))
     for x in (lo, w - lo):
         cv2.line(img, (x, 0), (x, h - 1), WHITE, 1, cv2.LINE_AA)
-    details = decision.details or {}
     for hull in (details.get("hulls") or {}).values():
         if hull.get("hull"):
             poly = np.round(np.asarray(hull["hull"])).astype(np.int32).reshape(-1, 1, 2)
@@ -69,17 +71,63 @@ def annotate(frame3, decision, *, middle_fraction: float = MIDDLE_FRACTION) -> n
         tx, ty = (int(round(v)) for v in decision.target_px)
         cv2.arrowedLine(img, (w // 2, h - 10), (tx, ty), YELLOW, 2, cv2.LINE_AA, tipLength=0.05)
         cv2.drawMarker(img, (tx, ty), YELLOW, cv2.MARKER_CROSS, 18, 2, cv2.LINE_AA)
+    extra = [("path cluster", CYAN)] if clusters.get("members") else []
+    return _with_caption(img, decision, extra)
+
+
+def _depth_colour(depth_m):
+    """BGR of a depth: red near (<= 1 m), through yellow and green, to blue far (>= 8 m)."""
+    t = np.clip((1.0 / np.clip(depth_m, 0.1, None) - 1.0 / 8.0) / (1.0 - 1.0 / 8.0), 0.0, 1.0)
+    lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8).reshape(-1, 1), cv2.COLORMAP_TURBO).reshape(-1, 3)
+    return [tuple(int(c) for c in lut[int(round(v * 255))]) for v in np.atleast_1d(t)]
+
+
+def _draw_depth(img, decision):
+    """The free-space method's picture: points coloured by depth (rejected ones grey), the band
+    map along the bottom (nearest depth of each band; grey = unknown), and the corridor."""
+    h, w = img.shape[:2]
+    details = decision.details or {}
+    z = decision.depth_m
+    ok = np.isfinite(z)
+    colours = _depth_colour(np.where(ok, z, 1.0))
+    for (x, y), good, colour, lab in zip(decision.points, ok, colours, decision.labels):
+        centre = (int(round(x)), int(round(y)))
+        cv2.circle(img, centre, 3 if lab != -1 else 2, colour if good else GREY, -1, cv2.LINE_AA)
+    fs = details.get("free_space")
+    if fs:
+        edges = np.asarray(fs["edges_tan"], float)
+        left, right = edges[0], edges[-1]
+        xs = np.round((left - edges) / (left - right) * (w - 1)).astype(int)
+        for b, (status, near) in enumerate(zip(fs["status"], fs["nearest_m"])):
+            x0, x1 = xs[b], xs[b + 1]
+            colour = GREY if status == "unknown" or near is None else _depth_colour(near)[0]
+            cv2.rectangle(img, (x0, h - 18), (x1, h - 1), colour, -1)
+            cv2.rectangle(img, (x0, h - 18), (x1, h - 1), BLACK, 1)
+            label = "?" if status == "unknown" or near is None else f"{near:.1f}"
+            cv2.putText(img, label, (x0 + 3, h - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35, BLACK, 1, cv2.LINE_AA)
+    if decision.target_px is not None:
+        tx, ty = (int(round(v)) for v in decision.target_px)
+        cv2.arrowedLine(img, (w // 2, h - 24), (tx, ty), YELLOW, 2, cv2.LINE_AA, tipLength=0.05)
+        cv2.drawMarker(img, (tx, ty), YELLOW, cv2.MARKER_CROSS, 18, 2, cv2.LINE_AA)
+    return img
+
+
+def _with_caption(img, decision, extra):
+    h, w = img.shape[:2]
     band = np.zeros((40, w, 3), np.uint8)
     bearing = "-" if decision.bearing_deg is None else f"{decision.bearing_deg:+.1f} deg"
     counts = decision.counts()
-    line1 = (f"{decision.method}/{decision.detector}: side {decision.side.upper()}  bearing {bearing}  "
+    offset = "" if decision.lateral_offset_m is None else f"  offset {decision.lateral_offset_m:+.2f} m"
+    line1 = (f"{decision.method}/{decision.detector}: side {decision.side.upper()}  bearing {bearing}{offset}  "
              f"conf {decision.confidence:.2f}")
     cv2.putText(band, line1, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, WHITE, 1, cv2.LINE_AA)
     # The second line doubles as the legend: each count is written in its points' colour.
     legend = [(f"obstacle {counts['obstacle']}", RED), (f"free {counts['free']}", GREEN),
               (f"unknown {counts['unknown']}", GREY)]
-    if clusters.get("members"):
-        legend.append(("path cluster", CYAN))
+    if decision.depth_m is not None:
+        legend = [("depth: near", _depth_colour(1.0)[0]), ("2 m", _depth_colour(2.0)[0]),
+                  ("far", _depth_colour(8.0)[0]), (f"rejected {int((~np.isfinite(decision.depth_m)).sum())}", GREY)]
+    legend.extend(extra)
     if decision.target_px is not None:
         legend.append(("target", YELLOW))
     legend.append((f"after frame 3: {decision.timings_ms.get('after_frame3', float('nan')):.0f} ms", GREY))

@@ -76,8 +76,32 @@ class DepthEstimate:
         return np.where(self.inlier, np.minimum(self.sigma / rho ** 2, MAX_RANGE_M), np.nan)
 
 
+def nearest_neighbours(later, earliest=None, *, k: int = NEIGHBOURS, min_distance: float = MIN_PAIR_DISTANCE_PX):
+    """The ``k`` nearest neighbours of each point in the later frame (N, k), -1 where missing.
+
+    Neighbours nearer than ``min_distance`` pixels in ``earliest`` (the earliest frame, where
+    distances are smallest) are skipped: their ratio would be mostly localisation noise.
+    """
+    b = check_points(later, "later")
+    check_range(k, "k", 1, 1000)
+    n = len(b)
+    kk = min(k, n - 1)
+    if kk < 1:
+        return np.full((n, 0), -1, np.intp)
+    d_b = np.hypot(np.subtract.outer(b[:, 0], b[:, 0]), np.subtract.outer(b[:, 1], b[:, 1]))
+    if earliest is not None:
+        a = check_points(earliest, "earliest")
+        d_a = np.hypot(np.subtract.outer(a[:, 0], a[:, 0]), np.subtract.outer(a[:, 1], a[:, 1]))
+        d_b[d_a < max(min_distance, 1e-9)] = np.inf
+    else:
+        d_b[d_b < max(min_distance, 1e-9)] = np.inf
+    nearest = np.argpartition(d_b, kk - 1, axis=1)[:, :kk] if kk < n - 1 else np.argsort(d_b, axis=1)[:, :kk]
+    missing = ~np.isfinite(np.take_along_axis(d_b, nearest, axis=1))
+    return np.where(missing, -1, nearest)
+
+
 def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: float = MIN_PAIR_DISTANCE_PX,
-                        distances_later=None):
+                        neighbours=None):
     """Median distance ratio of each point to its ``k`` nearest neighbours, with its uncertainty.
 
     Parameters
@@ -89,8 +113,8 @@ def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: fl
         away in the earlier one).
     min_distance : float
         Pixels; nearer pairs are too noisy.
-    distances_later : ndarray, shape (N, N), optional
-        Precomputed pair distances of ``later``.
+    neighbours : ndarray of int, shape (N, k), optional
+        Precomputed :func:`nearest_neighbours` (-1 = none).
 
     Returns
     -------
@@ -101,31 +125,22 @@ def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: fl
     b = check_points(later, "later")
     if a.shape != b.shape:
         raise ValueError(f"later: shape {b.shape} differs from earlier {a.shape}")
-    check_range(k, "k", 1, 1000)
     n = len(a)
-    if n < 2:
+    if neighbours is None:
+        neighbours = nearest_neighbours(b, a, k=k, min_distance=min_distance)
+    if n < 2 or neighbours.shape[1] == 0:
         return np.full(n, np.nan), np.full(n, np.nan)
-    d_a = np.hypot(np.subtract.outer(a[:, 0], a[:, 0]), np.subtract.outer(a[:, 1], a[:, 1]))
-    d_b = distances_later if distances_later is not None else np.hypot(
-        np.subtract.outer(b[:, 0], b[:, 0]), np.subtract.outer(b[:, 1], b[:, 1]))
-    usable = d_a >= max(min_distance, 1e-9)
-    key = np.where(usable, d_b, np.inf)
-    kk = min(k, n - 1)
-    nearest = np.argpartition(key, kk - 1, axis=1)[:, :kk] if kk < n - 1 else np.argsort(key, axis=1)[:, :kk]
-    rows = np.arange(n)[:, None]
-    ok = np.isfinite(key[rows, nearest])
+    ok = neighbours >= 0
+    nb = np.where(ok, neighbours, 0)
+    da = np.hypot(a[nb, 0] - a[:, :1], a[nb, 1] - a[:, 1:])
+    db = np.hypot(b[nb, 0] - b[:, :1], b[nb, 1] - b[:, 1:])
+    ok &= da >= 1e-9
     with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.where(ok, d_b[rows, nearest] / d_a[rows, nearest], np.nan)
-        da = np.where(ok, d_a[rows, nearest], np.nan)
+        r = db / np.where(ok, da, 1.0)
     count = ok.sum(1)
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            ratio = np.nanmedian(r, axis=1)
-            mad = np.nanmedian(np.abs(r - ratio[:, None]), axis=1)
-            typical = np.nanmedian(da, axis=1)
+    ratio = _row_median(r, ok, count)
+    mad = _row_median(np.abs(r - ratio[:, None]), ok, count)
+    typical = _row_median(da, ok, count)
     # The spread of the neighbours' ratios, but never below what the localisation noise of two
     # points allows on the typical pair distance; the median of m values has ~1.25 / sqrt(m) of
     # one value's sigma.
@@ -135,6 +150,19 @@ def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: fl
     ratio[count == 0] = np.nan
     sigma[count == 0] = np.nan
     return ratio, sigma
+
+
+def _row_median(values, valid, count):
+    """Median of each row over its ``valid`` entries (NaN for a row without any): np.nanmedian's
+    result without its masked-array overhead (a tenth of the time on 300 x 8)."""
+    v = np.sort(np.where(valid, values, np.inf), axis=1)
+    rows = np.arange(len(v))
+    lo = v[rows, np.maximum(count - 1, 0) // 2]
+    hi = v[rows, np.maximum(count, 1) // 2 - (count == 0)]
+    with np.errstate(invalid="ignore"):
+        out = 0.5 * (lo + hi)
+    out[count == 0] = np.nan
+    return out
 
 
 def inverse_depth_from_ratio(ratio, step_m):
@@ -179,9 +207,10 @@ def estimate_depths(p1, p2, p3, *, step13_m: float, step23_m: float, sizes1=None
     if not p1.shape == p2.shape == p3.shape:
         raise ValueError(f"p2, p3: shapes {p2.shape}, {p3.shape} differ from p1 {p1.shape}")
     n = len(p3)
-    d3 = np.hypot(np.subtract.outer(p3[:, 0], p3[:, 0]), np.subtract.outer(p3[:, 1], p3[:, 1]))
-    r13, s13 = neighbour_expansion(p1, p3, k=k, distances_later=d3)
-    r23, s23 = neighbour_expansion(p2, p3, k=k, distances_later=d3)
+    # The same neighbours for both separations (nearest in frame 3, far enough apart in frame 1).
+    neighbours = nearest_neighbours(p3, p1, k=k)
+    r13, s13 = neighbour_expansion(p1, p3, neighbours=neighbours)
+    r23, s23 = neighbour_expansion(p2, p3, neighbours=neighbours)
     rho13, sig13 = inverse_depth_from_ratio(r13, step13_m), s13 / step13_m
     rho23, sig23 = inverse_depth_from_ratio(r23, step23_m), s23 / step23_m
     estimates = [(rho13, sig13), (rho23, sig23)]

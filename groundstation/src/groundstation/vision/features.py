@@ -19,6 +19,12 @@ DETECTORS = ("sift", "surf", "orb", "akaze")
 # SURF's Hessian threshold: 400 is the value OpenCV's documentation suggests for a few hundred
 # to a thousand points on a VGA-sized image, the regime of the paper (MATLAB's default is 1000).
 SURF_HESSIAN = 400.0
+# Frames 1 and 2 of the free-space method: motion blur and compression halve SIFT's keypoints at
+# the default contrast threshold (0.04), mostly on the far walls, i.e. the free space. Frames 1 and
+# 2 are detected while the drone flies on, so a lower threshold costs no decision time; frame 3
+# keeps the default (its time is the decision's), and a frame-3 keypoint finds its match among
+# the extra frame-1/2 keypoints where the default would have missed it.
+SENSITIVE_SIFT_CONTRAST = 0.02
 # ORB keeps a fixed number of points; 1500 gives SIFT-like counts on the 640x360 frames. Its FAST
 # threshold of 20 leaves the low-contrast far walls (the free region) almost bare: 10 triples the
 # points there (163 -> 581 in the right third of the golden scene's frame 3).
@@ -84,10 +90,11 @@ def surf_status() -> tuple[bool, str]:
     return True, ""
 
 
-def _factory(name: str):
+def _factory(name: str, sensitive: bool = False):
     xf = getattr(cv2, "xfeatures2d", None)
     if name == "sift":
-        return cv2.SIFT_create() if hasattr(cv2, "SIFT_create") else xf.SIFT_create()
+        options = {"contrastThreshold": SENSITIVE_SIFT_CONTRAST} if sensitive else {}
+        return cv2.SIFT_create(**options) if hasattr(cv2, "SIFT_create") else xf.SIFT_create(**options)
     if name == "surf":
         return xf.SURF_create(SURF_HESSIAN)
     if name == "orb":
@@ -137,11 +144,11 @@ def available_detectors() -> list[str]:
 
 
 @functools.lru_cache(maxsize=None)
-def _detector(name: str):
-    return _factory(name)
+def _detector(name: str, sensitive: bool = False):
+    return _factory(name, sensitive)
 
 
-def detect_features(gray: np.ndarray, detector: str = "sift") -> Features:
+def detect_features(gray: np.ndarray, detector: str = "sift", *, sensitive: bool = False) -> Features:
     """Detect keypoints and compute descriptors.
 
     Parameters
@@ -150,12 +157,15 @@ def detect_features(gray: np.ndarray, detector: str = "sift") -> Features:
         The grey frame (see :func:`groundstation.vision.as_gray`).
     detector : {"sift", "surf", "orb", "akaze"}
         Must be usable in this build (pass it through :func:`resolve_detector` first).
+    sensitive : bool
+        SIFT only: a lower contrast threshold (:data:`SENSITIVE_SIFT_CONTRAST`), for frames 1
+        and 2, whose detection happens before frame 3 arrives (see the module notes).
 
     Returns
     -------
     Features
     """
-    keypoints, descriptors = _detector(detector).detectAndCompute(gray, None)
+    keypoints, descriptors = _detector(detector, bool(sensitive) and detector == "sift").detectAndCompute(gray, None)
     n = len(keypoints)
     if n == 0 or descriptors is None:
         width = 128 if detector in ("sift", "surf") else 32

@@ -21,6 +21,7 @@ from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
 from .safepath import DRONE_WIDTH_M, choose_path
 from .features import detect_features, resolve_detector
+from .tracking import apply_motion, corners, fit_motion, follow, follow_guided
 from .matching import MIN_SCALE_RATIO, RATIO, chain, geometric_inliers, match_link, scale_consistent
 from .path import N_CLUSTERS, RANDOM_STATE, apply_hull_rule, densest_cluster
 from .regions import (FREE, LEFT, MIDDLE, MIDDLE_FRACTION, OBSTACLE, OBSTACLE_FRACTION, PAIRINGS, RIGHT,
@@ -139,6 +140,7 @@ class Analyzer:
     def reset(self) -> None:
         """Forget the frames of the previous approach."""
         self._features = {}
+        self._gray = {}
         self._shape = None
         self._link12 = None
         self._timings = {}
@@ -189,7 +191,13 @@ class Analyzer:
                               f"{self._shape[1]}x{self._shape[0]}: the three frames must have the same size")
         if self.method == "baseline":
             gray = _baseline.preprocess(gray)
-        self._features[index] = detect_features(gray, self.detector)
+        if self.method == "free-space":
+            # Frame 3 is followed by optical flow, not detected again (see ``tracking``).
+            self._gray[index] = gray
+            if index < 3:
+                self._features[index] = detect_features(gray, self.detector, sensitive=True)
+        else:
+            self._features[index] = detect_features(gray, self.detector)
         t1 = time.perf_counter()
         self._timings[f"features{index}"] = 1e3 * (t1 - t0)
         if index == 1:
@@ -200,6 +208,8 @@ class Analyzer:
                                            min_scale_ratio=self.min_scale_ratio, seed=self.random_state,
                                            motion_prior=self.motion_prior)
             self._link12 = (i1, i2, stats)
+            if self.method == "free-space":
+                self._pairs12 = self._corner_pairs(i1, i2)
             self._timings["match12"] = 1e3 * (time.perf_counter() - t1)
         self._next = index + 1
 
@@ -370,16 +380,33 @@ class Analyzer:
 
 
     # -- depth, free space and the corridor ----------------------------------------------------
+    def _corner_pairs(self, i1, i2):
+        """Frame-1/frame-2 positions of the SIFT matches, then of frame-2 corners followed back to
+        frame 1 (see ``tracking``); done when frame 2 arrives, before frame 3."""
+        f1, f2 = self._features[1], self._features[2]
+        q1, q2 = f1.points[i1].astype(float), f2.points[i2].astype(float)
+        c2 = corners(self._gray[2], exclude=q2)
+        m21 = fit_motion(q2, q1)
+        c1, ok = follow(self._gray[2], self._gray[1], c2, guess=apply_motion(m21, c2))
+        return np.r_[q1, c1[ok]], np.r_[q2, c2[ok]], len(q1)
+
     def _decide_free_space(self) -> Decision:
-        f1, f2, f3 = self._features[1], self._features[2], self._features[3]
+        f1, f2 = self._features[1], self._features[2]
         timings = dict(self._timings)
         h, w = self._shape
         t0 = time.perf_counter()
-        t1, t2, t3, details = self._track_indices()
+        i1, i2, stats12 = self._link12
+        q1, q2, n_sift = self._pairs12
+        q3, ok = follow_guided(self._gray[2], self._gray[3], q2, np.arange(n_sift))
+        if ok.sum() >= 8:
+            ok[ok] = geometric_inliers(q1[ok], q3[ok], seed=self.random_state)
+        p1_raw, p2_raw, raw3 = q1[ok], q2[ok], q3[ok]
         timings["match23"] = 1e3 * (time.perf_counter() - t0)
+        details = {"keypoints": [len(f1), len(f2)], "link12": vars(stats12),
+                   "flow": {"sift_pairs": n_sift, "corner_pairs": int(len(q2) - n_sift), "followed_to_3": int(ok.sum())},
+                   "tracks": int(ok.sum())}
         cam = get_camera(self.camera, w, h, self.hfov_deg)
         details["camera"] = cam.name
-        raw3 = f3.points[t3].astype(float)
         sections = assign_sections(raw3[:, 0], w, middle_fraction=self.middle_fraction)
         l1, l2, l3 = (v / 100.0 for v in self._lidar_cm)
         details["lidar_m"] = [l1, l2, l3]
@@ -401,15 +428,14 @@ class Analyzer:
 
         if len(raw3) < MIN_TRACKS:
             return finish("none", f"only {len(raw3)} points could be tracked across the three frames (keypoints "
-                                  f"{len(f1)}/{len(f2)}/{len(f3)}; at least {MIN_TRACKS} needed): too little "
-                                  "texture, too much motion, or frames of different scenes: hover")
+                                  f"{len(f1)}/{len(f2)}, {len(i1)} matched 1-2; at least {MIN_TRACKS} needed): too "
+                                  "little texture, too much motion, or frames of different scenes: hover")
         t0 = time.perf_counter()
-        p1 = cam.undistort_points(f1.points[t1])
-        p2 = cam.undistort_points(f2.points[t2])
+        p1 = cam.undistort_points(p1_raw)
+        p2 = cam.undistort_points(p2_raw)
         p3 = cam.undistort_points(raw3)
         tan3 = cam.tangents(p3)
-        depth = estimate_depths(p1, p2, p3, step13_m=l1 - l3, step23_m=l2 - l3, sizes1=f1.sizes[t1],
-                                sizes3=f3.sizes[t3], lidar_m=l3, tangents=tan3)
+        depth = estimate_depths(p1, p2, p3, step13_m=l1 - l3, step23_m=l2 - l3, lidar_m=l3, tangents=tan3)
         timings["depth"] = 1e3 * (time.perf_counter() - t0)
         z = depth.depth_m
         details["depth"] = {"anchor": depth.anchor, "inliers": int(depth.inlier.sum()),
