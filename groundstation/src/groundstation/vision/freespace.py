@@ -28,6 +28,7 @@ from ..checks import check_range
 N_BANDS = 16
 ALTITUDE_M = 0.35
 MIN_FREE_POINTS = 2
+MAX_RELATIVE_SIGMA = 0.25
 NEAR, FAR, UNKNOWN = 1, 0, -1
 STATUS_NAMES = {NEAR: "near", FAR: "far", UNKNOWN: "unknown"}
 
@@ -68,7 +69,7 @@ class FreeSpace:
                 "pass_depth_m": self.pass_depth_m}
 
 
-def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = ALTITUDE_M):
+def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = ALTITUDE_M, depth_sigma_m=None):
     """Which points block the flight and which show free space.
 
     Parameters
@@ -78,6 +79,10 @@ def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = A
     depth_m : ndarray, shape (N,)
         Depth at frame 3 (m); NaN for rejected points (neither role).
     pass_depth_m, altitude_m : float
+    depth_sigma_m : ndarray, shape (N,), optional
+        Depth uncertainty: a point whose depth is this uncertain (sigma over
+        :data:`MAX_RELATIVE_SIGMA` of the depth: a corner where a near edge crosses a far
+        surface moves with neither) takes neither role.
 
     Returns
     -------
@@ -87,6 +92,9 @@ def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = A
     z = np.asarray(depth_m, float)
     ok = np.isfinite(z)
     zz = np.where(ok, z, 0.0)
+    if depth_sigma_m is not None:
+        sz = np.asarray(depth_sigma_m, float)
+        ok &= ~(np.where(np.isfinite(sz), sz, np.inf) > MAX_RELATIVE_SIGMA * np.maximum(zz, 1e-9)) | (zz >= pass_depth_m)
     obstacle = ok & (zz < pass_depth_m) & (np.abs(t[:, 1]) * zz <= altitude_m)
     free = ok & (zz >= pass_depth_m) & (np.abs(t[:, 1]) * pass_depth_m <= altitude_m)
     return obstacle, free
@@ -94,7 +102,7 @@ def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = A
 
 def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pass_depth_m: float,
                      altitude_m: float = ALTITUDE_M, n_bands: int = N_BANDS,
-                     min_free_points: int = MIN_FREE_POINTS) -> FreeSpace:
+                     min_free_points: int = MIN_FREE_POINTS, depth_sigma_m=None) -> FreeSpace:
     """The band map of :class:`FreeSpace`.
 
     Parameters
@@ -106,6 +114,8 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
         Horizontal tangents of the left and right frame edges (left_tan > right_tan).
     pass_depth_m, altitude_m : float
     n_bands, min_free_points : int
+    depth_sigma_m : ndarray, shape (N,), optional
+        See :func:`point_roles`.
     """
     check_range(n_bands, "n_bands", 1, 512)
     check_range(pass_depth_m, "pass_depth_m", 0.1, 100.0)
@@ -113,7 +123,7 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
         raise ValueError(f"left_tan: {left_tan!r} must exceed right_tan {right_tan!r}")
     t = np.asarray(tangents, float).reshape(-1, 2)
     z = np.asarray(depth_m, float)
-    obstacle, free = point_roles(t, z, pass_depth_m=pass_depth_m, altitude_m=altitude_m)
+    obstacle, free = point_roles(t, z, pass_depth_m=pass_depth_m, altitude_m=altitude_m, depth_sigma_m=depth_sigma_m)
     edges = np.linspace(left_tan, right_tan, n_bands + 1)
     # Band of each point by its tangent; the same rule mirrored for u < 0, so a picture flipped
     # left to right gives the mirrored bands exactly.

@@ -21,7 +21,7 @@ from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
 from .safepath import DRONE_WIDTH_M, choose_path
 from .features import detect_features, resolve_detector
-from .tracking import apply_motion, corners, fit_motion, follow, follow_guided
+from .tracking import apply_motion, corners, fit_motion, follow
 from .matching import MIN_SCALE_RATIO, RATIO, chain, geometric_inliers, match_link, scale_consistent
 from .path import N_CLUSTERS, RANDOM_STATE, apply_hull_rule, densest_cluster
 from .regions import (FREE, LEFT, MIDDLE, MIDDLE_FRACTION, OBSTACLE, OBSTACLE_FRACTION, PAIRINGS, RIGHT,
@@ -397,9 +397,11 @@ class Analyzer:
         t0 = time.perf_counter()
         i1, i2, stats12 = self._link12
         q1, q2, n_sift = self._pairs12
-        q3, ok = follow_guided(self._gray[2], self._gray[3], q2, np.arange(n_sift))
-        if ok.sum() >= 8:
-            ok[ok] = geometric_inliers(q1[ok], q3[ok], seed=self.random_state)
+        # Plain pyramidal flow from frame 2: a frame-wide motion model as the starting guess (tried)
+        # is pulled by the near box and sends the far points' search astray; nor a fundamental
+        # matrix check, degenerate when most points lie on the frontal box's plane (it rejected
+        # the far wall). The forward-backward check and the 15/30 cm depth consistency remain.
+        q3, ok = follow(self._gray[2], self._gray[3], q2)
         p1_raw, p2_raw, raw3 = q1[ok], q2[ok], q3[ok]
         timings["match23"] = 1e3 * (time.perf_counter() - t0)
         details = {"keypoints": [len(f1), len(f2)], "link12": vars(stats12),
@@ -451,8 +453,10 @@ class Analyzer:
         t0 = time.perf_counter()
         pass_depth = l3 + self.pass_length_m
         left_tan, right_tan = cam.edge_tangents()
-        space = free_space_bands(tan3, z, left_tan=left_tan, right_tan=right_tan, pass_depth_m=pass_depth)
-        obstacle, free = point_roles(tan3, z, pass_depth_m=pass_depth)
+        sz = depth.depth_sigma_m
+        space = free_space_bands(tan3, z, left_tan=left_tan, right_tan=right_tan, pass_depth_m=pass_depth,
+                                 depth_sigma_m=sz)
+        obstacle, free = point_roles(tan3, z, pass_depth_m=pass_depth, depth_sigma_m=sz)
         labels = np.where(obstacle, OBSTACLE, np.where(free, FREE, -1)).astype(np.int8)
         timings["free_space"] = 1e3 * (time.perf_counter() - t0)
         t0 = time.perf_counter()

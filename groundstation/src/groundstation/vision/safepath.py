@@ -13,8 +13,8 @@ camera at the origin) every band of the map that is not free puts an obstacle in
 * the LIDAR's beam itself: something is at its reading straight ahead.
 
 A corridor ``[y - w/2, y + w/2]`` (w = the drone's width plus a margin each side) is free when it
-crosses none of these, lies within the field of view at the passage depth, and at least one far
-band shows free space through it there. Each side's sidestep is the smallest |y| that is free;
+crosses none of these, the drone's width lies within the field of view at the passage depth, and
+at least one far band shows free space through the corridor there. Each side's sidestep is the smallest |y| that is free;
 its clearance is the nearest depth seen inside its corridor. The side with the larger clearance
 wins when the difference is beyond the depth noise; otherwise the shorter sidestep; ``none``
 (hover) when no side is free. Every rule is the mirror image of itself, so a scene flipped left
@@ -141,7 +141,9 @@ def choose_path(space: FreeSpace, *, lidar_m: float, left_tan: float, right_tan:
         lo, hi = y - half, y + half
         crossed = ((lo[:, None] < iv[None, :, 1]) & (hi[:, None] > iv[None, :, 0])).any(1) if len(iv) else \
             np.zeros(len(y), bool)
-        in_view = (hi <= left_tan * d) & (lo >= right_tan * d)
+        # The drone's own width must be in view at the passage depth (the margins may reach past
+        # the frame's edge: at 1.2 m from a 0.8 m box the frame shows only 0.3 m beside it).
+        in_view = (y + drone_width_m / 2.0 <= left_tan * d) & (y - drone_width_m / 2.0 >= right_tan * d)
         # Free evidence at the passage depth: far bands whose tangent range meets the corridor's.
         u_lo, u_hi = lo / d, hi / d
         far = status == FAR

@@ -22,7 +22,6 @@ import numpy as np
 WINDOW_PX = 15
 PYRAMID_LEVELS = 3
 FB_MAX_PX = 0.7
-MAX_SEEDS = 100
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
 
@@ -56,12 +55,17 @@ def follow(pyr_a, pyr_b, points_a, guess=None, *, fb_max_px: float | None = FB_M
     pb = None
     if guess is not None:
         pb = np.ascontiguousarray(np.asarray(guess, np.float32).reshape(-1, 1, 2)).copy()
+        pb_guess = pb.copy()
         flags = cv2.OPTFLOW_USE_INITIAL_FLOW
     opts = {"winSize": (WINDOW_PX, WINDOW_PX), "maxLevel": levels, "criteria": _CRITERIA}
     pb, st, _ = cv2.calcOpticalFlowPyrLK(pyr_a, pyr_b, pa, pb, flags=flags, **opts)
     ok = st.ravel() == 1
     if fb_max_px is not None:
-        back, st2, _ = cv2.calcOpticalFlowPyrLK(pyr_b, pyr_a, pb, None, **opts)
+        # Back from where the forward pass ended, with the same prior displacement reversed, so
+        # that both passes search alike.
+        back_guess = pb - (pb_guess - pa) if guess is not None else pa.copy()
+        back, st2, _ = cv2.calcOpticalFlowPyrLK(pyr_b, pyr_a, pb, back_guess,
+                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **opts)
         ok &= (st2.ravel() == 1) & (np.linalg.norm((back - pa).reshape(-1, 2), axis=1) <= fb_max_px)
     h, w = pyr_b.shape[:2]
     q = pb.reshape(-1, 2).astype(np.float64)
@@ -104,21 +108,3 @@ def fit_motion(points_a, points_b):
 def apply_motion(m, points) -> np.ndarray:
     p = np.asarray(points, float).reshape(-1, 2)
     return p if m is None else p @ m[:, :2].T + m[:, 2]
-
-
-def follow_guided(gray_a, gray_b, points_a, seeds):
-    """Follow ``points_a`` into ``gray_b`` in two passes: first the points ``seeds`` (indices of
-    distinctive ones) with a deep pyramid to measure the frame-to-frame motion, then all of them
-    from the position that motion predicts, so the repetitive textures (bricks) cannot lure a
-    point onto its neighbour's look-alike."""
-    pa = np.asarray(points_a, float).reshape(-1, 2)
-    seeds = np.asarray(seeds, np.intp)
-    m = None
-    if len(seeds) > MAX_SEEDS:
-        seeds = seeds[np.linspace(0, len(seeds) - 1, MAX_SEEDS).round().astype(np.intp)]
-    if len(seeds) >= MIN_FIT_POINTS:
-        q, ok = follow(gray_a, gray_b, pa[seeds], fb_max_px=None)
-        m = fit_motion(pa[seeds][ok], q[ok])
-    # From the predicted position only depth remains to find: at most ~0.1 of the distance to the
-    # image centre, within the reach of two pyramid levels.
-    return follow(gray_a, gray_b, pa, guess=apply_motion(m, pa), levels=2 if m is not None else PYRAMID_LEVELS)

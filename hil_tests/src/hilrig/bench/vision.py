@@ -41,24 +41,163 @@ TABLE3_PAPER = {
 }
 
 
-def variants():
+def variants(*, ablations: bool = False):
     """(label, analyze keyword arguments) of every variant measured."""
     from groundstation.vision import available_detectors
 
-    out = [(f"paper/{d}", {"detector": d}) for d in available_detectors()]
-    out.append(("paper-as-published/sift", {"detector": "sift", "pairing": "section",
-                                            "tie_break": "paper", "min_scale_ratio": 1.0,
-                                            "template": "table3"}))
-    # Ablations: the published method with one of our changes at a time, and without the motion
-    # prior of the matching (the closest to the paper's own matching).
-    published = {"detector": "sift", "pairing": "section", "tie_break": "paper", "min_scale_ratio": 1.0,
-                 "template": "table3"}
-    out.append(("published + local pairs", {**published, "pairing": "local"}))
-    out.append(("published + evidence tie-break", {**published, "tie_break": "evidence"}))
-    out.append(("published + scale tolerance 0.85", {**published, "min_scale_ratio": 0.85}))
-    out.append(("published, plain-window matching", {**published, "motion_prior": False}))
+    out = [("free-space/sift (default)", {"detector": "sift", "method": "free-space"})]
+    out += [(f"paper/{d}", {"detector": d, "method": "paper"}) for d in (available_detectors() if ablations else ["sift"])]
+    published = {"detector": "sift", "method": "paper", "pairing": "section", "tie_break": "paper",
+                 "min_scale_ratio": 1.0, "template": "table3"}
+    out.append(("paper-as-published/sift", published))
+    if ablations:
+        # The published method with one of our changes at a time, and without the motion prior of
+        # the matching (the closest to the paper's own matching).
+        out.append(("published + local pairs", {**published, "pairing": "local"}))
+        out.append(("published + evidence tie-break", {**published, "tie_break": "evidence"}))
+        out.append(("published + scale tolerance 0.85", {**published, "min_scale_ratio": 0.85}))
+        out.append(("published, plain-window matching", {**published, "motion_prior": False}))
     out.append(("baseline/sift", {"detector": "sift", "method": "baseline"}))
     return out
+
+
+MIRROR_OF = {"left": "right", "right": "left", "none": "none"}
+# Textures the method was not tuned on: every photograph of the catalogue swapped for another of
+# scikit-image's, the brick walls (the free space) included.
+HELD_OUT_IMAGES = {"coffee": "chelsea", "astronaut": "rocket", "gravel": "moon", "brick": "grass"}
+CONDITIONS = ("clean", "degraded")
+TEXTURE_SETS = ("catalogue", "held-out")
+
+
+def held_out(scenario):
+    """The scenario with every photograph replaced by one of :data:`HELD_OUT_IMAGES`."""
+    import dataclasses
+
+    def swap(surface):
+        if surface.image in HELD_OUT_IMAGES:
+            return dataclasses.replace(surface, image=HELD_OUT_IMAGES[surface.image])
+        return surface
+
+    world = scenario.world
+    room = world.room
+    faces = {f.name: swap(getattr(room, f.name)) for f in dataclasses.fields(room) if f.name != "size"}
+    boxes = tuple(dataclasses.replace(b, surface=swap(b.surface)) for b in world.boxes)
+    return dataclasses.replace(scenario, world=dataclasses.replace(world, room=dataclasses.replace(room, **faces),
+                                                                   boxes=boxes))
+
+
+def degraded_supported() -> bool:
+    """Whether hilrig.world renders the real camera's flaws (``approach_frames(..., degraded=True)``)."""
+    import inspect
+
+    from hilrig.world import approach_frames
+
+    return "degraded" in inspect.signature(approach_frames).parameters
+
+
+def _approach_job(job):
+    """One approach (scenario, trial, condition, texture set) analysed by every variant."""
+    from groundstation.vision import OBSTACLE, analyze
+    from hilrig.world import approach_frames, catalogue
+
+    name, si, trial, condition, textures, labels_kwargs = job
+    sc = catalogue()[name]
+    if textures == "held-out":
+        sc = held_out(sc)
+    rng = np.random.default_rng(10007 * si + 101 * trial + 17)
+    kw = {"degraded": True} if condition == "degraded" else {}
+    frames = approach_frames(sc, rng=rng, **kw)
+    images = [f.image for f in frames]
+    lidar = [100.0 * f.lidar_m for f in frames]
+    out = {}
+    for label, kwargs in labels_kwargs:
+        extra = {"lidar_cm": lidar} if kwargs.get("method") == "free-space" else {}
+        d = analyze(*images, **kwargs, **extra)
+        truth = truth_of(d.points, frames[2])
+        pred = d.labels == OBSTACLE
+        res = {"side": d.side, "tp": int((truth & pred).sum()), "fp": int((~truth & pred).sum()),
+               "fn": int((truth & ~pred).sum()), "mirrored": None, "depth_err": None}
+        if d.depth_m is not None:
+            res["depth_err"] = _depth_errors(d, frames[2])
+            flipped = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], **kwargs, **extra)
+            res["mirrored"] = flipped.side == MIRROR_OF[d.side]
+            res["mirror_side"] = flipped.side
+        out[label] = res
+    return name, trial, condition, textures, out
+
+
+def _depth_errors(decision, frame):
+    """Relative depth errors |Z - Z_true| / Z_true of the points with a depth, true depth <= 8 m."""
+    z = decision.depth_m
+    ok = np.isfinite(z)
+    h, w = frame.depth.shape
+    xi = np.clip(np.round(decision.points[:, 0]).astype(int), 0, w - 1)
+    yi = np.clip(np.round(decision.points[:, 1]).astype(int), 0, h - 1)
+    true = frame.depth[yi, xi]
+    ok &= (true > 0) & (true <= 8.0)
+    return (np.abs(z[ok] - true[ok]) / true[ok]).tolist()
+
+
+def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ablations=False, jobs=1,
+            progress=print):
+    from hilrig.world import catalogue
+
+    cat = catalogue()
+    vs = variants(ablations=ablations)
+    work = [(name, si, t, c, tex, vs) for si, name in enumerate(cat) for c in conditions
+            for tex in texture_sets for t in range(trials)]
+    stats = {}
+    t_start = time.monotonic()
+
+    def collect(result):
+        name, trial, condition, textures, out = result
+        sc = cat[name]
+        for label, r in out.items():
+            st = stats.setdefault((condition, textures, label), {
+                "n": 0, "safe": 0, "unsafe": 0, "none": 0, "pref_d0": [0, 0], "pref_far": [0, 0],
+                "frontal_safe": [0, 0], "tp": 0, "fp": 0, "fn": 0, "mirrored": [0, 0], "depth_err": [],
+                "per": {}, "unsafe_cases": []})
+            side = r["side"]
+            st["n"] += 1
+            safe = side in sc.free_sides
+            st["safe"] += safe
+            st["none"] += side == "none"
+            if side != "none" and not safe:
+                st["unsafe"] += 1
+                st["unsafe_cases"].append(f"{name} #{trial}: {side}")
+            per = st["per"].setdefault(name, [0, 0, 0, sc.preferred_side is not None])
+            per[0] += safe
+            per[2] += 1
+            if sc.preferred_side is not None:
+                key = "pref_d0" if name.endswith("-d0") else "pref_far"
+                st[key][0] += side == sc.preferred_side
+                st[key][1] += 1
+                per[1] += side == sc.preferred_side
+            if sc.side is None:
+                st["frontal_safe"][0] += safe
+                st["frontal_safe"][1] += 1
+            for k in ("tp", "fp", "fn"):
+                st[k] += r[k]
+            if r["mirrored"] is not None:
+                st["mirrored"][0] += r["mirrored"]
+                st["mirrored"][1] += 1
+            if r["depth_err"]:
+                st["depth_err"].extend(r["depth_err"])
+        done[0] += 1
+        if done[0] % max(1, len(work) // 20) == 0 or done[0] == len(work):
+            progress(f"  {done[0]}/{len(work)} approaches ({time.monotonic() - t_start:.0f} s)")
+
+    done = [0]
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for result in pool.map(_approach_job, work, chunksize=1):
+                collect(result)
+    else:
+        for job in work:
+            collect(_approach_job(job))
+    return stats
 
 
 def scale_cue(progress=print):
@@ -100,66 +239,31 @@ def truth_of(points, frame) -> np.ndarray:
     return (frame.labels[yi, xi] >= 0) & (frame.depth[yi, xi] <= DANGER_M) & (frame.depth[yi, xi] > 0)
 
 
-def quality(trials: int, progress=print):
-    from groundstation.vision import OBSTACLE, analyze
-    from hilrig.world import approach_frames, catalogue
-
-    cat = catalogue()
-    vs = variants()
-    stats = {label: {"n": 0, "safe": 0, "none": 0, "pref_d0": [0, 0], "pref_far": [0, 0],
-                     "frontal_safe": [0, 0], "tp": 0, "fp": 0, "fn": 0, "per": {}} for label, _ in vs}
-    t_start = time.monotonic()
-    for si, (name, sc) in enumerate(cat.items()):
-        for trial in range(trials):
-            rng = np.random.default_rng(10007 * si + trial)
-            frames = approach_frames(sc, rng=rng)
-            for label, kw in vs:
-                d = analyze(*[f.image for f in frames], **kw)
-                st = stats[label]
-                st["n"] += 1
-                safe = d.side in sc.free_sides
-                st["safe"] += safe
-                st["none"] += d.side == "none"
-                per = st["per"].setdefault(name, [0, 0, 0, sc.preferred_side is not None])
-                per[0] += safe
-                per[2] += 1
-                if sc.preferred_side is not None:
-                    key = "pref_d0" if name.endswith("-d0") else "pref_far"
-                    st[key][0] += d.side == sc.preferred_side
-                    st[key][1] += 1
-                    per[1] += d.side == sc.preferred_side
-                if sc.side is None:
-                    st["frontal_safe"][0] += safe
-                    st["frontal_safe"][1] += 1
-                truth = truth_of(d.points, frames[2])
-                pred = d.labels == OBSTACLE
-                st["tp"] += int((truth & pred).sum())
-                st["fp"] += int((~truth & pred).sum())
-                st["fn"] += int((truth & ~pred).sum())
-        progress(f"  {name}: {trials} approaches ({time.monotonic() - t_start:.0f} s)")
-    return stats
-
-
 def _rate(num, den):
     return f"{100.0 * num / den:.0f}% ({num}/{den})" if den else "-"
 
 
-def quality_table(stats) -> str:
-    lines = ["| variant | safe side | frontal-only safe | preferred, aligned (d0) | preferred, d60/d120 | "
-             "no decision | obstacle precision | obstacle recall |",
-             "|---|---|---|---|---|---|---|---|"]
-    for label, st in stats.items():
+def quality_table(stats, condition, textures) -> str:
+    lines = ["| variant | safe side | a blocked side chosen | frontal-only safe | preferred, aligned (d0) | "
+             "preferred, d60/d120 | no decision (hover) | mirrored decision | depth error (median, p90) | "
+             "obstacle precision | obstacle recall |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (c, tex, label), st in stats.items():
+        if (c, tex) != (condition, textures):
+            continue
         prec = st["tp"] / (st["tp"] + st["fp"]) if st["tp"] + st["fp"] else float("nan")
         rec = st["tp"] / (st["tp"] + st["fn"]) if st["tp"] + st["fn"] else float("nan")
-        lines.append(f"| {label} | {_rate(st['safe'], st['n'])} | {_rate(*st['frontal_safe'])} | "
+        err = np.asarray(st["depth_err"])
+        err_text = f"{100 * np.median(err):.0f}%, {100 * np.percentile(err, 90):.0f}%" if err.size else "-"
+        lines.append(f"| {label} | {_rate(st['safe'], st['n'])} | {st['unsafe']} | {_rate(*st['frontal_safe'])} | "
                      f"{_rate(*st['pref_d0'])} | {_rate(*st['pref_far'])} | {_rate(st['none'], st['n'])} | "
-                     f"{prec:.2f} | {rec:.2f} |")
+                     f"{_rate(*st['mirrored'])} | {err_text} | {prec:.2f} | {rec:.2f} |")
     return "\n".join(lines)
 
 
-def per_scenario_table(stats, label) -> str:
-    st = stats[label]
-    lines = [f"| scenario ({label}) | safe | preferred |", "|---|---|---|"]
+def per_scenario_table(stats, key) -> str:
+    st = stats[key]
+    lines = [f"| scenario ({key[2]}, {key[0]}, {key[1]} textures) | safe | preferred |", "|---|---|---|"]
     for name, (safe, pref, n, has_pref) in st["per"].items():
         lines.append(f"| {name} | {safe}/{n} | {f'{pref}/{n}' if has_pref else '-'} |")
     return "\n".join(lines)
@@ -249,15 +353,31 @@ def speed(repeats: int, progress=print):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hilrig.bench vision", description=__doc__.split("\n")[0])
-    parser.add_argument("--trials", type=int, default=3, help="randomised approaches per scenario (default 3)")
+    parser.add_argument("--trials", type=int, default=5, help="randomised approaches per scenario (default 5)")
     parser.add_argument("--speed-repeats", type=int, default=7, help="timed repeats per scenario (default 7)")
     parser.add_argument("--skip", choices=("quality", "table3", "scale", "speed"), action="append", default=[],
                         help="leave a part out (repeatable)")
+    parser.add_argument("--condition", choices=CONDITIONS, action="append", default=None,
+                        help="clean and/or degraded frames (default both; degraded needs hilrig.world's camera model)")
+    parser.add_argument("--textures", choices=TEXTURE_SETS, action="append", default=None,
+                        help="the catalogue's textures and/or the held-out ones (default both)")
+    parser.add_argument("--ablations", action="store_true",
+                        help="also the paper's method with each detector and the published method's ablations")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes for the quality part (default 1)")
     parser.add_argument("--no-record", action="store_true", help="print only, do not write docs/benchmarks/vision.md")
     args = parser.parse_args(argv)
-    if args.trials < 1 or args.speed_repeats < 1:
-        print("vision bench: --trials and --speed-repeats must be >= 1", file=sys.stderr)
+    if args.trials < 1 or args.speed_repeats < 1 or args.jobs < 1:
+        print("vision bench: --trials, --speed-repeats and --jobs must be >= 1", file=sys.stderr)
         return 2
+    conditions = tuple(args.condition or CONDITIONS)
+    textures = tuple(args.textures or TEXTURE_SETS)
+    if "degraded" in conditions and not degraded_supported():
+        if args.condition:
+            print("vision bench: --condition degraded needs approach_frames(..., degraded=True) in hilrig.world, "
+                  "which this rig does not have", file=sys.stderr)
+            return 2
+        conditions = tuple(c for c in conditions if c != "degraded")
+        print("note: hilrig.world has no degraded rendering; clean frames only")
     from groundstation.vision import surf_status
 
     parts = []
@@ -268,16 +388,32 @@ def main(argv=None) -> int:
               f"Load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared machine: "
               "timings are noisy, the speed ratio is measured alternately in the same run)."]
     if "quality" not in args.skip:
-        print(f"quality: {args.trials} randomised approaches per scenario")
-        stats = quality(args.trials)
-        table = quality_table(stats)
-        print(table)
-        parts.append("## Decision quality over the catalogue\n\n"
-                     f"{args.trials} randomised approaches per scenario (pose, light, noise: "
-                     "`hilrig.world.DEFAULT_JITTER`), the same frames for every variant. "
-                     f"Obstacle points: truth = a box pixel at depth <= {DANGER_M} m in frame 3.\n\n" + table
-                     + "\n\n" + per_scenario_table(stats, "paper/sift")
-                     + "\n\n" + per_scenario_table(stats, "paper-as-published/sift"))
+        print(f"quality: {args.trials} randomised approaches per scenario, {', '.join(conditions)}, "
+              f"{', '.join(textures)} textures")
+        stats = quality(args.trials, conditions=conditions, texture_sets=textures, ablations=args.ablations,
+                        jobs=args.jobs)
+        text = [f"{args.trials} randomised approaches per scenario (pose, light, noise: "
+                "`hilrig.world.DEFAULT_JITTER`), the same frames for every variant; \"degraded\" adds the real "
+                "camera's flaws (`approach_frames(..., degraded=True)`); the held-out textures swap every "
+                f"photograph ({', '.join(f'{a} -> {b}' for a, b in HELD_OUT_IMAGES.items())}), none of which "
+                "the free-space method was tuned on. Safe = one of the scenario's free sides; \"a blocked side "
+                "chosen\" = a side that is not free (a collision course); hover (\"none\") is neither. Mirrored: "
+                "the frames flipped left to right give the mirrored side. Depth error: relative, against the "
+                f"rendered depth, points up to 8 m. Obstacle points: truth = a box pixel at depth <= {DANGER_M} m "
+                "in frame 3 (the free-space method labels only the points at the flight's height as obstacles, "
+                "hence its lower recall)."]
+        for c in conditions:
+            for tex in textures:
+                table = quality_table(stats, c, tex)
+                print(f"{c}, {tex} textures")
+                print(table)
+                text.append(f"### {c.capitalize()} frames, {tex} textures\n\n{table}")
+                fs = stats.get((c, tex, "free-space/sift (default)"))
+                if fs and fs["unsafe_cases"]:
+                    text.append("Blocked side chosen by the free-space method: " + "; ".join(fs["unsafe_cases"]) + ".")
+        for c in conditions:
+            text.append(per_scenario_table(stats, (c, "catalogue", "free-space/sift (default)")))
+        parts.append("## Decision quality over the catalogue\n\n" + "\n\n".join(text))
     if "table3" not in args.skip:
         print("table 3: textured board at known distances")
         t3 = table3()
