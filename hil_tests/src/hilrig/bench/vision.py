@@ -1,6 +1,7 @@
 """Vision benchmark: decision quality over the scenario catalogue, Table 3, and speed.
 
-``python -m hilrig.bench vision [--trials N] [--speed-repeats N] [--no-record]``
+``python -m hilrig.bench vision [--trials N] [--condition clean|degraded] [--textures catalogue|held-out]
+[--jobs N] [--ablations] [--speed-repeats N] [--no-record]``
 
 Quality. Every scenario of the catalogue is approached ``--trials`` times with randomised poses,
 lighting and sensor noise (``hilrig.world.approach_frames`` with an rng); each set of three frames
@@ -359,6 +360,8 @@ def main(argv=None) -> int:
                         help="leave a part out (repeatable)")
     parser.add_argument("--condition", choices=CONDITIONS, action="append", default=None,
                         help="clean and/or degraded frames (default both; degraded needs hilrig.world's camera model)")
+    parser.add_argument("--images", choices=("clean", "degraded", "both"), default=None,
+                        help="the same as --condition (clean, degraded, or both)")
     parser.add_argument("--textures", choices=TEXTURE_SETS, action="append", default=None,
                         help="the catalogue's textures and/or the held-out ones (default both)")
     parser.add_argument("--ablations", action="store_true",
@@ -369,6 +372,8 @@ def main(argv=None) -> int:
     if args.trials < 1 or args.speed_repeats < 1 or args.jobs < 1:
         print("vision bench: --trials, --speed-repeats and --jobs must be >= 1", file=sys.stderr)
         return 2
+    if args.images and not args.condition:
+        args.condition = list(CONDITIONS) if args.images == "both" else [args.images]
     conditions = tuple(args.condition or CONDITIONS)
     textures = tuple(args.textures or TEXTURE_SETS)
     if "degraded" in conditions and not degraded_supported():
