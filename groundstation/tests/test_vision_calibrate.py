@@ -72,7 +72,7 @@ def test_calibrate_cli_fits_the_camera_and_analyze_uses_the_file(capsys, board_f
     assert t.reference(15) == pytest.approx(_expected(300, 15), abs=0.002)
     assert t.reference(30) == pytest.approx(_expected(300, 30), abs=0.002)
 
-    assert main(["analyze", *SCENE, "--template", str(out), "--json"]) == 0
+    assert main(["analyze", *SCENE, "--method", "paper", "--template", str(out), "--json"]) == 0
     decision = json.loads(capsys.readouterr().out)
     assert decision["details"]["template"] == "calibrated"
     assert decision["details"]["separations"]["15cm"]["reference"] == pytest.approx(t.reference(15), abs=1e-4)

@@ -25,7 +25,8 @@ def test_json_has_the_documented_fields(capsys):
     d = json.loads(out)
     for key in ("side", "bearing_deg", "target_px", "confidence", "timings_ms", "reason", "detector"):
         assert key in d
-    assert d["side"] == "right" and d["detector"] == "sift" and d["method"] == "paper"
+    assert d["side"] == "right" and d["detector"] == "sift" and d["method"] == "free-space"
+    assert d["lateral_offset_m"] < -0.4 and 1.0 < d["depth"]["median_m"] < 10 and d["depth"]["points"] > 50
     assert d["bearing_deg"] < 0 and len(d["target_px"]) == 2
     assert d["timings_ms"]["after_frame3"] > 0
     assert "points" not in d
@@ -125,7 +126,7 @@ def test_annotation_caption_is_a_colour_legend(capsys, tmp_path):
     from groundstation.vision.annotate import CYAN, GREEN, RED, YELLOW
 
     out_png = tmp_path / "legend.png"
-    assert main(["analyze", *SCENE, "--annotate", str(out_png)]) == 0
+    assert main(["analyze", *SCENE, "--method", "paper", "--annotate", str(out_png)]) == 0
     capsys.readouterr()
     band = cv2.imread(str(out_png))[20:40].reshape(-1, 3).astype(int)
     for colour in (RED, GREEN, CYAN, YELLOW):
@@ -135,7 +136,7 @@ def test_annotation_caption_is_a_colour_legend(capsys, tmp_path):
 def test_template_is_selectable_on_the_command_line(capsys):
     refs = {}
     for name in ("geometric", "table3"):
-        code, out, _ = run(capsys, *SCENE, "--json", "--template", name)
+        code, out, _ = run(capsys, *SCENE, "--json", "--method", "paper", "--template", name)
         d = json.loads(out)
         assert code == 0 and d["details"]["template"] == name
         refs[name] = (d["details"]["separations"]["15cm"]["reference"],
@@ -146,3 +147,10 @@ def test_template_is_selectable_on_the_command_line(capsys):
         run(capsys, *SCENE, "--template", "nonsense")
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and "FILE.json" in err and "Traceback" not in err
+
+
+def test_options_of_one_method_are_refused_with_another(capsys):
+    assert main(["analyze", *SCENE, "--template", "table3"]) == 1
+    assert "--template applies to --method paper" in capsys.readouterr().err
+    assert main(["analyze", *SCENE, "--method", "paper", "--camera", "ardrone2"]) == 1
+    assert "--method free-space" in capsys.readouterr().err

@@ -188,6 +188,10 @@ def run_calibrate(args) -> int:
 def run(args) -> int:
     from ..vision import analyze, read_frame, write_annotation
 
+    if args.method != "paper" and args.template != "geometric":
+        raise ValueError(f"template: --template applies to --method paper, not {args.method}")
+    if args.method != "free-space" and (args.camera is not None or args.lidar_cm is not None):
+        raise ValueError(f"camera: --camera and --lidar-cm apply to --method free-space, not {args.method}")
     frames = [read_frame(path) for path in args.frames]
     options = {"hfov_deg": args.hfov}
     if args.method == "paper":
@@ -195,8 +199,6 @@ def run(args) -> int:
     if args.method == "free-space":
         options["camera"] = args.camera
         options["lidar_cm"] = args.lidar_cm
-    elif args.camera is not None or args.lidar_cm is not None:
-        raise ValueError(f"camera: --camera and --lidar-cm apply to --method free-space, not {args.method}")
     decision = analyze(*frames, detector=args.detector, method=args.method, **options)
     if args.annotate:
         write_annotation(args.annotate, frames[2], decision)

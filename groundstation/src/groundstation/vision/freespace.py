@@ -8,8 +8,9 @@ all the way to the passage depth (so the far wall seen above a box says nothing 
 
 Each band is then:
 
-* ``near`` (status 1): two or more obstacle points, or one and hardly any free evidence (one
-  point of a poor-texture box must not be outvoted by nothing);
+* ``near`` (status 1): two or more obstacle points not drowned in free evidence (see
+  :data:`NEAR_SHARE`), or one and hardly any free evidence (one point of a poor-texture box must
+  not be outvoted by nothing);
 * ``far`` (status 0): not near, and at least :data:`MIN_FREE_POINTS` free-evidence points;
 * ``unknown`` (status -1): too few points. Featureless regions are unknown, not free.
 
@@ -29,6 +30,11 @@ N_BANDS = 16
 ALTITUDE_M = 0.35
 MIN_FREE_POINTS = 2
 MAX_RELATIVE_SIGMA = 0.25
+# A band is near with two obstacle points when they are not drowned in free evidence (at least
+# NEAR_SHARE of its free points: two stray points among 26 of the far wall are not a box, while a
+# box's edge inside a band brings its share), and always with SURE_NEAR_POINTS of them.
+NEAR_SHARE = 0.2
+SURE_NEAR_POINTS = 6
 NEAR, FAR, UNKNOWN = 1, 0, -1
 STATUS_NAMES = {NEAR: "near", FAR: "far", UNKNOWN: "unknown"}
 
@@ -137,7 +143,7 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
     n_far = np.bincount(band[free], minlength=n_bands)
     for b in range(n_bands):
         nn, nf = int(n_near[b]), int(n_far[b])
-        if nn >= 2 or (nn == 1 and nf < 2 * min_free_points):
+        if (nn >= 2 and nn >= NEAR_SHARE * nf) or nn >= SURE_NEAR_POINTS or (nn == 1 and nf < 2 * min_free_points):
             status[b] = NEAR
             nearest[b] = float(np.percentile(z[obstacle & (band == b)], 25))
             conf[b] = min(1.0, nn / 3.0)
