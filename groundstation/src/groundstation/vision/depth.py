@@ -36,6 +36,8 @@ SCALE_RATIO_SIGMA = 0.08
 MIN_DEPTH_M = 0.2
 OUTLIER_SIGMAS = 3.0
 MAX_RANGE_M = 20.0
+# Horizontal neighbours: a vertical offset counts this many times in the neighbour search.
+ROW_WEIGHT = 3.0
 # The anchor: points within this tangent of the optical axis are on the LIDAR's obstacle.
 ANCHOR_TANGENT = 0.06
 ANCHOR_MIN_POINTS = 3
@@ -76,11 +78,14 @@ class DepthEstimate:
         return np.where(self.inlier, np.minimum(self.sigma / rho ** 2, MAX_RANGE_M), np.nan)
 
 
-def nearest_neighbours(later, earliest=None, *, k: int = NEIGHBOURS, min_distance: float = MIN_PAIR_DISTANCE_PX):
+def nearest_neighbours(later, earliest=None, *, k: int = NEIGHBOURS, min_distance: float = MIN_PAIR_DISTANCE_PX,
+                       horizontal: bool = False):
     """The ``k`` nearest neighbours of each point in the later frame (N, k), -1 where missing.
 
     Neighbours nearer than ``min_distance`` pixels in ``earliest`` (the earliest frame, where
-    distances are smallest) are skipped: their ratio would be mostly localisation noise.
+    distances are smallest) are skipped: their ratio would be mostly localisation noise. With
+    ``horizontal`` the neighbours are sought along the rows (vertical offsets count
+    :data:`ROW_WEIGHT` times) and only the horizontal offset must reach ``min_distance``.
     """
     b = check_points(later, "later")
     check_range(k, "k", 1, 1000)
@@ -88,10 +93,12 @@ def nearest_neighbours(later, earliest=None, *, k: int = NEIGHBOURS, min_distanc
     kk = min(k, n - 1)
     if kk < 1:
         return np.full((n, 0), -1, np.intp)
-    d_b = np.hypot(np.subtract.outer(b[:, 0], b[:, 0]), np.subtract.outer(b[:, 1], b[:, 1]))
+    wy = ROW_WEIGHT if horizontal else 1.0
+    d_b = np.hypot(np.subtract.outer(b[:, 0], b[:, 0]), wy * np.subtract.outer(b[:, 1], b[:, 1]))
     if earliest is not None:
         a = check_points(earliest, "earliest")
-        d_a = np.hypot(np.subtract.outer(a[:, 0], a[:, 0]), np.subtract.outer(a[:, 1], a[:, 1]))
+        d_a = np.abs(np.subtract.outer(a[:, 0], a[:, 0])) if horizontal else \
+            np.hypot(np.subtract.outer(a[:, 0], a[:, 0]), np.subtract.outer(a[:, 1], a[:, 1]))
         d_b[d_a < max(min_distance, 1e-9)] = np.inf
     else:
         d_b[d_b < max(min_distance, 1e-9)] = np.inf
@@ -101,7 +108,7 @@ def nearest_neighbours(later, earliest=None, *, k: int = NEIGHBOURS, min_distanc
 
 
 def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: float = MIN_PAIR_DISTANCE_PX,
-                        neighbours=None):
+                        neighbours=None, horizontal: bool = False):
     """Median distance ratio of each point to its ``k`` nearest neighbours, with its uncertainty.
 
     Parameters
@@ -115,6 +122,8 @@ def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: fl
         Pixels; nearer pairs are too noisy.
     neighbours : ndarray of int, shape (N, k), optional
         Precomputed :func:`nearest_neighbours` (-1 = none).
+    horizontal : bool
+        Ratios of the horizontal offsets only (see :func:`estimate_depths`).
 
     Returns
     -------
@@ -127,13 +136,17 @@ def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: fl
         raise ValueError(f"later: shape {b.shape} differs from earlier {a.shape}")
     n = len(a)
     if neighbours is None:
-        neighbours = nearest_neighbours(b, a, k=k, min_distance=min_distance)
+        neighbours = nearest_neighbours(b, a, k=k, min_distance=min_distance, horizontal=horizontal)
     if n < 2 or neighbours.shape[1] == 0:
         return np.full(n, np.nan), np.full(n, np.nan)
     ok = neighbours >= 0
     nb = np.where(ok, neighbours, 0)
-    da = np.hypot(a[nb, 0] - a[:, :1], a[nb, 1] - a[:, 1:])
-    db = np.hypot(b[nb, 0] - b[:, :1], b[nb, 1] - b[:, 1:])
+    if horizontal:
+        da = np.abs(a[nb, 0] - a[:, :1])
+        db = np.abs(b[nb, 0] - b[:, :1])
+    else:
+        da = np.hypot(a[nb, 0] - a[:, :1], a[nb, 1] - a[:, 1:])
+        db = np.hypot(b[nb, 0] - b[:, :1], b[nb, 1] - b[:, 1:])
     ok &= da >= 1e-9
     with np.errstate(divide="ignore", invalid="ignore"):
         r = db / np.where(ok, da, 1.0)
@@ -179,8 +192,26 @@ def depth_from_ratio(ratio, step_m):
         return np.where(rho > 0, 1.0 / np.where(rho > 0, rho, 1.0), np.inf)
 
 
+def _unroll(reference, points):
+    """``points`` rotated about their centroid by the roll (in-image rotation) that a similarity
+    fitted to ``reference`` -> ``points`` finds, so that rows stay rows."""
+    import cv2
+
+    if len(points) < 3:
+        return points
+    m, _ = cv2.estimateAffinePartial2D(np.float32(reference), np.float32(points), method=cv2.LMEDS)
+    if m is None:
+        return points
+    angle = np.arctan2(m[1, 0], m[0, 0])
+    c, s = np.cos(-angle), np.sin(-angle)
+    centre = points.mean(0)
+    q = points - centre
+    return np.c_[c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]] + centre
+
+
 def estimate_depths(p1, p2, p3, *, step13_m: float, step23_m: float, sizes1=None, sizes3=None,
-                    k: int = NEIGHBOURS, lidar_m: float | None = None, tangents=None) -> DepthEstimate:
+                    k: int = NEIGHBOURS, lidar_m: float | None = None, tangents=None,
+                    horizontal: bool = False) -> DepthEstimate:
     """Depth at frame 3 of every track, fused from the 30 cm, 15 cm and scale cues.
 
     Parameters
@@ -198,6 +229,12 @@ def estimate_depths(p1, p2, p3, *, step13_m: float, step23_m: float, sizes1=None
     tangents : ndarray, shape (N, 2), optional
         Horizontal and vertical tangents of the frame-3 points (see ``CameraModel.tangents``),
         to find the points on the LIDAR's beam.
+    horizontal : bool
+        Ratios of horizontal offsets between neighbours along the rows, after the frames' roll
+        is taken out: a rolling shutter reads the rows one after another, so pitching during the
+        readout stretches vertical distances differently in each frame, while the points of one
+        row are read together. Default False (full distances, as the paper): on the rig's
+        degraded frames both gave the same decisions (21/22 safe, 17/18 preferred, one trial).
 
     Returns
     -------
@@ -208,9 +245,11 @@ def estimate_depths(p1, p2, p3, *, step13_m: float, step23_m: float, sizes1=None
         raise ValueError(f"p2, p3: shapes {p2.shape}, {p3.shape} differ from p1 {p1.shape}")
     n = len(p3)
     # The same neighbours for both separations (nearest in frame 3, far enough apart in frame 1).
-    neighbours = nearest_neighbours(p3, p1, k=k)
-    r13, s13 = neighbour_expansion(p1, p3, neighbours=neighbours)
-    r23, s23 = neighbour_expansion(p2, p3, neighbours=neighbours)
+    if horizontal:
+        p2, p3 = _unroll(p1, p2), _unroll(p1, p3)
+    neighbours = nearest_neighbours(p3, p1, k=k, horizontal=horizontal)
+    r13, s13 = neighbour_expansion(p1, p3, neighbours=neighbours, horizontal=horizontal)
+    r23, s23 = neighbour_expansion(p2, p3, neighbours=neighbours, horizontal=horizontal)
     rho13, sig13 = inverse_depth_from_ratio(r13, step13_m), s13 / step13_m
     rho23, sig23 = inverse_depth_from_ratio(r23, step23_m), s23 / step23_m
     estimates = [(rho13, sig13), (rho23, sig23)]

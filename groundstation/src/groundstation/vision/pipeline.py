@@ -21,7 +21,7 @@ from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
 from .safepath import DRONE_WIDTH_M, choose_path
 from .features import detect_features, resolve_detector
-from .tracking import apply_motion, corners, fit_motion, follow
+from .tracking import apply_motion, corners, fit_motion, follow, match_gain
 from .matching import MIN_SCALE_RATIO, RATIO, chain, geometric_inliers, match_link, scale_consistent
 from .path import N_CLUSTERS, RANDOM_STATE, apply_hull_rule, densest_cluster
 from .regions import (FREE, LEFT, MIDDLE, MIDDLE_FRACTION, OBSTACLE, OBSTACLE_FRACTION, PAIRINGS, RIGHT,
@@ -33,6 +33,8 @@ NOMINAL_LIDAR_CM = (150.0, 135.0, 120.0)
 # The passage beside the frontal obstacle runs to this far past its front face (m): the box's
 # depth is unknown; the catalogue's boxes are 0.5 m deep and its lanes end 0.5 m past them.
 PASS_LENGTH_M = 1.0
+# tan(31 deg): half the AR.Drone 2.0's nominal 62 degree horizontal field of view.
+MAX_BAND_TAN = 0.601
 BASIS_SCORE = {"opposite": 0.3, "stepped": 0.2, "evidence": 0.2, "one-sided": 0.15, "ratio": 0.05, "unseen": 0.0}
 MIN_TRACKS = 6
 # Below this many tracks the confidence is scaled down proportionally: the region ratios of a
@@ -387,7 +389,7 @@ class Analyzer:
         q1, q2 = f1.points[i1].astype(float), f2.points[i2].astype(float)
         c2 = corners(self._gray[2], exclude=q2)
         m21 = fit_motion(q2, q1)
-        c1, ok = follow(self._gray[2], self._gray[1], c2, guess=apply_motion(m21, c2))
+        c1, ok = follow(self._gray[2], match_gain(self._gray[1], self._gray[2]), c2, guess=apply_motion(m21, c2))
         return np.r_[q1, c1[ok]], np.r_[q2, c2[ok]], len(q1)
 
     def _decide_free_space(self) -> Decision:
@@ -401,7 +403,7 @@ class Analyzer:
         # is pulled by the near box and sends the far points' search astray; nor a fundamental
         # matrix check, degenerate when most points lie on the frontal box's plane (it rejected
         # the far wall). The forward-backward check and the 15/30 cm depth consistency remain.
-        q3, ok = follow(self._gray[2], self._gray[3], q2)
+        q3, ok = follow(self._gray[2], match_gain(self._gray[3], self._gray[2]), q2)
         p1_raw, p2_raw, raw3 = q1[ok], q2[ok], q3[ok]
         timings["match23"] = 1e3 * (time.perf_counter() - t0)
         details = {"keypoints": [len(f1), len(f2)], "link12": vars(stats12),
@@ -453,6 +455,9 @@ class Analyzer:
         t0 = time.perf_counter()
         pass_depth = l3 + self.pass_length_m
         left_tan, right_tan = cam.edge_tangents()
+        # The band map covers at most the nominal field of view: what a barrel lens shows beyond
+        # it is compressed, vignetted and blurred, too poor in features to call unknown.
+        left_tan, right_tan = min(left_tan, MAX_BAND_TAN), max(right_tan, -MAX_BAND_TAN)
         sz = depth.depth_sigma_m
         space = free_space_bands(tan3, z, left_tan=left_tan, right_tan=right_tan, pass_depth_m=pass_depth,
                                  depth_sigma_m=sz)

@@ -25,6 +25,15 @@ FB_MAX_PX = 0.7
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
 
+def match_gain(gray: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``gray`` scaled to the mean brightness of ``reference``: the flow assumes constant
+    brightness, and the auto-exposure steps between frames (10 % and more) would bend it."""
+    m, r = float(gray.mean()), float(reference.mean())
+    if m <= 1.0 or abs(r / m - 1.0) < 0.005:
+        return gray
+    return cv2.convertScaleAbs(gray, alpha=r / m)
+
+
 def follow(pyr_a, pyr_b, points_a, guess=None, *, fb_max_px: float | None = FB_MAX_PX,
            levels: int = PYRAMID_LEVELS):
     """Follow ``points_a`` of frame a into frame b (pyramidal Lucas-Kanade).
