@@ -1,4 +1,5 @@
-"""The paper's method on rendered scenes of the catalogue (hilrig.world).
+"""The vision on rendered scenes of the catalogue (hilrig.world): the free-space method (default),
+the paper's where named, and mirrored scenes giving mirrored decisions.
 
 Single randomised approaches are noisy (a dim frame, a drifting pose), so the side-obstacle cases
 are asserted on rates over a fixed set of approaches; the seeds are fixed, so a run is
@@ -54,7 +55,7 @@ def test_frontal_obstacle_gets_a_free_side_and_a_clear_target(cat, name):
 def test_aligned_side_obstacle_preferred_side_rate(cat):
     names = [n for n in cat if n.startswith("side-") and n.endswith("-d0")]
     assert len(names) == 6
-    hits, total, exact = 0, 0, 0
+    hits, total, blocked = 0, 0, []
     chosen = set()
     for name in names:
         scenario = cat[name]
@@ -62,17 +63,20 @@ def test_aligned_side_obstacle_preferred_side_rate(cat):
             d = analyze(*[f.image for f in frames])
             total += 1
             hits += d.side == scenario.preferred_side
-            exact += k == 0 and d.side == scenario.preferred_side
+            if d.side not in scenario.free_sides and d.side != "none":
+                blocked.append((name, k, d.side))
             chosen.add(d.side)
-    # Preferred sides are balanced (3 left, 3 right): always-left or random would score ~50%.
+    # Never the side the side obstacle blocks (hovering is allowed: on the exact approach of the
+    # right-hand cases the fixed box at the left edge of the frame is featureless, so unknown).
+    assert not blocked, blocked
+    # Preferred sides are balanced (3 left, 3 right): always-left or random would fail.
     assert {"left", "right"} <= chosen
-    assert exact >= 5, f"exact approaches: {exact}/6 on the preferred side"
     assert hits / total >= 0.75, f"preferred side in {hits}/{total} approaches"
 
 
 def test_obstacle_points_match_the_ground_truth(cat):
     frames = approach_frames(cat["side-1-left-d0"])
-    d = analyze(*[f.image for f in frames])
+    d = analyze(*[f.image for f in frames], method="paper")
     h, w = frames[2].labels.shape
     xi = np.clip(np.round(d.points[:, 0]).astype(int), 0, w - 1)
     yi = np.clip(np.round(d.points[:, 1]).astype(int), 0, h - 1)
@@ -100,3 +104,42 @@ def test_rendered_distance_ratio_follows_the_pinhole_template():
     t = calibrate_template(measured)
     assert t.reference(15) == pytest.approx(300 / 285, abs=0.01)
     assert t.reference(30) == pytest.approx(300 / 270, abs=0.01)
+
+
+MIRROR = {"left": "right", "right": "left", "none": "none"}
+
+
+@pytest.mark.parametrize("name", ["side-1-left-d60", "side-4-right-d0", "side-3-left-d120", "frontal-2"])
+def test_mirrored_scene_gives_the_mirrored_decision(cat, name):
+    # The frames flipped left to right are the mirrored scenario (its preferred and free sides
+    # swapped): the decision must be the mirror image, side and sidestep.
+    scenario = cat[name]
+    frames = approach_frames(scenario, rng=np.random.default_rng(4242))
+    images = [f.image for f in frames]
+    lidar = [100 * f.lidar_m for f in frames]
+    d = analyze(*images, lidar_cm=lidar)
+    m = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], lidar_cm=lidar)
+    assert m.side == MIRROR[d.side], (d.reason, m.reason)
+    assert d.side in scenario.free_sides
+    assert m.side in tuple(MIRROR[s] for s in scenario.free_sides)
+    if scenario.preferred_side:
+        assert d.side == scenario.preferred_side and m.side == MIRROR[scenario.preferred_side]
+    assert m.lateral_offset_m == pytest.approx(-d.lateral_offset_m, abs=0.15)
+    assert (d.lateral_offset_m > 0) == (d.side == "left") and (d.bearing_deg > 0) == (d.side == "left")
+
+
+def test_degraded_camera_side_obstacle_scene_is_avoided_on_the_free_side(cat):
+    # The AR.Drone 2.0 camera's flaws (hilrig.world's degraded rendering), undistorted with the
+    # same lens model a calibration would give.
+    from groundstation.vision.camera import CameraModel
+    from hilrig.world import Camera
+    from hilrig.world.flaws import CameraFlaws
+
+    c, fl = Camera(), CameraFlaws()
+    camera = CameraModel(c.width, c.height, c.fx, c.fy, c.cx, c.cy, (fl.k1, fl.k2, fl.p1, fl.p2, 0.0), "rig")
+    scenario = cat["side-1-right-d60"]
+    frames = approach_frames(scenario, rng=np.random.default_rng(77), degraded=True)
+    d = analyze(*[f.image for f in frames], camera=camera)
+    assert d.side in ("left", "none")  # never the blocked right
+    assert d.side == "left", d.reason
+    assert 0.4 < d.lateral_offset_m < 1.3

@@ -96,6 +96,16 @@ def degraded_supported() -> bool:
     return "degraded" in inspect.signature(approach_frames).parameters
 
 
+def rig_camera_model():
+    """The degraded rendering's lens (hilrig.world.flaws) as a groundstation CameraModel."""
+    from groundstation.vision.camera import CameraModel
+    from hilrig.world import Camera
+    from hilrig.world.flaws import CameraFlaws
+
+    c, fl = Camera(), CameraFlaws()
+    return CameraModel(c.width, c.height, c.fx, c.fy, c.cx, c.cy, (fl.k1, fl.k2, fl.p1, fl.p2, 0.0), "rig lens")
+
+
 def _approach_job(job):
     """One approach (scenario, trial, condition, texture set) analysed by every variant."""
     from groundstation.vision import OBSTACLE, analyze
@@ -109,10 +119,17 @@ def _approach_job(job):
     kw = {"degraded": True} if condition == "degraded" else {}
     frames = approach_frames(sc, rng=rng, **kw)
     images = [f.image for f in frames]
+    camera = None
+    if condition == "degraded":
+        # The video link's compression on top of the sensor's flaws (the issue's trials: JPEG at
+        # quality 25 to 40), and the lens model a calibration of this camera would give.
+        images = [cv2.imdecode(cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(25, 41))])[1],
+                               cv2.IMREAD_COLOR) for im in images]
+        camera = rig_camera_model()
     lidar = [100.0 * f.lidar_m for f in frames]
     out = {}
     for label, kwargs in labels_kwargs:
-        extra = {"lidar_cm": lidar} if kwargs.get("method") == "free-space" else {}
+        extra = {"lidar_cm": lidar, "camera": camera} if kwargs.get("method") == "free-space" else {}
         d = analyze(*images, **kwargs, **extra)
         truth = truth_of(d.points, frames[2])
         pred = d.labels == OBSTACLE
