@@ -1,7 +1,18 @@
 """Ground-station vision: where is the obstacle region, where is the free region, which way to go.
 
-The first paper's method (Ramli and Shamsudin, 2023, sections 3.2 to 3.4) as plain functions,
-one module per stage, and :func:`analyze` / :class:`Analyzer` that chain them:
+The default method ("free-space") goes beyond the paper, as its conclusion proposes: a metric
+depth for every tracked point from the expansion cues, anchored on the LIDAR, a free-space map
+per image column band, and the corridor the drone fits through. The first paper's method
+(Ramli and Shamsudin, 2023, sections 3.2 to 3.4) stays selectable (``method="paper"``), as plain
+functions, one module per stage; :func:`analyze` / :class:`Analyzer` chain them:
+
+=================  ==========================================================================
+``camera``         camera model (intrinsics, distortion), AR.Drone 2.0 defaults, calibration
+``tracking``       frame 3 by optical flow from the frame-2 points (free-space method)
+``depth``          depth and uncertainty of each point from the expansion, LIDAR anchor
+``freespace``      per column band: nearest depth, confidence; unknown where featureless
+``safepath``       the corridor: side, lateral offset, bearing, confidence; "none" = hover
+=================  ==========================================================================
 
 =================  ==========================================================================
 ``features``       keypoints (SIFT by default; SURF when this OpenCV has it; ORB, AKAZE)
@@ -19,6 +30,10 @@ one module per stage, and :func:`analyze` / :class:`Analyzer` that chain them:
 
 from ._checks import as_gray, read_frame
 from .annotate import annotate, write_annotation
+from .camera import CameraModel, ardrone2_camera, calibrate_camera, get_camera, load_camera, pinhole_camera, save_camera
+from .depth import DepthEstimate, depth_from_ratio, estimate_depths, inverse_depth_from_ratio
+from .freespace import FreeSpace, free_space_bands
+from .safepath import SafePath, choose_path
 from .decision import HFOV_DEG, Decision, bearing_deg, focal_length_px
 from .features import DETECTORS, Features, available_detectors, detect_features, resolve_detector, surf_status
 from .matching import chain, geometric_inliers, match_descriptors, match_link, scale_consistent
@@ -32,6 +47,9 @@ from .template import (TEMPLATE_NAMES, Template, calibrate_from_frames, calibrat
                        table3_template)
 
 __all__ = [
+    "CameraModel", "DepthEstimate", "FreeSpace", "SafePath", "ardrone2_camera", "calibrate_camera", "choose_path",
+    "depth_from_ratio", "estimate_depths", "free_space_bands", "get_camera", "inverse_depth_from_ratio",
+    "load_camera", "pinhole_camera", "save_camera",
     "Analyzer", "Decision", "DETECTORS", "Features", "FREE", "HFOV_DEG", "LEFT", "METHODS", "MIDDLE",
     "OBSTACLE", "RIGHT", "SectionRatios", "TEMPLATE_NAMES", "Template", "UNKNOWN", "analyze", "annotate",
     "apply_hull_rule", "as_gray", "assign_sections", "available_detectors", "bearing_deg",
