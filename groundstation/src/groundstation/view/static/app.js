@@ -1,0 +1,338 @@
+// The operator's page: one WebSocket to the ground station (state as JSON, video as JPEG binary
+// messages, each acknowledged once drawn so that the server never sends a frame before the last
+// one is shown), canvas plots drawn by hand (no library: the field laptop is offline).
+"use strict";
+
+const token = new URLSearchParams(location.search).get("token");
+const withToken = (path) => token ? `${path}${path.includes("?") ? "&" : "?"}token=${encodeURIComponent(token)}` : path;
+const $ = (id) => document.getElementById(id);
+
+// What the tests and the operator can read back: counts of what arrived and was drawn.
+const dashboard = window.dashboard = { frames: 0, states: 0, state: null, connected: false, results: [] };
+
+let ws = null;
+let pending = null;       // the newest state not drawn yet
+let pictureVersions = {};
+let controls = false;
+
+function connect() {
+  const proto = location.protocol === "https:" ? "wss" : "ws";
+  ws = new WebSocket(`${proto}://${location.host}${withToken("/ws")}`);
+  ws.binaryType = "blob";
+  ws.onopen = () => { setConn(true); };
+  ws.onclose = () => { setConn(false); setTimeout(connect, 1000); };
+  ws.onerror = () => {};
+  ws.onmessage = (ev) => {
+    if (typeof ev.data === "string") {
+      let msg;
+      try { msg = JSON.parse(ev.data); } catch (e) { return; }
+      onMessage(msg);
+    } else {
+      drawFrame(ev.data);
+    }
+  };
+}
+
+function setConn(up) {
+  dashboard.connected = up;
+  const c = $("conn");
+  c.textContent = up ? "connected" : "offline";
+  c.className = "conn " + (up ? "up" : "down");
+}
+
+function send(obj) {
+  if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(obj));
+}
+
+function onMessage(msg) {
+  if (msg.type === "state") {
+    dashboard.states += 1;
+    pending = msg;
+    requestAnimationFrame(render);
+  } else if (msg.type === "hello") {
+    setMode(msg.mode, msg.controls);
+  } else if (msg.type === "result") {
+    dashboard.results.push(msg);
+    $("command-result").textContent = msg.ok ? `${msg.command}: ${msg.text}` : `refused: ${msg.error}`;
+  }
+}
+
+function setMode(mode, hasControls) {
+  controls = !!hasControls;
+  const m = $("mode");
+  m.textContent = mode === "replay" ? "REPLAY" : "LIVE";
+  m.className = "badge" + (mode === "replay" ? " replay" : "");
+  $("replay-bar").classList.toggle("hidden", mode !== "replay");
+  for (const b of document.querySelectorAll("#controls .cmd")) b.disabled = !controls;
+}
+
+// -- video ---------------------------------------------------------------------------------------
+const video = $("video");
+const videoCtx = video.getContext("2d");
+
+function drawFrame(blob) {
+  createImageBitmap(blob).then((bmp) => {
+    videoCtx.drawImage(bmp, 0, 0, video.width, video.height);
+    bmp.close();
+    dashboard.frames += 1;
+    video.dataset.frames = String(dashboard.frames);
+  }).catch(() => {}).finally(() => send({ type: "ack" }));
+}
+
+// -- state ---------------------------------------------------------------------------------------
+function fmt(v, digits, unit) {
+  if (v === null || v === undefined || Number.isNaN(v)) return "?";
+  return Number(v).toFixed(digits) + (unit ? " " + unit : "");
+}
+
+function render() {
+  const s = pending;
+  if (!s) return;
+  pending = null;
+  dashboard.state = s;
+  const f = s.flight || {};
+  $("flight-info").textContent = [f.where || "flight", f.scenario, f.time_scale && f.time_scale !== 1 ? `x${f.time_scale}` : null,
+    s.t !== null ? `t = ${fmt(s.t, 1, "s")}` : null].filter(Boolean).join(" · ");
+  if (s.mode) setModeOnce(s);
+  $("state-name").textContent = s.state.name || "?";
+  $("state-why").textContent = s.state.why || "";
+  renderHistory(s.state.history);
+  renderList($("events"), s.events.slice(-20).reverse().map((e) => `${fmt(e.t, 1)}  ${e.text}`));
+  renderList($("operator"), (s.operator || []).map(([t, c]) => `${fmt(t, 1)}  ${String(c).toUpperCase()}`));
+  $("outcome").textContent = s.outcome ? `outcome: ${s.outcome.outcome}: ${s.outcome.reason}` : "";
+  renderNumbers(s);
+  renderPictures(s);
+  drawLidar(s.lidar, s.t);
+  drawTop(s.top);
+  if (s.replay) renderReplay(s.replay);
+}
+
+let modeSet = false;
+function setModeOnce(s) {
+  if (modeSet && controls === s.controls) return;
+  modeSet = true;
+  setMode(s.mode, s.controls);
+}
+
+function renderList(el, lines) {
+  const key = lines.join("\n");
+  if (el.dataset.key === key) return;
+  el.dataset.key = key;
+  el.replaceChildren(...lines.map((line) => { const li = document.createElement("li"); li.textContent = line; return li; }));
+}
+
+function renderHistory(history) {
+  const el = $("history");
+  const key = history.map((h) => `${h.t}${h.to}`).join();
+  if (el.dataset.key === key) return;
+  el.dataset.key = key;
+  el.replaceChildren(...history.map((h, i) => {
+    const li = document.createElement("li");
+    li.textContent = `${fmt(h.t, 1)}  ${h.to}: ${h.why}`;
+    li.dataset.state = h.to;
+    if (i === history.length - 1) li.className = "current";
+    return li;
+  }));
+  el.scrollTop = el.scrollHeight;
+}
+
+function renderNumbers(s) {
+  const n = s.nav || {};
+  $("nav-control").textContent = n.control || "?";
+  $("nav-alt").textContent = fmt(n.altitude_m, 2, "m");
+  $("nav-speed").textContent = `${fmt(n.vx, 2)} / ${fmt(n.vy, 2)} m/s`;
+  $("nav-vz").textContent = fmt(n.vz, 2, "m/s");
+  $("nav-att").textContent = `${fmt(n.pitch_deg, 1)} / ${fmt(n.roll_deg, 1)} / ${fmt(n.yaw_deg !== undefined ? n.yaw_deg : n.psi_deg, 1)} deg`;
+  $("nav-battery").textContent = fmt(n.battery_pct, 0, "%") + (n.battery_low ? " LOW" : "");
+  const l = s.link || {};
+  $("link-messages").textContent = l.messages ?? "?";
+  $("link-lost").textContent = l.lost ?? "?";
+  $("link-rejected").textContent = l.rejected ?? "?";
+  $("link-rssi").textContent = l.rssi_dbm !== undefined && l.rssi_dbm !== null ? `${l.rssi_dbm} dBm` : "not reported";
+  const h = l.health || {};
+  $("link-health").textContent = h.measure_rate_hz !== undefined
+    ? `${h.measure_rate_hz} Hz, ${h.invalid_readings} invalid, ${h.i2c_errors} I2C err, ${h.tx_dropped} tx drop` : "?";
+  const v = s.video || {};
+  $("video-latency").textContent = `${v.latency_s !== null && v.latency_s !== undefined ? fmt(v.latency_s * 1000, 0, "ms") : "?"} / ${fmt(v.fps, 1)}`;
+  $("video-stats").textContent = `${v.received || 0} frames, ${fmt(v.fps, 1)} fps`;
+  const d = s.decision;
+  $("decision-side").textContent = d ? `${String(d.side).toUpperCase()} (bearing ${fmt(d.bearing_deg, 1)}°, confidence ${fmt(d.confidence, 2)})` : "none yet";
+  $("decision-text").textContent = d ? `${d.reason}${d.after_frame3_ms ? ` (decided ${fmt(d.after_frame3_ms, 0)} ms after frame 3)` : ""}` : "";
+  $("lidar-now").textContent = s.lidar.now !== null && s.lidar.now !== undefined ? `${s.lidar.now} cm` : "";
+  $("lidar-window").textContent = fmt(s.lidar.window_s, 0);
+}
+
+function renderPictures(s) {
+  const pics = s.pictures || {};
+  for (const slot of ["trigger1", "trigger2", "trigger3", "decision"]) {
+    const p = pics[slot];
+    const img = $(`pic-${slot}`);
+    const cap = $(`cap-${slot}`);
+    const version = p ? `${s.decision ? s.decision.cycle : 0}.${p.version}.${p.caption}` : null;
+    if (pictureVersions[slot] === version) continue;
+    pictureVersions[slot] = version;
+    if (p) {
+      img.src = withToken(`picture/${slot}?v=${encodeURIComponent(version)}`);
+      img.onerror = () => { pictureVersions[slot] = null; };   // not written yet: try again with the next state
+      if (cap) cap.textContent = p.caption;
+    } else {
+      img.removeAttribute("src");
+      if (cap) cap.textContent = `${slot.replace("trigger", "TRIGGER ")}: not yet`;
+    }
+  }
+}
+
+// -- LIDAR plot ------------------------------------------------------------------------------------
+function drawLidar(l, now) {
+  const c = $("lidar-plot");
+  const g = c.getContext("2d");
+  const W = c.width, H = c.height, L = 40, R = 8, T = 8, B = 22;
+  g.clearRect(0, 0, W, H);
+  const t1 = now ?? 0, t0 = t1 - l.window_s;
+  let top = 300;
+  for (const [, cm] of l.distance) if (cm !== null) top = Math.max(top, Math.min(cm, 800));
+  for (const th of l.thresholds_cm) top = Math.max(top, th + 50);
+  top = Math.ceil(top / 50) * 50;
+  const X = (t) => L + (t - t0) / (t1 - t0) * (W - L - R);
+  const Y = (cm) => T + (1 - cm / top) * (H - T - B);
+  g.strokeStyle = "#333"; g.fillStyle = "#888"; g.font = "10px sans-serif"; g.lineWidth = 1;
+  for (let cm = 0; cm <= top; cm += 50) {
+    g.beginPath(); g.moveTo(L, Y(cm)); g.lineTo(W - R, Y(cm)); g.stroke();
+    g.fillText(String(cm), 4, Y(cm) + 3);
+  }
+  for (let s = Math.ceil(t0 / 5) * 5; s <= t1; s += 5) g.fillText(`${s}s`, X(s) - 8, H - 6);
+  g.setLineDash([6, 4]);
+  g.strokeStyle = "#ffa726";
+  l.thresholds_cm.forEach((th, i) => {
+    g.beginPath(); g.moveTo(L, Y(th)); g.lineTo(W - R, Y(th)); g.stroke();
+    g.fillStyle = "#ffa726"; g.fillText(`T${i + 1} ${th}`, L + 4 + 56 * i, Y(th) - 2);
+  });
+  if (l.safety_cm) {
+    g.strokeStyle = "#ef5350";
+    g.beginPath(); g.moveTo(L, Y(l.safety_cm)); g.lineTo(W - R, Y(l.safety_cm)); g.stroke();
+    g.fillStyle = "#ef5350"; g.fillText(`safety ${l.safety_cm}`, W - R - 60, Y(l.safety_cm) - 2);
+  }
+  g.setLineDash([]);
+  g.strokeStyle = "#ce93d8"; g.fillStyle = "#ce93d8";
+  for (const [t, i] of l.triggers) {
+    if (t < t0) continue;
+    g.beginPath(); g.moveTo(X(t), T); g.lineTo(X(t), H - B); g.stroke();
+    g.fillText(`T${i}`, X(t) + 2, T + 10 + 10 * ((i - 1) % 3));
+  }
+  g.strokeStyle = "#4fc3f7"; g.lineWidth = 2;
+  g.beginPath();
+  let drawn = 0, open = false;
+  for (const [t, cm] of l.distance) {
+    if (cm === null || t < t0) { open = false; continue; }
+    const y = Y(Math.min(cm, top));
+    if (open) g.lineTo(X(t), y); else g.moveTo(X(t), y);
+    open = true; drawn += 1;
+  }
+  g.stroke();
+  g.strokeStyle = "#ef5350"; g.lineWidth = 2;
+  for (const [t, cm] of l.safety) {
+    const x = X(t), y = Y(cm);
+    g.beginPath(); g.moveTo(x - 4, y - 4); g.lineTo(x + 4, y + 4); g.moveTo(x + 4, y - 4); g.lineTo(x - 4, y + 4); g.stroke();
+  }
+  c.dataset.points = String(drawn);
+}
+
+// -- top view ------------------------------------------------------------------------------------
+function drawTop(v) {
+  const c = $("top-view");
+  const g = c.getContext("2d");
+  const W = c.width, H = c.height, pad = 16;
+  g.clearRect(0, 0, W, H);
+  const pts = [v.start, [v.start[0], v.start[1] + 0.5], [v.start[0], v.start[1] - 0.5]];
+  for (const b of v.boxes) pts.push(b.lo, b.hi);
+  for (const p of v.estimate) pts.push(p);
+  for (const p of v.truth) pts.push(p);
+  for (const p of v.seen) pts.push(p);
+  const goal = v.goal_x ?? (v.goal_m !== null && v.goal_m !== undefined ? v.start[0] + v.goal_m : null);
+  if (goal !== null) pts.push([goal, v.start[1]]);
+  let x0 = Infinity, x1 = -Infinity, y0 = Infinity, y1 = -Infinity;
+  for (const [x, y] of pts) { x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y); }
+  const k = Math.min((W - 2 * pad) / Math.max(x1 - x0, 0.5), (H - 2 * pad) / Math.max(y1 - y0, 0.5));
+  const cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
+  const X = (x) => W / 2 + (x - cx) * k;
+  const Y = (y) => H / 2 - (y - cy) * k;     // y (left) up
+  g.fillStyle = "#555";
+  for (const b of v.boxes) {
+    g.fillStyle = b.role === "frontal" ? "#8d6e63" : "#555";
+    g.fillRect(X(b.lo[0]), Y(b.hi[1]), (b.hi[0] - b.lo[0]) * k, (b.hi[1] - b.lo[1]) * k);
+  }
+  if (goal !== null) {
+    g.strokeStyle = "#66bb6a"; g.lineWidth = 2;
+    g.beginPath(); g.moveTo(X(goal), pad / 2); g.lineTo(X(goal), H - pad / 2); g.stroke();
+    g.fillStyle = "#66bb6a"; g.font = "10px sans-serif"; g.fillText("goal", X(goal) + 3, 12);
+  }
+  const line = (path, colour, width) => {
+    if (path.length < 2) return;
+    g.strokeStyle = colour; g.lineWidth = width;
+    g.beginPath(); g.moveTo(X(path[0][0]), Y(path[0][1]));
+    for (const [x, y] of path) g.lineTo(X(x), Y(y));
+    g.stroke();
+  };
+  line(v.estimate, "#4fc3f7", 3);
+  g.setLineDash([4, 3]);
+  line(v.truth, "#ffffff", 1.5);     // on top, dashed: where the two agree both stay visible
+  g.setLineDash([]);
+  g.fillStyle = "#ffa726";
+  for (const [x, y] of v.seen) { g.beginPath(); g.arc(X(x), Y(y), 4, 0, 2 * Math.PI); g.fill(); }
+  const d = v.decision;
+  if (d && d.bearing_deg !== null && d.bearing_deg !== undefined) {
+    const a = (d.heading_deg + d.bearing_deg) * Math.PI / 180, len = 1.0;
+    arrow(g, X(d.x), Y(d.y), X(d.x + len * Math.cos(a)), Y(d.y + len * Math.sin(a)), "#ce93d8");
+  }
+  const [px, py, hd] = v.position;
+  const a = hd * Math.PI / 180;
+  arrow(g, X(px), Y(py), X(px + 0.3 * Math.cos(a)), Y(py + 0.3 * Math.sin(a)), "#4fc3f7");
+  g.fillStyle = "#4fc3f7"; g.beginPath(); g.arc(X(px), Y(py), 5, 0, 2 * Math.PI); g.fill();
+}
+
+function arrow(g, x0, y0, x1, y1, colour) {
+  g.strokeStyle = colour; g.fillStyle = colour; g.lineWidth = 2.5;
+  g.beginPath(); g.moveTo(x0, y0); g.lineTo(x1, y1); g.stroke();
+  const a = Math.atan2(y1 - y0, x1 - x0), s = 9;
+  g.beginPath(); g.moveTo(x1, y1);
+  g.lineTo(x1 - s * Math.cos(a - 0.4), y1 - s * Math.sin(a - 0.4));
+  g.lineTo(x1 - s * Math.cos(a + 0.4), y1 - s * Math.sin(a + 0.4));
+  g.closePath(); g.fill();
+}
+
+// -- controls ------------------------------------------------------------------------------------
+for (const b of document.querySelectorAll("#controls .cmd")) {
+  b.addEventListener("click", () => {
+    const command = b.dataset.command;
+    if (command === "emergency") { $("confirm").classList.remove("hidden"); return; }
+    send({ type: "command", command });
+  });
+}
+$("confirm-yes").addEventListener("click", () => {
+  $("confirm").classList.add("hidden");
+  send({ type: "command", command: "emergency", confirm: true });
+});
+$("confirm-no").addEventListener("click", () => $("confirm").classList.add("hidden"));
+
+// -- replay --------------------------------------------------------------------------------------
+let scrubbing = false;
+function renderReplay(r) {
+  $("rp-time").textContent = `${fmt(r.t, 1)} / ${fmt(r.end, 1)} s${r.playing ? "" : " (paused)"}`;
+  if (!scrubbing && r.end > r.start) $("rp-scrub").value = String(Math.round(1000 * (r.t - r.start) / (r.end - r.start)));
+  $("rp-scrub").dataset.start = r.start; $("rp-scrub").dataset.end = r.end;
+}
+$("rp-play").addEventListener("click", () => send({ type: "replay", action: "play" }));
+$("rp-pause").addEventListener("click", () => send({ type: "replay", action: "pause" }));
+$("rp-next").addEventListener("click", () => send({ type: "replay", action: "next_state" }));
+$("rp-prev").addEventListener("click", () => send({ type: "replay", action: "previous_state" }));
+$("rp-rate").addEventListener("change", (e) => send({ type: "replay", action: "rate", t: Number(e.target.value) }));
+const scrub = $("rp-scrub");
+scrub.addEventListener("input", () => { scrubbing = true; });
+scrub.addEventListener("change", () => {
+  scrubbing = false;
+  const start = Number(scrub.dataset.start || 0), end = Number(scrub.dataset.end || 0);
+  send({ type: "replay", action: "seek", t: start + (end - start) * Number(scrub.value) / 1000 });
+});
+
+setMode("live", false);
+connect();

@@ -1,0 +1,185 @@
+"""The dashboard's model and replay player without a browser: records in, what the page draws out."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from groundstation.errors import GroundStationError
+from groundstation.mission.flightlog import FlightLog
+from groundstation.view import FlightView, ReplayPlayer
+from groundstation.view.server import ViewServer
+
+CONFIG = {"name": "CONFIG", "time_ms": 0, "threshold1_cm": 150, "threshold2_cm": 135, "threshold3_cm": 120,
+          "hysteresis_cm": 3, "safety_cm": 60, "distance_rate_hz": 10, "seq": 2}
+
+
+def nano(t, **message):
+    return {"t": t, "kind": "in", "event": "NanoMessage", "message": message}
+
+
+def state(t, old, new, why):
+    return {"t": t, "kind": "log", "what": "state", "text": f"{old} -> {new}: {why}",
+            "data": {"from": old, "to": new, "why": why, "x": 0.0, "y": 0.0}}
+
+
+def test_records_become_the_page_state():
+    view = FlightView(window_s=20.0)
+    view.record({"t": None, "kind": "header", "where": "simulation", "scenario": "s1", "time_scale": 0.5,
+                 "config": {"goal_m": 5.0, "lidar_offset_m": 0.15},
+                 "world": {"start": [1.0, 0.0], "goal_x": 6.0, "boxes": [{"lo": [3, -0.5], "hi": [3.5, 0.5],
+                                                                           "role": "frontal"}]}})
+    view.record(nano(0.0, **CONFIG))
+    view.record(state(0.0, "PREFLIGHT", "TAKEOFF", "preflight passed"))
+    view.record(state(1.0, "TAKEOFF", "CRUISE", "airborne"))
+    for i in range(50):   # 10 Hz for 5 s; the first 2 s are invalid (flags 2: stale)
+        t = 1.0 + i * 0.1
+        view.record(nano(t, name="DISTANCE", time_ms=int(t * 1000), distance_cm=300 - 4 * i, raw_cm=0, signal=90,
+                         flags=1 if i >= 20 else 2, seq=10 + i))
+        view.record({"t": t, "kind": "in", "event": "NavSample", "sequence": i, "control": "FLYING",
+                     "battery_pct": 80.0, "altitude_m": 1.0, "vx": 0.3, "vy": 0.0, "psi_deg": 0.0})
+        view.record({"t": t, "kind": "in", "event": "Tick", "video_frames": i, "video_age": 0.05})
+    view.record(nano(5.9, name="TRIGGER", time_ms=5900, index=1, threshold_cm=150, measured_cm=150, seq=70))
+    view.record({"t": 5.9, "kind": "log", "what": "trigger", "text": "TRIGGER 1", "data": {
+        "index": 1, "measured_cm": 150, "x": 1.5, "y": 0.0, "cycle": 1}})
+    view.record({"t": 6.0, "kind": "link", "lost": 3, "crc_errors": 2, "bad_length": 1, "rssi_dbm": -52})
+    view.record({"t": 6.1, "kind": "decision", "cycle": 1, "side": "right", "bearing_deg": -20.0, "confidence": 0.9,
+                 "reason": "r", "timings_ms": {"after_frame3": 140.0}})
+    s = view.snapshot()
+    json.dumps(s, allow_nan=False)
+    assert s["state"]["name"] == "CRUISE" and [h["to"] for h in s["state"]["history"]] == ["TAKEOFF", "CRUISE"]
+    assert s["lidar"]["thresholds_cm"] == [150, 135, 120] and s["lidar"]["safety_cm"] == 60
+    valid = [cm for _, cm in s["lidar"]["distance"] if cm is not None]
+    assert len(valid) == 30 and valid[-1] == 300 - 4 * 49
+    assert sum(cm is None for _, cm in s["lidar"]["distance"]) == 20
+    assert s["lidar"]["triggers"] == [[5.9, 1, 150]]
+    assert s["nav"]["battery_pct"] == 80.0 and s["nav"]["altitude_m"] == 1.0
+    # 0.3 m/s integrated from the take-off point, shown in the world frame (start x = 1.0)
+    assert s["top"]["position"][0] == pytest.approx(1.0 + 0.3 * 4.9, abs=0.05)
+    assert s["top"]["seen"][0][0] == pytest.approx(1.0 + 1.5 + 0.15 + 1.5)
+    assert s["top"]["decision"]["side"] == "right" and s["top"]["decision"]["bearing_deg"] == -20.0
+    assert s["link"]["lost"] == 3 and s["link"]["rejected"] == 3 and s["link"]["rssi_dbm"] == -52
+    assert s["decision"]["after_frame3_ms"] == 140.0
+    assert s["pictures"]["decision"]["version"] == 1
+    assert view.counters["bad_records"] == 0
+
+
+def test_lidar_window_keeps_the_last_20_s_only():
+    view = FlightView(window_s=20.0)
+    for i in range(400):   # 40 s at 10 Hz
+        view.record(nano(i * 0.1, name="DISTANCE", time_ms=i * 100, distance_cm=200, raw_cm=0, signal=1, flags=1, seq=i % 256))
+    ts = [t for t, _ in view.snapshot()["lidar"]["distance"]]
+    assert ts[0] >= 39.9 - 20.0 and ts[-1] == pytest.approx(39.9)
+
+
+@pytest.mark.parametrize("bad", [None, 3, "x", {}, {"kind": "in", "event": "NavSample", "t": 1.0},
+                                 {"kind": "in", "event": "NanoMessage", "t": "soon", "message": {}},
+                                 {"kind": "truth", "t": 1.0, "pose": {"x": "a"}}])
+def test_bad_records_are_counted_never_raised(bad):
+    view = FlightView()
+    view.record(bad)
+    assert view.counters["bad_records"] == 1
+    json.dumps(view.snapshot(), allow_nan=False)
+
+
+def test_frame_keeps_a_reference_and_measures_rate_and_latency():
+    now = [100.0]
+    view = FlightView(clock=lambda: now[0])
+    img = np.zeros((36, 64, 3), np.uint8)
+    for i in range(16):
+        now[0] = 100.0 + i / 15
+        view.frame(img, now[0] - 0.4)
+    seq, image, _, _ = view.latest_frame()
+    assert seq == 16 and image is img
+    v = view.snapshot()["video"]
+    assert v["fps"] == pytest.approx(15.0, rel=0.01) and v["latency_s"] == pytest.approx(0.4)
+
+
+def test_commands_go_to_the_flight_and_unknown_ones_are_refused():
+    got = []
+    view = FlightView(on_command=got.append)
+    assert view.command("land") == "land submitted" and got == ["land"]
+    for bad in ("takeoff", "", None, 5, "LAND"):
+        with pytest.raises(ValueError, match="command"):
+            view.command(bad)
+    assert got == ["land"] and view.counters["commands_refused"] == 5
+    with pytest.raises(RuntimeError, match="replay"):
+        FlightView().command("hover")
+
+
+def test_server_arguments_are_checked():
+    view = FlightView()
+    with pytest.raises(ValueError, match="token"):
+        ViewServer(view, host="0.0.0.0")
+    with pytest.raises(ValueError, match="port"):
+        ViewServer(view, port=70000)
+    with pytest.raises(ValueError, match="token"):
+        ViewServer(view, token="short")
+
+
+def test_port_in_use_is_one_clear_error():
+    with ViewServer(FlightView(), port=0) as first:
+        with pytest.raises(GroundStationError, match=f"cannot listen on 127.0.0.1:{first.port}"):
+            ViewServer(FlightView(), port=first.port).start()
+
+
+# --- replay -------------------------------------------------------------------------------------
+@pytest.fixture
+def flight_folder(tmp_path):
+    folder = tmp_path / "flight"
+    log = FlightLog(folder)
+    log.write("header", None, program="groundstation", config={"goal_m": 5.0}, where="simulation")
+    log.write("in", 0.0, event="NanoMessage", message=CONFIG)
+    names = ["TAKEOFF", "CRUISE", "BRAKE", "DECIDE", "SIDESTEP"]
+    prev = "PREFLIGHT"
+    for i, name in enumerate(names):
+        log.write("log", float(2 * i), what="state", text="", data={"from": prev, "to": name, "why": f"why {i}"})
+        prev = name
+        log.write("in", float(2 * i) + 0.5, event="Tick", video_frames=i, video_age=0.1)
+    img = np.full((36, 64, 3), 90, np.uint8)
+    cv2.imwrite(str(folder / "trigger1.png"), img)
+    log.write("frame", 5.0, cycle=1, index=1, file="trigger1.png", frame_number=7, measured_cm=150, error_ms=1.0)
+    log.write("summary", 9.0, outcome="goal reached", success=True, reason="ok")
+    log.close()
+    return folder
+
+
+def test_replay_steps_seeks_and_plays(flight_folder):
+    now = [0.0]
+    view = FlightView(folder=flight_folder, mode="replay")
+    player = ReplayPlayer(flight_folder, view, clock=lambda: now[0])
+    assert (player.start, player.end) == (0.0, 9.0)
+    assert view.snapshot()["state"]["name"] == "TAKEOFF"
+    player.control("next_state")
+    assert player.t == 2.0 and view.snapshot()["state"]["name"] == "CRUISE"
+    player.control("seek", 7.0)
+    assert view.snapshot()["state"]["name"] == "DECIDE" and view.latest_frame() is not None
+    assert view.snapshot()["pictures"]["trigger1"]["version"] == 1
+    player.control("previous_state")
+    assert player.t == 6.0 and view.snapshot()["state"]["name"] == "DECIDE"
+    player.control("seek", 1.0)   # back: rebuilt from the start
+    snap = view.snapshot()
+    assert snap["state"]["name"] == "TAKEOFF" and [h["to"] for h in snap["state"]["history"]] == ["TAKEOFF"]
+    assert "trigger1" not in snap["pictures"]
+    player.control("rate", 2.0)
+    player.control("play")
+    now[0] += 2.0
+    player.advance()
+    assert player.t == pytest.approx(5.0) and view.snapshot()["state"]["name"] == "BRAKE"
+    now[0] += 100.0
+    player.advance()
+    assert player.t == 9.0 and not player.playing and view.snapshot()["outcome"]["outcome"] == "goal reached"
+    for action, value in (("jump", None), ("seek", "x"), ("seek", None), ("rate", 3.0), (None, None)):
+        with pytest.raises(ValueError):
+            player.control(action, value)
+
+
+def test_replay_of_a_folder_that_is_not_a_flight_is_one_clear_error(tmp_path):
+    with pytest.raises(GroundStationError, match="not a flight folder"):
+        ReplayPlayer(tmp_path, FlightView(folder=tmp_path))
+    (tmp_path / "flight.jsonl").write_text("garbage\n{}\n")
+    with pytest.raises(GroundStationError, match="not JSON"):
+        ReplayPlayer(tmp_path, FlightView(folder=tmp_path))
