@@ -158,8 +158,10 @@ def test_replay_steps_seeks_and_plays(flight_folder):
     player.control("seek", 7.0)
     assert view.snapshot()["state"]["name"] == "DECIDE" and view.latest_frame() is not None
     assert view.snapshot()["pictures"]["trigger1"]["version"] == 1
-    player.control("previous_state")
+    player.control("previous_state")    # to where the current state began
     assert player.t == 6.0 and view.snapshot()["state"]["name"] == "DECIDE"
+    player.control("previous_state")    # and from there to the one before
+    assert player.t == 4.0 and view.snapshot()["state"]["name"] == "BRAKE"
     player.control("seek", 1.0)   # back: rebuilt from the start
     snap = view.snapshot()
     assert snap["state"]["name"] == "TAKEOFF" and [h["to"] for h in snap["state"]["history"]] == ["TAKEOFF"]

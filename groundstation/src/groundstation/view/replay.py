@@ -9,6 +9,7 @@ the thumbnails and the decision's picture come from the folder as their records 
 
 from __future__ import annotations
 
+import bisect
 import pathlib
 import time
 
@@ -45,11 +46,14 @@ class ReplayPlayer:
         self.view = view
         self.clock = clock
         self.rate = float(check_choice(float(rate), "rate", RATES))
-        times = [float(r["t"]) for r in self.records if isinstance(r.get("t"), (int, float))]
+        self._times = [_time_key(r) for r in self.records]
+        times = [t for t in self._times if t != float("-inf")]
         self.start = min(times) if times else 0.0
         self.end = max(times) if times else 0.0
-        self.state_times = [float(r["t"]) for r in self.records
-                            if r.get("kind") == "log" and r.get("what") == "state" and r.get("t") is not None]
+        # indices of the state changes: stepping goes record by record, as two changes can share an instant
+        self._state_index = [i for i, r in enumerate(self.records)
+                             if r.get("kind") == "log" and r.get("what") == "state" and r.get("t") is not None]
+        self.state_times = [self._times[i] for i in self._state_index]
         self.t = self.start
         self.playing = playing
         self._index = 0
@@ -74,12 +78,25 @@ class ReplayPlayer:
             self.playing = False
         elif action == "next_state":
             self.playing = False
-            later = [t for t in self.state_times if t > self.t + STATE_EPSILON_S]
-            self.seek(later[0] if later else self.end)
+            later = [i for i in self._state_index if i >= self._index]
+            if later:
+                self._feed_to(later[0] + 1)
+                self.t = max(self.t, self._times[later[0]])
+            else:
+                self.seek(self.end)
         elif action == "previous_state":
             self.playing = False
-            earlier = [t for t in self.state_times if t < self.t - STATE_EPSILON_S]
-            self.seek(earlier[-1] if earlier else self.start)
+            # back to where the current state began, or when just there, to the one before
+            shown = [i for i in self._state_index if i < self._index]
+            if shown and self._index > shown[-1] + 1:
+                target = shown[-1]
+            elif len(shown) >= 2:
+                target = shown[-2]
+            else:
+                self.seek(self.start)
+                return
+            self._feed_to(target + 1)
+            self.t = self._times[target]
         elif action == "seek":
             self.seek(_number(value, "t"))
         elif action == "rate":
@@ -88,11 +105,7 @@ class ReplayPlayer:
     def seek(self, t: float) -> None:
         """Show the flight as it was at mission time ``t`` (clamped to the flight)."""
         t = min(max(float(t), self.start), self.end)
-        if t < self.t or self._index == 0:
-            self.view.reset()
-            self._index = 0
-            self._shown_frame = None
-        self._feed_until(t)
+        self._feed_to(bisect.bisect_right(self._times, t))
         self.t = t
         self._wall = self.clock()
 
@@ -110,13 +123,17 @@ class ReplayPlayer:
         self.t = target
 
     def _feed_until(self, t: float) -> None:
+        self._feed_to(bisect.bisect_right(self._times, t))
+
+    def _feed_to(self, index: int) -> None:
+        """Show the first ``index`` records (rebuilt from the start when that is going back)."""
+        if index < self._index or self._index == 0:
+            self.view.reset()
+            self._index = 0
+            self._shown_frame = None
         frame_file = None
-        records = self.records
-        while self._index < len(records):
-            rec = records[self._index]
-            rt = rec.get("t")
-            if rt is not None and rt > t:
-                break
+        while self._index < min(index, len(self.records)):
+            rec = self.records[self._index]
             self.view.record(rec)
             if rec.get("kind") == "frame" and rec.get("file"):
                 frame_file = str(rec["file"])

@@ -32,7 +32,7 @@ from importlib import resources
 from urllib.parse import urlsplit
 
 import cv2
-from aiohttp import WSMsgType, web
+from aiohttp import WSCloseCode, WSMsgType, web
 
 from ..checks import check_range
 from ..errors import GroundStationError
@@ -322,11 +322,14 @@ class ViewServer:
                     self.counters["bad_messages"] += 1
                     await self._send_json(client, {"type": "result", "ok": False, "error": "binary messages mean nothing here"})
                 elif msg.type == WSMsgType.ERROR:
-                    self.counters["bad_messages"] += 1    # e.g. a message over MAX_MESSAGE_BYTES: aiohttp closes
+                    break
         except (ConnectionError, asyncio.CancelledError):
             pass
         finally:
             self.clients.discard(client)
+            # a message over MAX_MESSAGE_BYTES (or not WebSocket at all): aiohttp closes the connection
+            if ws.close_code in (WSCloseCode.MESSAGE_TOO_BIG, WSCloseCode.PROTOCOL_ERROR) or ws.exception() is not None:
+                self.counters["bad_messages"] += 1
         return ws
 
     def _on_message(self, client: _Client, data: str):
