@@ -62,13 +62,15 @@ class FrameResult:
 
 @dataclasses.dataclass(frozen=True)
 class DecisionResult:
-    """The vision's decision (``side`` "left", "right" or "none")."""
+    """The vision's decision (``side`` "left", "right" or "none"), sent by the vision worker by itself
+    right after frame 3 of approach ``cycle`` (None in logs written before the field: the current one)."""
 
     t: float
     side: str
     bearing_deg: float | None
     confidence: float
     reason: str = ""
+    cycle: int | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,14 +85,31 @@ class CommandResult:
 
 @dataclasses.dataclass(frozen=True)
 class Abort:
-    """The operator asked to stop (Ctrl-C): land."""
+    """The operator asked to stop (Ctrl-C): land, as ``Operator("land")`` (kept: older logs hold it)."""
 
     t: float
     reason: str = "operator abort"
 
 
+OPERATOR_COMMANDS = ("hover", "land", "emergency")
+
+
+@dataclasses.dataclass(frozen=True)
+class Operator:
+    """A command from the operator (console, dashboard): ``command`` is one of
+    :data:`OPERATOR_COMMANDS`. "hover" holds position until the next command (or lands after
+    ``operator_hover_timeout_s``), "land" lands, "emergency" cuts the motors."""
+
+    t: float
+    command: str
+
+    def __post_init__(self):
+        if self.command not in OPERATOR_COMMANDS:
+            raise ValueError(f"command: {self.command!r} is not one of {', '.join(OPERATOR_COMMANDS)}")
+
+
 EVENTS = {cls.__name__: cls for cls in (Tick, NanoMessage, NavSample, FrameResult, DecisionResult,
-                                         CommandResult, Abort)}
+                                         CommandResult, Abort, Operator)}
 
 
 # --- actions (outputs) ---------------------------------------------------------------------------
@@ -107,7 +126,8 @@ class DroneCommand:
 
 @dataclasses.dataclass(frozen=True)
 class NanoCommand:
-    """``SET_MODE`` to ``mode`` ("ACTIVE" re-arms the triggers); answered by a CommandResult."""
+    """``SET_MODE`` to ``mode`` ("ACTIVE" re-arms the triggers), or ``GET_CONFIG`` (``mode`` unused:
+    the Nano answers with CONFIG, delivered as a NanoMessage); answered by a CommandResult."""
 
     command: str
     mode: str = "ACTIVE"
@@ -115,18 +135,12 @@ class NanoCommand:
 
 @dataclasses.dataclass(frozen=True)
 class RequestFrame:
-    """Find the video frame of trigger ``index`` (Nano time ``time_ms``) and give it to the vision."""
+    """Find the video frame of trigger ``index`` (Nano time ``time_ms``) and give it to the vision;
+    after frame 3 the vision decides by itself and sends a :class:`DecisionResult`."""
 
     index: int
     time_ms: int
     measured_cm: int
-    cycle: int
-
-
-@dataclasses.dataclass(frozen=True)
-class RequestDecision:
-    """All three frames are in: ask the vision for its decision."""
-
     cycle: int
 
 
@@ -148,8 +162,7 @@ class Finished:
     reason: str
 
 
-ACTIONS = {cls.__name__: cls for cls in (DroneCommand, NanoCommand, RequestFrame, RequestDecision,
-                                          LogEvent, Finished)}
+ACTIONS = {cls.__name__: cls for cls in (DroneCommand, NanoCommand, RequestFrame, LogEvent, Finished)}
 
 
 # --- JSON ---------------------------------------------------------------------------------------
@@ -166,12 +179,39 @@ def message_to_dict(message) -> dict:
     return out
 
 
+def _check_value(name: str, annotation: str, value) -> None:
+    """ValueError naming ``name`` when ``value`` is not of the (simple) annotated type."""
+    optional = annotation.endswith("| None")
+    base = annotation.split("|")[0].strip()
+    if value is None:
+        if not optional:
+            raise ValueError(f"{name}: null, expected {base}")
+        return
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if base == "float" and not number or base == "int" and not (number and float(value).is_integer()):
+        raise ValueError(f"{name}: {value!r} is not a number ({base})")
+    if base == "str" and not isinstance(value, str) or base == "bool" and not isinstance(value, bool):
+        raise ValueError(f"{name}: {value!r} is not a {base}")
+
+
 def message_from_dict(data: dict):
+    """The Nano message logged by :func:`message_to_dict`; ValueError naming the bad field."""
+    if not isinstance(data, dict):
+        raise ValueError(f"message: expected an object, got {type(data).__name__}")
     cls = MESSAGES_BY_NAME.get(data.get("name"))
     if cls is None:
-        raise ValueError(f"message: unknown Nano message {data.get('name')!r}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: v for k, v in data.items() if k in names})
+        raise ValueError(f"message.name: unknown Nano message {data.get('name')!r}")
+    kw = {}
+    for name, _wire, _code, lo, hi, _enum in cls.FIELDS:
+        if name not in data:
+            raise ValueError(f"message.{name}: missing from {cls.NAME}")
+        v = data[name]
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise ValueError(f"message.{name}: {v!r} is not an integer in {lo}..{hi}")
+        kw[name] = v
+    if "seq" in data:
+        kw["seq"] = data["seq"]
+    return cls(**kw)
 
 
 def event_to_dict(event) -> dict:
@@ -183,13 +223,21 @@ def event_to_dict(event) -> dict:
 
 
 def event_from_dict(data: dict):
+    """The event logged by :func:`event_to_dict`; ValueError naming the bad or missing field."""
     cls = EVENTS.get(data.get("event"))
     if cls is None:
         raise ValueError(f"event: unknown event {data.get('event')!r}")
     kw = {}
     for f in dataclasses.fields(cls):
-        if f.name in data:
-            kw[f.name] = message_from_dict(data[f.name]) if f.name == "message" else data[f.name]
+        if f.name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ValueError(f"{f.name}: missing from {cls.__name__}")
+            continue
+        if f.name == "message":
+            kw[f.name] = message_from_dict(data[f.name])
+        else:
+            _check_value(f.name, str(f.type), data[f.name])
+            kw[f.name] = data[f.name]
     return cls(**kw)
 
 
