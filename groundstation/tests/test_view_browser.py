@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from groundstation.mission.flightlog import FlightLog
-from groundstation.view import FlightView, ReplayPlayer, ViewServer
+from groundstation.mission.events import Operator
+from groundstation.view import FlightView, ReplayPlayer, ViewServer, attach
 
 CHROMIUM = "/usr/bin/chromium"
 WAIT_MS = 20000
@@ -40,7 +41,7 @@ def picture(n: int, h: int = 360, w: int = 640) -> np.ndarray:
 
 
 class FakeFlight:
-    """A flight source with the runner's contract (``subscribe``, ``subscribe_frames``, ``submit``):
+    """A flight source with the runner's contract (``subscribe``, ``submit``, ``now``):
     a short scripted mission (take-off, cruise at 0.5 m/s toward an obstacle 2.5 m ahead, the three
     TRIGGERs, brake, the decision with its pictures, sidestep, pass, cruise on) written to a real
     flight folder, and the operator's hover/land/emergency acted on at the next tick."""
@@ -59,20 +60,30 @@ class FakeFlight:
         self.seq = 10
         self._stop = threading.Event()
         self._threads = []
+        self.t0 = time.monotonic()
 
-    # -- the runner's contract --
-    def subscribe(self, callback):
-        self.subscribers.append(callback)
+    # -- the runner's contract (groundstation.mission.runner.Runner) --
+    def subscribe(self, on_record=None, *, on_frame=None):
+        if on_record is not None:
+            self.subscribers.append(on_record)
+        if on_frame is not None:
+            self.frame_subscribers.append(on_frame)
 
-    def subscribe_frames(self, callback):
-        self.frame_subscribers.append(callback)
+        def unsubscribe():
+            for subs, fn in ((self.subscribers, on_record), (self.frame_subscribers, on_frame)):
+                if fn is not None and fn in subs:
+                    subs.remove(fn)
 
-    def submit(self, command: str):
-        self.inbox.put(command)
+        return unsubscribe
+
+    def submit(self, event):
+        self.inbox.put(event)
+
+    def now(self):
+        return time.monotonic() - self.t0
 
     # -- running --
     def start(self):
-        self.t0 = time.monotonic()
         for target in (self._loop, self._video):
             th = threading.Thread(target=target, daemon=True)
             th.start()
@@ -108,9 +119,9 @@ class FakeFlight:
         while not self._stop.wait(FRAME_PERIOD_S):
             n += 1
             img = picture(n)
-            for cb in self.frame_subscribers:
+            for cb in list(self.frame_subscribers):
                 try:
-                    cb(img, time.monotonic() - 0.1)
+                    cb(img, self.now() - 0.1)
                 except Exception as exc:  # noqa: BLE001
                     self.callback_errors.append(repr(exc))
 
@@ -129,10 +140,10 @@ class FakeFlight:
             t = now - self.t0
             self.ticks += 1
             while not self.inbox.empty():
-                command = self.inbox.get()
+                command = self.inbox.get().command
                 self._write("in", t, event="Operator", command=command)
                 if self.state not in ("LAND", "DONE", "EMERGENCY"):
-                    new = {"hover": "HOLD", "land": "LAND", "emergency": "EMERGENCY"}[command]
+                    new = {"hover": "HOVER", "land": "LAND", "emergency": "EMERGENCY"}[command]
                     self._go(t, new, f"operator: {command}")
                     vx = vy = 0.0
             s, el = self.state, t - self.since
@@ -206,9 +217,7 @@ def browser():
 def live(tmp_path_factory):
     folder = tmp_path_factory.mktemp("live") / "flight"
     flight = FakeFlight(folder)
-    view = FlightView(folder=folder, on_command=flight.submit)
-    flight.subscribe(view.record)
-    flight.subscribe_frames(view.frame)
+    view = attach(FlightView(folder=folder), flight)
     server = ViewServer(view, port=0).start()
     flight.start()
     yield flight, view, server
@@ -284,6 +293,7 @@ def test_page_shows_video_plot_states_and_decision_as_they_happen(live, page):
     n = page.evaluate("window.dashboard.frames")
     page.wait_for_function(f"window.dashboard.frames > {n + 5}", timeout=WAIT_MS)
     assert flight.callback_errors == [] and view.counters["bad_records"] == 0
+    assert len(flight.frame_subscribers) == 1      # subscribed to the video while a browser watches
 
 
 def test_a_slow_browser_gets_one_frame_at_a_time_and_the_flight_does_not_notice(live):
@@ -335,6 +345,9 @@ def test_bad_websocket_messages_change_nothing_and_are_counted(live):
     replies, last = run_async(raw_ws(ws_url(server), misbehave))
     assert all(not r["ok"] for r in replies) and len(replies) == 8
     assert last in (aiohttp.WSMsgType.CLOSE, aiohttp.WSMsgType.CLOSED, aiohttp.WSMsgType.CLOSING)
+    deadline = time.monotonic() + 5   # the server counts the oversized one as it closes, after the client saw it
+    while server.counters["bad_messages"] < bad0 + 9 and time.monotonic() < deadline:
+        time.sleep(0.02)
     assert server.counters["bad_messages"] == bad0 + 9
     assert view.counters["commands"] == commands0 and flight.state == state0
     assert flight.callback_errors == []
@@ -352,6 +365,7 @@ def test_a_browser_that_disconnects_changes_nothing(live, browser):
     while server.clients and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not server.clients
+    assert flight.frame_subscribers == []          # nobody watches: no frame is converted for the view
     time.sleep(0.3)
     assert flight.ticks > ticks and flight.callback_errors == []
     assert server.counters["errors"] == 0
@@ -370,7 +384,7 @@ def test_hover_and_land_buttons_reach_the_mission(live, page):
     page.click("#confirm-no")
     assert not page.is_visible("#confirm")
     page.click("#btn-hover")
-    page.wait_for_function("document.getElementById('state-name').textContent === 'HOLD'", timeout=WAIT_MS)
+    page.wait_for_function("document.getElementById('state-name').textContent === 'HOVER'", timeout=WAIT_MS)
     assert "operator: hover" in page.text_content("#state-why")
     page.click("#btn-land")
     page.wait_for_function("document.getElementById('state-name').textContent === 'DONE'", timeout=WAIT_MS)
@@ -445,7 +459,7 @@ def test_replay_steps_through_the_flight_folder(live, page):
     deadline = time.monotonic() + 20
     while flight.state != "DONE" and time.monotonic() < deadline:   # after the LAND test, or on its own
         if flight.state not in ("LAND", "DONE") and "SIDESTEP" in _states(flight.folder):
-            flight.submit("land")
+            flight.submit(Operator(0.0, "land"))
         time.sleep(0.1)
     view = FlightView(folder=flight.folder, mode="replay")
     player = ReplayPlayer(flight.folder, view)

@@ -4,6 +4,7 @@ for replays of a flight folder (docs/operator.md).
 - :class:`FlightView` gathers what the page shows from the flight's records and video frames;
 - :class:`ViewServer` serves it (aiohttp on its own thread and event loop);
 - :class:`ReplayPlayer` plays a flight folder into a view;
+- :func:`attach` wires a view to the flight's runner (records, frames, the operator's commands);
 - :func:`add_view_arguments` / :func:`start_view`: ``--view PORT``, ``--no-view``, ``--view-address``
   for the commands that fly or replay.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .attach import attach
 from .model import COMMANDS, FlightView
 from .replay import ReplayPlayer
 from .server import DEFAULT_PORT, ViewServer, is_loopback, new_token
@@ -53,5 +55,5 @@ def start_view(args, view: FlightView, *, player=None, out=sys.stdout) -> ViewSe
     return server
 
 
-__all__ = ["FlightView", "ViewServer", "ReplayPlayer", "COMMANDS", "DEFAULT_PORT", "add_view_arguments",
+__all__ = ["attach", "FlightView", "ViewServer", "ReplayPlayer", "COMMANDS", "DEFAULT_PORT", "add_view_arguments",
            "start_view", "new_token", "is_loopback"]

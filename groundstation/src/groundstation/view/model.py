@@ -59,17 +59,25 @@ class FlightView:
     window_s : float
         Span of the LIDAR plot, seconds of the mission clock.
     clock : callable
-        Monotonic seconds (video frame rate and latency).
+        The clock of the frames' capture times: ``clock()`` now, in the same seconds (the runner's
+        ``now``, mission seconds; ``time.monotonic`` by default). The video's latency and frame
+        rate are measured on it, so a slowed simulation shows the simulated drone's own figures.
+    want_frames : callable, optional
+        ``want_frames(on)``: the server calls it with True when the first browser connects and
+        False when the last one leaves, so that no frame is decoded for nobody (:func:`attach`).
+    mode : str
+        "live" or "replay" (what the page shows in its corner).
     """
 
     def __init__(self, *, folder=None, on_command=None, link_stats=None, navdata=None, window_s: float = WINDOW_S,
-                 clock=time.monotonic, mode: str = "live"):
+                 clock=time.monotonic, want_frames=None, mode: str = "live"):
         self.folder = None if folder is None else pathlib.Path(folder)
         self.on_command = on_command
         self.link_stats_source = link_stats
         self.navdata_source = navdata
         self.window_s = float(check_range(window_s, "window_s", 1.0, 600.0))
         self.clock = clock
+        self.want_frames = want_frames
         self.mode = mode
         self._lock = threading.Lock()
         self.version = 0          # bumped on every change the page should see
@@ -129,8 +137,8 @@ class FlightView:
             self.counters["bad_records"] += 1
 
     def frame(self, image, capture_time=None) -> None:
-        """The newest decoded video frame (BGR, H x W x 3 uint8) and its capture time (monotonic
-        seconds, the frame selector's estimate; None when unknown). Keeps a reference only."""
+        """The newest decoded video frame (BGR, H x W x 3 uint8) and its capture time (seconds of
+        ``clock``, the frame selector's estimate; None when unknown). Keeps a reference only."""
         try:
             now = self.clock()
             with self._lock:
@@ -238,10 +246,12 @@ class FlightView:
         if what == "state":
             self.history.append({"t": t, "from": data.get("from"), "to": data.get("to"), "why": data.get("why", "")})
             self.state, self.state_t, self.state_why = data.get("to"), t, data.get("why", "")
+            self._sync_position(data)
             if data.get("to") == "TAKEOFF":
                 self.odo.x = self.odo.y = 0.0   # as the mission does: positions from the take-off point
         elif what == "trigger":
             self._new_cycle(int(data.get("cycle", self.cycle or 1)))
+            self._sync_position(data)
             if data.get("x") is not None and data.get("measured_cm") is not None:
                 lidar_offset = float((self.header.get("config") or {}).get("lidar_offset_m", 0.0))
                 self.obstacles_seen.append((float(data["x"]) + lidar_offset + float(data["measured_cm"]) / 100.0,
@@ -249,6 +259,13 @@ class FlightView:
         if what in EVENT_KINDS:
             text = f"[{data.get('to')}] {data.get('why', '')}" if what == "state" else str(rec.get("text", ""))
             self.events.append({"t": t, "what": what, "text": text[:400]})
+
+    def _sync_position(self, data: dict) -> None:
+        """The mission's own estimate where its log gives it (it resets it on take-off, for one):
+        the view's dead reckoning goes on from there, so both stay the same."""
+        x, y = data.get("x"), data.get("y")
+        if isinstance(x, (int, float)) and isinstance(y, (int, float)):
+            self.odo.x, self.odo.y = float(x), float(y)
 
     def _new_cycle(self, cycle: int) -> None:
         if cycle != self.cycle:

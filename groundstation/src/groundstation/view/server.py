@@ -32,7 +32,7 @@ from importlib import resources
 from urllib.parse import urlsplit
 
 import cv2
-from aiohttp import WSCloseCode, WSMsgType, web
+from aiohttp import WSMsgType, web
 
 from ..checks import check_range
 from ..errors import GroundStationError
@@ -306,6 +306,8 @@ class ViewServer:
         await ws.prepare(request)
         client = _Client(ws, request.transport)
         self.clients.add(client)
+        if len(self.clients) == 1:
+            self._want_frames(True)
         self.counters["connections"] += 1
         try:
             await self._send_json(client, {"type": "hello", "mode": self.view.mode,
@@ -322,15 +324,23 @@ class ViewServer:
                     self.counters["bad_messages"] += 1
                     await self._send_json(client, {"type": "result", "ok": False, "error": "binary messages mean nothing here"})
                 elif msg.type == WSMsgType.ERROR:
+                    # a message over MAX_MESSAGE_BYTES, or not WebSocket at all: aiohttp closes the connection
+                    self.counters["bad_messages"] += 1
                     break
         except (ConnectionError, asyncio.CancelledError):
             pass
         finally:
             self.clients.discard(client)
-            # a message over MAX_MESSAGE_BYTES (or not WebSocket at all): aiohttp closes the connection
-            if ws.close_code in (WSCloseCode.MESSAGE_TOO_BIG, WSCloseCode.PROTOCOL_ERROR) or ws.exception() is not None:
-                self.counters["bad_messages"] += 1
+            if not self.clients:
+                self._want_frames(False)
         return ws
+
+    def _want_frames(self, on: bool) -> None:
+        if self.view.want_frames is not None:
+            try:
+                self.view.want_frames(on)
+            except Exception:  # noqa: BLE001 - no video then, but the page goes on
+                self.counters["errors"] += 1
 
     def _on_message(self, client: _Client, data: str):
         try:
