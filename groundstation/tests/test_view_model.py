@@ -185,3 +185,81 @@ def test_replay_of_a_folder_that_is_not_a_flight_is_one_clear_error(tmp_path):
     (tmp_path / "flight.jsonl").write_text("garbage\n{}\n")
     with pytest.raises(GroundStationError, match="not JSON"):
         ReplayPlayer(tmp_path, FlightView(folder=tmp_path))
+
+
+# --- command-line options ---------------------------------------------------------------------------
+def _args(*argv):
+    import argparse
+
+    from groundstation.view import add_view_arguments
+
+    p = argparse.ArgumentParser()
+    add_view_arguments(p)
+    return p.parse_args(list(argv))
+
+
+def test_view_options():
+    from groundstation.view import view_wanted
+
+    assert view_wanted(_args()) and view_wanted(_args("--view", "9000"))
+    assert not view_wanted(_args("--no-view")) and not view_wanted(_args(), default=False)
+    with pytest.raises(ValueError, match="--no-view"):
+        view_wanted(_args("--view", "9000", "--no-view"))
+    with pytest.raises(SystemExit):
+        _args("--view", "http")
+
+
+def test_busy_default_port_moves_on_and_a_busy_given_port_is_one_clear_error(capsys):
+    import io
+
+    from groundstation.view import DEFAULT_PORT, start_server
+
+    out = io.StringIO()
+    try:
+        blocker = ViewServer(FlightView(), port=DEFAULT_PORT).start()
+    except GroundStationError:
+        blocker = None   # someone else holds it already: the same case
+    try:
+        server = start_server(_args(), FlightView(), out=out)
+        try:
+            assert server.port != DEFAULT_PORT and f"http://127.0.0.1:{server.port}/" in out.getvalue()
+        finally:
+            server.stop()
+        with pytest.raises(GroundStationError, match=f"{DEFAULT_PORT}.*--view PORT, or --no-view"):
+            start_server(_args("--view", str(DEFAULT_PORT)), FlightView(), out=out)
+    finally:
+        if blocker is not None:
+            blocker.stop()
+
+
+def test_a_tablet_address_gets_a_token_in_the_printed_url():
+    import io
+
+    from groundstation.view import start_server
+
+    out = io.StringIO()
+    server = start_server(_args("--view", "0", "--view-address", "0.0.0.0"), FlightView(), out=out)
+    try:
+        assert server.token and f"?token={server.token}" in out.getvalue() and "required" in out.getvalue()
+    finally:
+        server.stop()
+
+
+def test_replay_is_served_until_told_to_stop(flight_folder):
+    import io
+    import urllib.request
+
+    from groundstation.view import serve_replay
+
+    out = io.StringIO()
+    seen = {}
+
+    def wait():
+        import re
+
+        port = int(re.search(r"127\.0\.0\.1:(\d+)/", out.getvalue()).group(1))
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/state") as r:
+            seen.update(json.loads(r.read()))
+
+    serve_replay(_args("--view", "0"), flight_folder, out=out, wait=wait)
+    assert seen["mode"] == "replay" and seen["replay"]["end"] == 9.0

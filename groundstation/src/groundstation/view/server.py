@@ -36,8 +36,8 @@ from aiohttp import WSMsgType, web
 
 from ..checks import check_range
 from ..errors import GroundStationError
+from .cli import DEFAULT_PORT
 
-DEFAULT_PORT = 8613
 STATE_PERIOD_S = 0.08          # 12.5 state updates a second (the issue asks for 10 Hz or better)
 POLL_PERIOD_S = 1.0            # link counters, full navdata
 JPEG_QUALITY = 80
