@@ -11,6 +11,7 @@ BENCHMARKS = {
     "video": "hilrig.bench.video",    # video ingest against plain decoding, render-to-frame latency
     "simdrone": "hilrig.bench.simdrone",  # simulated drone: render, encode, real-time frame rate
     "mission": "hilrig.bench.mission",  # closed-loop flights: outcome, frame matching against newest-frame
+    "dashboard": "hilrig.bench.dashboard",  # the operator's dashboard open vs closed: vision and tick timing
 }
 
 
