@@ -14,9 +14,9 @@ from __future__ import annotations
 import importlib
 
 # Lazy (PEP 562): the command line adds the --view options without loading aiohttp and OpenCV.
-_WHERE = {"attach": "attach", "FlightView": "model", "COMMANDS": "model", "ReplayPlayer": "replay",
+_WHERE = {"attach": "wiring", "FlightView": "model", "COMMANDS": "model", "ReplayPlayer": "replay",
           "ViewServer": "server", "DEFAULT_PORT": "server", "is_loopback": "server", "new_token": "server",
-          "add_view_arguments": "cli", "flight_view": "cli", "serve_replay": "cli", "start_server": "cli",
+          "add_view_arguments": "cli", "flight_view": "cli", "open_flight_view": "cli", "serve_replay": "cli", "start_server": "cli",
           "view_wanted": "cli"}
 
 

@@ -29,11 +29,12 @@ def _port(text: str) -> int:
     return port
 
 
-def add_view_arguments(parser) -> None:
-    """``--view PORT``, ``--no-view``, ``--view-address ADDR`` on ``parser`` (an argparse parser)."""
+def add_view_arguments(parser, *, on_by_default: str = "on by default") -> None:
+    """``--view PORT``, ``--no-view``, ``--view-address ADDR`` on ``parser`` (an argparse parser);
+    ``on_by_default`` says when the dashboard is served without ``--view``, for the help."""
     g = parser.add_argument_group("operator's dashboard in the browser (docs/operator.md)")
     g.add_argument("--view", type=_port, metavar="PORT", default=None,
-                   help=f"serve the dashboard on this port (on by default: {DEFAULT_PORT}, or the next free one; "
+                   help=f"serve the dashboard on this port ({on_by_default}: {DEFAULT_PORT}, or the next free one; "
                         "0: any free port)")
     g.add_argument("--no-view", dest="no_view", action="store_true", help="no dashboard")
     g.add_argument("--view-address", default="127.0.0.1", metavar="ADDR",
@@ -76,23 +77,27 @@ def start_server(args, view: FlightView, *, player=None, out=sys.stdout) -> View
     return server
 
 
+def open_flight_view(args, runner, folder, *, out=sys.stdout):
+    """Start the live dashboard of ``runner``'s flight (None with --no-view); stop it with ``stop()``."""
+    if not view_wanted(args):
+        return None
+    from .wiring import attach
+    from .model import FlightView
+
+    return start_server(args, attach(FlightView(folder=folder), runner), out=out)
+
+
 @contextlib.contextmanager
 def flight_view(args, runner, folder, *, out=sys.stdout):
     """Serve the live dashboard of ``runner``'s flight while the block runs (nothing with --no-view).
 
     Yields the :class:`ViewServer` or None."""
-    if not view_wanted(args):
-        yield None
-        return
-    from .attach import attach
-    from .model import FlightView
-
-    view = attach(FlightView(folder=folder), runner)
-    server = start_server(args, view, out=out)
+    server = open_flight_view(args, runner, folder, out=out)
     try:
         yield server
     finally:
-        server.stop()
+        if server is not None:
+            server.stop()
 
 
 def serve_replay(args, folder, *, out=sys.stdout, wait=None) -> ViewServer:
