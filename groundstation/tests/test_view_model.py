@@ -63,6 +63,7 @@ def test_records_become_the_page_state():
     assert s["top"]["decision"]["side"] == "right" and s["top"]["decision"]["bearing_deg"] == -20.0
     assert s["link"]["lost"] == 3 and s["link"]["rejected"] == 3 and s["link"]["rssi_dbm"] == -52
     assert s["decision"]["after_frame3_ms"] == 140.0
+    assert s["video"]["fps"] == pytest.approx(10.0)      # the Ticks' decoded-frame count: 1 per 0.1 s
     assert s["pictures"]["decision"]["version"] == 1
     assert view.counters["bad_records"] == 0
 
@@ -95,7 +96,18 @@ def test_frame_keeps_a_reference_and_measures_rate_and_latency():
     seq, image, _, _ = view.latest_frame()
     assert seq == 16 and image is img
     v = view.snapshot()["video"]
-    assert v["fps"] == pytest.approx(15.0, rel=0.01) and v["latency_s"] == pytest.approx(0.4)
+    assert v["shown_fps"] == pytest.approx(15.0, rel=0.01) and v["latency_s"] == pytest.approx(0.4)
+
+
+def test_a_polled_frame_source_gives_each_new_frame_once():
+    img = np.zeros((4, 4, 3), np.uint8)
+    newest = [None]
+    view = FlightView(frame_source=lambda: newest[0])
+    assert not view.poll_frame()
+    newest[0] = ((1, 0.5), img, 0.2)
+    assert view.poll_frame() and not view.poll_frame()
+    newest[0] = ((2, 0.6), img, 0.3)
+    assert view.poll_frame() and view.latest_frame()[0] == 2
 
 
 def test_commands_go_to_the_flight_and_unknown_ones_are_refused():

@@ -28,6 +28,7 @@ from ..protocol import DistFlag
 WINDOW_S = 20.0            # the LIDAR plot's span, mission seconds
 PATH_STEP_M = 0.02         # trajectory points closer than this to the previous one are not kept
 MAX_PATH_POINTS = 4000     # a long flight's path is thinned past this (every other point dropped)
+VIDEO_RATE_SPAN_S = 2.0    # the drone's frame rate is measured over this much mission time
 MAX_EVENTS = 40            # event lines kept for the page
 MAX_HISTORY = 200          # state changes kept
 COMMANDS = ("hover", "land", "emergency")
@@ -64,13 +65,18 @@ class FlightView:
         rate are measured on it, so a slowed simulation shows the simulated drone's own figures.
     want_frames : callable, optional
         ``want_frames(on)``: the server calls it with True when the first browser connects and
-        False when the last one leaves, so that no frame is decoded for nobody (:func:`attach`).
+        False when the last one leaves, so that no frame is decoded for nobody.
+    frame_source : callable, optional
+        ``frame_source() -> (key, image, capture_time) or None``: the newest video frame, polled by
+        the server (on its own thread, only while a browser is connected) instead of frames pushed
+        through :meth:`frame`; ``key`` changes with each new frame (:func:`attach` uses the drone's
+        frame buffer, so that the flight's threads do no work for the page at all).
     mode : str
         "live" or "replay" (what the page shows in its corner).
     """
 
     def __init__(self, *, folder=None, on_command=None, link_stats=None, navdata=None, window_s: float = WINDOW_S,
-                 clock=time.monotonic, want_frames=None, mode: str = "live"):
+                 clock=time.monotonic, want_frames=None, frame_source=None, mode: str = "live"):
         self.folder = None if folder is None else pathlib.Path(folder)
         self.on_command = on_command
         self.link_stats_source = link_stats
@@ -78,6 +84,8 @@ class FlightView:
         self.window_s = float(check_range(window_s, "window_s", 1.0, 600.0))
         self.clock = clock
         self.want_frames = want_frames
+        self.frame_source = frame_source
+        self._polled_key = None
         self.mode = mode
         self._lock = threading.Lock()
         self.version = 0          # bumped on every change the page should see
@@ -119,6 +127,7 @@ class FlightView:
             self.errors = collections.deque(maxlen=10)
             self.cycle = 0
             self._fps = _RateMeter()
+            self._video_counts = collections.deque()        # (t, frames decoded so far) from the Ticks
             self._latency = None
             self._frame = None                          # (seq, image, capture_time, arrival)
             self._frame_seq = 0
@@ -155,6 +164,15 @@ class FlightView:
             self.counters["bad_records"] += 1
 
     frame_listener = None   # set by the server: called (any thread) when a new frame is in
+
+    def poll_frame(self) -> bool:
+        """Take the newest frame from ``frame_source`` if it is new; True when it was."""
+        got = self.frame_source() if self.frame_source is not None else None
+        if got is None or got[0] == self._polled_key:
+            return False
+        self._polled_key = got[0]
+        self.frame(got[1], got[2])
+        return True
 
     def _record(self, rec: dict) -> None:
         kind = rec["kind"]
@@ -212,6 +230,11 @@ class FlightView:
             _append_point(self.est_path, (self.odo.x, self.odo.y))
             self.video["frames"] = rec.get("video_frames")
             self.video["age_s"] = rec.get("video_age")
+            if isinstance(rec.get("video_frames"), int):
+                counts = self._video_counts
+                counts.append((t, rec["video_frames"]))
+                while len(counts) > 2 and counts[1][0] < t - VIDEO_RATE_SPAN_S:
+                    counts.popleft()
         elif name == "Operator":
             self.operator.append((t, rec.get("command")))
 
@@ -329,9 +352,14 @@ class FlightView:
                     "rssi_dbm": self.link.get("rssi_dbm"), "health": dict(self.health), "nano_mode": self.nano_mode,
                     "status": self.link.get("status")}
             now = self.clock()
-            fps = self._fps.rate(now)
-            video = {"frames": self.video["frames"], "received": self.counters["frames"], "fps": fps,
-                     "latency_s": self._latency, "age_s": self.video["age_s"]}
+            counts = self._video_counts
+            drone_fps = None
+            if len(counts) >= 2 and counts[-1][0] - counts[0][0] >= 0.5:
+                drone_fps = (counts[-1][1] - counts[0][1]) / (counts[-1][0] - counts[0][0])
+            # fps: what the drone sends (decoded frames a mission second, from the runner's ticks);
+            # shown_fps: what reached this page's server
+            video = {"frames": self.video["frames"], "received": self.counters["frames"], "fps": drone_fps,
+                     "shown_fps": self._fps.rate(now), "latency_s": self._latency, "age_s": self.video["age_s"]}
             world = (self.header.get("world") or {})
             start = world.get("start") or [0.0, 0.0]
             return {

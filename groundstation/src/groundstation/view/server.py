@@ -40,6 +40,7 @@ from .cli import DEFAULT_PORT
 
 STATE_PERIOD_S = 0.08          # 12.5 state updates a second (the issue asks for 10 Hz or better)
 POLL_PERIOD_S = 1.0            # link counters, full navdata
+FRAME_POLL_S = 1.0 / 40        # a frame_source is looked at this often (the drone sends 15 or 30 a second)
 JPEG_QUALITY = 80
 MAX_MESSAGE_BYTES = 4096       # the page's messages are a few dozen bytes
 MAX_BUFFERED_BYTES = 256 * 1024  # a browser whose socket holds more than this gets no state until it drains
@@ -353,8 +354,7 @@ class ViewServer:
         kind = msg["type"]
         if kind == "ack":
             client.awaiting_ack = False
-            if self._jpeg[0] > client.frame_seq:
-                self._frame_event.set()
+            self._frame_event.set()   # a newer frame may be waiting for it (or be polled now)
             return None
         if kind == "command":
             return self._do_command(msg)
@@ -449,7 +449,18 @@ class ViewServer:
 
     async def _video_pump(self) -> None:
         while True:
-            await self._frame_event.wait()
+            if self.view.frame_source is not None and any(not c.awaiting_ack for c in self.clients):
+                # polled: the newest frame only, taken on this thread, only while someone watches
+                try:
+                    self.view.poll_frame()
+                except Exception:  # noqa: BLE001 - a frame that cannot be had is a frame not shown
+                    self.counters["errors"] += 1
+                try:
+                    await asyncio.wait_for(self._frame_event.wait(), FRAME_POLL_S)
+                except asyncio.TimeoutError:
+                    pass
+            else:
+                await self._frame_event.wait()
             self._frame_event.clear()
             try:
                 latest = self.view.latest_frame()

@@ -3,9 +3,16 @@
 The runner (``groundstation.mission.runner.Runner``) offers ``subscribe(on_record, on_frame=...)``
 (called on its thread between ticks, exceptions caught and counted there), ``submit(event)``
 (thread-safe, fed to the mission at the next tick) and ``now()`` (mission seconds). The view takes
-every record; the video frames only while a browser is connected (the runner then converts each
-decoded frame to a picture for it: nothing is converted for nobody); the operator's buttons become
-``Operator(t, command)`` events, logged and acted on by the mission within one tick.
+every record; the operator's buttons become ``Operator(t, command)`` events, logged and acted on by
+the mission within one tick.
+
+Video: when the runner has a drone with a frame buffer (``drone.video.latest()``), the server takes
+the newest frame itself, on its own thread, only while a browser is connected. The runner's
+``on_frame`` would convert every decoded frame on the runner's thread, and re-decode from its key
+frame any frame that is no longer among the decoder's newest two (a late tick, or the backlog of the
+whole ring when a subscription starts): work on the flight's thread for frames the page would drop
+anyway. Without a frame buffer (another source), frames come through ``on_frame`` while a browser
+is connected.
 """
 
 from __future__ import annotations
@@ -31,6 +38,10 @@ def attach(view: FlightView, runner) -> FlightView:
     drone = getattr(runner, "drone", None)
     if drone is not None and hasattr(drone, "navdata"):
         view.navdata_source = lambda: drone.navdata
+    video = getattr(drone, "video", None)
+    if video is not None and callable(getattr(video, "latest", None)):
+        view.frame_source = _newest_frame(video, getattr(drone, "selector", None), runner)
+        return view
     lock = threading.Lock()
     unsubscribe = []
 
@@ -43,3 +54,19 @@ def attach(view: FlightView, runner) -> FlightView:
 
     view.want_frames = want_frames
     return view
+
+
+def _newest_frame(video, selector, runner):
+    """A ``frame_source`` for :class:`FlightView`: the buffer's newest frame and its capture time
+    in mission seconds (None until the video's clock is known)."""
+    def newest():
+        frame = video.latest()
+        if frame is None:
+            return None
+        capture = None
+        if selector is not None:
+            local = selector.capture_time(frame.timestamp_ms)
+            capture = None if local is None else runner.to_mission(local)
+        return (frame.frame_number, frame.arrival), frame.image, capture
+
+    return newest

@@ -154,7 +154,7 @@ function renderNumbers(s) {
     ? `${h.measure_rate_hz} Hz, ${h.invalid_readings} invalid, ${h.i2c_errors} I2C err, ${h.tx_dropped} tx drop` : "?";
   const v = s.video || {};
   $("video-latency").textContent = `${v.latency_s !== null && v.latency_s !== undefined ? fmt(v.latency_s * 1000, 0, "ms") : "?"} / ${fmt(v.fps, 1)}`;
-  $("video-stats").textContent = `${v.received || 0} frames, ${fmt(v.fps, 1)} fps`;
+  $("video-stats").textContent = `drone ${fmt(v.fps, 1)} fps, ${v.frames ?? "?"} frames; shown ${fmt(v.shown_fps, 1)} fps`;
   const d = s.decision;
   $("decision-side").textContent = d ? `${String(d.side).toUpperCase()} (bearing ${fmt(d.bearing_deg, 1)}°, confidence ${fmt(d.confidence, 2)})` : "none yet";
   $("decision-text").textContent = d ? `${d.reason}${d.after_frame3_ms ? ` (decided ${fmt(d.after_frame3_ms, 0)} ms after frame 3)` : ""}` : "";
