@@ -27,7 +27,7 @@ from ..protocol import DistFlag
 
 WINDOW_S = 20.0            # the LIDAR plot's span, mission seconds
 PATH_STEP_M = 0.02         # trajectory points closer than this to the previous one are not kept
-MAX_PATH_POINTS = 4000     # a long flight's path is thinned past this (every other point dropped)
+MAX_PATH_POINTS = 1500     # a long flight's path is thinned past this (every other point dropped)
 VIDEO_RATE_SPAN_S = 2.0    # the drone's frame rate is measured over this much mission time
 MAX_EVENTS = 40            # event lines kept for the page
 MAX_HISTORY = 200          # state changes kept

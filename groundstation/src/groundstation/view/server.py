@@ -38,7 +38,7 @@ from ..checks import check_range
 from ..errors import GroundStationError
 from .cli import DEFAULT_PORT
 
-STATE_PERIOD_S = 0.08          # 12.5 state updates a second (the issue asks for 10 Hz or better)
+STATE_PERIOD_S = 0.1           # 10 state updates a second (the issue's rate; most of a browser's cost is painting them)
 POLL_PERIOD_S = 1.0            # link counters, full navdata
 FRAME_POLL_S = 1.0 / 40        # a frame_source is looked at this often (the drone sends 15 or 30 a second)
 JPEG_QUALITY = 80

@@ -80,6 +80,11 @@ function drawFrame(blob) {
 }
 
 // -- state ---------------------------------------------------------------------------------------
+function setText(id, text) {
+  const el = $(id);
+  if (el.textContent !== text) el.textContent = text;   // an unchanged text is not laid out again
+}
+
 function fmt(v, digits, unit) {
   if (v === null || v === undefined || Number.isNaN(v)) return "?";
   return Number(v).toFixed(digits) + (unit ? " " + unit : "");
@@ -94,19 +99,25 @@ function render() {
   $("flight-info").textContent = [f.where || "flight", f.scenario, f.time_scale && f.time_scale !== 1 ? `x${f.time_scale}` : null,
     s.t !== null ? `t = ${fmt(s.t, 1, "s")}` : null].filter(Boolean).join(" · ");
   if (s.mode) setModeOnce(s);
-  $("state-name").textContent = s.state.name || "?";
-  $("state-why").textContent = s.state.why || "";
+  setText("state-name", s.state.name || "?");
+  setText("state-why", s.state.why || "");
   renderHistory(s.state.history);
   renderList($("events"), s.events.slice(-20).reverse().map((e) => `${fmt(e.t, 1)}  ${e.text}`));
   renderList($("operator"), (s.operator || []).map(([t, c]) => `${fmt(t, 1)}  ${String(c).toUpperCase()}`));
-  $("outcome").textContent = s.outcome ? `outcome: ${s.outcome.outcome}: ${s.outcome.reason}` : "";
+  setText("outcome", s.outcome ? `outcome: ${s.outcome.outcome}: ${s.outcome.reason}` : "");
   renderNumbers(s);
   renderPictures(s);
-  drawLidar(s.lidar, s.t);
-  drawTop(s.top);
+  // the plots are redrawn only when what they show changed (the page's cost is mostly painting)
+  const l = s.lidar, lastD = l.distance.length ? l.distance[l.distance.length - 1][0] : null;
+  const lidarKey = `${lastD}|${l.triggers.length}|${l.safety.length}|${l.thresholds_cm}|${l.safety_cm}`;
+  if (lidarKey !== drawnKeys.lidar) { drawnKeys.lidar = lidarKey; drawLidar(l, s.t); }
+  const v = s.top;
+  const topKey = `${v.estimate.length}|${v.truth.length}|${v.position}|${v.seen.length}|${JSON.stringify(v.decision)}|${v.boxes.length}`;
+  if (topKey !== drawnKeys.top) { drawnKeys.top = topKey; drawTop(v); }
   if (s.replay) renderReplay(s.replay);
 }
 
+const drawnKeys = { lidar: null, top: null };
 let modeSet = false;
 function setModeOnce(s) {
   if (modeSet && controls === s.controls) return;
@@ -138,28 +149,28 @@ function renderHistory(history) {
 
 function renderNumbers(s) {
   const n = s.nav || {};
-  $("nav-control").textContent = n.control || "?";
-  $("nav-alt").textContent = fmt(n.altitude_m, 2, "m");
-  $("nav-speed").textContent = `${fmt(n.vx, 2)} / ${fmt(n.vy, 2)} m/s`;
-  $("nav-vz").textContent = fmt(n.vz, 2, "m/s");
-  $("nav-att").textContent = `${fmt(n.pitch_deg, 1)} / ${fmt(n.roll_deg, 1)} / ${fmt(n.yaw_deg !== undefined ? n.yaw_deg : n.psi_deg, 1)} deg`;
-  $("nav-battery").textContent = fmt(n.battery_pct, 0, "%") + (n.battery_low ? " LOW" : "");
+  setText("nav-control", n.control || "?");
+  setText("nav-alt", fmt(n.altitude_m, 2, "m"));
+  setText("nav-speed", `${fmt(n.vx, 2)} / ${fmt(n.vy, 2)} m/s`);
+  setText("nav-vz", fmt(n.vz, 2, "m/s"));
+  setText("nav-att", `${fmt(n.pitch_deg, 1)} / ${fmt(n.roll_deg, 1)} / ${fmt(n.yaw_deg !== undefined ? n.yaw_deg : n.psi_deg, 1)} deg`);
+  setText("nav-battery", fmt(n.battery_pct, 0, "%") + (n.battery_low ? " LOW" : ""));
   const l = s.link || {};
-  $("link-messages").textContent = l.messages ?? "?";
-  $("link-lost").textContent = l.lost ?? "?";
-  $("link-rejected").textContent = l.rejected ?? "?";
-  $("link-rssi").textContent = l.rssi_dbm !== undefined && l.rssi_dbm !== null ? `${l.rssi_dbm} dBm` : "not reported";
+  setText("link-messages", l.messages ?? "?");
+  setText("link-lost", l.lost ?? "?");
+  setText("link-rejected", l.rejected ?? "?");
+  setText("link-rssi", l.rssi_dbm !== undefined && l.rssi_dbm !== null ? `${l.rssi_dbm} dBm` : "not reported");
   const h = l.health || {};
   $("link-health").textContent = h.measure_rate_hz !== undefined
     ? `${h.measure_rate_hz} Hz, ${h.invalid_readings} invalid, ${h.i2c_errors} I2C err, ${h.tx_dropped} tx drop` : "?";
   const v = s.video || {};
-  $("video-latency").textContent = `${v.latency_s !== null && v.latency_s !== undefined ? fmt(v.latency_s * 1000, 0, "ms") : "?"} / ${fmt(v.fps, 1)}`;
-  $("video-stats").textContent = `drone ${fmt(v.fps, 1)} fps, ${v.frames ?? "?"} frames; shown ${fmt(v.shown_fps, 1)} fps`;
+  setText("video-latency", `${v.latency_s !== null && v.latency_s !== undefined ? fmt(v.latency_s * 1000, 0, "ms") : "?"} / ${fmt(v.fps, 1)}`);
+  setText("video-stats", `drone ${fmt(v.fps, 1)} fps, ${v.frames ?? "?"} frames; shown ${fmt(v.shown_fps, 1)} fps`);
   const d = s.decision;
-  $("decision-side").textContent = d ? `${String(d.side).toUpperCase()} (bearing ${fmt(d.bearing_deg, 1)}°, confidence ${fmt(d.confidence, 2)})` : "none yet";
-  $("decision-text").textContent = d ? `${d.reason}${d.after_frame3_ms ? ` (decided ${fmt(d.after_frame3_ms, 0)} ms after frame 3)` : ""}` : "";
-  $("lidar-now").textContent = s.lidar.now !== null && s.lidar.now !== undefined ? `${s.lidar.now} cm` : "";
-  $("lidar-window").textContent = fmt(s.lidar.window_s, 0);
+  setText("decision-side", d ? `${String(d.side).toUpperCase()} (bearing ${fmt(d.bearing_deg, 1)}°, confidence ${fmt(d.confidence, 2)})` : "none yet");
+  setText("decision-text", d ? `${d.reason}${d.after_frame3_ms ? ` (decided ${fmt(d.after_frame3_ms, 0)} ms after frame 3)` : ""}` : "");
+  setText("lidar-now", s.lidar.now !== null && s.lidar.now !== undefined ? `${s.lidar.now} cm` : "");
+  setText("lidar-window", fmt(s.lidar.window_s, 0));
 }
 
 function renderPictures(s) {
@@ -317,7 +328,7 @@ $("confirm-no").addEventListener("click", () => $("confirm").classList.add("hidd
 // -- replay --------------------------------------------------------------------------------------
 let scrubbing = false;
 function renderReplay(r) {
-  $("rp-time").textContent = `${fmt(r.t, 1)} / ${fmt(r.end, 1)} s${r.playing ? "" : " (paused)"}`;
+  setText("rp-time", `${fmt(r.t, 1)} / ${fmt(r.end, 1)} s${r.playing ? "" : " (paused)"}`);
   if (!scrubbing && r.end > r.start) $("rp-scrub").value = String(Math.round(1000 * (r.t - r.start) / (r.end - r.start)));
   $("rp-scrub").dataset.start = r.start; $("rp-scrub").dataset.end = r.end;
 }
