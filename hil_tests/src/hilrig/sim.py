@@ -41,6 +41,7 @@ def main(argv=None) -> int:
     from groundstation.checks import check_positive
     from groundstation.commands.fly import _print_log, mission_config
     from groundstation.errors import GroundStationError
+    from groundstation.view.cli import open_flight_view, view_wanted
 
     from .closedloop import fly
     from .demo import summary_lines
@@ -54,13 +55,21 @@ def main(argv=None) -> int:
         print("  (mission seconds; x, y in metres from the take-off point, the ground station's estimate; the "
               "summary gives the simulator's true world positions)", flush=True)
 
+    dashboard = []
+
+    def on_runner(runner, rig):   # the operator's dashboard, printed before take-off (docs/operator.md)
+        server = open_flight_view(args, runner, runner.out)
+        if server is not None:
+            dashboard.append(server)
+
     try:
         check_positive(args.max_seconds, "--max-seconds")
         check_positive(args.speed, "--speed")
+        view_wanted(args)
         cfg = mission_config(args)
         result = fly(args.scenario, out, latency_ms=args.latency_ms, speed=args.speed, config=cfg,
                      on_log=_print_log, max_seconds=args.max_seconds, vision_options={"detector": args.detector},
-                     on_ready=ready)
+                     on_ready=ready, on_runner=on_runner)
     except SimNanoError as exc:
         print(f"{PROG}: error: the simulated Nano: {exc} (make -C hil_tests build)", file=sys.stderr)
         return 1
@@ -70,6 +79,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        for server in dashboard:
+            server.stop()
     for line in summary_lines(result):
         print(line)
     return 0 if result.ok else 1

@@ -22,6 +22,9 @@ def _mission_options(p) -> None:
                         "(obstacles deeper than 0.8 m; docs/flying.md)")
     p.add_argument("--detector", default="sift", help="vision keypoint detector (default %(default)s)")
     p.add_argument("--max-seconds", type=float, default=300.0, help="land after this long (default %(default)s)")
+    from ..view.cli import add_view_arguments
+
+    add_view_arguments(p)
 
 
 def register(subparsers) -> None:
@@ -43,6 +46,9 @@ def register(subparsers) -> None:
     rp.add_argument("folder", help="a flight folder (with flight.jsonl)")
     rp.add_argument("--partial", action="store_true",
                     help="replay a log cut short (no summary: the flight ended abruptly) as far as it goes")
+    from ..view.cli import add_view_arguments
+
+    add_view_arguments(rp, on_by_default="on by default on a terminal, until Ctrl-C")
     rp.set_defaults(func=_replay)
 
 
@@ -80,7 +86,10 @@ def _fly(args) -> int:
     from ..checks import check_positive
     from ..clock import FlightClock
 
+    from ..view.cli import flight_view, view_wanted
+
     check_positive(args.max_seconds, "--max-seconds")
+    view_wanted(args)   # --view with --no-view: refused before anything connects
     cfg = _config(args, goal_m=args.goal_m)
     flight = build_flight(   # every check (folder, detector, numbers) before anything connects
         FlightConfig(mission=cfg, out_dir=_out(args, "flight"), vision={"detector": args.detector},
@@ -100,7 +109,8 @@ def _fly(args) -> int:
             if answer not in ("y", "yes"):
                 print("not flying")
                 return 1
-        finished = flight.run(max_seconds=args.max_seconds)
+        with flight_view(args, flight.runner, flight.folder):   # the dashboard, printed before take-off
+            finished = flight.run(max_seconds=args.max_seconds)
     if finished.outcome == "preflight failed":
         print(f"groundstation fly: refusing to take off: {finished.reason}", file=sys.stderr)
         return 1
@@ -113,9 +123,15 @@ def _fly(args) -> int:
 def _replay(args) -> int:
     from ..mission.replay import replay
 
+    from ..view.cli import serve_replay, view_wanted
+
+    # the dashboard by default on a terminal (it runs until Ctrl-C); a script asks for it with --view
+    show = view_wanted(args, default=sys.stdin.isatty())
     report = replay(args.folder, partial=args.partial)
     for line in report.lines():
         print(line)
+    if show:
+        serve_replay(args, args.folder)
     return 0 if report.ok else 1
 
 
