@@ -1,0 +1,167 @@
+"""The operator's dashboard on the rig's real closed loop (the firmware on simnano, the simulated
+AR.Drone 2.0, the ground station's runner built by ``groundstation.app.build_flight``), in Debian's
+chromium driven by Playwright: one short flight shared by the tests, in order -- the page follows the
+flight as it happens (while a slow browser, a browser that leaves and bad WebSocket messages try to
+disturb it), then HOVER and LAND on the page act on the simulated drone.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import threading
+import time
+
+import aiohttp
+import cv2
+import numpy as np
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+SCENARIO = "side-1-left-d0"
+SPEED = 0.25
+WAIT_MS = 90_000
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory, simnano_build):
+    from groundstation.view import FlightView, ViewServer, attach
+    from hilrig.closedloop import fly
+
+    folder = tmp_path_factory.mktemp("view") / "flight"
+    box, ready = {}, threading.Event()
+
+    def on_runner(runner, rig):
+        box["view"] = attach(FlightView(folder=folder), runner)
+        box["server"] = ViewServer(box["view"], port=0).start()
+        box["runner"], box["rig"] = runner, rig
+        ready.set()
+
+    def run():
+        try:
+            box["result"] = fly(SCENARIO, folder, speed=SPEED, max_seconds=120.0, on_runner=on_runner)
+        except BaseException as exc:  # noqa: BLE001 - reported by the tests
+            box["error"] = exc
+        finally:
+            ready.set()
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    ready.wait(60)
+    if "error" in box:
+        raise box["error"]
+    box["thread"] = th
+    yield box
+    if th.is_alive():
+        box["runner"].abort("test over")
+        th.join(60)
+    box["server"].stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def page(browser, flight):
+    pg = browser.new_page(viewport={"width": 1700, "height": 1100})
+    errors = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(flight["server"].url)
+    yield pg
+    pg.close()
+    assert errors == []
+
+
+def _state(page):
+    return page.text_content("#state-name")
+
+
+def _disturb(server, stop: threading.Event, out: dict):
+    """A browser that never acknowledges a frame, and one that sends garbage, while the flight goes on."""
+    async def main():
+        url = f"ws://127.0.0.1:{server.port}/ws"
+        async with aiohttp.ClientSession() as s:
+            async with s.ws_connect(url) as slow, s.ws_connect(url) as rude:
+                for text in ("not json", '{"type": "command", "command": "takeoff"}', '{"type": 7}',
+                             '{"type": "command", "command": "emergency"}'):
+                    await rude.send_str(text)
+                frames = 0
+                while not stop.is_set():
+                    try:
+                        msg = await slow.receive(timeout=0.2)
+                    except asyncio.TimeoutError:
+                        continue
+                    frames += msg.type == aiohttp.WSMsgType.BINARY
+                out["slow_frames"] = frames
+
+    asyncio.run(main())
+
+
+def test_the_page_follows_the_flight_as_it_happens(flight, page, browser):
+    server, runner = flight["server"], flight["runner"]
+    stop, out = threading.Event(), {}
+    disturber = threading.Thread(target=_disturb, args=(server, stop, out))
+    disturber.start()
+    try:
+        page.wait_for_function("window.dashboard.connected && window.dashboard.frames > 3", timeout=WAIT_MS)
+        # a browser that comes and goes mid-flight
+        other = browser.new_page()
+        other.goto(server.url)
+        other.wait_for_function("window.dashboard.frames > 0", timeout=WAIT_MS)
+        other.close()
+        page.wait_for_function("document.querySelector('#history li[data-state=CRUISE]') !== null", timeout=WAIT_MS)
+        page.wait_for_function("document.getElementById('lidar-plot').dataset.points > 10", timeout=WAIT_MS)
+        assert page.text_content("#lidar-now").endswith("cm")
+        # the decision, its picture and the trigger frames, as they come
+        page.wait_for_function("document.getElementById('decision-side').textContent.startsWith('RIGHT')",
+                               timeout=WAIT_MS)
+        page.wait_for_function("['trigger1','trigger2','trigger3','decision'].every("
+                               "s => document.getElementById('pic-' + s).naturalWidth === 640)", timeout=WAIT_MS)
+    finally:
+        stop.set()
+        disturber.join(10)
+    history = page.eval_on_selector_all("#history li", "els => els.map(e => e.dataset.state)")
+    assert history[:2] == ["TAKEOFF", "CRUISE"] and len(history) >= 4, history
+    lidar = json.loads(page.evaluate("JSON.stringify(window.dashboard.state.lidar)"))
+    assert lidar["thresholds_cm"] == [150, 135, 120] and [t[1] for t in lidar["triggers"]] == [1, 2, 3]
+    for sel in ("#video", "#lidar-plot", "#top-view", "#pic-decision"):
+        png = page.locator(sel).screenshot()
+        assert cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).std() > 8.0, sel
+    video = json.loads(page.evaluate("JSON.stringify(window.dashboard.state.video)"))
+    assert video["frames"] > 10 and video["latency_s"] is not None and video["latency_s"] > 0.2   # 400 ms simulated
+    # what tried to disturb it: one frame for the browser that never acknowledged, the garbage refused
+    assert out.get("slow_frames") == 1
+    assert server.counters["bad_messages"] >= 4 and server.counters["errors"] == 0
+    assert runner.subscriber_errors == 0
+    assert runner.mission.state.value not in ("HOVER", "LAND", "EMERGENCY", "DONE")   # the flight went on
+
+
+def test_hover_and_land_buttons_act_on_the_simulated_drone(flight, page):
+    runner, rig = flight["runner"], flight["rig"]
+    page.wait_for_function("!document.getElementById('btn-hover').disabled", timeout=WAIT_MS)
+    page.click("#btn-hover")
+    page.wait_for_function("document.getElementById('state-name').textContent === 'HOVER'", timeout=WAIT_MS)
+    time.sleep(1.5 / SPEED)   # the drone brakes to a hover
+    s0 = rig.drone.state
+    time.sleep(1.0 / SPEED)
+    s1 = rig.drone.state
+    assert s1.z > 0.5 and math.hypot(s1.vx, s1.vy) < 0.06, s1
+    assert math.hypot(s1.x - s0.x, s1.y - s0.y) < 0.08      # held its position for a simulated second
+    page.click("#btn-land")
+    page.wait_for_function("document.getElementById('state-name').textContent === 'DONE'", timeout=WAIT_MS)
+    flight["thread"].join(30)
+    assert rig.drone.state.z < 0.05 if rig.drone is not None else True
+    result = flight["result"]
+    assert result.checks["landed"] and result.checks["collisions"] == []
+    records = [json.loads(line) for line in (result.folder / "flight.jsonl").read_text().splitlines()]
+    assert [r["command"] for r in records if r.get("event") == "Operator"] == ["hover", "land"]
+    states = [r["data"]["to"] for r in records if r.get("what") == "state"]
+    assert states[-3:] == ["HOVER", "LAND", "DONE"]
