@@ -25,7 +25,7 @@ import threading
 import time
 
 CHROMIUM = "/usr/bin/chromium"
-VIEWPORT = {"width": 1720, "height": 1130}
+VIEWPORT = {"width": 1720, "height": 1130}   # the whole page: the screenshots of docs/operator.md
 
 
 def _tick_periods_ms(folder: pathlib.Path, speed: float) -> list[float]:
@@ -95,6 +95,8 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
                     time.sleep(1.5 / speed)    # the decision's picture and arrow on the page
                     page.screenshot(path=str(shots / "operator-live.png"))
                     live_shot = False
+            if live_shot:   # never got past a decision: the page as the flight ended
+                page.screenshot(path=str(shots / "operator-live.png"))
             drawn = page.evaluate("window.dashboard.frames")
         th.join()
     finally:
