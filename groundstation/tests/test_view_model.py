@@ -275,3 +275,12 @@ def test_replay_is_served_until_told_to_stop(flight_folder):
 
     serve_replay(_args("--view", "0"), flight_folder, out=out, wait=wait)
     assert seen["mode"] == "replay" and seen["replay"]["end"] == 9.0
+
+
+def test_a_long_path_is_thinned_for_the_page_keeping_its_ends():
+    from groundstation.view.model import SENT_PATH_POINTS, _thin
+
+    path = [(i * 0.03, 0.0) for i in range(5000)]
+    out = _thin(path)
+    assert len(out) == SENT_PATH_POINTS and out[0] == path[0] and out[-1] == path[-1]
+    assert _thin(path[:10]) == path[:10]

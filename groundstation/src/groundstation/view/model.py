@@ -28,6 +28,7 @@ from ..protocol import DistFlag
 WINDOW_S = 20.0            # the LIDAR plot's span, mission seconds
 PATH_STEP_M = 0.02         # trajectory points closer than this to the previous one are not kept
 MAX_PATH_POINTS = 1500     # a long flight's path is thinned past this (every other point dropped)
+SENT_PATH_POINTS = 300     # the top view is ~600 px wide: more points would only cost JSON 10 times a second
 VIDEO_RATE_SPAN_S = 2.0    # the drone's frame rate is measured over this much mission time
 MAX_EVENTS = 40            # event lines kept for the page
 MAX_HISTORY = 200          # state changes kept
@@ -378,10 +379,10 @@ class FlightView:
                 "link": link,
                 "video": video,
                 "top": {"start": list(start), "goal_x": world.get("goal_x"), "boxes": world.get("boxes") or [],
-                        "estimate": [[round(x + start[0], 3), round(y + start[1], 3)] for x, y in self.est_path],
+                        "estimate": [[round(x + start[0], 3), round(y + start[1], 3)] for x, y in _thin(self.est_path)],
                         "position": [round(self.odo.x + start[0], 3), round(self.odo.y + start[1], 3),
                                      round(self.odo.heading_deg, 1)],
-                        "truth": [[round(x, 3), round(y, 3)] for x, y in self.truth_path],
+                        "truth": [[round(x, 3), round(y, 3)] for x, y in _thin(self.truth_path)],
                         "seen": [[round(x + start[0], 3), round(y + start[1], 3)] for x, y in self.obstacles_seen],
                         "goal_m": (self.header.get("config") or {}).get("goal_m"),
                         "decision": None if self.decision_pose is None or self.decision is None else {
@@ -440,6 +441,14 @@ def _append_point(path: list, p) -> None:
     path.append(p)
     if len(path) > MAX_PATH_POINTS:
         del path[1:-1:2]
+
+
+def _thin(path: list, most: int = SENT_PATH_POINTS) -> list:
+    """At most ``most`` points of ``path`` for the page (evenly spaced, the newest always in)."""
+    if len(path) <= most:
+        return path
+    step = len(path) / (most - 1)
+    return [path[int(i * step)] for i in range(most - 1)] + [path[-1]]
 
 
 def _num(v, fmt: str) -> str:
