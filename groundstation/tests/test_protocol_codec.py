@@ -41,6 +41,19 @@ def test_crc_check_value():
     assert p.crc16(b"123456789") == 0x29B1  # the catalogued check value of CRC-16/CCITT-FALSE
 
 
+def _bitwise_crc16(data, crc=0xFFFF):
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+@given(st.binary(max_size=300), st.integers(0, 0xFFFF))
+def test_crc_matches_the_bitwise_definition_with_any_start_value(data, start):
+    assert p.crc16(data, start) == _bitwise_crc16(data, start)
+
+
 def test_every_message_of_the_definition_has_a_class():
     spec = json.loads((ROOT / "protocol" / "messages.json").read_text())
     assert {m["name"]: m["id"] for m in spec["messages"]} == {c.NAME: c.ID for c in p.MESSAGES.values()}

@@ -6,6 +6,7 @@ counter: both are run on the golden vectors in protocol/vectors/.
 
 from __future__ import annotations
 
+import binascii
 import enum
 import struct
 
@@ -27,25 +28,12 @@ STAT_NAMES = (
 REJECTION_STATS = ("crc_errors", "bad_length", "unknown_msgid", "version_mismatch")
 
 
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for i in range(256):
-        crc = i << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-        table.append(crc)
-    return tuple(table)
-
-
-_CRC_TABLE = _crc_table()
-
-
 def crc16(data: bytes, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor) of ``data``."""
-    table = _CRC_TABLE
-    for byte in data:
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
-    return crc
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor) of ``data``.
+
+    ``binascii.crc_hqx`` is this CRC (XMODEM's polynomial, the start value passed in), computed in C.
+    """
+    return binascii.crc_hqx(data, crc)
 
 
 def frame_crc(frame_without_crc: bytes, crc_extra: int) -> int:
