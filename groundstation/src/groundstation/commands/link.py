@@ -1,4 +1,4 @@
-"""``groundstation listen|ping|config|mode PORT``: the Nano over its serial link (the XBee adapter).
+"""``groundstation listen|ping|config|mode --port PORT``: the Nano over its serial link (the XBee adapter).
 
 PORT is a serial device (``/dev/ttyUSB0``), the pty of the simulated Nano (docs/hil.md), or a
 pyserial URL.
@@ -14,44 +14,94 @@ import time
 from ..errors import LinkError
 
 
+PORT_HELP = ("the XBee adapter's serial port, the simulated Nano's pty or a pyserial URL (default: [link] port of "
+             "the configuration file, else the only likely XBee of `groundstation ports`)")
+
+
+def add_port_option(p, *, positional_alias: bool = True) -> None:
+    """``--port PORT`` (and, for old scripts, the deprecated positional PORT)."""
+    p.add_argument("--port", dest="port", metavar="PORT", help=PORT_HELP)
+    if positional_alias:
+        p.add_argument("old_port", nargs="?", metavar="PORT", help="deprecated: the same as --port PORT")
+
+
 def register(subparsers) -> None:
-    listen = subparsers.add_parser("listen", help="print the Nano's messages, one a line")
-    listen.add_argument("port", help="serial port of the XBee adapter (or the simulated Nano's pty)")
-    listen.add_argument("--json", action="store_true", help="one JSON object a line")
+    from .configfile import add_config_options
+
+    listen = subparsers.add_parser("listen", help="print the Nano's messages, one a line (Ctrl-C: statistics, exit 0)")
+    add_port_option(listen)
+    listen.add_argument("--json", action="store_true",
+                        help="one JSON object a line, with wall-clock (UTC) and monotonic arrival times")
     listen.add_argument("--seconds", type=float, help="stop after this many seconds")
     listen.add_argument("--count", type=int, help="stop after this many messages")
     listen.add_argument("--no-distance", action="store_true", help="leave out DISTANCE messages")
+    add_config_options(listen)
     listen.set_defaults(func=_listen)
 
     ping = subparsers.add_parser("ping", help="check that the Nano answers (PING -> ACK)")
-    ping.add_argument("port")
+    add_port_option(ping)
     ping.add_argument("--count", type=int, default=1, help="pings to send (default %(default)s)")
     ping.add_argument("--timeout", type=float, default=0.5, help="seconds per attempt (default %(default)s)")
+    add_config_options(ping)
     ping.set_defaults(func=_ping)
 
     config = subparsers.add_parser(
         "config", help="show the Nano's configuration, or set it (persisted in its EEPROM)",
         description="Without options: print the configuration. With options: change those fields, "
                     "keep the others, and print the configuration in force.")
-    config.add_argument("port")
+    add_port_option(config)
     config.add_argument("--thresholds", type=int, nargs=3, metavar=("T1", "T2", "T3"),
                         help="trigger distances in cm, farthest first (default 150 135 120)")
-    config.add_argument("--hysteresis", type=int, help="cm")
-    config.add_argument("--safety", type=int, help="safety distance in PASSIVE mode, cm")
-    config.add_argument("--rate", type=int, help="DISTANCE messages per second (0 to 50)")
+    config.add_argument("--hysteresis", type=int, metavar="CM", help="re-arm margin above each threshold, cm")
+    config.add_argument("--safety", type=int, metavar="CM", help="safety distance in PASSIVE mode, cm")
+    config.add_argument("--rate", type=int, metavar="HZ", help="DISTANCE messages per second (0 to 50)")
     config.add_argument("--timeout", type=float, default=0.5, help="seconds per attempt (default %(default)s)")
+    add_config_options(config)
     config.set_defaults(func=_config)
 
     mode = subparsers.add_parser("mode", help="switch the Nano ACTIVE (re-arms the triggers) or PASSIVE")
-    mode.add_argument("port")
-    mode.add_argument("mode", choices=("active", "passive"))
+    add_port_option(mode)
+    mode.add_argument("mode", choices=("active", "passive"), help="active: triggers armed; passive: safety only")
     mode.add_argument("--timeout", type=float, default=0.5, help="seconds per attempt (default %(default)s)")
+    add_config_options(mode)
     mode.set_defaults(func=_mode)
+
+
+def resolve_port(args, *, comports=None) -> str:
+    """The port of ``args``: --port, the deprecated positional, the configuration file, the one XBee."""
+    import logging
+
+    from ..ports import choose_port
+    from .configfile import load_settings
+
+    old = getattr(args, "old_port", None)
+    if old and args.port and old != args.port:
+        raise ValueError(f"--port: given twice ({args.port} and the positional {old})")
+    if old:
+        logging.getLogger(__name__).warning("the positional PORT is deprecated: use --port %s", old)
+    port = args.port or old
+    if not port:
+        port = load_settings(args).get("link", "port") or None
+    return choose_port(port, comports=comports)
 
 
 def _check_timeout(args):
     if args.timeout <= 0:
         raise ValueError(f"--timeout: {args.timeout:g} is not positive (seconds per attempt)")
+
+
+def check_port_exists(port: str) -> None:
+    """A device path that is missing or may not be opened: ``LinkError`` with the ports there are / the fix."""
+    import os
+
+    from ..ports import missing_port_hint, permission_hint
+
+    if "://" in port or not port.startswith("/dev/"):
+        return
+    if not os.path.exists(port):
+        raise LinkError(f"{port}: no such serial port ({missing_port_hint(port)}; see groundstation ports)")
+    if not os.access(port, os.R_OK | os.W_OK):
+        raise LinkError(permission_hint(port))
 
 
 def _open(port):
@@ -60,6 +110,7 @@ def _open(port):
     def status(state, text):
         print(f"link: {text}", file=sys.stderr)
 
+    check_port_exists(port)
     return Link(port, on_status=status).open()
 
 
@@ -69,9 +120,12 @@ def _jsonable(value):
     return value
 
 
-def message_json(item) -> str:
-    """One JSON line: type, seq, the fields, arrival (local monotonic seconds)."""
+def message_json(item, mission_t=None) -> str:
+    """One JSON line: type, seq, the fields, ``arrival`` (local monotonic seconds), ``wall`` (its UTC
+    wall-clock time, ISO 8601) and ``mission_t`` (mission seconds, None outside a mission)."""
     import dataclasses
+
+    from ..logsetup import wall_from_monotonic, wall_iso
 
     m = item.message
     out = {"type": type(m).NAME, "seq": m.seq}
@@ -79,6 +133,8 @@ def message_json(item) -> str:
         if f.name != "seq":
             out[f.name] = _jsonable(getattr(m, f.name))
     out["arrival"] = round(item.arrival, 6)
+    out["wall"] = wall_iso(wall_from_monotonic(item.arrival))
+    out["mission_t"] = None if mission_t is None else round(mission_t, 3)
     return json.dumps(out)
 
 
@@ -89,17 +145,21 @@ def _listen(args) -> int:
         raise ValueError(f"--count: {args.count} is not positive")
     if args.seconds is not None and args.seconds <= 0:
         raise ValueError(f"--seconds: {args.seconds} is not positive")
+    port = resolve_port(args)
     n = 0
-    with _open(args.port) as link:
-        for item in link.messages(timeout=args.seconds):
-            if args.no_distance and isinstance(item.message, Distance):
-                continue
-            print(message_json(item) if args.json else describe(item.message), flush=True)
-            n += 1
-            if args.count is not None and n >= args.count:
-                break
+    with _open(port) as link:
+        try:
+            for item in link.messages(timeout=args.seconds):
+                if args.no_distance and isinstance(item.message, Distance):
+                    continue
+                print(message_json(item) if args.json else describe(item.message), flush=True)
+                n += 1
+                if args.count is not None and n >= args.count:
+                    break
+        except KeyboardInterrupt:   # Ctrl-C is how one usually stops listening: not an error
+            pass
         stats = link.stats
-    print(f"link: {stats['frames_ok']} frames, {stats['lost']} lost, "
+    print(f"link: {n} messages shown; {stats['frames_ok']} frames, {stats['lost']} lost, "
           f"{sum(stats[k] for k in ('crc_errors', 'bad_length', 'unknown_msgid', 'version_mismatch'))} rejected",
           file=sys.stderr)
     return 0
@@ -111,7 +171,7 @@ def _ping(args) -> int:
     if args.count <= 0:
         raise ValueError(f"--count: {args.count} is not positive")
     _check_timeout(args)
-    with _open(args.port) as link:
+    with _open(resolve_port(args)) as link:
         for _ in range(args.count):
             t0 = time.monotonic()
             ack = link.send_command(Ping(), timeout=args.timeout)
@@ -184,7 +244,7 @@ def _config(args) -> int:
         changes["distance_rate_hz"] = args.rate
     _check_timeout(args)
     check_config(changes)  # before the port: a mistake on the command line needs no Nano
-    with _open(args.port) as link:
+    with _open(resolve_port(args)) as link:
         current = _get_config(link, args.timeout)
         if changes:
             fields = {name: getattr(current, name) for name in (
@@ -203,7 +263,7 @@ def _mode(args) -> int:
 
     wanted = OpMode.ACTIVE if args.mode == "active" else OpMode.PASSIVE
     _check_timeout(args)
-    with _open(args.port) as link:
+    with _open(resolve_port(args)) as link:
         ack = link.send_command(SetMode(mode=wanted), timeout=args.timeout)
         try:
             item = link.wait_for(Mode, timeout=2.0, predicate=lambda m: m.time_ms >= ack.time_ms)
