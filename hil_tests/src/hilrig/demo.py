@@ -30,6 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lidar-blind", type=float, metavar="CM",
                    help="make the LIDAR read invalid for 0.5 s once it first reads under CM on the approach "
                         "(e.g. 158: TRIGGER 1 comes late, the mission backs off and approaches again)")
+    from groundstation.logsetup import add_verbosity_options
+
+    add_verbosity_options(p)
     return p
 
 
@@ -52,6 +55,47 @@ class Progress:
         print(f"{stamp}  {text}", file=self.out, flush=True)
 
 
+def folder_contents(folder) -> str:
+    """The files the flight folder really holds (a flight that aborted early has no trigger frames)."""
+    folder = pathlib.Path(folder)
+    try:
+        names = sorted(p.name for p in folder.iterdir() if p.is_file())
+    except OSError:
+        return "unreadable"
+    return ", ".join(names) if names else "empty"
+
+
+def summary_json(result) -> dict:
+    """The simulated flight's summary as a JSON-able dict: the checks against the simulator's truth, the
+    outcome, the files of the flight folder, and the wall-clock and mission times of the end."""
+    from groundstation.logsetup import stamps
+
+    checks = dict(result.checks)
+    folder = pathlib.Path(result.folder)
+    files = sorted(p.name for p in folder.iterdir() if p.is_file()) if folder.is_dir() else []
+    return {"ok": bool(result.ok), "folder": str(folder), "files": files, "checks": checks,
+            **stamps(_last_mission_time(folder))}
+
+
+def _last_mission_time(folder: pathlib.Path):
+    """The mission time of the flight log's last timed record (the end of the flight), or None."""
+    import json
+
+    last = None
+    try:
+        with open(folder / "flight.jsonl", encoding="utf-8") as f:
+            for line in f:
+                try:
+                    t = json.loads(line).get("t")
+                except (ValueError, AttributeError):
+                    continue
+                if isinstance(t, (int, float)):
+                    last = t
+    except OSError:
+        return None
+    return last
+
+
 def summary_lines(result) -> list[str]:
     c = result.checks
     lines = ["", "=== summary ==="]
@@ -65,7 +109,12 @@ def summary_lines(result) -> list[str]:
                      f"LIDAR {f['measured_cm']} cm at the trigger, true {f['true_cm_at_capture']} cm at the capture")
     side_note = ("free and preferred" if c["side_free"] and c["side_preferred"] else
                  "free" if c["side_free"] else "NOT free")
-    lines.append(f"decision        {c['side']} (confidence {c['confidence']}): {side_note}")
+    if c.get("side") is None:
+        lines.append("decision        none taken (the flight ended before the vision's decision)")
+    else:
+        confidence = c.get("confidence")
+        conf_text = "" if confidence is None else f" (confidence {float(confidence):.2f})"
+        lines.append(f"decision        {c['side']}{conf_text}: {side_note}")
     lines.append(f"re-arm          {'acknowledged' if c['rearm_ack'] else 'NOT acknowledged'}")
     pos = c["final_true_position"]
     lines.append(f"landed at       world x = {pos['x']:.2f} m, y = {pos['y']:+.2f} m (true position; the goal line is "
@@ -76,8 +125,9 @@ def summary_lines(result) -> list[str]:
                  + ("never beside the obstacle" if gap is None else
                     f"centre {gap:.2f} m outside the obstacle's side while beside it (hull half-width 0.26 m)"))
     lines.append(f"collisions      {len(c['collisions'])}" + "".join(f"; {e.get('what', e)}" for e in c["collisions"]))
-    lines.append(f"outcome         {c['outcome']}: {c['reason']}")
-    lines.append(f"flight folder   {result.folder} (flight.jsonl, trigger1-3.png, decision.png, trajectory.png)")
+    outcome, reason = c.get("outcome"), c.get("reason")
+    lines.append(f"outcome         {outcome}" + (f": {reason}" if reason and reason != outcome else ""))
+    lines.append(f"flight folder   {result.folder} ({folder_contents(result.folder)})")
     lines.append(f"replay          .venv/bin/groundstation replay {result.folder}")
     lines.append("RESULT          " + ("PASS: goal reached without collision on a free side" if result.ok
                                       else "FAIL"))
@@ -87,6 +137,9 @@ def summary_lines(result) -> list[str]:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from groundstation.errors import GroundStationError
+    from groundstation.logsetup import configure
+
+    configure(args.verbose, args.quiet)
 
     from .closedloop import fly
     from .nano import SimNanoError

@@ -336,6 +336,12 @@ class Runner:
                                 events=_events_for_picture(self.out), config=self.config)
         except Exception as exc:  # noqa: BLE001 - a picture that fails is not a failed flight
             self.log.write("error", None, what="trajectory", text=f"{type(exc).__name__}: {exc}")
+        try:
+            from .export import write_timeseries
+
+            write_timeseries(self.out)
+        except Exception as exc:  # noqa: BLE001 - a picture that fails is not a failed flight
+            self.log.write("error", None, what="timeseries", text=f"{type(exc).__name__}: {exc}")
 
 
 class ScaledClocks:
