@@ -3,9 +3,11 @@
 #   make                    build/firmware.elf and build/firmware.hex (Debian gcc-avr, avr-libc,
 #                           arduino-core-avr; the same sources as the PlatformIO project)
 #   make size               flash and static RAM (data + bss) use
-#   make flash PORT=/dev/ttyUSB0 [BOOTLOADER=old]
+#   make flash [PORT=/dev/ttyUSB0] [BOOTLOADER=new|old]
 #                           upload with avrdude (new bootloader 115200 baud, old one 57600);
-#                           unplug the XBee first: it shares D0/D1 with the USB chip
+#                           unplug the XBee first: it shares D0/D1 with the USB chip. Without
+#                           PORT, `groundstation ports --pick` names the one USB-serial adapter
+#                           plugged in (or lists them and asks for PORT=...)
 #   make burn-bootloader [ISP=usbasp ISP_PORT=usb]
 #                           replace an old bootloader by Optiboot with an ISP programmer (the old
 #                           one leaves the board in a reset loop after a watchdog reset)
@@ -31,8 +33,13 @@ F_CPU := 16000000L
 FLASH_BUDGET := 12288
 RAM_BUDGET   := 1024
 
-PORT       ?= /dev/ttyUSB0
+PORT       ?=
 BOOTLOADER ?= new
+# the ground station's port finder (the repository's venv when there is one, else the installed one)
+GROUNDSTATION ?= $(firstword $(wildcard ../../.venv/bin/groundstation) groundstation)
+ifeq ($(filter $(BOOTLOADER),new old),)
+$(error BOOTLOADER=$(BOOTLOADER): expected new (Optiboot, 115200 baud) or old (the ATmegaBOOT of older Nanos, 57600 baud))
+endif
 ifeq ($(BOOTLOADER),old)
 UPLOAD_BAUD ?= 57600
 else
@@ -134,9 +141,14 @@ budget: $(ELF)
 	      exit ok?0:1}'
 
 flash: $(HEX)
-	@test -e $(PORT) || { found=$$(ls /dev/ttyUSB* /dev/ttyACM* 2>/dev/null | tr '\n' ' '); \
-	  echo "flash: no serial port $(PORT): plug the Nano in by USB (XBee off) and give PORT=... ($${found:-no /dev/ttyUSB* or /dev/ttyACM* found})" >&2; exit 1; }
-	$(AVRDUDE) -p $(MCU) -c arduino -P $(PORT) -b $(UPLOAD_BAUD) -D -U flash:w:$(HEX):i
+	@port="$(PORT)"; \
+	if [ -z "$$port" ]; then \
+	  port=$$($(GROUNDSTATION) -q ports --pick) || { echo "flash: plug the Nano in by USB (XBee off), or give PORT=..." >&2; exit 1; }; \
+	  echo "flash: the USB-serial adapter is $$port"; \
+	fi; \
+	test -e "$$port" || { echo "flash: no serial port $$port: plug the Nano in by USB (XBee off) and give PORT=... (groundstation ports lists them)" >&2; exit 1; }; \
+	echo "$(AVRDUDE) -p $(MCU) -c arduino -P $$port -b $(UPLOAD_BAUD) -D -U flash:w:$(HEX):i"; \
+	$(AVRDUDE) -p $(MCU) -c arduino -P "$$port" -b $(UPLOAD_BAUD) -D -U flash:w:$(HEX):i
 
 # Optiboot (the "new bootloader") through an ISP programmer on the ICSP header. Needed on Nanos
 # with the old bootloader for the watchdog to recover the board (docs/hardware.md); fuses and

@@ -1,5 +1,5 @@
 """``ardrone-sim`` as a process of its own: it serves navdata, video and the LIDAR in real time, and
-SIGTERM or Ctrl-C (SIGINT) stops it cleanly with exit status 0. User errors are one line, status 2.
+SIGTERM or Ctrl-C (SIGINT) stops it cleanly with exit status 0. A bad value is one line, status 1; -v/-q set the verbosity.
 """
 
 import csv
@@ -94,7 +94,7 @@ def test_bad_arguments_are_one_line_errors():
     for args, word in ((["--fps", "0"], "fps"), (["--scenario", "no-such-case"], "scenario"),
                        (["--address", "localhost:1"], "address"), (["--log", "x.txt"], "log")):
         out = subprocess.run([str(SCRIPT), *args], capture_output=True, text=True, timeout=60)
-        assert out.returncode == 2, args
+        assert out.returncode == 1, args
         err = out.stderr.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("ardrone-sim: error:") and word in err[0], err
 
@@ -113,3 +113,16 @@ def test_the_python_api_stops_cleanly_in_real_time_too():
     assert video.recv(1 << 20) is not None
     video.close()
     assert free_address(80) == address  # every port is free again
+
+
+def test_verbosity_options_and_usage_errors(capsys):
+    import pytest
+
+    from hilrig.ardrone.cli import build_parser
+
+    args = build_parser().parse_args(["-qq"])
+    assert (args.quiet, args.verbose) == (2, 0)
+    assert build_parser().parse_args(["--quiet", "-v"]).verbose == 1
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["--fps", "many"])
+    assert exc.value.code == 2   # a malformed command line stays argparse's usage error

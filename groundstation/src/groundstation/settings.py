@@ -276,6 +276,13 @@ def defaults() -> Settings:
     return Settings({s: {k.name: k.default for k in keys.values()} for s, keys in schema().items()}, {})
 
 
+def _suggest(name: str, known) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, list(known), n=1)
+    return f"did you mean {close[0]!r}?" if close else "groundstation config-file --init lists every key"
+
+
 def _apply_tables(settings: Settings, tables: dict, where: str, origin: str, keys) -> None:
     for section, table in tables.items():
         if section not in keys:
@@ -285,8 +292,7 @@ def _apply_tables(settings: Settings, tables: dict, where: str, origin: str, key
         for name, value in table.items():
             key = keys[section].get(name)
             if key is None:
-                raise ConfigFileError(f"{where}: [{section}] unknown key {name!r} (known: "
-                                      f"{', '.join(keys[section])})")
+                raise ConfigFileError(f"{where}: [{section}] unknown key {name!r} ({_suggest(name, keys[section])})")
             try:
                 settings.set(section, name, coerce(key, value), origin)
             except ValueError as exc:
@@ -342,13 +348,47 @@ def load(path=None, *, profile: str | None = None, required: bool | None = None)
             raise ConfigFileError(f"{path}: no [profile.{profile}] (profiles: {known})")
         _apply_tables(settings, profiles[profile], f"{path}: [profile.{profile}]", f"{path} [profile.{profile}]",
                       keys)
+    _check_mission(settings)
     for name, tables in profiles.items():   # the other profiles are checked too: a typo shows now, not on flight day
-        _apply_tables(defaults(), tables, f"{path}: [profile.{name}]", "", keys)
+        if name == profile:
+            continue
+        other = defaults()
+        _apply_tables(other, data, str(path), str(path), keys)
+        _apply_tables(other, tables, f"{path}: [profile.{name}]", f"{path} [profile.{name}]", keys)
+        _check_mission(other)
+    check_vision(settings)
+    return settings
+
+
+def _check_mission(settings: Settings) -> None:
     try:
         settings.mission_config()
     except ValueError as exc:
-        raise ConfigFileError(f"{path}: [mission] {exc}") from None
-    return settings
+        name = str(exc).split(":", 1)[0].strip()
+        raise ConfigFileError(f"{settings.origin_of('mission', name) if name in settings.values['mission'] else settings.path}"
+                              f": [mission] {exc}") from None
+
+
+def check_vision(settings: Settings) -> None:
+    """The vision and camera values the file set, checked by the analyzer itself (one line naming the key).
+
+    Only when the file set one of them: the check loads the vision (OpenCV), which ``listen`` should not wait for.
+    """
+    set_here = [(s, k) for (s, k), origin in settings.source.items() if s in ("vision", "camera") and origin != "default"]
+    if not set_here:
+        return
+    from .vision import Analyzer
+
+    try:
+        Analyzer(**settings.vision_options())
+    except (ValueError, GroundStationError) as exc:
+        text = str(exc)
+        name = text.split(":", 1)[0].strip()
+        section = "camera" if name in CAMERA_IN_VISION else "vision"
+        where = settings.origin_of(section, name) if name in settings.values[section] else str(settings.path)
+        if where == "default":
+            where = str(settings.path)
+        raise ConfigFileError(f"{where}: [{section}] {text}") from None
 
 
 def apply_overrides(settings: Settings, assignments, option: str = "--set") -> Settings:

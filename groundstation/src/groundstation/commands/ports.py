@@ -13,12 +13,18 @@ def register(subparsers) -> None:
                     "(067b:2303) and Digi's own boards are marked as the likely XBee adapter. fly, listen, "
                     "checkout and the firmware's `make flash` take the only such port when no --port is given.")
     p.add_argument("--json", action="store_true", help="one JSON object a port, a line")
+    p.add_argument("--pick", action="store_true",
+                   help="print only the device of the one likely adapter (for scripts, e.g. the firmware's "
+                        "`make flash`); exit 1 listing the ports when there is not exactly one")
     p.set_defaults(func=run)
 
 
 def run(args, *, comports=None) -> int:
-    from ..ports import describe, list_serial_ports
+    from ..ports import choose_port, describe, list_serial_ports
 
+    if args.pick:
+        print(choose_port(None, comports=comports, option="PORT=... (or --port)"))
+        return 0
     ports = list_serial_ports(comports=comports)
     if args.json:
         for port in ports:

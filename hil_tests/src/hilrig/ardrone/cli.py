@@ -1,6 +1,9 @@
 """``ardrone-sim``: the simulated AR.Drone 2.0 as a process of its own.
 
-Ctrl-C or SIGTERM stops it: sockets closed, threads joined, exit status 0.
+Ctrl-C or SIGTERM stops it: sockets closed, threads joined, exit status 0. A bad value (a scenario
+that does not load, an address in use) is one line and exit status 1; a malformed command line is
+argparse's usage error, status 2. ``-q`` prints only errors (no event lines), ``-v``/``-vv`` adds
+the log's information and debugging lines (stderr, wall-clock time on each).
 """
 
 from __future__ import annotations
@@ -42,12 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-flying", action="store_true", help="start hovering at the start pose instead of landed")
     p.add_argument("--no-video", action="store_true", help="serve no video (saves the CPU of rendering)")
     p.add_argument("--seed", type=int, default=0, help="seed of the frame drops")
-    p.add_argument("--quiet", action="store_true", help="print only errors")
+    from groundstation.logsetup import add_verbosity_options
+
+    add_verbosity_options(p)   # -q/--quiet: print only errors (as before); -v: log lines too
     return p
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from groundstation.logsetup import configure
+
+    configure(args.verbose, args.quiet)
     # Handlers first: a signal that comes while the simulator starts must still stop it cleanly.
     stopping = threading.Event()
 
@@ -76,7 +84,7 @@ def main(argv=None) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         print(f"ardrone-sim: error: {exc}", file=sys.stderr)
-        return 2
+        return 1
 
     try:
         while not stopping.wait(0.5):

@@ -1,29 +1,70 @@
-"""Entry point of ``python -m hilrig.bench``."""
+"""Entry point of ``python -m hilrig.bench``: ``python -m hilrig.bench NAME [options]`` or ``all``.
+
+``--help`` lists the benchmarks; ``python -m hilrig.bench NAME --help`` gives that benchmark's options.
+"""
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 
+# name: (module, what it measures). The modules are imported only when run: --help stays instant.
 BENCHMARKS = {
-    "nano": "hilrig.bench.nano",      # trigger latency, measurement rate, simulator speed
-    "vision": "hilrig.bench.vision",  # quality over the scenario catalogue, Table 3, speed
-    "video": "hilrig.bench.video",    # video ingest against plain decoding, render-to-frame latency
-    "simdrone": "hilrig.bench.simdrone",  # simulated drone: render, encode, real-time frame rate
-    "mission": "hilrig.bench.mission",  # closed-loop flights: outcome, frame matching against newest-frame
+    "nano": ("hilrig.bench.nano", "trigger latency, measurement rate, simulator speed"),
+    "vision": ("hilrig.bench.vision", "decision quality over the scenario catalogue, Table 3, speed"),
+    "video": ("hilrig.bench.video", "video ingest against plain decoding, render-to-frame latency"),
+    "simdrone": ("hilrig.bench.simdrone", "simulated drone: render, encode, real-time frame rate"),
+    "mission": ("hilrig.bench.mission", "closed-loop flights: outcome, frame matching against newest-frame"),
 }
 
 
+def build_parser() -> argparse.ArgumentParser:
+    from groundstation.logsetup import add_verbosity_options
+
+    listing = "\n".join(f"  {name:<9} {what}" for name, (_, what) in BENCHMARKS.items())
+    p = argparse.ArgumentParser(
+        prog="python -m hilrig.bench", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Benchmarks: each prints its figures and writes them to docs/benchmarks/NAME.md with "
+                    "the command that produced them.",
+        epilog=f"benchmarks:\n{listing}\n  all       every one with its defaults\n\n"
+               "python -m hilrig.bench NAME --help lists the options of NAME.")
+    p.add_argument("benchmark", choices=(*BENCHMARKS, "all"), metavar="NAME",
+                   help="one of " + ", ".join(BENCHMARKS) + ", or all")
+    p.add_argument("options", nargs=argparse.REMAINDER, help="options of the benchmark (see NAME --help)")
+    add_verbosity_options(p)
+    return p
+
+
+def _split_verbosity(options):
+    """-v/-q given after NAME belong to this dispatcher, not to the benchmark's own parser."""
+    from groundstation.logsetup import add_verbosity_options
+
+    p = argparse.ArgumentParser(add_help=False)
+    add_verbosity_options(p)
+    known, rest = p.parse_known_args(options)
+    return known.verbose, known.quiet, rest
+
+
 def main(argv=None) -> int:
+    from groundstation.logsetup import configure
+
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] not in (*BENCHMARKS, "all"):
-        print(f"usage: python -m hilrig.bench {{{'|'.join(BENCHMARKS)}|all}} [options]", file=sys.stderr)
+    parser = build_parser()
+    if not [a for a in argv if not a.startswith("-")] and not {"-h", "--help"} & set(argv):
+        parser.error("give a benchmark NAME (" + ", ".join(BENCHMARKS) + " or all); --help lists them")
+    args = parser.parse_args(argv)
+    verbose, quiet, rest = _split_verbosity(args.options)
+    configure(args.verbose + verbose, args.quiet + quiet)
+    if args.benchmark == "all" and rest:
+        print("python -m hilrig.bench: error: 'all' runs every benchmark with its defaults: no options",
+              file=sys.stderr)
         return 2
-    names = list(BENCHMARKS) if argv[0] == "all" else [argv[0]]
+    names = list(BENCHMARKS) if args.benchmark == "all" else [args.benchmark]
     status = 0
     for name in names:
-        module = importlib.import_module(BENCHMARKS[name])
-        status |= int(module.main(argv[1:] if argv[0] != "all" else []) or 0)
+        module = importlib.import_module(BENCHMARKS[name][0])
+        status |= int(module.main(rest) or 0)
     return status
 
 

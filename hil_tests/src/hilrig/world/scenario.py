@@ -68,6 +68,10 @@ class Scenario:
 
 # ----------------------------------------------------------------------------- parsing
 
+class _Located(ValueError):
+    """A scenario error that already carries its prefix (file and JSON path): never prefixed again."""
+
+
 class _Where:
     """Prefix of error messages: the file and the JSON path of the bad value."""
 
@@ -75,7 +79,7 @@ class _Where:
         self.source = source
 
     def fail(self, path: str, message: str):
-        raise ValueError(f"scenario {self.source}: {path}: {message}")
+        raise _Located(f"scenario {self.source}: {path}: {message}")
 
 
 def _expect_keys(where, path, obj, required, optional):
@@ -126,6 +130,8 @@ def _parse_surface(where, path, obj, base_dir: pathlib.Path) -> Surface:
             colour=tuple(obj.get("colour", (200, 200, 200))),
             tint=tuple(obj.get("tint", (1.0, 1.0, 1.0))),
         )
+    except _Located:
+        raise
     except ValueError as exc:
         where.fail(path, str(exc).removeprefix("surface."))
 
