@@ -12,7 +12,7 @@ VENV     := .venv
 VPY      := $(VENV)/bin/python
 PYTEST   := $(VENV)/bin/pytest
 
-.PHONY: all setup apt venv test test-c test-py demo bench firmware clean help
+.PHONY: all setup apt venv test test-c test-py demo bench firmware clean help ground-station
 
 all: test
 
@@ -20,6 +20,7 @@ help:
 	@echo "make demo   run the main job (see README.md)"
 	@echo "make test   run every test (installs what is missing first)"
 	@echo "make bench  run the benchmarks and write their figures to docs/"
+	@echo "make ground-station  a field laptop: only the ground station (no compilers, simulators, test tools)"
 
 setup: apt venv
 
@@ -29,12 +30,21 @@ apt:
 venv: $(VENV)/.stamp
 
 $(VENV)/.stamp: requirements.lock groundstation/pyproject.toml hil_tests/pyproject.toml
-	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 10), "Python 3.10 or newer is needed"'
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python 3.11 or newer is needed"'
 	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install -q --disable-pip-version-check -r requirements.lock
 	$(VPY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
 		-e groundstation -e hil_tests
 	@touch $@
+
+# A laptop that flies and does not develop: Python and the ground station with its pinned
+# dependencies in .venv (no gcc-avr, clang/libFuzzer, GoogleTest, simavr, nor the test rig).
+ground-station:
+	@bash tools/ensure-apt.sh ground-station
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python 3.11 or newer is needed"'
+	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install -q --disable-pip-version-check -c requirements.lock ./groundstation
+	@echo "ground station installed: $(VENV)/bin/groundstation --help (configuration: groundstation config-file --init)"
 
 firmware: apt
 	$(MAKE) -C firmware/arduino_nano

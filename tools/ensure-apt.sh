@@ -11,6 +11,13 @@ PACKAGES=(
   libegl1 libegl-mesa0 libgl1-mesa-dri                    # headless OpenGL (EGL) for the rig's renderer
   chromium                                                # the real browser of the dashboard tests (Playwright)
 )
+# `ensure-apt.sh ground-station`: only what a field laptop that flies (and does not develop) needs:
+# Python and its venv. `--list` prints the packages instead of installing them.
+GROUND_STATION_PACKAGES=(python3 python3-venv)
+LIST=0
+if [ "${1:-}" = "--list" ]; then LIST=1; shift; fi
+if [ "${1:-}" = "ground-station" ]; then PACKAGES=("${GROUND_STATION_PACKAGES[@]}"); fi
+if [ "$LIST" -eq 1 ]; then printf '%s\n' "${PACKAGES[@]}"; exit 0; fi
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
