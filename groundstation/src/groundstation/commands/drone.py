@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pathlib
 import sys
 import time
@@ -17,6 +18,8 @@ def register(subparsers) -> None:
     status = drone_sub.add_parser("status", help="print one navdata packet: state, battery, attitude")
     status.add_argument("--address", default=DEFAULT_ADDRESS, help="drone address (default %(default)s)")
     status.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for navdata (default %(default)s)")
+    status.add_argument("--json", action="store_true",
+                        help="print one JSON object (with the wall-clock time of the packet)")
     status.set_defaults(func=_status)
     drone.set_defaults(func=lambda args: _usage(drone))
 
@@ -69,6 +72,9 @@ def _status(args) -> int:
     finally:
         client.stop()
         transport.close()
+    if args.json:
+        print(json.dumps(status_json(args.address, nav)))
+        return 0
     print(f"address      {args.address}")
     print(f"sequence     {nav.sequence}")
     print(f"state        0x{int(nav.state):08x} {' '.join(nav.state_names)}")
@@ -83,6 +89,24 @@ def _status(args) -> int:
         print(f"altitude     {d.altitude_m:.3f} m")
         print(f"velocity     vx {d.vx:+.3f}  vy {d.vy:+.3f}  vz {d.vz:+.3f} m/s")
     return 0
+
+
+def status_json(address: str, nav) -> dict:
+    """One navdata packet as a JSON-able dict: what ``drone status`` prints, plus the wall-clock time."""
+    from ..drone.navdata import ControlState
+    from ..logsetup import stamps
+
+    out = {"address": address, "sequence": nav.sequence, "state": int(nav.state), "state_names": list(nav.state_names),
+           "demo": None, **stamps()}
+    d = nav.demo
+    if d is not None:
+        control = d.control_state
+        out["demo"] = {"control": control.name if isinstance(control, ControlState) else control,
+                       "battery_percent": d.battery_percent, "pitch_deg": round(d.theta_deg, 3),
+                       "roll_deg": round(d.phi_deg, 3), "yaw_deg": round(d.psi_deg, 3),
+                       "altitude_m": round(d.altitude_m, 4), "vx": round(d.vx, 4), "vy": round(d.vy, 4),
+                       "vz": round(d.vz, 4)}
+    return out
 
 
 def _video(args) -> int:
