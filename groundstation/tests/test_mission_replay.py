@@ -143,28 +143,20 @@ def test_sim_without_the_rig_is_a_clear_error(monkeypatch, capsys):
 
 def test_fly_refuses_a_bad_port_and_a_bad_detector(capsys):
     assert main(["fly", "--port", "/dev/does-not-exist", "--yes"]) == 1
-    assert "cannot open /dev/does-not-exist" in capsys.readouterr().err
-    assert main(["fly", "--port", "loop://", "--detector", "nope", "--yes"]) == 1
-    assert "detector" in capsys.readouterr().err
+    assert "/dev/does-not-exist: no such serial port" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:       # a choice, as in analyze: argparse's usage error
+        main(["fly", "--port", "loop://", "--detector", "nope", "--yes"])
+    assert exc.value.code == 2 and "--detector" in capsys.readouterr().err
 
 
-def test_trajectory_picture_draws_the_path_boxes_and_goal(tmp_path):
-    import cv2
-    import numpy as np
-
+def test_trajectory_picture_is_written(tmp_path):
     from groundstation.mission.pictures import trajectory
 
     path = [(t * 0.1, t * 0.1, 0.0, "CRUISE") for t in range(40)]
     world = {"start": (1.0, 0.0), "goal_x": 6.0,
              "boxes": [{"lo": (4.0, -0.4), "hi": (4.5, 0.4), "role": "frontal"}]}
-    out = trajectory(tmp_path / "t.png", path, world=world, scale_px=100)
-    img = cv2.imread(str(out))
-    # x from 0.4 to 6.6 m at 100 px/m; y from -1.2 to 1.2 m, plus the 60 px legend band
-    assert img.shape == (int(2.4 * 100) + 60, int(6.2 * 100) + 1, 3)
-    row = int(round(1.2 * 100)) + 40                      # y = 0
-    assert tuple(img[row, int((2.0 - 0.4) * 100)]) == (200, 80, 0)      # the path, blue, at x = 2 m
-    assert tuple(img[row - 20, int((4.25 - 0.4) * 100)]) == (0, 190, 230)   # inside the frontal box, off the path
-    assert np.all(img[row - 50, int((6.0 - 0.4) * 100)] == (40, 160, 40))  # the goal line
+    out = trajectory(tmp_path / "t.png", path, world=world)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"   # the figure's content: test_mission_export.py
 
 
 def test_fly_without_a_drone_is_one_line_and_never_takes_off(capsys):

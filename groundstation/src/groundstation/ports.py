@@ -79,7 +79,7 @@ def _default_comports():
     return list_ports.comports()
 
 
-def list_serial_ports(*, comports=None, access=os.access) -> list[SerialPort]:
+def list_serial_ports(*, comports=None, access=None) -> list[SerialPort]:
     """The system's serial ports, USB ones first, the likely XBee adapters first of all.
 
     Parameters
@@ -87,9 +87,10 @@ def list_serial_ports(*, comports=None, access=os.access) -> list[SerialPort]:
     comports : callable, optional
         Returns pyserial ``ListPortInfo`` objects (default ``serial.tools.list_ports.comports``);
         tests pass a fake.
-    access : callable
-        ``os.access``-like check of the read/write permission.
+    access : callable, optional
+        ``os.access``-like check of the read/write permission (default ``os.access``).
     """
+    access = access or os.access
     ports = []
     for info in (comports or _default_comports)():
         device = getattr(info, "device", None)
@@ -130,7 +131,7 @@ def describe(port: SerialPort) -> str:
     return line
 
 
-def choose_port(given: str | None, *, comports=None, access=os.access, option: str = "--port") -> str:
+def choose_port(given: str | None, *, comports=None, access=None, option: str = "--port") -> str:
     """``given`` when set; else the one likely XBee adapter; else ``LinkError`` listing the ports.
 
     Raises

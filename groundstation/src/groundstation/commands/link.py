@@ -78,7 +78,8 @@ def resolve_port(args, *, comports=None) -> str:
     if old and args.port and old != args.port:
         raise ValueError(f"--port: given twice ({args.port} and the positional {old})")
     if old:
-        logging.getLogger(__name__).warning("the positional PORT is deprecated: use --port %s", old)
+        # INFO, not WARNING: scripts that parse stderr keep working; -v shows it
+        logging.getLogger(__name__).info("the positional PORT is deprecated: use --port %s", old)
     port = args.port or old
     if not port:
         port = load_settings(args).get("link", "port") or None
