@@ -214,6 +214,7 @@ class SimDrone:
             "control:altitude_min": f"{self.model.limits.altitude_min_mm:.0f}",
             "custom:session_id": "00000000", "custom:profile_id": "00000000",
             "custom:application_id": "00000000",
+            "general:num_version_soft": "2.4.8",   # the firmware version, as a real drone's file says it
         }
         self._config_ids = ("00000000", "00000000", "00000000")
         self._config_requests = 0  # CTRL=4 not yet answered on the control port
