@@ -272,3 +272,19 @@ def test_cli_status_without_drone_is_one_line(capsys):
     assert cli_main(["drone", "status", "--address", "127.0.42.254", "--timeout", "0.3"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["groundstation drone: error: no navdata from 127.0.42.254:5554 within 0.3 s"]
+
+
+def test_cli_status_json(capsys):
+    import json
+
+    from groundstation.cli import main as cli_main
+
+    drone = _drone_on_standard_ports()
+    address = drone.nav.getsockname()[0]
+    try:
+        assert cli_main(["drone", "status", "--address", address, "--timeout", "3", "--json"]) == 0
+    finally:
+        drone.close()
+    d = json.loads(capsys.readouterr().out)
+    assert d["address"] == address and d["demo"]["battery_percent"] == 88 and d["demo"]["control"] == "LANDED"
+    assert d["wall"].endswith("Z") and d["mission_t"] is None and isinstance(d["state_names"], list)

@@ -105,15 +105,16 @@ def test_cli_listen_ping_config_mode(nano_flight, capsys):
     flight.sim.resume()
     port = flight.sim.port
 
-    assert cli.main(["ping", port, "--count", "2"]) == 0
+    assert cli.main(["ping", "--port", port, "--count", "2"]) == 0
     out = capsys.readouterr().out
     assert out.count("ACK from the Nano") == 2
 
-    assert cli.main(["listen", port, "--json", "--count", "5"]) == 0
+    assert cli.main(["listen", "--port", port, "--json", "--count", "5"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 5
     first = json.loads(lines[0])
-    assert {"type", "seq", "time_ms", "arrival"} <= set(first)
+    assert {"type", "seq", "time_ms", "arrival", "wall", "mission_t"} <= set(first)
+    assert first["wall"].endswith("Z") and first["mission_t"] is None
 
     assert cli.main(["config", port]) == 0
     assert "thresholds   150 135 120 cm" in capsys.readouterr().out
@@ -121,7 +122,7 @@ def test_cli_listen_ping_config_mode(nano_flight, capsys):
     out = capsys.readouterr().out
     assert "thresholds   160 140 125 cm" in out and "safety       55 cm" in out
 
-    assert cli.main(["mode", port, "passive"]) == 0
+    assert cli.main(["mode", "--port", port, "passive"]) == 0
     assert "mode PASSIVE (COMMAND)" in capsys.readouterr().out
     assert cli.main(["mode", port, "active"]) == 0
     assert "mode ACTIVE (COMMAND)" in capsys.readouterr().out
@@ -207,3 +208,29 @@ def test_cli_listen_says_when_the_port_vanishes_and_goes_on_when_it_is_back(nano
     assert any("open again" in line for line in status), status
     assert "Traceback" not in "".join(err)
     assert "".join(out).count("HEALTH") + "".join(out).count("MODE") + "".join(out).count("CONFIG") >= 8
+
+
+def test_cli_listen_stopped_with_ctrl_c_prints_its_statistics_and_exits_0(nano_flight, capsys):
+    import os
+    import signal
+    import threading
+
+    flight = nano_flight(profile=Profile().noise(1.0).distance(0, 250))
+    flight.link.close()
+    flight.sim.resume()
+    # Ctrl-C is SIGINT to the process: KeyboardInterrupt in the main thread, where listen runs
+    timer = threading.Timer(3.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        rc = cli.main(["listen", "--port", flight.sim.port, "--no-distance"])
+    finally:
+        timer.cancel()
+    captured = capsys.readouterr()
+    import re
+
+    assert rc == 0
+    stats = [line for line in captured.err.splitlines() if line.startswith("link: ") and "frames" in line]
+    assert len(stats) == 1 and "lost" in stats[0] and "rejected" in stats[0], captured.err
+    frames = int(re.search(r"(\d+) frames", stats[0]).group(1))
+    assert frames > 0   # the Nano's DISTANCE at least (left out of the output by --no-distance)
+    assert "interrupted" not in captured.err and "Traceback" not in captured.err

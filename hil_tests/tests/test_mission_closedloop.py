@@ -69,13 +69,40 @@ def test_closed_loop_flight_avoids_on_the_free_side_and_reaches_the_goal(rig_fli
 def test_flight_folder_has_log_pictures_and_replays_to_the_same_decision(rig_flight):
     folder = rig_flight.folder
     for name in ("flight.jsonl", "trigger1.png", "trigger2.png", "trigger3.png", "decision.png", "decision.json",
-                 "trajectory.png", "summary.json"):
+                 "trajectory.png", "timeseries.png", "summary.json"):
         assert (folder / name).is_file(), name
     kinds = {r["kind"] for r in log_records(folder)}
     assert {"header", "in", "out", "log", "frame", "decision", "truth", "summary"} <= kinds
     report = replay(folder)
     assert report.same_decision and report.same_flight, report.lines()
     assert report.replayed_states[-1] == "DONE"
+
+
+def test_flight_folder_exports_to_csv_and_mcap_read_back_with_the_mcap_reader(rig_flight, tmp_path):
+    import csv
+
+    from mcap.reader import make_reader
+
+    from groundstation.cli import main
+
+    folder = rig_flight.folder
+    assert main(["replay", str(folder), "--export", "csv", "--to", str(tmp_path / "csv")]) == 0
+    with open(tmp_path / "csv" / "triggers.csv", newline="") as f:
+        triggers = list(csv.DictReader(f))
+    assert [t["index"] for t in triggers][:3] == ["1", "2", "3"]
+    with open(tmp_path / "csv" / "distance.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) > 100
+    assert main(["replay", str(folder), "--export", "mcap", "--to", str(tmp_path / "f.mcap")]) == 0
+    with open(tmp_path / "f.mcap", "rb") as f:
+        reader = make_reader(f)
+        counts = {}
+        for _, channel, message in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/nano/trigger":
+                assert json.loads(message.data)["index"] in (1, 2, 3)
+    assert counts["/nano/distance"] > 100 and counts["/nano/trigger"] >= 3 and counts["/sim/truth"] > 100
+    assert counts["/mission/state"] == len(rig_flight.checks["states"])
+    assert counts["/vision/decision"] >= 1
 
 
 # --- (2) a fake world ------------------------------------------------------------------------------

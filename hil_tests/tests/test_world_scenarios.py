@@ -246,3 +246,13 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert err.count("\n") == 1 and "missing 'format'" in err and "Traceback" not in err
     assert cli.main(["render", "frontal-1", "--distance", "900", "--out", str(tmp_path / "x.png")]) == 1
     assert "distances_cm" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("change, expected", [
+    (lambda o: o["boxes"][0]["surface"].update(contrast=5), "boxes[0].surface.contrast: 5 is outside [0.0, 1.0]"),
+    (lambda o: o["boxes"][0]["surface"].update(texel_m="big"), "boxes[0].surface.texel_m: expected a number"),
+])
+def test_a_surface_error_carries_its_prefix_once(change, expected, tmp_path):
+    message = _error(mutate(change), tmp_path)
+    assert message.count("scenario ") == 1 and message.count("bad.json") == 1, message
+    assert expected in message
