@@ -48,14 +48,14 @@ def bench(simnano_build, tmp_path):
     address = free_address(120)
     drone = SimDrone(address=address, fps=15).start()
     try:
-        yield sim, address
+        yield sim, address, drone
     finally:
         drone.stop()
         sim.stop()
 
 
 def test_checkout_passes_every_step_on_the_rig_and_saves_its_report(bench, tmp_path, monkeypatch, capsys):
-    sim, address = bench
+    sim, address, drone = bench
     operator = Operator(sim)
     monkeypatch.setattr("sys.stdin", operator)
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "xdg"))
@@ -84,6 +84,7 @@ def test_checkout_passes_every_step_on_the_rig_and_saves_its_report(bench, tmp_p
     assert set(failed) <= {"video"}, [steps[n] for n in failed]
     assert code == (0 if not failed else 1) and report["ok"] == (not failed)
     assert report["started"]["wall"].endswith("Z") and len(operator.asked) == 2
+    assert drone.state.flight.name == "LANDED" and not [e for e in drone.events if e["event"] == "takeoff"]
 
 
 def test_checkout_bad_arguments_are_one_line(tmp_path, capsys, monkeypatch):

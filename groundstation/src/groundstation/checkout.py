@@ -344,9 +344,16 @@ class Checkout:
                     {"template": str(template), "name": t.name})
 
     def run(self, *, port: str = "", address: str = "") -> CheckoutReport:
+        """Every step in order; a step that cannot run (the Nano gone, a refused command) is a FAIL with
+        the reason, and the check-out goes on with the next."""
         report = CheckoutReport(port, address, [], stamps())
-        for part in (self.radio, self.lidar_wall, self.triggers, self.drone, self.camera_file):
-            result = part()
+        parts = (("radio", self.radio), ("lidar wall", self.lidar_wall), ("triggers", self.triggers),
+                 ("drone", self.drone), ("camera file", self.camera_file))
+        for name, part in parts:
+            try:
+                result = part()
+            except GroundStationError as exc:
+                result = Step(name, "the step runs", f"error: {exc}", False)
             for step in result if isinstance(result, list) else [result]:
                 report.steps.append(step)
                 self.say(step.line())
