@@ -33,6 +33,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import logging
 import math
 import os
 import pathlib
@@ -43,6 +44,7 @@ from typing import Any
 from .errors import GroundStationError
 
 ENV_VAR = "GROUNDSTATION_CONFIG"
+log = logging.getLogger(__name__)
 
 
 class ConfigFileError(GroundStationError):
@@ -329,6 +331,7 @@ def load(path=None, *, profile: str | None = None, required: bool | None = None)
         if profile:
             raise ConfigFileError(f"--profile {profile}: no configuration file ({path}) to take it from")
         settings.path = None
+        log.info("settings: no file at %s: the built-in defaults", path)
         return settings
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))

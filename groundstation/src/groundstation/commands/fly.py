@@ -65,10 +65,10 @@ def register(subparsers) -> None:
         "sim", help="fly the simulated drone with the real firmware on the simulated Nano (needs hilrig)",
         description="The same runner as 'fly', against the rig: simnano (firmware.elf on simavr) fed live by "
                     "the simulated AR.Drone 2.0's LIDAR. See docs/demo.md.")
-    sim.add_argument("--scenario", default=DEFAULT_SCENARIO, help="catalogue name or file (default %(default)s)")
+    sim.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME|FILE", help="catalogue name or file (default %(default)s)")
     sim.add_argument("--latency-ms", type=float, metavar="MS",
                      help="simulated video latency (default [camera] video_latency_ms, 400)")
-    sim.add_argument("--speed", type=float, default=0.5,
+    sim.add_argument("--speed", type=float, default=0.5, metavar="X",
                      help="simulated seconds per wall second, both simulators (default %(default)s)")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object (last line)")
     _mission_options(sim)

@@ -32,16 +32,16 @@ def register(subparsers) -> None:
     add_port_option(listen)
     listen.add_argument("--json", action="store_true",
                         help="one JSON object a line, with wall-clock (UTC) and monotonic arrival times")
-    listen.add_argument("--seconds", type=float, help="stop after this many seconds")
-    listen.add_argument("--count", type=int, help="stop after this many messages")
+    listen.add_argument("--seconds", type=float, metavar="S", help="stop after this many seconds (default: Ctrl-C)")
+    listen.add_argument("--count", type=int, metavar="N", help="stop after this many messages")
     listen.add_argument("--no-distance", action="store_true", help="leave out DISTANCE messages")
     add_config_options(listen)
     listen.set_defaults(func=_listen)
 
     ping = subparsers.add_parser("ping", help="check that the Nano answers (PING -> ACK)")
     add_port_option(ping)
-    ping.add_argument("--count", type=int, default=1, help="pings to send (default %(default)s)")
-    ping.add_argument("--timeout", type=float, default=0.5, help="seconds per attempt (default %(default)s)")
+    ping.add_argument("--count", type=int, default=1, metavar="N", help="pings to send (default %(default)s)")
+    ping.add_argument("--timeout", type=float, default=0.5, metavar="S", help="seconds per attempt (default %(default)s)")
     add_config_options(ping)
     ping.set_defaults(func=_ping)
 
@@ -55,14 +55,14 @@ def register(subparsers) -> None:
     config.add_argument("--hysteresis", type=int, metavar="CM", help="re-arm margin above each threshold, cm")
     config.add_argument("--safety", type=int, metavar="CM", help="safety distance in PASSIVE mode, cm")
     config.add_argument("--rate", type=int, metavar="HZ", help="DISTANCE messages per second (0 to 50)")
-    config.add_argument("--timeout", type=float, default=0.5, help="seconds per attempt (default %(default)s)")
+    config.add_argument("--timeout", type=float, default=0.5, metavar="S", help="seconds per attempt (default %(default)s)")
     add_config_options(config)
     config.set_defaults(func=_config)
 
     mode = subparsers.add_parser("mode", help="switch the Nano ACTIVE (re-arms the triggers) or PASSIVE")
     add_port_option(mode)
     mode.add_argument("mode", choices=("active", "passive"), help="active: triggers armed; passive: safety only")
-    mode.add_argument("--timeout", type=float, default=0.5, help="seconds per attempt (default %(default)s)")
+    mode.add_argument("--timeout", type=float, default=0.5, metavar="S", help="seconds per attempt (default %(default)s)")
     add_config_options(mode)
     mode.set_defaults(func=_mode)
 
