@@ -360,6 +360,7 @@ def load(path=None, *, profile: str | None = None, required: bool | None = None)
         _apply_tables(other, tables, f"{path}: [profile.{name}]", f"{path} [profile.{name}]", keys)
         _check_mission(other)
     check_vision(settings)
+    log.info("settings: %s%s, %d keys set", path, f" [profile.{profile}]" if profile else "", len(settings.source))
     return settings
 
 
