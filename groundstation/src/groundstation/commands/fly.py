@@ -79,6 +79,8 @@ def register(subparsers) -> None:
         description="Offline: same decision? same flight? Exit status 0 when both. --export writes the log as "
                     "CSV tables or as MCAP (Foxglove Studio) instead.")
     rp.add_argument("folder", help="a flight folder (with flight.jsonl)")
+    rp.add_argument("--partial", action="store_true",
+                    help="replay a log cut short (no summary: the flight ended abruptly) as far as it goes")
     rp.add_argument("--json", action="store_true", help="print the report as one JSON object")
     rp.add_argument("--export", choices=("csv", "mcap"),
                     help="write the flight log as CSV tables (FOLDER/csv/*.csv) or as FOLDER/flight.mcap")
@@ -291,7 +293,7 @@ def _replay(args) -> int:
         return 0
     from ..mission.replay import replay
 
-    report = replay(args.folder)
+    report = replay(args.folder, partial=args.partial)
     if args.json:
         print(json.dumps(replay_json(report)))
     else:
