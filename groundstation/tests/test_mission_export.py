@@ -152,13 +152,19 @@ def test_replay_pictures_and_json(tmp_path, capsys):
 
     sys.path.insert(0, __file__.rsplit("/", 1)[0])
     from test_mission_machine import Script
-    from test_mission_replay import write_flight
+    from test_mission_replay import logged
 
     folder = tiny_flight(tmp_path / "f")
     assert main(["replay", str(folder), "--pictures"]) == 0
     assert (folder / "trajectory.png").is_file() and (folder / "timeseries.png").is_file()
     capsys.readouterr()
-    write_flight(tmp_path / "g", Script(), 6.0)
+    script = Script()
+    log = logged(tmp_path / "g", script)
+    script.boot_and_fly()
+    script.run(1.0)
+    script.link_up = False          # link lost in the cruise: hover, land
+    script.until_state(script.m.state.DONE, 10)
+    log.close()
     assert main(["replay", str(tmp_path / "g"), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["ok"] and report["same_flight"] and report["replayed_states"][:1] == ["TAKEOFF"]
@@ -175,3 +181,12 @@ def test_export_errors_are_one_line(tmp_path, capsys):
     assert main(["replay", str(folder), "--export", "csv", "--to", str(tmp_path / "file" / "sub")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot create the folder" in err[0]
+
+
+def test_every_mission_state_has_a_band_colour():
+    from groundstation.mission.pictures import STATE_COLOURS, state_colour
+    from groundstation.mission.table import State
+
+    for state in State:
+        assert state_colour(state.value) in STATE_COLOURS.values(), state
+    assert state_colour("BRAKE_FOR_GOAL") == STATE_COLOURS["BRAKE"] and state_colour("NEW_THING") == "#cccccc"

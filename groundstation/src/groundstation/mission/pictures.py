@@ -27,11 +27,17 @@ BLUE, GREEN, RED, ORANGE, PURPLE = (200, 80, 0), (40, 160, 40), (30, 30, 220), (
 ESTIMATE_COLOUR = "#1f5fd0"
 TRUTH_COLOUR = "#9a9a9a"
 BOX_COLOURS = {"frontal": "#e6be00", "side": "#3c3c3c", "fixed": "#aa3228"}
+# By the state's first word (BRAKE_FOR_GOAL is a BRAKE, HOLD_LINK a HOLD): new states get a colour.
 STATE_COLOURS = {
     "PREFLIGHT": "#d9d9d9", "TAKEOFF": "#c6dbef", "CRUISE": "#9ecae1", "BRAKE": "#fdd0a2", "DECIDE": "#fdae6b",
     "SIDESTEP": "#a1d99b", "PASS": "#74c476", "REARM": "#bcbddc", "BACKOFF": "#fcbba1",
-    "HOLD": "#f0f0f0", "LAND": "#fb6a4a", "DONE": "#bdbdbd", "EMERGENCY": "#a50f15",
+    "HOLD": "#f0e68c", "HOVER": "#f0f0f0", "LAND": "#fb6a4a", "DONE": "#bdbdbd", "EMERGENCY": "#a50f15",
 }
+
+
+def state_colour(state: str) -> str:
+    """The band colour of a mission state (by its first word), grey for an unknown one."""
+    return STATE_COLOURS.get(state, STATE_COLOURS.get(str(state).split("_")[0], "#cccccc"))
 
 
 def write_png(path, image) -> None:
@@ -193,7 +199,7 @@ def timeseries_figure(series):
     seen = {}
     for i, (t, state) in enumerate(series.states):
         t1 = series.states[i + 1][0] if i + 1 < len(series.states) else max(end, t)
-        patch = ax_s.axvspan(t, t1, color=STATE_COLOURS.get(state, "#cccccc"), lw=0)
+        patch = ax_s.axvspan(t, t1, color=state_colour(state), lw=0)
         seen.setdefault(state, patch)
         if t1 - t > 0.07 * span:
             ax_s.text((t + t1) / 2, 0.5, state, ha="center", va="center", fontsize=7)
