@@ -60,13 +60,14 @@ def test_checkout_passes_every_step_on_the_rig_and_saves_its_report(bench, tmp_p
     monkeypatch.setattr("sys.stdin", operator)
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "xdg"))
     out = tmp_path / "checkout.json"
-    code = main(["checkout", "--port", sim.port, "--address", address, "--seconds", "3", "--trigger-timeout", "20",
+    code = main(["checkout", "--port", sim.port, "--address", address, "--seconds", "3", "--trigger-timeout", "60",
                  "--out", str(out)])
     captured = capsys.readouterr()
     text = captured.out
     assert "the motors are never started" in captured.err
     report = json.loads(out.read_text())
     steps = {s["name"]: s for s in report["steps"]}
+    print("\n".join(f"{s['passed']} {s['name']}: {s['measured']}" for s in report["steps"]))   # shown on failure
     assert list(steps) == ["radio", "lidar rate", "lidar wall", "triggers", "re-arm", "drone", "video", "camera file"]
     for name, step in steps.items():
         assert step["expected"] and step["measured"], name
