@@ -190,3 +190,18 @@ def test_every_mission_state_has_a_band_colour():
     for state in State:
         assert state_colour(state.value) in STATE_COLOURS.values(), state
     assert state_colour("BRAKE_FOR_GOAL") == STATE_COLOURS["BRAKE"] and state_colour("NEW_THING") == "#cccccc"
+
+
+def test_mcap_log_time_is_the_wall_clock_of_the_header(tmp_path):
+    from mcap.reader import make_reader
+
+    from groundstation.mission.export import export_mcap
+
+    folder = tmp_path / "f"
+    log = FlightLog(folder)
+    log.write("header", None, config={}, vision={}, wall_at_start_s=1_700_000_000.0)
+    log.write("log", 2.5, what="state", text="x", data={"from": "PREFLIGHT", "to": "TAKEOFF", "why": "ok"})
+    log.close()
+    with open(export_mcap(folder), "rb") as f:
+        times = [m.log_time for _, _, m in make_reader(f).iter_messages()]
+    assert times == [1_700_000_002_500_000_000] * 2      # /mission/state and /mission/log, 2.5 s after the start

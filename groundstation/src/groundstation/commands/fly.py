@@ -177,6 +177,7 @@ def _fly(args) -> int:
     from ..link import Link
     from ..mission.flightlog import check_new_flight_folder
     from ..mission.runner import Runner
+    from ..logsetup import wall_iso
     from ..ports import choose_port
     from ..vision import Analyzer
     from .link import check_port_exists
@@ -212,7 +213,8 @@ def _fly(args) -> int:
                             vision_options=vision_options,
                             header={"where": "real flight", "port": port, "drone_address": address,
                                     "latency_ms": latency_ms, "settings_file": str(settings.path or ""),
-                                    "profile": settings.profile})
+                                    "profile": settings.profile, "wall_at_start": wall_iso(),
+                                    "wall_at_start_s": time.time()})
             finished = runner.run(max_seconds=args.max_seconds)
     if finished.outcome == "preflight failed":
         print(f"groundstation fly: refusing to take off: {finished.reason}", file=sys.stderr)
