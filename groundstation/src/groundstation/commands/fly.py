@@ -177,7 +177,7 @@ def _fly(args) -> int:
     from ..link import Link
     from ..mission.flightlog import check_new_flight_folder
     from ..mission.runner import Runner
-    from ..logsetup import wall_iso
+    from ..logsetup import set_mission_clock, wall_iso
     from ..ports import choose_port
     from ..vision import Analyzer
     from .link import check_port_exists
@@ -215,7 +215,11 @@ def _fly(args) -> int:
                                     "latency_ms": latency_ms, "settings_file": str(settings.path or ""),
                                     "profile": settings.profile, "wall_at_start": wall_iso(),
                                     "wall_at_start_s": time.time()})
-            finished = runner.run(max_seconds=args.max_seconds)
+            set_mission_clock(runner.now)   # every log line of the flight carries the mission time
+            try:
+                finished = runner.run(max_seconds=args.max_seconds)
+            finally:
+                set_mission_clock(None)
     if finished.outcome == "preflight failed":
         print(f"groundstation fly: refusing to take off: {finished.reason}", file=sys.stderr)
         return 1
@@ -249,11 +253,16 @@ def _sim(args) -> int:
           f"x{args.speed:g}; flight folder {out}", flush=True)
     print("  (wall-clock UTC; mission seconds; x, y in metres from the take-off point, the ground station's "
           "estimate; the summary gives the simulator's true world positions)", flush=True)
+    from ..logsetup import set_mission_clock
+
     try:
         result = fly(args.scenario, out, latency_ms=latency_ms, speed=args.speed, config=cfg,
-                     on_log=_print_log, max_seconds=args.max_seconds, vision_options=vision_options)
+                     on_log=_print_log, max_seconds=args.max_seconds, vision_options=vision_options,
+                     on_runner=lambda runner, rig: set_mission_clock(runner.now))
     except SimNanoError as exc:
         raise GroundStationError(f"the simulated Nano: {exc} (make -C hil_tests build)") from None
+    finally:
+        set_mission_clock(None)
     if args.json:
         print(json.dumps(summary_json(result)))
     else:
