@@ -153,3 +153,14 @@ def test_make_ground_station_installs_only_the_ground_station():
     assert {"clang", "libgtest-dev", "simavr"} <= set(everything)
     readme = (ROOT / "README.md").read_text()
     assert "make ground-station" in readme and "field laptop" in readme
+
+
+def test_crc_benchmark_runs_and_agrees(capsys):
+    from hilrig.bench.crc import main, table_crc16
+
+    from groundstation.protocol import crc16
+
+    assert table_crc16(b"123456789") == crc16(b"123456789") == 0x29B1
+    assert main(["--repeat", "5", "--no-record"]) == 0
+    out = capsys.readouterr().out
+    assert "| 255 |" in out and "binascii.crc_hqx" in out

@@ -16,6 +16,7 @@ BENCHMARKS = {
     "video": ("hilrig.bench.video", "video ingest against plain decoding, render-to-frame latency"),
     "simdrone": ("hilrig.bench.simdrone", "simulated drone: render, encode, real-time frame rate"),
     "mission": ("hilrig.bench.mission", "closed-loop flights: outcome, frame matching against newest-frame"),
+    "crc": ("hilrig.bench.crc", "the Python CRC-16: binascii.crc_hqx against a table-driven loop"),
 }
 
 
