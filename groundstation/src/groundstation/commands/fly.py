@@ -11,12 +11,9 @@ import sys
 import time
 
 from ..errors import GroundStationError
+from .analyze import DETECTORS   # the vision's, without loading OpenCV (a test keeps them equal)
 
 DEFAULT_SCENARIO = "side-1-left-d0"
-
-
-# Literal copy of groundstation.vision's DETECTORS (analyze.py's, which a test keeps equal to the vision's).
-DETECTORS = ("sift", "surf", "orb", "akaze")
 
 
 def _mission_options(p) -> None:
