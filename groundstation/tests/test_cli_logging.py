@@ -107,6 +107,7 @@ def test_message_json_has_wall_and_mission_time():
     ("goal_m: 0.1 is outside [0.5, 1000.0]", "fly", "--goal-m: 0.1 is outside [0.5, 1000.0]"),
     ("latency_ms: -1 is outside", "fly", "--latency-ms: -1 is outside"),
     ("video_latency: -1 is outside", "fly", "--latency-ms: -1 is outside"),
+    ("at: the distance 'x' is not a number of cm", "calibrate", "--at: the distance 'x' is not a number of cm"),
     ("cannot open x: y", "fly", "cannot open x: y"),            # not a parameter: left alone
     ("unknown_thing: z", "fly", "unknown_thing: z"),
 ])

@@ -88,6 +88,8 @@ def option_names(parser) -> dict[str, str]:
         if action.option_strings:
             long = [o for o in action.option_strings if o.startswith("--")] or action.option_strings
             names[action.dest] = long[0]
+            for o in long:   # a message may use the option's own word (calibrate's "at:" for --at)
+                names.setdefault(o.lstrip("-").replace("-", "_"), o)
         elif action.dest not in (argparse.SUPPRESS, None) and not isinstance(action, argparse._SubParsersAction):
             names[action.dest] = (action.metavar if isinstance(action.metavar, str) else action.dest).upper()
     return names
