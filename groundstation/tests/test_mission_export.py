@@ -205,3 +205,19 @@ def test_mcap_log_time_is_the_wall_clock_of_the_header(tmp_path):
     with open(export_mcap(folder), "rb") as f:
         times = [m.log_time for _, _, m in make_reader(f).iter_messages()]
     assert times == [1_700_000_002_500_000_000] * 2      # /mission/state and /mission/log, 2.5 s after the start
+
+
+@pytest.mark.parametrize("record, message", [
+    ({"t": 1.0, "kind": "in", "event": "NanoMessage", "message": [1, 2]}, "message is not an object"),
+    ({"t": "soon", "kind": "log", "what": "state", "data": {}}, "t 'soon' is not a number of seconds"),
+    ({"t": 1.0, "kind": "truth", "pose": 3}, "pose is not an object"),
+])
+def test_a_damaged_record_is_one_line_for_every_export(tmp_path, capsys, record, message):
+    folder = tiny_flight(tmp_path / "f")
+    with open(folder / "flight.jsonl", "a", encoding="utf-8") as f:
+        f.write(json.dumps(record) + "\n")
+    for argv in (["--export", "csv"], ["--export", "mcap"], ["--pictures"]):
+        assert main(["replay", str(folder), *argv]) == 1, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0] and "record 18" in err[0], (argv, err)
+    assert not (folder / "flight.mcap").exists()

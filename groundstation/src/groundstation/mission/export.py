@@ -56,6 +56,28 @@ class FlightSeries:
     end_t: float | None
 
 
+def _records(folder, records):
+    """``(n, record)`` with a check that each record is an object whose ``message``/``data``/``pose`` are
+    objects too: a foreign or damaged log is one ``GroundStationError`` naming the record."""
+    for n, r in enumerate(records, 1):
+        for key in ("message", "data", "pose"):
+            if key in r and r[key] is not None and not isinstance(r[key], dict):
+                raise GroundStationError(f"{folder}: record {n} of the flight log ({r.get('kind')}): {key} is "
+                                         f"not an object")
+        t = r.get("t")
+        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float))):
+            raise GroundStationError(f"{folder}: record {n} of the flight log ({r.get('kind')}): t {t!r} is not "
+                                     "a number of seconds")
+        yield n, r
+
+
+def _flags(message) -> int:
+    try:
+        return int(message.get("flags", 0) or 0)
+    except (TypeError, ValueError):
+        return 0
+
+
 def _float(value, default=np.nan):
     try:
         return float(value)
@@ -71,7 +93,7 @@ def load_series(folder) -> FlightSeries:
     distance, velocity, path, truth, states, triggers, events = [], [], [], [], [], [], []
     thresholds = None
     odo, state, start_t, end_t = Odometry(), "PREFLIGHT", None, None
-    for r in records:
+    for _, r in _records(folder, records):
         t = r.get("t")
         if isinstance(t, (int, float)):
             end_t = t if end_t is None else max(end_t, t)
@@ -79,10 +101,12 @@ def load_series(folder) -> FlightSeries:
         kind = r.get("kind")
         if kind == "in" and r.get("event") == "NanoMessage":
             m = r.get("message") or {}
-            if m.get("name") == "DISTANCE" and int(m.get("flags", 0) or 0) & VALID_FLAG and t is not None:
+            if m.get("name") == "DISTANCE" and _flags(m) & VALID_FLAG and t is not None:
                 distance.append((t, _float(m.get("distance_cm"))))
             elif m.get("name") == "CONFIG" and thresholds is None:
-                thresholds = tuple(int(m[f"threshold{i}_cm"]) for i in (1, 2, 3) if f"threshold{i}_cm" in m)
+                values = [_float(m.get(f"threshold{i}_cm")) for i in (1, 2, 3)]
+                if all(v == v for v in values):
+                    thresholds = tuple(int(v) for v in values)
         elif kind == "in" and r.get("event") == "NavSample" and t is not None:
             odo.update(t, _float(r.get("vx"), 0.0), _float(r.get("vy"), 0.0), _float(r.get("psi_deg"), 0.0))
             velocity.append((t, odo.vx, odo.vy))
@@ -132,7 +156,7 @@ def redraw_pictures(folder) -> list[pathlib.Path]:
 
 
 # --- CSV --------------------------------------------------------------------------------------
-def _tables(records) -> dict[str, tuple[list[str], list[list]]]:
+def _tables(folder, records) -> dict[str, tuple[list[str], list[list]]]:
     tables = {
         "distance": (["t", "nano_time_ms", "distance_cm", "raw_cm", "signal", "valid"], []),
         "navdata": (["t", "sequence", "control", "battery_pct", "altitude_m", "vx", "vy", "psi_deg",
@@ -145,7 +169,7 @@ def _tables(records) -> dict[str, tuple[list[str], list[list]]]:
         "nano": (["t", "name", "fields"], []),
     }
     odo = Odometry()
-    for r in records:
+    for _, r in _records(folder, records):
         t, kind = r.get("t"), r.get("kind")
         if kind == "in" and r.get("event") == "NanoMessage":
             m = dict(r.get("message") or {})
@@ -153,7 +177,7 @@ def _tables(records) -> dict[str, tuple[list[str], list[list]]]:
             tables["nano"][1].append([t, name, json.dumps(m, sort_keys=True)])
             if name == "DISTANCE":
                 tables["distance"][1].append([t, m.get("time_ms"), m.get("distance_cm"), m.get("raw_cm"),
-                                              m.get("signal"), int(bool(int(m.get("flags", 0) or 0) & VALID_FLAG))])
+                                              m.get("signal"), int(bool(_flags(m) & VALID_FLAG))])
         elif kind == "in" and r.get("event") == "NavSample":
             if t is not None:
                 odo.update(t, _float(r.get("vx"), 0.0), _float(r.get("vy"), 0.0), _float(r.get("psi_deg"), 0.0))
@@ -188,7 +212,7 @@ def export_csv(folder, to=None) -> list[pathlib.Path]:
     except OSError as exc:
         raise GroundStationError(f"--to: cannot create the folder {out}: {exc.strerror or exc}") from None
     written = []
-    for name, (columns, rows) in _tables(records).items():
+    for name, (columns, rows) in _tables(folder, records).items():
         if name == "truth" and not rows:
             continue
         path = out / f"{name}.csv"
@@ -220,10 +244,10 @@ def _schema_of(sample: dict) -> dict:
     return {"type": "object", "properties": {k: kind(v) for k, v in sample.items()}}
 
 
-def _messages(records):
+def _messages(folder, records):
     """(topic, mission t, JSON-able message) of every record worth a channel."""
     odo, state = Odometry(), "PREFLIGHT"
-    for r in records:
+    for _, r in _records(folder, records):
         t, kind = r.get("t"), r.get("kind")
         if t is None:
             continue
@@ -270,6 +294,7 @@ def export_mcap(folder, to=None) -> pathlib.Path:
         except OSError:
             wall_end = t1
         wall_at_zero_ns = int((wall_end - t1) * 1e9)
+    messages = list(_messages(folder, records))   # a damaged record is refused before the file is written
     try:
         stream = open(out, "wb")
     except OSError as exc:
@@ -280,7 +305,7 @@ def export_mcap(folder, to=None) -> pathlib.Path:
         header = {k: v for k, v in records[0].items() if k not in ("kind", "t")}
         writer.add_metadata("flight", {k: json.dumps(v) if not isinstance(v, str) else v for k, v in header.items()})
         channels = {}
-        for topic, t, message in _messages(records):
+        for topic, t, message in messages:
             if topic not in channels:
                 schema_id = writer.register_schema(name=topic.strip("/").replace("/", "."), encoding="jsonschema",
                                                    data=json.dumps(_schema_of(message)).encode())
