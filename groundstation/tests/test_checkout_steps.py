@@ -14,11 +14,33 @@ from groundstation.protocol import (Ack, Config, Distance, DistFlag, GetConfig, 
 from groundstation.settings import defaults
 
 
+class _Outcome:
+    def __init__(self, answer=None, error=None):
+        self.answer, self.error = answer, error
+
+    def check(self):
+        if self.error is not None:
+            raise self.error
+        return self.answer
+
+
+class _Commander:
+    def __init__(self, link):
+        self.link = link
+
+    def send(self, message, timeout=0.5, retries=3):
+        try:
+            return _Outcome(self.link.answer(message))
+        except LinkError as exc:
+            return _Outcome(error=exc)
+
+
 class FakeLink:
     """Answers commands at once; ``script[command name]`` lists the messages the Nano sends after it."""
 
     def __init__(self, script=None, *, ping_fails=0):
         self.queue, self.script, self.ping_fails = [], script or {}, ping_fails
+        self.commander = _Commander(self)
         self.stats = {"frames_ok": 0, "lost": 0, "crc_errors": 0, "bad_length": 0, "unknown_msgid": 0,
                       "version_mismatch": 0}
         self.t_ms = 0
@@ -27,7 +49,7 @@ class FakeLink:
         self.stats["frames_ok"] += 1
         self.queue.append(Received(message, time.monotonic()))
 
-    def send_command(self, message, timeout=0.5, retries=3):
+    def answer(self, message):
         self.t_ms += 10
         if isinstance(message, Ping):   # meanwhile the Nano reports at 10 Hz on its clock
             self.distance_ms = getattr(self, "distance_ms", 1000) + 100
@@ -116,7 +138,7 @@ def test_wall_reading_off_the_typed_distance_fails(monkeypatch):
 
 def test_a_step_that_cannot_run_is_a_fail_and_the_others_still_run(tmp_path):
     class Gone(FakeLink):
-        def send_command(self, message, timeout=0.5, retries=3):
+        def answer(self, message):
             raise LinkError("no ACK for GET_CONFIG after 4 attempts of 0.5 s (the port went away)")
 
     c = checkout(Gone(), answers=["nope", "nope", "nope"])

@@ -55,7 +55,8 @@ def test_replay_reproduces_a_logged_flight_exactly(tmp_path):
     log.close()
     report = replay(tmp_path)
     assert report.same_flight, report.lines()
-    assert report.replayed_states == ["TAKEOFF", "CRUISE", "HOLD_LIDAR_CRUISE", "HOLD_LINK", "LAND", "DONE"]  # LIDAR blind, then link
+    # the LIDAR blind, then the link lost
+    assert report.replayed_states == ["TAKEOFF", "CRUISE", "HOLD_LIDAR_CRUISE", "HOLD_LINK", "LAND", "DONE"]
     assert report.logged_outcome == report.replayed_outcome == "landed"
     assert report.ok and report.logged_decisions == {}
 
@@ -122,13 +123,14 @@ TICK = b'{"kind": "in", "event": "Tick", "t": 1.0}\n'
     (HEADER + b'{"kind": "frame", "index": 1}\n' + SUMMARY, "flight.jsonl:2: field cycle: missing from the frame"),
     (HEADER + b'{"kind": "decision", "cycle": 1}\n' + SUMMARY, "flight.jsonl:2: field side: missing from the decision"),
     (HEADER + b'{"kind": "in", "event": "Tick", "t": "soon"}\n' + SUMMARY, "flight.jsonl:2: field t: 'soon' is not a"),
-    (HEADER + b'{"kind": "in", "event": "Warp", "t": 1}\n' + SUMMARY, "flight.jsonl:2: field event: event: unknown event"),
+    (HEADER + b'{"kind": "in", "event": "Warp", "t": 1}\n' + SUMMARY,
+     "flight.jsonl:2: field event: unknown event 'Warp' (a 'Warp' event)"),
     (HEADER + b'{"kind": "in", "event": "DecisionResult", "t": 1, "side": "left"}\n' + SUMMARY,
-     "flight.jsonl:2: field bearing_deg: bearing_deg: missing from DecisionResult"),
+     "flight.jsonl:2: field bearing_deg: missing from DecisionResult"),
     (HEADER + b'{"kind": "in", "event": "NanoMessage", "t": 1, "message": {"name": "SAFETY", "time_ms": 1}}\n'
-     + SUMMARY, "flight.jsonl:2: field message.distance_cm: message.distance_cm: missing from SAFETY"),
+     + SUMMARY, "flight.jsonl:2: field message.distance_cm: missing from SAFETY"),
     (HEADER + b'{"kind": "in", "event": "NanoMessage", "t": 1, "message": "SAFETY"}\n' + SUMMARY,
-     "flight.jsonl:2: field message: message: expected an object"),
+     "flight.jsonl:2: field message: expected an object"),
     (b'\xff\xfe\x00 binary\n', "flight.jsonl: not a text file"),
     # the header: a newer version's vision option, vision or config not an object, a bad setting
     (b'{"kind": "header", "config": {}, "vision": {"warp_drive": 3}}\n' + TICK + SUMMARY,
@@ -140,7 +142,7 @@ TICK = b'{"kind": "in", "event": "Tick", "t": 1.0}\n'
     (b'{"kind": "header", "config": "fast"}\n' + TICK + SUMMARY,
      "flight.jsonl:1: field config: expected an object of mission settings, got str"),
     (b'{"kind": "header", "config": {"goal_m": "far"}}\n' + TICK + SUMMARY,
-     "flight.jsonl:1: field config.goal_m: goal_m: 'far' is not a float"),
+     "flight.jsonl:1: field config.goal_m: 'far' is not a float"),
     (b'{"kind": "header", "config": {"cruise_speed": 9.0}}\n' + TICK + SUMMARY,
      "flight.jsonl:1: field config.cruise_speed:"),
     # a record: data not an object, a state record without its target, bad JSON before the end
@@ -176,13 +178,6 @@ def test_replay_of_a_folder_with_frames_but_a_missing_picture(tmp_path, capsys):
     assert "the frame of trigger 1 (trigger1.png) is missing" in capsys.readouterr().err
 
 
-def test_sim_without_the_rig_is_a_clear_error(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "hilrig.closedloop", None)
-    assert main(["sim", "--out", "/nonexistent/never"]) == 1
-    err = capsys.readouterr().err
-    assert "needs the test rig (hilrig" in err and "make venv" in err
-
-
 def test_fly_refuses_a_bad_port_and_a_bad_detector(capsys):
     assert main(["fly", "--port", "/dev/does-not-exist", "--yes"]) == 1
     assert "/dev/does-not-exist: no such serial port" in capsys.readouterr().err
@@ -208,9 +203,10 @@ def test_fly_without_a_drone_is_one_line_and_never_takes_off(capsys):
     assert err.count("\n") == 1 and "no navdata from 127.0.9.251" in err and "Wi-Fi" in err
 
 
-def test_fly_and_sim_refuse_a_folder_that_holds_a_flight(tmp_path, capsys):
+def test_fly_refuses_a_folder_that_holds_a_flight(tmp_path, capsys):
+    # (the rig's hilrig-sim the same: hil_tests/tests/test_mission_cli.py)
     (tmp_path / "flight.jsonl").write_text('{"kind": "header"}\n')
-    for argv in (["fly", "--port", "loop://", "--yes", "--out", str(tmp_path)], ["sim", "--out", str(tmp_path)]):
+    for argv in (["fly", "--port", "loop://", "--yes", "--out", str(tmp_path)],):
         assert main(argv) == 1
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "already holds a flight (flight.jsonl): choose another --out folder" in err

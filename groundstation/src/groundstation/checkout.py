@@ -140,7 +140,7 @@ class Checkout:
     def _nano_config(self):
         from .protocol import Config, GetConfig
 
-        ack = self.link.send_command(GetConfig(), timeout=self.command_timeout)
+        ack = self.link.commander.send(GetConfig(), timeout=self.command_timeout).check()
         item = self.link.wait_for(Config, timeout=max(2.0, 4 * self.command_timeout),
                                   predicate=lambda m: m.time_ms >= ack.time_ms)
         self.msgs.items.append(item)
@@ -160,7 +160,7 @@ class Checkout:
             t0 = time.monotonic()
             sent += 1
             try:
-                self.link.send_command(Ping(), timeout=self.command_timeout, retries=0)
+                self.link.commander.send(Ping(), timeout=self.command_timeout, retries=0).check()
                 rtts.append((time.monotonic() - t0) * 1000.0)
             except LinkError:
                 failed += 1
@@ -243,7 +243,7 @@ class Checkout:
 
         c = self.config or self._nano_config()
         thresholds = (c.threshold1_cm, c.threshold2_cm, c.threshold3_cm)
-        self.link.send_command(SetMode(mode=OpMode.ACTIVE), timeout=self.command_timeout)   # armed
+        self.link.commander.send(SetMode(mode=OpMode.ACTIVE), timeout=self.command_timeout).check()   # armed
         self.ask(f"triggers: hold a board more than {thresholds[0] + 20} cm in front of the LIDAR, press Enter, "
                  f"then walk it slowly (about 20 cm/s) toward the LIDAR to under {thresholds[2] - 10} cm ")
         start = time.monotonic()
@@ -268,7 +268,7 @@ class Checkout:
             order == [1, 2, 3] and in_band and passive is not None,
             {"triggers": [{"index": m.index, "measured_cm": m.measured_cm, "threshold_cm": m.threshold_cm,
                            "time_ms": m.time_ms} for m in seen], "thresholds_cm": list(thresholds)})
-        ack = self.link.send_command(SetMode(mode=OpMode.ACTIVE), timeout=self.command_timeout)
+        ack = self.link.commander.send(SetMode(mode=OpMode.ACTIVE), timeout=self.command_timeout).check()
         try:
             mode = self.link.wait_for(Mode, timeout=2.0, predicate=lambda m: m.time_ms >= ack.time_ms).message
             measured = f"ACK, MODE {getattr(mode.mode, 'name', mode.mode)} ({getattr(mode.reason, 'name', mode.reason)})"

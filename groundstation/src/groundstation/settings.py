@@ -409,7 +409,7 @@ def apply_overrides(settings: Settings, assignments, option: str = "--set") -> S
         if key is None:
             raise ValueError(f"{option}: [{section}] has no key {key_name!r} (known: {', '.join(keys[section])})")
         try:
-            settings.set(section, key_name, parse_text_value(key, value.strip()), "command line")
+            settings.set(section, key_name, parse_text_value(key, value.strip()), option)
         except ValueError as exc:
             raise ValueError(f"{option} {section}.{key_name}: {exc}") from None
     return settings

@@ -1,5 +1,6 @@
-"""``groundstation fly`` (a real flight), ``groundstation sim`` (the same in the rig) and
-``groundstation replay`` (a flight folder again, offline). See docs/flying.md and docs/demo.md."""
+"""``groundstation fly`` (a real flight) and ``groundstation replay`` (a flight folder again,
+offline). See docs/flying.md. The simulated flight is the rig's own command, ``hilrig-sim``
+(docs/demo.md): it builds the same flight through ``groundstation.app.build_flight``."""
 
 from __future__ import annotations
 
@@ -12,8 +13,6 @@ import time
 
 from ..errors import GroundStationError
 from .analyze import DETECTORS   # the vision's, without loading OpenCV (a test keeps them equal)
-
-DEFAULT_SCENARIO = "side-1-left-d0"
 
 
 def _mission_options(p) -> None:
@@ -39,8 +38,6 @@ def _mission_options(p) -> None:
 
 
 def register(subparsers) -> None:
-    from .configfile import add_config_options
-
     fly = subparsers.add_parser(
         "fly", help="fly the mission with the real drone and the Nano (asks before take-off)",
         description="Preflight, take-off, cruise, three LIDAR triggers, the vision's decision, avoidance, "
@@ -57,19 +54,6 @@ def register(subparsers) -> None:
     fly.add_argument("--yes", action="store_true", help="do not ask for confirmation before take-off")
     _mission_options(fly)
     fly.set_defaults(func=_fly)
-
-    sim = subparsers.add_parser(
-        "sim", help="fly the simulated drone with the real firmware on the simulated Nano (needs hilrig)",
-        description="The same runner as 'fly', against the rig: simnano (firmware.elf on simavr) fed live by "
-                    "the simulated AR.Drone 2.0's LIDAR. See docs/demo.md.")
-    sim.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME|FILE", help="catalogue name or file (default %(default)s)")
-    sim.add_argument("--latency-ms", type=float, metavar="MS",
-                     help="simulated video latency (default [camera] video_latency_ms, 400)")
-    sim.add_argument("--speed", type=float, default=0.5, metavar="X",
-                     help="simulated seconds per wall second, both simulators (default %(default)s)")
-    sim.add_argument("--json", action="store_true", help="print the summary as one JSON object (last line)")
-    _mission_options(sim)
-    sim.set_defaults(func=_sim)
 
     rp = subparsers.add_parser(
         "replay", help="run the vision and the state machine again on a flight folder; export its log",
@@ -121,8 +105,8 @@ def _config(args, settings=None):
     except ValueError as exc:
         name = str(exc).split(":", 1)[0]
         origin = settings.origin_of("mission", name)
-        if origin == "command line":
-            option = _MISSION_OPTIONS.get(name, f"--set mission.{name}")
+        if origin in ("command line", "--set"):
+            option = _MISSION_OPTIONS.get(name) if origin == "command line" else f"--set mission.{name}"
             raise ValueError(f"{option}:{str(exc).split(':', 1)[1]}") from None
         raise ValueError(f"{origin}: [mission] {exc}") from None
     limit = max_cruise_speed_limit()
@@ -170,102 +154,52 @@ def _print_log(t, ev) -> None:
 
 # --- fly ------------------------------------------------------------------------------------------
 def _fly(args) -> int:
-    from ..drone import ARDrone
-    from ..link import Link
-    from ..mission.flightlog import check_new_flight_folder
-    from ..mission.runner import Runner
+    from ..app import Devices, FlightConfig, build_flight
+    from ..clock import FlightClock
     from ..logsetup import set_mission_clock, wall_iso
     from ..ports import choose_port
-    from ..vision import Analyzer
     from .link import check_port_exists
 
     _check_common(args)
     settings = _settings(args)
     cfg = _config(args, settings)
     latency_ms = _latency_ms(args, settings)
-    vision_options = settings.vision_options()
-    analyzer = Analyzer(**vision_options)   # bad detector or template: ValueError before anything flies
-    out = check_new_flight_folder(_out(args, "flight"))   # before anything connects, let alone flies
     port = choose_port(settings.get("link", "port") or None)
     check_port_exists(port)
     address = settings.get("drone", "address")
-    with Link(port, baudrate=settings.get("link", "baudrate")).open() as link:
-        with ARDrone(address, video_latency=latency_ms / 1000.0) as drone:
-            try:
-                drone.wait_frame(timeout=3.0)
-            except GroundStationError as exc:
-                print(f"warning: {exc} (the preflight will wait for it)", file=sys.stderr)
-            nav = drone.navdata
-            battery = nav.demo.battery_percent if nav is not None and nav.demo is not None else "?"
-            print(f"link {port}: {link.status_text}; drone {address}: battery {battery} %; "
-                  f"goal {cfg.goal_m:g} m ahead at {cfg.cruise_speed:g} m/s; flight folder {out}")
-            if not args.yes:
-                if not sys.stdin.isatty():
-                    raise GroundStationError("not a terminal: confirm the take-off with --yes")
-                answer = input("Clear area, drone on level ground, ready to take off? [y/N] ").strip().lower()
-                if answer not in ("y", "yes"):
-                    print("not flying")
-                    return 1
-            runner = Runner(link, drone, analyzer, out, config=cfg, on_log=_print_log,
-                            vision_options=vision_options,
-                            header={"where": "real flight", "port": port, "drone_address": address,
-                                    "latency_ms": latency_ms, "settings_file": str(settings.path or ""),
-                                    "profile": settings.profile, "wall_at_start": wall_iso(),
-                                    "wall_at_start_s": time.time()})
-            set_mission_clock(runner.now)   # every log line of the flight carries the mission time
-            try:
-                finished = runner.run(max_seconds=args.max_seconds)
-            finally:
-                set_mission_clock(None)
+    clock = FlightClock()
+    flight = build_flight(   # every check (folder, detector, numbers) before anything connects
+        FlightConfig(mission=cfg, out_dir=_out(args, "flight"), vision=settings.vision_options(),
+                     on_log=_print_log,
+                     header={"where": "real flight", "port": port, "drone_address": address, "latency_ms": latency_ms,
+                             "settings_file": str(settings.path or ""), "profile": settings.profile,
+                             "wall_at_start": wall_iso(), "wall_at_start_s": time.time()}),
+        Devices(port=port, drone_address=address, video_latency_s=latency_ms / 1000.0),
+        clock)
+    with flight.open():
+        nav = flight.drone.navdata
+        battery = nav.demo.battery_percent if nav is not None and nav.demo is not None else "?"
+        print(f"link {port}: {flight.link.status_text}; drone {address}: battery {battery} %; "
+              f"goal {cfg.goal_m:g} m ahead at {cfg.cruise_speed:g} m/s; flight folder {flight.folder}")
+        if not args.yes:
+            if not sys.stdin.isatty():
+                raise GroundStationError("not a terminal: confirm the take-off with --yes")
+            answer = input("Clear area, drone on level ground, ready to take off? [y/N] ").strip().lower()
+            if answer not in ("y", "yes"):
+                print("not flying")
+                return 1
+        # every log line of the flight carries the mission time (None until the runner starts the clock)
+        set_mission_clock(lambda: clock.now() if clock.started else None)
+        try:
+            finished = flight.run(max_seconds=args.max_seconds)
+        finally:
+            set_mission_clock(None)
     if finished.outcome == "preflight failed":
         print(f"groundstation fly: refusing to take off: {finished.reason}", file=sys.stderr)
         return 1
-    print(f"{finished.outcome}: {finished.reason}\nflight folder {out} (replay: groundstation replay {out})")
+    print(f"{finished.outcome}: {finished.reason}\nflight folder {flight.folder} "
+          f"(replay: groundstation replay {flight.folder})")
     return 0 if finished.success else 1
-
-
-# --- sim ------------------------------------------------------------------------------------------
-def _sim(args) -> int:
-    from ..mission.flightlog import check_new_flight_folder
-
-    try:
-        from hilrig.closedloop import fly
-        from hilrig.demo import summary_json, summary_lines
-        from hilrig.nano import SimNanoError
-    except ModuleNotFoundError as exc:
-        if not (exc.name or "").startswith("hilrig"):
-            raise
-        raise GroundStationError("'groundstation sim' needs the test rig (hilrig, in hil_tests/ of this "
-                                 "repository): run 'make venv' from the repository, which installs it") from None
-    _check_common(args)
-    settings = _settings(args)
-    cfg = _config(args, settings)
-    latency_ms = _latency_ms(args, settings)
-    vision_options = settings.vision_options()
-    from ..vision import Analyzer
-
-    Analyzer(**vision_options)   # a bad template or detector: refused before the rig starts
-    out = check_new_flight_folder(_out(args, "sim"))
-    print(f"simulated flight: scenario {args.scenario}, video latency {latency_ms:g} ms, speed "
-          f"x{args.speed:g}; flight folder {out}", flush=True)
-    print("  (wall-clock UTC; mission seconds; x, y in metres from the take-off point, the ground station's "
-          "estimate; the summary gives the simulator's true world positions)", flush=True)
-    from ..logsetup import set_mission_clock
-
-    try:
-        result = fly(args.scenario, out, latency_ms=latency_ms, speed=args.speed, config=cfg,
-                     on_log=_print_log, max_seconds=args.max_seconds, vision_options=vision_options,
-                     on_runner=lambda runner, rig: set_mission_clock(runner.now))
-    except SimNanoError as exc:
-        raise GroundStationError(f"the simulated Nano: {exc} (make -C hil_tests build)") from None
-    finally:
-        set_mission_clock(None)
-    if args.json:
-        print(json.dumps(summary_json(result)))
-    else:
-        for line in summary_lines(result):
-            print(line)
-    return 0 if result.ok else 1
 
 
 # --- replay ---------------------------------------------------------------------------------------
@@ -308,3 +242,14 @@ def _replay(args) -> int:
         for line in report.lines():
             print(line)
     return 0 if report.ok else 1
+
+
+def vision_options(args, settings=None) -> dict:
+    """The Analyzer options of ``args`` (the file's [vision] and [camera], then --detector, --hfov, --template)."""
+    return (settings or _settings(args)).vision_options()
+
+
+# The rig's ``hilrig-sim`` offers the same mission options and reads them the same way.
+mission_options = _mission_options
+mission_config = _config
+settings_of = _settings
