@@ -44,9 +44,14 @@ def test_the_port_is_an_option_everywhere_and_detector_a_choice():
     for name in ("listen", "ping", "config", "mode", "fly"):
         options = {o for a in found[("groundstation", name)]._actions for o in a.option_strings}
         assert "--port" in options, name
-    for name in ("fly", "sim", "analyze", "calibrate"):
+    for name in ("fly", "analyze", "calibrate"):
         detector = [a for a in found[("groundstation", name)]._actions if "--detector" in a.option_strings][0]
         assert tuple(detector.choices) == ("sift", "surf", "orb", "akaze"), name
+    # the rig's hilrig-sim takes fly's mission options: the same choice there
+    from hilrig.sim import build_parser as sim_parser
+
+    detector = [a for a in sim_parser()._actions if "--detector" in a.option_strings][0]
+    assert tuple(detector.choices) == ("sift", "surf", "orb", "akaze")
 
 
 def test_levels_of_v_and_q():

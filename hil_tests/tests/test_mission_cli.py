@@ -39,10 +39,10 @@ import pytest  # noqa: E402
     (["--max-seconds", "nan"], "--max-seconds"),
     (["--speed", "0"], "--speed"),
     (["--speed", "9"], "speed"),
-    (["--latency-ms", "-5"], "latency_ms"),
+    (["--latency-ms", "-5"], "--latency-ms"),          # the option, not the Python parameter
+    (["--set", "mission.avoid_speed=9"], "--set mission.avoid_speed"),
     (["--scenario", "no-such-scenario"], "no-such-scenario"),
     (["--cruise-speed", "-1"], "cruise"),
-    (["--detector", "nope"], "detector"),
 ])
 def test_sim_refuses_a_bad_argument_before_printing_or_creating_anything(tmp_path, capsys, argv, needle):
     from hilrig.sim import main as sim
@@ -54,6 +54,15 @@ def test_sim_refuses_a_bad_argument_before_printing_or_creating_anything(tmp_pat
     assert captured.err.startswith("hilrig-sim: error:") and captured.err.count("\n") == 1, captured.err
     assert needle in captured.err
     assert not out.exists()
+
+
+def test_sim_detector_is_a_choice_as_in_fly_and_analyze(tmp_path, capsys):
+    from hilrig.sim import main as sim
+
+    with pytest.raises(SystemExit) as exc:      # argparse's usage error, before anything
+        sim(["--detector", "nope", "--out", str(tmp_path / "never")])
+    assert exc.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
 
 
 def test_sim_refuses_a_folder_that_holds_a_flight(tmp_path, capsys):
