@@ -104,7 +104,8 @@ def test_message_json_has_wall_and_mission_time():
 
     item = Received(Distance(time_ms=5, distance_cm=150, raw_cm=151, signal=80, flags=DistFlag.VALID), time.monotonic())
     d = json.loads(message_json(item))
-    assert d["type"] == "DISTANCE" and d["distance_cm"] == 150 and d["wall"].endswith("Z") and d["mission_t"] is None and "arrival" in d
+    assert d["type"] == "DISTANCE" and d["distance_cm"] == 150 and "arrival" in d
+    assert d["wall"].endswith("Z") and d["mission_t"] is None
 
 
 @pytest.mark.parametrize("message, command, expected", [

@@ -1,5 +1,6 @@
 """``ardrone-sim`` as a process of its own: it serves navdata, video and the LIDAR in real time, and
-SIGTERM or Ctrl-C (SIGINT) stops it cleanly with exit status 0. A bad value is one line, status 1; -v/-q set the verbosity.
+SIGTERM or Ctrl-C (SIGINT) stops it cleanly with exit status 0. A bad value is one line, status 1;
+-v/-q set the verbosity.
 """
 
 import csv

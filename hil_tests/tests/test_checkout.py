@@ -77,8 +77,8 @@ def test_checkout_passes_every_step_on_the_rig_and_saves_its_report(bench, tmp_p
     assert abs(steps["lidar wall"]["values"]["median_cm"] - 250) <= 7.5
     assert [t["index"] for t in steps["triggers"]["values"]["triggers"]] == [1, 2, 3]
     assert [t["threshold_cm"] for t in steps["triggers"]["values"]["triggers"]] == [150, 135, 120]
-    assert steps["drone"]["values"] == {"control": "LANDED", "battery_percent": steps["drone"]["values"]["battery_percent"],
-                                        "firmware": "2.4.8"}
+    drone_values = steps["drone"]["values"]
+    assert drone_values["control"] == "LANDED" and drone_values["firmware"] == "2.4.8"
     assert steps["video"]["values"]["latency_used_ms"] == 400.0 and steps["video"]["values"]["fps"] > 0
     # every step but the video's frame rate, which depends on this machine's rendering speed, must pass
     failed = [n for n, s in steps.items() if not s["passed"]]

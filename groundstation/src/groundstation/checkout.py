@@ -33,7 +33,8 @@ FRAME_LOSS_MAX = 0.01       # a TRIGGER is sent 3 times: 1 % loss leaves 1e-6 ch
 PING_PERIOD_S = 0.5
 RATE_TOLERANCE = 0.2        # DISTANCE rate within 20 % of the configured one
 VALID_MIN = 0.9             # share of valid LIDAR readings while pointed at something in range
-SIGNAL_MIN = 20             # LIDAR-Lite v3 peak correlation (0..255): under ~20 the return is weak (dark, angled, dirty lens)
+# LIDAR-Lite v3 peak correlation (0..255): under ~20 the return is weak (dark or angled target, dirty lens)
+SIGNAL_MIN = 20
 WALL_SECONDS = 3.0
 WALL_NOISE_MAX_CM = 3.0     # standard deviation of the filtered reading against a still wall
 WALL_ERROR_CM = 5.0         # |median - typed| allowed: LIDAR-Lite v3 is +-2.5 cm over 1 m, plus the tape measure
@@ -56,7 +57,8 @@ class Step:
     values: dict = dataclasses.field(default_factory=dict)
 
     def line(self) -> str:
-        return f"{'PASS' if self.passed else 'FAIL'}  {self.name:<12} expected {self.expected}; measured {self.measured}"
+        verdict = "PASS" if self.passed else "FAIL"
+        return f"{verdict}  {self.name:<12} expected {self.expected}; measured {self.measured}"
 
 
 @dataclasses.dataclass
@@ -271,7 +273,8 @@ class Checkout:
         ack = self.link.commander.send(SetMode(mode=OpMode.ACTIVE), timeout=self.command_timeout).check()
         try:
             mode = self.link.wait_for(Mode, timeout=2.0, predicate=lambda m: m.time_ms >= ack.time_ms).message
-            measured = f"ACK, MODE {getattr(mode.mode, 'name', mode.mode)} ({getattr(mode.reason, 'name', mode.reason)})"
+            name, reason = getattr(mode.mode, "name", mode.mode), getattr(mode.reason, "name", mode.reason)
+            measured = f"ACK, MODE {name} ({reason})"
             ok = int(mode.mode) == int(OpMode.ACTIVE)
         except LinkError as exc:
             measured, ok = f"ACK, but {exc}", False

@@ -369,8 +369,8 @@ def _check_mission(settings: Settings) -> None:
         settings.mission_config()
     except ValueError as exc:
         name = str(exc).split(":", 1)[0].strip()
-        raise ConfigFileError(f"{settings.origin_of('mission', name) if name in settings.values['mission'] else settings.path}"
-                              f": [mission] {exc}") from None
+        where = settings.origin_of("mission", name) if name in settings.values["mission"] else settings.path
+        raise ConfigFileError(f"{where}: [mission] {exc}") from None
 
 
 def check_vision(settings: Settings) -> None:
@@ -378,7 +378,8 @@ def check_vision(settings: Settings) -> None:
 
     Only when the file set one of them: the check loads the vision (OpenCV), which ``listen`` should not wait for.
     """
-    set_here = [(s, k) for (s, k), origin in settings.source.items() if s in ("vision", "camera") and origin != "default"]
+    set_here = [(s, k) for (s, k), origin in settings.source.items()
+                if s in ("vision", "camera") and origin != "default"]
     if not set_here:
         return
     from .vision import Analyzer

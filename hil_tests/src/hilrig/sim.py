@@ -62,7 +62,8 @@ def main(argv=None) -> int:
     def ready():
         print(f"simulated flight: scenario {args.scenario}, video latency {latency_ms:g} ms, speed "
               f"x{args.speed:g}; flight folder {out}", flush=True)
-        print("  (wall-clock UTC; mission seconds; x, y in metres from the take-off point, the ground station's estimate; the "
+        print("  (wall-clock UTC; mission seconds; x, y in metres from the take-off point, the ground station's "
+              "estimate; the "
               "summary gives the simulator's true world positions)", flush=True)
 
     try:

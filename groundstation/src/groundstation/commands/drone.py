@@ -17,7 +17,8 @@ def register(subparsers) -> None:
     drone_sub = drone.add_subparsers(dest="drone_command", metavar="ACTION")
     status = drone_sub.add_parser("status", help="print one navdata packet: state, battery, attitude")
     status.add_argument("--address", default=DEFAULT_ADDRESS, help="the drone's address (default %(default)s)")
-    status.add_argument("--timeout", type=float, default=3.0, metavar="S", help="seconds to wait for navdata (default %(default)s)")
+    status.add_argument("--timeout", type=float, default=3.0, metavar="S",
+                        help="seconds to wait for navdata (default %(default)s)")
     status.add_argument("--json", action="store_true",
                         help="print one JSON object (with the wall-clock time of the packet)")
     status.set_defaults(func=_status)
@@ -30,7 +31,8 @@ def register(subparsers) -> None:
     video.add_argument("--out", metavar="DIR", help="folder for the PNG frames (with FILE)")
     video.add_argument("--address", help="record from the drone at this address instead")
     video.add_argument("--record", metavar="FILE", help="file to write the raw stream to (with --address)")
-    video.add_argument("--seconds", type=float, default=10.0, metavar="S", help="recording length (default %(default)s)")
+    video.add_argument("--seconds", type=float, default=10.0, metavar="S",
+                       help="recording length (default %(default)s)")
     video.set_defaults(func=_video)
 
 

@@ -20,7 +20,7 @@ def _mission_options(p) -> None:
 
     p.add_argument("--out", metavar="DIR", help="flight folder (default flights/<kind>-<date>-<time>)")
     p.add_argument("--cruise-speed", type=float, metavar="M_S",
-                   help="approach speed in m/s (default [mission] cruise_speed, 0.30; see docs/flying.md for the limit)")
+                   help="approach speed in m/s (default [mission] cruise_speed, 0.30; the limit: docs/flying.md)")
     p.add_argument("--min-confidence", type=float, metavar="X",
                    help="decisions under this vision score are not flown (default [mission] min_confidence, 0.35)")
     p.add_argument("--keep-offset", action="store_true",

@@ -18,6 +18,9 @@ PORT_HELP = ("the XBee adapter's serial port, the simulated Nano's pty or a pyse
              "the configuration file, else the only likely XBee of `groundstation ports`)")
 
 
+TIMEOUT_HELP = "seconds per attempt (default %(default)s)"
+
+
 def add_port_option(p, *, positional_alias: bool = True) -> None:
     """``--port PORT`` (and, for old scripts, the deprecated positional PORT)."""
     p.add_argument("--port", dest="port", metavar="PORT", help=PORT_HELP)
@@ -41,7 +44,7 @@ def register(subparsers) -> None:
     ping = subparsers.add_parser("ping", help="check that the Nano answers (PING -> ACK)")
     add_port_option(ping)
     ping.add_argument("--count", type=int, default=1, metavar="N", help="pings to send (default %(default)s)")
-    ping.add_argument("--timeout", type=float, default=0.5, metavar="S", help="seconds per attempt (default %(default)s)")
+    ping.add_argument("--timeout", type=float, default=0.5, metavar="S", help=TIMEOUT_HELP)
     add_config_options(ping)
     ping.set_defaults(func=_ping)
 
@@ -55,14 +58,14 @@ def register(subparsers) -> None:
     config.add_argument("--hysteresis", type=int, metavar="CM", help="re-arm margin above each threshold, cm")
     config.add_argument("--safety", type=int, metavar="CM", help="safety distance in PASSIVE mode, cm")
     config.add_argument("--rate", type=int, metavar="HZ", help="DISTANCE messages per second (0 to 50)")
-    config.add_argument("--timeout", type=float, default=0.5, metavar="S", help="seconds per attempt (default %(default)s)")
+    config.add_argument("--timeout", type=float, default=0.5, metavar="S", help=TIMEOUT_HELP)
     add_config_options(config)
     config.set_defaults(func=_config)
 
     mode = subparsers.add_parser("mode", help="switch the Nano ACTIVE (re-arms the triggers) or PASSIVE")
     add_port_option(mode)
     mode.add_argument("mode", choices=("active", "passive"), help="active: triggers armed; passive: safety only")
-    mode.add_argument("--timeout", type=float, default=0.5, metavar="S", help="seconds per attempt (default %(default)s)")
+    mode.add_argument("--timeout", type=float, default=0.5, metavar="S", help=TIMEOUT_HELP)
     add_config_options(mode)
     mode.set_defaults(func=_mode)
 

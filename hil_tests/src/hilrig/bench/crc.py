@@ -70,7 +70,8 @@ def main(argv=None) -> int:
         table_us = _time(table_crc16, data, args.repeat)
         fast_us = _time(crc16, data, args.repeat)
         rows.append((size, table_us, fast_us, table_us / fast_us))
-    lines = ["Best of 5 rounds each.", "", "| bytes | table loop (us) | binascii.crc_hqx (us) | ratio |", "| ---: | ---: | ---: | ---: |"]
+    lines = ["Best of 5 rounds each.", "", "| bytes | table loop (us) | binascii.crc_hqx (us) | ratio |",
+             "| ---: | ---: | ---: | ---: |"]
     lines += [f"| {s} | {t:.2f} | {f:.3f} | {r:.1f}x |" for s, t, f, r in rows]
     text = ("Same values on every size (checked before timing). Ratios are what to compare; the lead re-runs the\n"
             "absolute figures on a quiet machine.\n\n" + "\n".join(lines))
