@@ -79,6 +79,7 @@ def test_flight_folder_has_log_pictures_and_replays_to_the_same_decision(rig_fli
 
 
 def test_flight_folder_exports_to_csv_and_mcap_read_back_with_the_mcap_reader(rig_flight, tmp_path):
+    """The exports hold what the log holds (judged against the log itself, whatever the flight did)."""
     import csv
 
     from mcap.reader import make_reader
@@ -86,23 +87,27 @@ def test_flight_folder_exports_to_csv_and_mcap_read_back_with_the_mcap_reader(ri
     from groundstation.cli import main
 
     folder = rig_flight.folder
+    records = log_records(folder)
+    logged_triggers = [str(r["data"]["index"]) for r in records
+                       if r.get("kind") == "log" and r.get("what") == "trigger"]
+    distances = [r for r in records if r.get("event") == "NanoMessage" and r["message"]["name"] == "DISTANCE"]
+    states = [r for r in records if r.get("kind") == "log" and r.get("what") == "state"]
+    truth = [r for r in records if r.get("kind") == "truth"]
     assert main(["replay", str(folder), "--export", "csv", "--to", str(tmp_path / "csv")]) == 0
     with open(tmp_path / "csv" / "triggers.csv", newline="") as f:
-        triggers = list(csv.DictReader(f))
-    assert [t["index"] for t in triggers][:3] == ["1", "2", "3"]
+        assert [t["index"] for t in csv.DictReader(f)] == logged_triggers
     with open(tmp_path / "csv" / "distance.csv", newline="") as f:
-        assert len(list(csv.DictReader(f))) > 100
+        assert len(list(csv.DictReader(f))) == len(distances) > 100
     assert main(["replay", str(folder), "--export", "mcap", "--to", str(tmp_path / "f.mcap")]) == 0
+    counts, trigger_indices = {}, []
     with open(tmp_path / "f.mcap", "rb") as f:
-        reader = make_reader(f)
-        counts = {}
-        for _, channel, message in reader.iter_messages():
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            if channel.topic == "/nano/trigger":
-                assert json.loads(message.data)["index"] in (1, 2, 3)
-    assert counts["/nano/distance"] > 100 and counts["/nano/trigger"] >= 3 and counts["/sim/truth"] > 100
-    assert counts["/mission/state"] == len(rig_flight.checks["states"])
-    assert counts["/vision/decision"] >= 1
+            if channel.topic == "/mission/log" and json.loads(message.data)["what"] == "trigger":
+                trigger_indices.append(str(json.loads(message.data)["data"]["index"]))
+    assert counts["/nano/distance"] == len(distances) and counts["/sim/truth"] == len(truth) > 100
+    assert counts["/mission/state"] == len(states) and trigger_indices == logged_triggers
+    assert (folder / "timeseries.png").is_file() and (folder / "trajectory.png").is_file()
 
 
 # --- (2) a fake world ------------------------------------------------------------------------------
