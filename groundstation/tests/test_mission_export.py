@@ -221,3 +221,13 @@ def test_a_damaged_record_is_one_line_for_every_export(tmp_path, capsys, record,
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0] and "record 18" in err[0], (argv, err)
     assert not (folder / "flight.mcap").exists()
+
+
+def test_every_flight_log_header_holds_the_wall_clock_of_its_start(tmp_path):
+    import time
+
+    from groundstation.mission.flightlog import read_log
+
+    before = time.time()
+    header = read_log(tiny_flight(tmp_path / "f"))[0]
+    assert before - 1 <= header["wall_at_start_s"] <= time.time() and header["wall_at_start"].endswith("Z")

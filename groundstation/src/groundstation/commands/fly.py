@@ -156,7 +156,7 @@ def _print_log(t, ev) -> None:
 def _fly(args) -> int:
     from ..app import Devices, FlightConfig, build_flight
     from ..clock import FlightClock
-    from ..logsetup import set_mission_clock, wall_iso
+    from ..logsetup import set_mission_clock
     from ..ports import choose_port
     from .link import check_port_exists
 
@@ -172,8 +172,7 @@ def _fly(args) -> int:
         FlightConfig(mission=cfg, out_dir=_out(args, "flight"), vision=settings.vision_options(),
                      on_log=_print_log,
                      header={"where": "real flight", "port": port, "drone_address": address, "latency_ms": latency_ms,
-                             "settings_file": str(settings.path or ""), "profile": settings.profile,
-                             "wall_at_start": wall_iso(), "wall_at_start_s": time.time()}),
+                             "settings_file": str(settings.path or ""), "profile": settings.profile}),
         Devices(port=port, drone_address=address, video_latency_s=latency_ms / 1000.0),
         clock)
     with flight.open():

@@ -18,8 +18,8 @@
 ``/nano/trigger``, ``/nano/<message>``, ``/drone/navdata``, ``/mission/state``, ``/mission/log``,
 ``/mission/command``, ``/mission/pose`` (estimate), ``/sim/truth``, ``/vision/decision``) with a
 JSON schema each, so Foxglove Studio plots any field. ``t`` is the mission time in every message;
-the MCAP log time is the wall clock: the header's ``wall_at_start_s`` (written by ``groundstation
-fly``), else the log file's modification time minus the flight's duration.
+the MCAP log time is the wall clock: the header's ``wall_at_start_s`` (every flight log has it),
+else (older logs) the log file's modification time minus the flight's duration.
 """
 
 from __future__ import annotations
@@ -286,7 +286,7 @@ def export_mcap(folder, to=None) -> pathlib.Path:
     times = [r["t"] for r in records if isinstance(r.get("t"), (int, float))]
     t0, t1 = (min(times), max(times)) if times else (0.0, 0.0)
     start = records[0].get("wall_at_start_s")
-    if isinstance(start, (int, float)):           # `groundstation fly` writes the wall clock of the start
+    if isinstance(start, (int, float)) and not isinstance(start, bool):   # the header's wall clock of the start
         wall_at_zero_ns = int(start * 1e9)
     else:
         try:

@@ -4,7 +4,8 @@ pictures and summaries written next to it.
 Each line of ``flight.jsonl`` is one JSON object with ``t`` (seconds of the mission clock) and
 ``kind``:
 
-- ``header``: the mission configuration, the vision options, where the flight ran;
+- ``header``: the mission configuration, the vision options, where the flight ran, and the wall
+  clock of the start (``wall_at_start`` ISO 8601 UTC, ``wall_at_start_s`` epoch seconds);
 - ``in``: an event given to the state machine (``event`` names its class; a Nano message is under
   ``message``) -- enough to run the state machine again offline (``groundstation replay``);
 - ``out``: an action the state machine asked for;
@@ -68,6 +69,16 @@ class FlightLog:
         self._lock = threading.Lock()
 
     def write(self, kind: str, t: float | None, /, **fields) -> None:
+        if kind == "header":
+            # the wall clock (UTC) when the flight began, so that the mission times of the log can be put
+            # beside a video, a radio log or another machine's log (the exports use it)
+            import time
+
+            from ..logsetup import wall_iso
+
+            now = time.time()
+            fields.setdefault("wall_at_start_s", now)
+            fields.setdefault("wall_at_start", wall_iso(now))
         record = {"t": t, "kind": kind, **_clean(fields)}
         line = json.dumps(record, allow_nan=False)
         with self._lock:
