@@ -36,7 +36,7 @@ def test_every_mission_field_and_analyzer_parameter_is_a_key():
               if p.kind is p.KEYWORD_ONLY and isinstance(p.default, (bool, int, float, str))}
     assert set(keys["vision"]) | set(st.CAMERA_IN_VISION) == params
     assert {"hfov_deg", "template", "video_latency_ms"} <= set(keys["camera"])
-    assert {"port", "baudrate"} <= set(keys["link"]) and "address" in keys["drone"]
+    assert set(keys["link"]) == {"port"} and "address" in keys["drone"]
 
 
 def test_a_field_added_to_the_dataclass_appears_in_the_file_with_its_comment(monkeypatch):

@@ -67,7 +67,7 @@ class LinkSettings:
     """The serial link to the Nano (the XBee adapter)."""
 
     port: str = ""                     # serial port; empty: the one XBee-like adapter `groundstation ports` finds
-    baudrate: int = 57600              # the XBee's serial speed (the firmware's, docs/hardware.md)
+    # (the serial speed is the firmware's and the protocol's, 57600: not a setting)
 
 
 @dataclasses.dataclass(frozen=True)

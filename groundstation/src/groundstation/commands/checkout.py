@@ -76,7 +76,7 @@ def run(args) -> int:
         return line.rstrip("\n")
 
     print(f"check-out: Nano on {port}, drone {address}; the motors are never started", file=sys.stderr)
-    with Link(port, baudrate=settings.get("link", "baudrate")).open() as link:
+    with Link(port).open() as link:
         report = Checkout(link, open_drone, settings, seconds=args.seconds, ask=ask, say=say,
                           trigger_timeout=args.trigger_timeout).run(port=port, address=address)
     path = report.save(out)
