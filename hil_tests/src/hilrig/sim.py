@@ -28,47 +28,63 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=PROG, description="Fly the simulated drone with the real firmware on the simulated Nano: the "
                                "same flight as 'groundstation fly', against the rig. See docs/demo.md.")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="catalogue name or file (default %(default)s)")
-    p.add_argument("--latency-ms", type=float, default=400.0, help="simulated video latency (default %(default)s)")
-    p.add_argument("--speed", type=float, default=1.0,
+    from groundstation.logsetup import add_verbosity_options
+
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME|FILE",
+                   help="catalogue name or file (default %(default)s)")
+    p.add_argument("--latency-ms", type=float, metavar="MS",
+                   help="simulated video latency (default [camera] video_latency_ms of the configuration file, 400)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="simulated seconds per wall second, both simulators (default %(default)s)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object (the last line)")
     mission_options(p)
+    add_verbosity_options(p)
     return p
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from groundstation.checks import check_positive
-    from groundstation.commands.fly import _print_log, mission_config
+    import json
+
+    from groundstation.checks import check_positive, check_range
+    from groundstation.commands.fly import _print_log, mission_config, settings_of
     from groundstation.errors import GroundStationError
     from groundstation.view.cli import open_flight_view, view_wanted
+    from groundstation.logsetup import configure, set_mission_clock
 
     from .closedloop import fly
-    from .demo import summary_lines
+    from .demo import summary_json, summary_lines
     from .nano import SimNanoError
+
+    configure(args.verbose, args.quiet)
 
     out = pathlib.Path(args.out or f"flights/sim-{time.strftime('%Y%m%d-%H%M%S')}")
 
     def ready():
-        print(f"simulated flight: scenario {args.scenario}, video latency {args.latency_ms:g} ms, speed "
+        print(f"simulated flight: scenario {args.scenario}, video latency {latency_ms:g} ms, speed "
               f"x{args.speed:g}; flight folder {out}", flush=True)
-        print("  (mission seconds; x, y in metres from the take-off point, the ground station's estimate; the "
+        print("  (wall-clock UTC; mission seconds; x, y in metres from the take-off point, the ground station's "
+              "estimate; the "
               "summary gives the simulator's true world positions)", flush=True)
 
     dashboard = []
-
-    def on_runner(runner, rig):   # the operator's dashboard, printed before take-off (docs/operator.md)
-        server = open_flight_view(args, runner, runner.out)
-        if server is not None:
-            dashboard.append(server)
 
     try:
         check_positive(args.max_seconds, "--max-seconds")
         check_positive(args.speed, "--speed")
         view_wanted(args)
-        cfg = mission_config(args)
-        result = fly(args.scenario, out, latency_ms=args.latency_ms, speed=args.speed, config=cfg,
-                     on_log=_print_log, max_seconds=args.max_seconds, vision_options={"detector": args.detector},
+        settings = settings_of(args)           # the configuration file, its profile, --set, the options
+        cfg = mission_config(args, settings)
+        latency_ms = check_range(settings.get("camera", "video_latency_ms"), "--latency-ms", 0.0, 5000.0)
+
+        def on_runner(runner, rig):
+            set_mission_clock(lambda: runner.clock.now() if runner.clock.started else None)
+            server = open_flight_view(args, runner, runner.out)   # the operator's dashboard (docs/operator.md)
+            if server is not None:
+                dashboard.append(server)
+
+        result = fly(args.scenario, out, latency_ms=latency_ms, speed=args.speed, config=cfg,
+                     on_log=_print_log, max_seconds=args.max_seconds, vision_options=settings.vision_options(),
                      on_ready=ready, on_runner=on_runner)
     except SimNanoError as exc:
         print(f"{PROG}: error: the simulated Nano: {exc} (make -C hil_tests build)", file=sys.stderr)
@@ -82,8 +98,12 @@ def main(argv=None) -> int:
     finally:
         for server in dashboard:
             server.stop()
-    for line in summary_lines(result):
-        print(line)
+        set_mission_clock(None)
+    if args.json:
+        print(json.dumps(summary_json(result)))
+    else:
+        for line in summary_lines(result):
+            print(line)
     return 0 if result.ok else 1
 
 

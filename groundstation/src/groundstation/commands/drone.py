@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pathlib
 import sys
 import time
@@ -15,8 +16,11 @@ def register(subparsers) -> None:
     drone = subparsers.add_parser("drone", help="talk to an AR.Drone 2.0 (or the simulator)")
     drone_sub = drone.add_subparsers(dest="drone_command", metavar="ACTION")
     status = drone_sub.add_parser("status", help="print one navdata packet: state, battery, attitude")
-    status.add_argument("--address", default=DEFAULT_ADDRESS, help="drone address (default %(default)s)")
-    status.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for navdata (default %(default)s)")
+    status.add_argument("--address", default=DEFAULT_ADDRESS, help="the drone's address (default %(default)s)")
+    status.add_argument("--timeout", type=float, default=3.0, metavar="S",
+                        help="seconds to wait for navdata (default %(default)s)")
+    status.add_argument("--json", action="store_true",
+                        help="print one JSON object (with the wall-clock time of the packet)")
     status.set_defaults(func=_status)
     drone.set_defaults(func=lambda args: _usage(drone))
 
@@ -24,10 +28,11 @@ def register(subparsers) -> None:
         "video", help="decode a recorded PaVE stream to PNG frames, or record the drone's stream",
         description="groundstation video FILE.bin --out DIR  |  groundstation video --address A --record FILE")
     video.add_argument("file", nargs="?", help="recorded PaVE/H.264 stream (TCP 5555 bytes)")
-    video.add_argument("--out", help="folder for the PNG frames (with FILE)")
+    video.add_argument("--out", metavar="DIR", help="folder for the PNG frames (with FILE)")
     video.add_argument("--address", help="record from the drone at this address instead")
-    video.add_argument("--record", help="file to write the raw stream to (with --address)")
-    video.add_argument("--seconds", type=float, default=10.0, help="recording length (default %(default)s)")
+    video.add_argument("--record", metavar="FILE", help="file to write the raw stream to (with --address)")
+    video.add_argument("--seconds", type=float, default=10.0, metavar="S",
+                       help="recording length (default %(default)s)")
     video.set_defaults(func=_video)
 
 
@@ -69,6 +74,9 @@ def _status(args) -> int:
     finally:
         client.stop()
         transport.close()
+    if args.json:
+        print(json.dumps(status_json(args.address, nav)))
+        return 0
     print(f"address      {args.address}")
     print(f"sequence     {nav.sequence}")
     print(f"state        0x{int(nav.state):08x} {' '.join(nav.state_names)}")
@@ -83,6 +91,24 @@ def _status(args) -> int:
         print(f"altitude     {d.altitude_m:.3f} m")
         print(f"velocity     vx {d.vx:+.3f}  vy {d.vy:+.3f}  vz {d.vz:+.3f} m/s")
     return 0
+
+
+def status_json(address: str, nav) -> dict:
+    """One navdata packet as a JSON-able dict: what ``drone status`` prints, plus the wall-clock time."""
+    from ..drone.navdata import ControlState
+    from ..logsetup import stamps
+
+    out = {"address": address, "sequence": nav.sequence, "state": int(nav.state), "state_names": list(nav.state_names),
+           "demo": None, **stamps()}
+    d = nav.demo
+    if d is not None:
+        control = d.control_state
+        out["demo"] = {"control": control.name if isinstance(control, ControlState) else control,
+                       "battery_percent": d.battery_percent, "pitch_deg": round(d.theta_deg, 3),
+                       "roll_deg": round(d.phi_deg, 3), "yaw_deg": round(d.psi_deg, 3),
+                       "altitude_m": round(d.altitude_m, 4), "vx": round(d.vx, 4), "vy": round(d.vy, 4),
+                       "vz": round(d.vz, 4)}
+    return out
 
 
 def _video(args) -> int:
