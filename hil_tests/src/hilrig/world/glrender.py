@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import atexit
 import collections
+import os
 import threading
 import time
 
@@ -43,6 +44,7 @@ ANISOTROPY = 16.0
 NEAR_M = 0.02  # geometry nearer than this to the camera plane is clipped (the hull keeps boxes 0.1 m off)
 MAX_WORLDS = 32  # vertex buffers kept (the catalogue has 22 scenarios)
 MAX_TEXTURES = 64
+LP_THREADS = 1  # llvmpipe's rasteriser threads in the renderer process (see GLRenderer)
 START_TIMEOUT_S = 120.0  # the renderer process imports numpy, OpenCV, moderngl: long on a loaded machine
 DRAW_TIMEOUT_S = 60.0  # a first draw builds a world's textures; a degraded frame on llvmpipe takes seconds
 
@@ -451,11 +453,16 @@ class GLRenderer:
         # A fresh interpreter (not fork: this process has threads; not multiprocessing's spawn, which
         # re-imports the caller's main script), talking pickles over a socket pair.
         ours, theirs = socket.socketpair()
+        env = dict(os.environ)
+        # llvmpipe rasterises on one thread of its own unless told otherwise: with one per CPU it
+        # takes both cores of a 2-core machine in bursts and the simulated Nano (simavr, paced in
+        # real time) falls behind, which shifts its trigger times (LP_NUM_THREADS=2 to compare).
+        env.setdefault("LP_NUM_THREADS", str(LP_THREADS))
         with theirs:
             self._process = subprocess.Popen(
                 [sys.executable, "-c", "import sys; from hilrig.world.glrender import serve_fd; "
                  "serve_fd(int(sys.argv[1]), sys.argv[2])", str(theirs.fileno()), backend],
-                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, env=env)
         self._conn = Connection(ours.detach())
         self._lock = threading.Lock()
         self._sent: collections.OrderedDict = collections.OrderedDict()  # id(world) -> world
