@@ -17,7 +17,7 @@ takes through a camera:
 5. sensor noise: shot noise, variance ``shot_noise_dn * signal``, and read noise of
    ``read_noise_dn`` grey levels; then rounding to 8 bits.
 
-Where every default comes from is in docs/simulator.md ("The camera's flaws").
+Where every default comes from: docs/scenarios.md, "The camera's flaws".
 """
 
 from __future__ import annotations
