@@ -220,7 +220,8 @@ $(BUILD)/fuzz/fuzz_sign: test/fuzz/fuzz_sign.cpp $(FUZZ_C) $(wildcard src/*.h) $
 
 fuzz: $(BUILD)/fuzz/fuzz_sign
 	@mkdir -p $(BUILD)/fuzz-corpus
-	$(BUILD)/fuzz/fuzz_sign -max_total_time=$(FUZZ_SECONDS) -seed=1 -print_final_stats=1 $(BUILD)/fuzz-corpus 2>&1 \
+	$(BUILD)/fuzz/fuzz_sign -max_total_time=$(FUZZ_SECONDS) -seed=1 -print_final_stats=1 -artifact_prefix=$(BUILD)/fuzz/ \
+		$(BUILD)/fuzz-corpus 2>&1 \
 		| grep -E '^(#[0-9]+ +DONE|Done|stat::number_of_executed_units|==|SUMMARY|.*ERROR|.*oracle)' ; \
 		test $${PIPESTATUS[0]} -eq 0
 
