@@ -82,6 +82,8 @@ def test_a_second_radio_is_refused_every_time_and_the_approach_goes_on(nano_flig
     for kind, n in sent.items():
         assert getattr(health, kind) == n, f"{kind}: {getattr(health, kind)} counted of {n} sent"
     assert health.rx_throttled == 0 and health.key_state == p.KeyState.SET
+    # the 24 ms mac checks cost the LIDAR no reading (commands are handled after the sensor's poll)
+    assert health.invalid_readings == 0 and health.i2c_errors == 0, health
     assert len(flight.messages(p.Ack, p.Nack)) == answered_before, "a stranger's frame was answered"
     # the approach went on: three triggers, then PASSIVE by the third trigger, never by a command
     assert_three_triggers(flight.messages(p.Trigger), profile)
@@ -109,6 +111,7 @@ def test_a_flood_is_throttled_and_the_triggers_still_come(nano_flight):
     assert health.rx_throttled > 5 * health.rx_bad_signature > 0
     assert_three_triggers(flight.messages(p.Trigger), profile)
     assert health.measure_rate_hz > 150, "the flood took the loop from the LIDAR"
+    assert health.invalid_readings == 0, health
 
 
 def test_pairing_needs_the_jumper_then_the_new_key_works_and_the_old_does_not(simnano_build, tmp_path):
@@ -140,3 +143,4 @@ def test_pairing_needs_the_jumper_then_the_new_key_works_and_the_old_does_not(si
         h = last_health(flight)
         assert h.rx_bad_signature == 1 and h.key_state == p.KeyState.SET
         assert flight.messages(p.Mode)[-1].mode == p.OpMode.ACTIVE
+

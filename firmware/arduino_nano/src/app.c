@@ -303,9 +303,6 @@ static void app_on_reading(app_t *a, uint32_t now_ms, const lidar_reading_t *r)
 
 uint8_t app_step(app_t *a, uint32_t now_ms)
 {
-    app_rx_ctx_t ctx = {a, now_ms};
-    link_receive(&a->link, APP_RX_PER_PASS, app_on_frame, &ctx);
-
     lidar_reading_t r;
     if (lidar_poll(&a->lidar, now_ms, &r))
         app_on_reading(a, now_ms, &r);
@@ -335,6 +332,13 @@ uint8_t app_step(app_t *a, uint32_t now_ms)
             a->next_health_ms = now_ms + HEALTH_PERIOD_MS;
         health = 1;
     }
+
+    /* Commands last: checking a signature blocks the loop for 24 ms (sha256.h), a SET_CONFIG for
+     * up to 100 ms more. Done before the LIDAR poll, that time would count against the
+     * measurement started with this pass's (then stale) now_ms and end in a busy timeout; done
+     * here, the next pass polls with a fresh time and finds the measurement finished. */
+    app_rx_ctx_t ctx = {a, now_ms};
+    link_receive(&a->link, APP_RX_PER_PASS, app_on_frame, &ctx);
 
     link_poll(&a->link, now_ms);
     return health;
