@@ -38,7 +38,7 @@ def test_port_vanishing_and_coming_back(nano_flight):
     deadline = time.monotonic() + 5
     while flight.link.status != LinkStatus.CONNECTED and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert flight.link.status == LinkStatus.CONNECTED and flight.link.counters["reopens"] == 1
+    assert flight.link.status == LinkStatus.CONNECTED and flight.link.stats["reopens"] == 1
     ack = flight.command(Ping(), timeout=0.5, retries=3)
     assert ack.cmd_msgid == Ping.ID
     flight.run(2.5)
@@ -64,7 +64,7 @@ def test_impaired_link_accepts_no_corrupted_message(nano_flight, tmp_path, impai
     flight.sim.resume()
     acks = 0
     while flight.sim.time < profile.end:
-        ack = flight.link.send_command(Ping(), timeout=0.3, retries=8)
+        ack = flight.link.commander.send(Ping(), timeout=0.3, retries=8).check()
         assert ack.cmd_msgid == Ping.ID
         acks += 1
         time.sleep(0.02)
@@ -117,9 +117,9 @@ def test_cli_listen_ping_config_mode(nano_flight, capsys):
 
     assert cli.main(["config", port]) == 0
     assert "thresholds   150 135 120 cm" in capsys.readouterr().out
-    assert cli.main(["config", port, "--thresholds", "160", "140", "125", "--safety", "55"]) == 0
+    assert cli.main(["config", port, "--thresholds", "165", "150", "135", "--safety", "55"]) == 0
     out = capsys.readouterr().out
-    assert "thresholds   160 140 125 cm" in out and "safety       55 cm" in out
+    assert "thresholds   165 150 135 cm" in out and "safety       55 cm" in out
 
     assert cli.main(["mode", port, "passive"]) == 0
     assert "mode PASSIVE (COMMAND)" in capsys.readouterr().out

@@ -114,7 +114,7 @@ def _ping(args) -> int:
     with _open(args.port) as link:
         for _ in range(args.count):
             t0 = time.monotonic()
-            ack = link.send_command(Ping(), timeout=args.timeout)
+            ack = link.commander.send(Ping(), timeout=args.timeout).check()
             rtt = (time.monotonic() - t0) * 1000
             print(f"ACK from the Nano: {rtt:.1f} ms (Nano time {ack.time_ms} ms)")
     return 0
@@ -123,7 +123,7 @@ def _ping(args) -> int:
 def _get_config(link, timeout):
     from ..protocol import Config, GetConfig
 
-    ack = link.send_command(GetConfig(), timeout=timeout)
+    ack = link.commander.send(GetConfig(), timeout=timeout).check()
     item = link.wait_for(Config, timeout=max(2.0, 4 * timeout), predicate=lambda m: m.time_ms >= ack.time_ms)
     return item.message
 
@@ -142,13 +142,18 @@ _OPTION = {"threshold1_cm": "--thresholds T1", "threshold2_cm": "--thresholds T2
 
 
 def check_config(fields: dict) -> None:
-    """Raises ValueError naming the rule a (partial) configuration breaks, as the Nano would refuse it.
+    """Raises ValueError naming the rule a (partial) configuration breaks.
 
-    The rules are SET_CONFIG's (protocol/messages.json): every field within its range, then
-    threshold1 > threshold2 > threshold3 > safety with each gap between thresholds more than twice
-    the hysteresis. Only the rules whose fields are all given are checked, so that the options of a
-    command line can be checked before the port is opened and the merged configuration after.
+    First the rules of SET_CONFIG, as the Nano would refuse it (protocol/messages.json): every
+    field within its range, then threshold1 > threshold2 > threshold3 > safety with each gap
+    between thresholds more than twice the hysteresis. Then the mission's own
+    (:func:`groundstation.mission.config.check_nano_config`): a configuration the Nano accepts but
+    the ground station would refuse to fly with (thresholds not ~15 cm apart, a DISTANCE rate
+    under 5 Hz) is refused here too, rather than saved to the EEPROM. Only the rules whose fields
+    are all given are checked, so that the options of a command line can be checked before the
+    port is opened and the merged configuration after.
     """
+    from ..mission.config import MissionConfig, check_nano_config
     from ..protocol import SetConfig
 
     for name, _wire, _code, lo, hi, _enum in SetConfig.FIELDS:
@@ -167,6 +172,9 @@ def check_config(fields: dict) -> None:
             if t[i] is not None and t[i + 1] is not None and not t[i] - t[i + 1] > 2 * h:
                 raise ValueError(f"--thresholds: the gap T{i + 1}-T{i + 2} ({t[i] - t[i + 1]} cm) must be more "
                                  f"than twice the hysteresis ({h} cm)")
+    problems = check_nano_config(MissionConfig(), fields)
+    if problems:
+        raise ValueError(f"--{problems[0]} (the mission would refuse to take off)")
 
 
 def _config(args) -> int:
@@ -192,7 +200,7 @@ def _config(args) -> int:
                 "distance_rate_hz")}
             fields.update(changes)
             check_config(fields)  # with the Nano's other fields, e.g. the new T3 under its safety distance
-            link.send_command(SetConfig(**fields), timeout=args.timeout)  # ValueError names a bad field
+            link.commander.send(SetConfig(**fields), timeout=args.timeout).check()  # ValueError names a bad field
             current = _get_config(link, args.timeout)
         _print_config(current)
     return 0
@@ -204,7 +212,7 @@ def _mode(args) -> int:
     wanted = OpMode.ACTIVE if args.mode == "active" else OpMode.PASSIVE
     _check_timeout(args)
     with _open(args.port) as link:
-        ack = link.send_command(SetMode(mode=wanted), timeout=args.timeout)
+        ack = link.commander.send(SetMode(mode=wanted), timeout=args.timeout).check()
         try:
             item = link.wait_for(Mode, timeout=2.0, predicate=lambda m: m.time_ms >= ack.time_ms)
             m = item.message
