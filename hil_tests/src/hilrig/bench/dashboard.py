@@ -129,10 +129,10 @@ def replay_shot(folder: pathlib.Path, browser, path: pathlib.Path) -> None:
         page = browser.new_page(viewport=VIEWPORT)
         page.goto(server.url)
         page.wait_for_function("window.dashboard.state !== null")
-        for _ in range(12):
+        for _ in range(60):   # a flight on a loaded machine may hold for its video many times first
             page.click("#rp-next")
             page.wait_for_timeout(150)
-            if page.text_content("#state-name") in ("SIDESTEP", "AVOID", "PASS"):
+            if page.text_content("#state-name") in ("SIDESTEP", "PASS"):
                 break
         page.wait_for_timeout(800)
         page.screenshot(path=str(path))
