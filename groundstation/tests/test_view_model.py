@@ -284,3 +284,14 @@ def test_a_long_path_is_thinned_for_the_page_keeping_its_ends():
     out = _thin(path)
     assert len(out) == SENT_PATH_POINTS and out[0] == path[0] and out[-1] == path[-1]
     assert _thin(path[:10]) == path[:10]
+
+
+def test_replay_command_line_refuses_bad_view_arguments_in_one_line(tmp_path, capsys):
+    from groundstation.cli import main
+
+    assert main(["replay", str(tmp_path), "--view", "0", "--no-view"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--no-view" in err
+    assert main(["replay", str(tmp_path), "--view", "0"]) == 1          # not a flight folder: nothing served
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a flight folder" in err
