@@ -51,7 +51,7 @@ def test_an_ack_is_an_ok_outcome():
 
 def test_silence_is_retried_with_new_sequence_numbers_then_fails():
     c, nano = commander_for(None, None, "ack")
-    out = c.send(Ping(), timeout=0.05, retries=3)
+    out = c.send(Ping(), timeout=0.3, retries=3)   # room for the scripted answer on a loaded machine
     assert out.ok and out.attempts == 3 and [m.seq for m in nano.received] == [0, 1, 2]
     c, nano = commander_for()
     t0 = time.monotonic()

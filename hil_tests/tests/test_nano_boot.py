@@ -30,7 +30,7 @@ def test_boot_sends_boot_mode_and_config_first(nano_flight):
     assert (boot.protocol_version, boot.layout_hash) == (PROTOCOL_VERSION, LAYOUT_HASH)
     assert boot.seq == 0
     assert isinstance(first[1], Mode) and first[1].mode == OpMode.ACTIVE and first[1].reason == ModeReason.BOOT
-    assert flight.link.problem is None
+    assert flight.link.session.problem is None
 
 
 def test_health_every_second_with_the_sensor_rate(nano_flight):
