@@ -75,7 +75,8 @@ class FreeSpace:
                 "pass_depth_m": self.pass_depth_m}
 
 
-def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = ALTITUDE_M, depth_sigma_m=None):
+def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = ALTITUDE_M, depth_sigma_m=None,
+                expanding=None):
     """Which points block the flight and which show free space.
 
     Parameters
@@ -90,6 +91,11 @@ def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = A
         :data:`MAX_RELATIVE_SIGMA` of the depth: a corner where a near edge crosses a far
         surface moves with neither) takes neither role.
 
+    expanding : ndarray of bool, shape (N,), optional
+        Points whose expansion is measurably positive (inverse depth beyond 2 sigma). Only those
+        are free evidence: a point that does not move at all is as likely fixed to the image
+        (vignetting, compression blocks, dirt on the lens, a silhouette corner) as far away.
+
     Returns
     -------
     obstacle, free : ndarray of bool, shape (N,)
@@ -103,12 +109,14 @@ def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = A
         ok &= ~(np.where(np.isfinite(sz), sz, np.inf) > MAX_RELATIVE_SIGMA * np.maximum(zz, 1e-9)) | (zz >= pass_depth_m)
     obstacle = ok & (zz < pass_depth_m) & (np.abs(t[:, 1]) * zz <= altitude_m)
     free = ok & (zz >= pass_depth_m) & (np.abs(t[:, 1]) * pass_depth_m <= altitude_m)
+    if expanding is not None:
+        free &= np.asarray(expanding, bool)
     return obstacle, free
 
 
 def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pass_depth_m: float,
                      altitude_m: float = ALTITUDE_M, n_bands: int = N_BANDS,
-                     min_free_points: int = MIN_FREE_POINTS, depth_sigma_m=None) -> FreeSpace:
+                     min_free_points: int = MIN_FREE_POINTS, depth_sigma_m=None, expanding=None) -> FreeSpace:
     """The band map of :class:`FreeSpace`.
 
     Parameters
@@ -120,7 +128,7 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
         Horizontal tangents of the left and right frame edges (left_tan > right_tan).
     pass_depth_m, altitude_m : float
     n_bands, min_free_points : int
-    depth_sigma_m : ndarray, shape (N,), optional
+    depth_sigma_m, expanding : ndarray, shape (N,), optional
         See :func:`point_roles`.
     """
     check_range(n_bands, "n_bands", 1, 512)
@@ -129,7 +137,8 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
         raise ValueError(f"left_tan: {left_tan!r} must exceed right_tan {right_tan!r}")
     t = np.asarray(tangents, float).reshape(-1, 2)
     z = np.asarray(depth_m, float)
-    obstacle, free = point_roles(t, z, pass_depth_m=pass_depth_m, altitude_m=altitude_m, depth_sigma_m=depth_sigma_m)
+    obstacle, free = point_roles(t, z, pass_depth_m=pass_depth_m, altitude_m=altitude_m, depth_sigma_m=depth_sigma_m,
+                                 expanding=expanding)
     edges = np.linspace(left_tan, right_tan, n_bands + 1)
     # Band of each point by its tangent; the same rule mirrored for u < 0, so a picture flipped
     # left to right gives the mirrored bands exactly.

@@ -465,9 +465,10 @@ class Analyzer:
         # it is compressed, vignetted and blurred, too poor in features to call unknown.
         left_tan, right_tan = min(left_tan, MAX_BAND_TAN), max(right_tan, -MAX_BAND_TAN)
         sz = depth.depth_sigma_m
+        expanding = depth.inverse_depth > 2.0 * depth.sigma
         space = free_space_bands(tan3, z, left_tan=left_tan, right_tan=right_tan, pass_depth_m=pass_depth,
-                                 depth_sigma_m=sz)
-        obstacle, free = point_roles(tan3, z, pass_depth_m=pass_depth, depth_sigma_m=sz)
+                                 depth_sigma_m=sz, expanding=expanding)
+        obstacle, free = point_roles(tan3, z, pass_depth_m=pass_depth, depth_sigma_m=sz, expanding=expanding)
         labels = np.where(obstacle, OBSTACLE, np.where(free, FREE, -1)).astype(np.int8)
         timings["free_space"] = 1e3 * (time.perf_counter() - t0)
         t0 = time.perf_counter()
