@@ -39,8 +39,9 @@ LINK_BD = 6                             # BD index of 57600 (digi.xbee.profile.F
 USUAL_BAUDS = (57600, 9600, 115200, 38400, 19200, 4800, 2400, 1200)
 GUARD_TIME_S = 1.0                      # GT default 0x3E8 ms: silence needed before and after "+++"
 GUARD_MARGIN_S = 0.1                    # on top of the guard time: USB adapters buffer a little
+ANSWER_SLACK_S = 0.5                    # at least this long is waited for the OK past the guard time
 QUIET_S = 0.15                          # silence after the OK that proves command mode (Nano frames: 10 Hz)
-COMMAND_TIMEOUT_S = 1.0                 # an AT command is answered within a few ms; this is generous
+COMMAND_TIMEOUT_S = 2.0                 # an AT command is answered within a few ms; this is generous
 NODE_NAME_MAX = 20                      # NI: 1-20 printable ASCII characters, no leading space
 KEY_BYTES = 16                          # KY: AES-128
 CHANNELS = (0x0C, 0x17)                 # CH range both the XBee (0x0B-0x1A) and the PRO (0x0C-0x17) take
@@ -161,14 +162,14 @@ class ATCommandMode:
         self._lines.clear()
         ser.write(b"+++")
         ser.flush()
-        # The OK comes one guard time after the last '+'; half a guard time more (at least 0.2 s)
+        # The OK comes one guard time after the last '+'; half a guard time more (at least 0.5 s)
         # covers a slow USB adapter without making the search over eight baud rates slow. Until
         # then the other radio's packets still come out (the Nano sends ten a second): lines of
         # binary junk, possibly glued to the front of the OK, and which may hold "OK\r" itself. So
         # an OK counts only from 0.9 guard times after the "+++" (the radio waits the whole guard
         # time), and only when the port then stays quiet: in command mode the radio forwards nothing.
         sent = self.clock()
-        deadline = sent + self.guard_time + GUARD_MARGIN_S + max(0.2, self.guard_time / 2)
+        deadline = sent + self.guard_time + GUARD_MARGIN_S + max(ANSWER_SLACK_S, self.guard_time / 2)
         while True:
             answer = self._read_line(deadline - self.clock())
             if answer is None:
