@@ -212,3 +212,18 @@ def test_fly_refuses_a_folder_that_holds_a_flight(tmp_path, capsys):
         assert err.count("\n") == 1 and "already holds a flight (flight.jsonl): choose another --out folder" in err
     with pytest.raises(GroundStationError, match="already holds a flight"):
         FlightLog(tmp_path)
+
+
+def test_an_echoed_signed_command_is_written_to_the_log_as_json():
+    # a port that echoes (loop://) hands our own signed SET_MODE back: the log must still be JSON
+    import json
+
+    from groundstation.mission.events import NanoMessage, event_from_dict, event_to_dict
+    from groundstation.protocol import OpMode, SetMode
+    from groundstation.protocol._generated import Signature
+
+    msg = SetMode(mode=OpMode.ACTIVE, signature=Signature(link_id=1, timestamp=123456, mac=b"\x01\x02\x03\x04\x05\x06"))
+    d = json.loads(json.dumps(event_to_dict(NanoMessage(1.5, msg))))
+    assert d["message"]["signature"] == {"link_id": 1, "timestamp": 123456, "mac": "010203040506"}
+    back = event_from_dict(d)
+    assert back.message.NAME == "SET_MODE" and back.message.mode == OpMode.ACTIVE

@@ -167,8 +167,14 @@ ACTIONS = {cls.__name__: cls for cls in (DroneCommand, NanoCommand, RequestFrame
 
 # --- JSON ---------------------------------------------------------------------------------------
 def _plain(value):
+    """A JSON-able form of a message field: enums by value, bytes as hex, nested records as dicts
+    (a signed command that a port echoes back carries its ``Signature``)."""
     if isinstance(value, enum.Enum):
         return value.value
+    if isinstance(value, (bytes, bytearray)):
+        return value.hex()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
     return value
 
 
