@@ -19,6 +19,7 @@ def test_build_flight_wires_the_parts_on_the_clock_it_is_given(tmp_path):
                                   drone_ports={"video_port": 6555}), Half())
     assert flight.link.session.clock.rate == 0.5 and flight.drone.selector.clock.estimator.rate == 0.5
     assert flight.drone.ports["video"] == 6555 and flight.drone.selector.latency == 0.8
+    assert flight.link.transport.baudrate == 57600
     assert flight.analyzer.detector == "orb"
     assert not (tmp_path / "f").exists()               # nothing written before open()/run()
     with pytest.raises(GroundStationError, match="not open"):
@@ -31,6 +32,7 @@ def test_build_flight_wires_the_parts_on_the_clock_it_is_given(tmp_path):
     (FlightConfig(control_hz=0), Devices(port="loop://"), "control_hz"),
     (FlightConfig(), Devices(port=""), "port"),
     (FlightConfig(), Devices(port=42), "port"),
+    (FlightConfig(), Devices(port="loop://", baudrate=0), "baudrate"),
     (FlightConfig(), Devices(port="loop://", drone_address="not an address!"), "drone_address"),
     (FlightConfig(), Devices(port="loop://", video_latency_s=12), "video_latency_s"),
     (FlightConfig(), Devices(port="loop://", drone_ports={"telnet": 23}), "drone_ports"),

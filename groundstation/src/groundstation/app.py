@@ -30,6 +30,7 @@ from .link import Link
 from .mission.config import MissionConfig
 from .mission.flightlog import check_new_flight_folder
 from .mission.runner import CONTROL_HZ, Runner
+from .protocol import BAUD_DEFAULT
 from .vision import Analyzer
 
 
@@ -41,6 +42,8 @@ class Devices:
     ----------
     port : str or serial-like object
         The XBee's serial port: a path (``/dev/ttyUSB0``, a pty), a pyserial URL, or an open port object.
+    baudrate : int
+        The XBee's rate (57600).
     drone_address : str
         The drone's IPv4 address.
     drone_ports : dict
@@ -59,6 +62,7 @@ class Devices:
     """
 
     port: object
+    baudrate: int = BAUD_DEFAULT
     drone_address: str = DEFAULT_ADDRESS
     drone_ports: dict = dataclasses.field(default_factory=dict)
     video_latency_s: float = DEFAULT_VIDEO_LATENCY_S
@@ -225,7 +229,7 @@ def build_flight(config: FlightConfig, devices: Devices, clock=None) -> Flight:
             raise ValueError(f"clock: {clock!r} has no {name} (see groundstation.clock.FlightClock)")
     folder = check_flight_config(config)
     _check_devices(devices)
-    link = Link(devices.port, clock_rate=clock.rate)   # ValueError for a bad port argument
+    link = Link(devices.port, devices.baudrate, clock_rate=clock.rate)   # ValueError: a bad port or rate
     drone = ARDrone(devices.drone_address, video_latency=devices.video_latency_s,
                     connect_timeout=devices.connect_timeout_s, clock_rate=clock.rate, **devices.drone_ports)
     analyzer = Analyzer(**config.vision)
