@@ -31,6 +31,7 @@ from .link import Link
 from .mission.config import MissionConfig
 from .mission.flightlog import check_new_flight_folder
 from .mission.runner import CONTROL_HZ, Runner
+from .protocol import BAUD_DEFAULT
 from .vision import Analyzer
 
 
@@ -42,6 +43,8 @@ class Devices:
     ----------
     port : str or serial-like object
         The XBee's serial port: a path (``/dev/ttyUSB0``, a pty), a pyserial URL, or an open port object.
+    baudrate : int
+        The XBee's rate (57600).
     drone_address : str
         The drone's IPv4 address.
     drone_ports : dict
@@ -62,6 +65,7 @@ class Devices:
     """
 
     port: object
+    baudrate: int = BAUD_DEFAULT
     drone_address: str = DEFAULT_ADDRESS
     drone_ports: dict = dataclasses.field(default_factory=dict)
     video_latency_s: float = DEFAULT_VIDEO_LATENCY_S
@@ -231,7 +235,7 @@ def build_flight(config: FlightConfig, devices: Devices, clock=None) -> Flight:
     _check_devices(devices)
     # The key first: without one, one line saying to pair, before anything is connected.
     signer = signing.Signer.from_key_file(devices.key_file)
-    link = Link(devices.port, clock_rate=clock.rate, signer=signer)   # ValueError for a bad port argument
+    link = Link(devices.port, devices.baudrate, clock_rate=clock.rate, signer=signer)   # ValueError: a bad port or rate
     drone = ARDrone(devices.drone_address, video_latency=devices.video_latency_s,
                     connect_timeout=devices.connect_timeout_s, clock_rate=clock.rate, **devices.drone_ports)
     analyzer = Analyzer(**config.vision)
