@@ -33,6 +33,8 @@ NOMINAL_LIDAR_CM = (150.0, 135.0, 120.0)
 # The passage beside the frontal obstacle runs to this far past its front face (m): the box's
 # depth is unknown; the catalogue's boxes are 0.5 m deep and its lanes end 0.5 m past them.
 PASS_LENGTH_M = 1.0
+# Free evidence needs an expansion this many sigmas above none (freespace.point_roles).
+EXPANSION_SIGMAS = 1.0
 # tan(31 deg): half the AR.Drone 2.0's nominal 62 degree horizontal field of view.
 MAX_BAND_TAN = 0.601
 BASIS_SCORE = {"opposite": 0.3, "stepped": 0.2, "evidence": 0.2, "one-sided": 0.15, "ratio": 0.05, "unseen": 0.0}
@@ -465,7 +467,7 @@ class Analyzer:
         # it is compressed, vignetted and blurred, too poor in features to call unknown.
         left_tan, right_tan = min(left_tan, MAX_BAND_TAN), max(right_tan, -MAX_BAND_TAN)
         sz = depth.depth_sigma_m
-        expanding = depth.inverse_depth > 2.0 * depth.sigma
+        expanding = depth.inverse_depth > EXPANSION_SIGMAS * depth.sigma
         space = free_space_bands(tan3, z, left_tan=left_tan, right_tan=right_tan, pass_depth_m=pass_depth,
                                  depth_sigma_m=sz, expanding=expanding)
         obstacle, free = point_roles(tan3, z, pass_depth_m=pass_depth, depth_sigma_m=sz, expanding=expanding)
