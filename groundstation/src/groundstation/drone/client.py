@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import socket
 import time
@@ -13,6 +14,8 @@ from .navdata import AIRBORNE, ControlState, DroneState, Navdata
 from .navdata_client import ConfigHandshake, NavdataClient
 from .sender import AtSender, CommandState, UdpCommandTransport
 from .video import FrameBuffer, VideoClient, VideoPipeline
+
+log = logging.getLogger(__name__)
 
 DEFAULT_ADDRESS = "192.168.1.1"
 DEFAULT_VIDEO_LATENCY_S = 0.4  # the paper's measured latency; calibrate per set-up (docs/drone.md)
@@ -95,6 +98,8 @@ class ARDrone:
         timeout = self.connect_timeout if timeout is None else check_seconds(timeout, "timeout")
         if self._sender is not None:
             return self
+        log.info("drone: connecting to %s (navdata %d, AT %d, video %s)", self.address, self.ports["navdata"],
+                 self.ports["at"], self.ports["video"] if self._want_video else "off")
         try:
             transport = UdpCommandTransport(self.address, self.ports["at"], local_port=self._at_local_port)
             self._sender = AtSender(transport, self.commands).start()
@@ -110,9 +115,11 @@ class ARDrone:
                                  "(is this computer on the drone's Wi-Fi, and the drone switched on?)")
             self._wait(lambda: self.handshake.is_done(demo), timeout,
                        "the drone did not acknowledge general:navdata_demo")
-        except BaseException:
+        except BaseException as exc:
+            log.error("drone: connecting to %s failed: %s", self.address, exc)
             self.close()
             raise
+        log.info("drone: connected to %s (navdata_demo acknowledged)", self.address)
         return self
 
     def close(self) -> None:

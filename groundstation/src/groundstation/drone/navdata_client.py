@@ -11,6 +11,7 @@ forgets a client whose AT commands stopped, e.g. after a Wi-Fi drop).
 
 from __future__ import annotations
 
+import logging
 import socket
 import threading
 import time
@@ -20,6 +21,8 @@ from ..errors import DroneError
 from . import at
 from .navdata import DroneState, Navdata, NavdataError, parse_navdata
 from .worker import Worker
+
+log = logging.getLogger(__name__)
 
 BOOTSTRAP = b"\x01\x00\x00\x00"
 SILENCE_S = 1.0
@@ -185,6 +188,11 @@ class NavdataClient:
         except OSError:
             pass  # no route yet (Wi-Fi joining): the next attempt follows after the silence period
         self.stats["bootstraps"] += 1
+        if self.stats["bootstraps"] == 1:
+            log.info("drone: navdata bootstrap sent to %s:%d", *self.destination)
+        elif self.stats["bootstraps"] in (2, 10) or self.stats["bootstraps"] % 60 == 0:
+            log.warning("drone: no navdata from %s:%d for %g s; bootstrap %d sent", *self.destination,
+                        self.silence, self.stats["bootstraps"])
         self.handshake.restart()
 
     def _run(self) -> None:
@@ -209,9 +217,13 @@ class NavdataClient:
                 nav = parse_navdata(packet)
             except NavdataError as exc:
                 self.stats["bad_packets"] += 1
+                if self.stats["bad_packets"] in (1, 10, 100) or self.stats["bad_packets"] % 1000 == 0:
+                    log.warning("drone: bad navdata packet (%s); %d so far", exc, self.stats["bad_packets"])
                 self.last_error = exc
                 continue
             self.stats["packets"] += 1
+            if self.stats["packets"] == 1:
+                log.info("drone: first navdata from %s:%d", *self.destination)
             if nav.demo is not None:
                 self.stats["demo_packets"] += 1
             self.last_arrival = arrival

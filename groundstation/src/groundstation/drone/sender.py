@@ -10,6 +10,7 @@ of flying on with the last tilt.
 
 from __future__ import annotations
 
+import logging
 import socket
 import threading
 import time
@@ -18,6 +19,8 @@ from ..errors import DroneError
 from . import at
 from .navdata import DroneState
 from .worker import Worker
+
+log = logging.getLogger(__name__)
 
 PERIOD_S = 0.030
 COMMAND_TIMEOUT_S = 0.5
@@ -86,6 +89,8 @@ class CommandState:
                 # tells it the link is back.
                 self.sequencer.reset()
                 self.watchdog_resets += 1
+                log.warning("drone: communication watchdog fired (AT commands late); sequence reset, "
+                            "AT*COMWDG sent (%d so far)", self.watchdog_resets)
                 self._once.insert(0, (at.comwdg,))
             if self._emergency_target is not None:
                 if bool(state & DroneState.EMERGENCY) == self._emergency_target:
@@ -177,6 +182,8 @@ class AtSender:
                 except OSError as exc:
                     # Wi-Fi gone for a moment: keep ticking, the drone hovers on its own watchdog.
                     self.send_errors += 1
+                    if self.last_error is None or str(exc) != str(self.last_error):
+                        log.warning("drone: cannot send AT commands (%s); still trying", exc)
                     self.last_error = exc
             deadline += self.period
             delay = deadline - self.clock()

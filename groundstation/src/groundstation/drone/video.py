@@ -12,6 +12,7 @@ arrival time of every read, and reconnects after about a second without data.
 
 from __future__ import annotations
 
+import logging
 import queue
 import socket
 import threading
@@ -25,6 +26,11 @@ from ..errors import VideoError
 from .h264 import find_sps, references_present
 from .pave import CODEC_H264, KEY_FRAME_TYPES, FrameType, PaveFrame, PaveParser
 from .worker import Worker
+
+log = logging.getLogger(__name__)
+
+#: Decoder errors are logged as one line per this many seconds at most (a broken stream errs per frame).
+DECODE_ERROR_LOG_S = 5.0
 
 RING_CAPACITY = 90           # 3 s at 30 fps: a trigger is served well within that
 HOT_FRAMES = 2               # newest frames whose pictures are held; frame_for picks the newest or the one before
@@ -127,6 +133,7 @@ class H264Decoder:
         self._sps = None                     # of the last key frame, parsed when first needed
         self._sps_source: bytes | None = None
         self.errors = 0
+        self._error_logged_at: float | None = None
         self.skipped = 0
         self.reference_gaps = 0
         self.harmless_gaps = 0
@@ -171,9 +178,14 @@ class H264Decoder:
         self._previous = frame.payload
         try:
             return self._ctx.decode(av.Packet(frame.payload))
-        except av.error.FFmpegError:
+        except av.error.FFmpegError as exc:
             self.errors += 1
             self._need_key = True
+            now = time.monotonic()
+            if self._error_logged_at is None or now - self._error_logged_at >= DECODE_ERROR_LOG_S:
+                log.warning("video: H.264 decoder error on frame %d (%s); %d decoder errors so far, waiting "
+                            "for a key frame", frame.frame_number, exc, self.errors)
+                self._error_logged_at = now
             return []
 
     def _follows(self, payload: bytes) -> bool:
@@ -399,10 +411,17 @@ class VideoClient:
                 sock = socket.create_connection(self.destination, timeout=self.connect_timeout)
             except OSError as exc:
                 self.stats["connect_failures"] += 1
+                if self.stats["connect_failures"] == 1 or str(exc) != str(self.last_error):
+                    log.warning("video: cannot connect to %s:%d (%s); trying again every %g s",
+                                *self.destination, exc, self.silence)
                 self.last_error = exc
                 self._stop.wait(self.silence)
                 continue
             self.stats["connects"] += 1
+            if self.stats["connects"] == 1:
+                log.info("video: connected to %s:%d", *self.destination)
+            else:
+                log.warning("video: reconnected to %s:%d (connection %d)", *self.destination, self.stats["connects"])
             self.connected.set()
             try:
                 self._read(sock)
@@ -420,12 +439,15 @@ class VideoClient:
                 data = sock.recv(65536)
             except socket.timeout:
                 if self.clock() - last_data > self.silence:
+                    log.warning("video: no data from %s:%d for %g s; reconnecting", *self.destination, self.silence)
                     return
                 continue
             except OSError as exc:
                 self.last_error = exc
+                log.warning("video: stream from %s:%d broke (%s); reconnecting", *self.destination, exc)
                 return
             if not data:
+                log.warning("video: the drone closed the stream %s:%d; reconnecting", *self.destination)
                 return  # the drone closed the stream; connect again
             last_data = self.clock()
             self.stats["bytes"] += len(data)

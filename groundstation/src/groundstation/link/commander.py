@@ -15,12 +15,15 @@ waits on a condition with deadlines on ``time.monotonic``::
 from __future__ import annotations
 
 import dataclasses
+import logging
 import threading
 import time
 
 from .. import signing
 from ..errors import CommandRefused, GroundStationError, LinkError, ProtocolError
 from ..protocol import Ack, Boot, Encoder, Health, KeyState, Nack, NackReason
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,6 +153,7 @@ class Commander:
         name = message.NAME
         problem = self._problem()
         if problem:
+            log.error("commander: %s not sent: %s", name, problem)
             return CommandOutcome(name, False, None, 0, problem, ProtocolError(problem))
         self.ensure_signer()  # no key: KeyFileError now, not a silence taken for a lost link
         self.counters["commands"] += 1
@@ -159,6 +163,8 @@ class Commander:
             for attempt in range(retries + 1):
                 if attempt:
                     self.counters["retries"] += 1
+                    log.info("commander: no answer to %s within %g s; retry %d of %d", name, timeout,
+                             attempt, retries)
                 attempts += 1
                 answer = self._attempt(message, seqs, timeout)
                 problem = self._problem()
@@ -173,6 +179,7 @@ class Commander:
                     self._answers.pop(s, None)
         detail = (f"no ACK for {name} after {retries + 1} attempts of {timeout:g} s ({self._status()})"
                   f"{self._signing_hint()}")
+        log.warning("commander: %s", detail)
         return CommandOutcome(name, False, None, attempts, detail, LinkError(detail))
 
     def _attempt(self, message, seqs: list, timeout: float):
@@ -220,5 +227,6 @@ class Commander:
                 reason = str(answer.reason)
             error = CommandRefused(f"the Nano refused {name}: {reason}")
             error.nack = answer
+            log.warning("commander: the Nano refused %s: %s (NACK)", name, reason)
             return CommandOutcome(name, False, answer, attempts, f"NACK {reason}", error)
         return CommandOutcome(name, True, answer, attempts, f"ack seq {answer.cmd_seq}")

@@ -20,10 +20,16 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import logging
 
 from ..clock import ClockOffset
 from ..errors import LinkError
 from ..protocol import Boot, Config, StreamDecoder, Trigger
+
+log = logging.getLogger(__name__)
+
+#: Lost frames are logged as one summary line per this many local seconds at most, never per frame.
+LOST_SUMMARY_S = 10.0
 
 # How long the Nano's clock estimate trusts an old minimum delay: long enough to see a quiet
 # moment of the radio, short enough that a ceramic resonator's drift (up to 0.5 %) stays small.
@@ -70,6 +76,9 @@ class Session:
         self.counters = {"trigger_copies": 0, "bytes_in": 0}
         self.last_boot: Boot | None = None
         self.last_config: Config | None = None
+        self._problem_logged: str | None = None
+        self._lost_logged = 0
+        self._lost_checked_at: float | None = None
 
     @property
     def problem(self) -> str | None:
@@ -84,12 +93,34 @@ class Session:
             if item is not None:
                 out.append(item)
         self.counters["bytes_in"] += len(data)
+        if self._lost_checked_at is None or arrival - self._lost_checked_at >= LOST_SUMMARY_S:
+            self._summarize(arrival)
         return out
+
+    def _summarize(self, arrival: float) -> None:
+        """One log line for the frames lost since the last summary and for a new protocol problem."""
+        since = self._lost_checked_at
+        self._lost_checked_at = arrival
+        lost = self.decoder.stats["lost"]
+        if lost > self._lost_logged:
+            window = "" if since is None else f" in the last {arrival - since:.0f} s"
+            log.warning("session: %d frames from the Nano lost%s (%d in all)", lost - self._lost_logged,
+                        window, lost)
+            self._lost_logged = lost
+        problem = self.problem
+        if problem and problem != self._problem_logged:
+            log.error("session: %s", problem)
+        self._problem_logged = problem
 
     def _accept(self, message, arrival: float) -> Received | None:
         if isinstance(message, Boot):
             # the Nano restarted: its clock and its trigger times begin again
+            if self.last_boot is not None:
+                log.warning("session: BOOT from the Nano: it restarted (its clock and triggers begin again)")
+            else:
+                log.info("session: BOOT from the Nano (it started)")
             self.last_boot = message
+            self._summarize(arrival)  # a BOOT may carry another protocol: say so at once
             self._triggers.clear()
             self.clock.reset()
         elif isinstance(message, Config):

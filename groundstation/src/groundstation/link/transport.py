@@ -9,12 +9,15 @@ back-off until it comes back or the caller gives up. What the bytes mean is the 
 from __future__ import annotations
 
 import enum
+import logging
 import threading
 
 import serial
 
 from ..errors import LinkError
 from ..protocol import BAUD_DEFAULT
+
+log = logging.getLogger(__name__)
 
 
 class LinkStatus(enum.Enum):
@@ -108,6 +111,8 @@ class SerialTransport:
     def _set_status(self, status: LinkStatus, text: str) -> None:
         changed = status != self.status or text != self.status_text
         self.status, self.status_text = status, text
+        if changed:
+            log.log(logging.WARNING if status is LinkStatus.LOST else logging.INFO, "link: %s", text)
         if changed and self.on_status is not None:
             self.on_status(status, text)
 
@@ -176,6 +181,8 @@ class SerialTransport:
             try:
                 self._serial = self._open_port(self.name, self.baudrate, self.read_timeout)
             except LinkError as exc:
+                if self.last_error != str(exc):
+                    log.debug("link: reopening %s failed (%s); next try in %.2f s", self.name, exc, wait)
                 self.last_error = str(exc)  # the status line stays as it is: one line per loss
                 wait = min(wait * 2, self.backoff[1])
                 continue

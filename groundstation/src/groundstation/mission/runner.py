@@ -138,6 +138,7 @@ class Runner:
         self._last_nav_obj = None
         self._last_frame_number = None
         self._trigger_local: dict = {}   # TRIGGER time_ms -> its local capture time (runner thread)
+        self._last_drone_error: str | None = None
         self._added: dict = {}           # cycle -> indexes of the frames the analyzer holds (worker)
         self.frames: dict = {}           # (cycle, index) -> frame record
         self.decisions: dict = {}        # cycle -> Decision
@@ -210,6 +211,9 @@ class Runner:
         worker.start()
         interrupts = 0
         overtime = False
+        late_ticks, worst_late = 0, 0.0
+        ticks = 0
+        _log.info("runner: mission started at %g Hz, flight folder %s", 1.0 / self.period, self.out)
         next_tick = time.monotonic()
         try:
             while self.finished is None:
@@ -219,11 +223,14 @@ class Runner:
                     if max_seconds is not None and not overtime and self.now() > max_seconds:
                         overtime = True
                         self.abort(f"mission longer than {max_seconds:g} s")
+                    ticks += 1
                     next_tick += self.period
                     delay = next_tick - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
                     else:
+                        late_ticks += 1  # counted here, one summary line at the end
+                        worst_late = max(worst_late, -delay)
                         next_tick = time.monotonic()  # late (loaded machine): do not try to catch up
                 except KeyboardInterrupt:
                     interrupts += 1
@@ -237,6 +244,7 @@ class Runner:
         except BaseException as exc:
             # A fault of the ground station itself must not leave the drone flying on its last command.
             self.log.write("error", None, what="runner", text=f"{type(exc).__name__}: {exc}")
+            _log.error("runner: stopped by %s: %s; landing", type(exc).__name__, exc)
             try:
                 self.drone.land(wait=False)
             except Exception:  # noqa: BLE001 - landing is all that matters now
@@ -246,9 +254,18 @@ class Runner:
             self._stop.set()
             self._vision_jobs.put(None)
             worker.join(timeout=5.0)
+            if worker.is_alive():
+                _log.warning("runner: the vision worker did not stop within 5 s")
+            if late_ticks:
+                _log.warning("runner: %d of %d control ticks late (worst %.0f ms behind)", late_ticks, ticks,
+                             worst_late * 1000.0)
             self._write_outputs()
             self.log.close()
             self._deliver_to_subscribers()
+            f = self.finished
+            if f is not None:
+                _log.log(logging.INFO if f.success else logging.WARNING, "runner: mission over: %s (%s)",
+                         f.outcome, f.reason)
         return self.finished
 
     # -- the loop ---------------------------------------------------------------------------------
@@ -339,6 +356,9 @@ class Runner:
                 d.emergency()
         except GroundStationError as exc:
             self.log.write("error", self.now(), what="drone", text=str(exc))
+            if str(exc) != self._last_drone_error:  # move runs every tick: once per cause
+                _log.warning("runner: drone command %s failed: %s", c.command, exc)
+            self._last_drone_error = str(exc)
 
     def _nano_command(self, c: NanoCommand) -> None:
         make = NANO_COMMANDS.get(c.command)
@@ -450,17 +470,22 @@ class Runner:
             return True
         except (GroundStationError, ValueError) as exc:
             self.log.write("error", self.now(), what="frame", index=request.index, text=str(exc))
+            _log.warning("runner: no frame for TRIGGER %d: %s", request.index, exc)
             self._results.put(FrameResult(self.now(), request.index, False, reason=str(exc)))
             return False
 
     def _decide(self, cycle: int) -> None:
+        started = time.monotonic()
         try:
             decision = self.analyzer.decide()
         except (GroundStationError, ValueError) as exc:
             self.log.write("error", self.now(), what="vision", text=str(exc))
+            _log.error("vision: the decision of cycle %d failed: %s", cycle, exc)
             self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {exc}", cycle))
             return
         self.decisions[cycle] = decision
+        _log.info("vision: cycle %d decided %s in %.0f ms", cycle, getattr(decision, "side", "?"),
+                  (time.monotonic() - started) * 1000.0)
         self.log.write("decision", self.now(), cycle=cycle, **decision.as_dict(points=False))
         try:
             from ..vision import write_annotation

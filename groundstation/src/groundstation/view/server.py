@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import ipaddress
 import json
+import logging
 import math
 import secrets
 import threading
@@ -37,6 +38,8 @@ from aiohttp import WSMsgType, web
 from ..checks import check_range
 from ..errors import GroundStationError
 from .cli import DEFAULT_PORT
+
+log = logging.getLogger(__name__)
 
 STATE_PERIOD_S = 0.1           # 10 state updates a second (the rate; most of a browser's cost is painting them)
 POLL_PERIOD_S = 1.0            # link counters, full navdata
@@ -153,6 +156,8 @@ class ViewServer:
             raise GroundStationError(f"the dashboard did not start within {timeout:g} s")
         if self._start_error is not None:
             raise GroundStationError(f"the dashboard cannot listen on {self.host}:{self.port}: {self._start_error}")
+        log.info("view: dashboard listening on %s:%d%s", self.host, self.port,
+                 " (token required)" if self.token else "")
         return self
 
     def stop(self, timeout: float = 5.0) -> None:
@@ -234,6 +239,9 @@ class ViewServer:
             public = request.path.startswith("/static/") or request.path == "/favicon.ico"
             if not public and not self._authorised(request):
                 self.counters["refused"] += 1
+                if self.counters["refused"] in (1, 10, 100) or self.counters["refused"] % 1000 == 0:
+                    log.warning("view: refused %s %s from %s without the token (%d refused so far)",
+                                request.method, request.path, request.remote, self.counters["refused"])
                 return web.Response(status=403, text="refused: this dashboard needs its token (?token=...)\n")
             return await handler(request)
         except web.HTTPException:
@@ -242,6 +250,7 @@ class ViewServer:
             raise
         except Exception as exc:  # noqa: BLE001 - one bad request must not reach the flight or the log
             self.counters["errors"] += 1
+            log.warning("view: request %s failed: %s: %s", request.path, type(exc).__name__, exc)
             return web.Response(status=500, text=f"dashboard error: {type(exc).__name__}\n")
 
     # -- plain requests ------------------------------------------------------------------------------
@@ -293,6 +302,7 @@ class ViewServer:
             return {"type": "result", "ok": False, "command": str(name)[:40], "error": str(exc)}
         except Exception as exc:  # noqa: BLE001 - the flight refused it; say so
             self.counters["errors"] += 1
+            log.warning("view: command %r failed: %s: %s", name, type(exc).__name__, exc)
             return {"type": "result", "ok": False, "command": name, "error": f"{type(exc).__name__}: {exc}"}
         self.counters["commands"] += 1
         return {"type": "result", "ok": True, "command": name, "text": text}
