@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import pathlib
+import shutil
 import statistics
 import time
 from typing import Callable
@@ -86,6 +88,60 @@ class CheckoutReport:
         except OSError as exc:
             raise GroundStationError(f"cannot write {path}: {exc.strerror or exc}") from None
         return path
+
+
+log = logging.getLogger(__name__)
+
+#: The name of the copied check-out result inside a flight folder.
+FLIGHT_CHECKOUT_NAME = "checkout.json"
+
+
+def newest_checkout(folder) -> tuple[pathlib.Path, dict] | None:
+    """The newest ``checkout-*.json`` in ``folder`` (by modification time) and its content, or None.
+
+    A file that is not a check-out report (unreadable, not JSON, no ``ok``) is skipped with a
+    warning: an old broken file must not stop a flight.
+    """
+    try:
+        candidates = sorted(pathlib.Path(folder).glob("checkout-*.json"), key=lambda p: p.stat().st_mtime,
+                            reverse=True)
+    except OSError:
+        return None
+    for path in candidates:
+        try:
+            result = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            log.warning("checkout: %s skipped, it is not a readable check-out report (%s)", path, exc)
+            continue
+        if isinstance(result, dict) and isinstance(result.get("ok"), bool):
+            return path, result
+        log.warning("checkout: %s skipped, it is not a check-out report (no ok)", path)
+    return None
+
+
+def checkout_header(found) -> dict:
+    """The flight header's fields naming the check-out ``found`` by :func:`newest_checkout` (or none)."""
+    if found is None:
+        return {"checkout": None}
+    path, result = found
+    finished = result.get("finished") if isinstance(result.get("finished"), dict) else {}
+    return {"checkout": {"file": FLIGHT_CHECKOUT_NAME, "source": str(path), "ok": result["ok"],
+                         "finished": finished.get("wall")}}
+
+
+def copy_checkout(found, flight_folder) -> pathlib.Path | None:
+    """Copies the check-out ``found`` into ``flight_folder`` as ``checkout.json``; None when there is none.
+
+    ``GroundStationError`` when it cannot be written."""
+    if found is None:
+        return None
+    target = pathlib.Path(flight_folder) / FLIGHT_CHECKOUT_NAME
+    try:
+        shutil.copyfile(found[0], target)
+    except OSError as exc:
+        raise GroundStationError(f"cannot copy {found[0]} into {target}: {exc.strerror or exc}") from None
+    log.info("checkout: %s copied into the flight folder (%s)", found[0], "passed" if found[1]["ok"] else "FAILED")
+    return target
 
 
 class _Messages:

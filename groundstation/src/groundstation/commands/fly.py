@@ -161,6 +161,7 @@ def _print_log(t, ev) -> None:
 # --- fly ------------------------------------------------------------------------------------------
 def _fly(args) -> int:
     from ..app import Devices, FlightConfig, build_flight
+    from ..checkout import checkout_header, copy_checkout, newest_checkout
     from ..clock import FlightClock
     from ..logsetup import set_mission_clock
     from ..ports import choose_port
@@ -176,12 +177,17 @@ def _fly(args) -> int:
     port = choose_port(settings.get("link", "port") or None)
     check_port_exists(port)
     address = settings.get("drone", "address")
+    out = _out(args, "flight")
+    # The newest bench check-out beside the flight folders (``groundstation checkout`` saves there)
+    # goes with the flight: the header names it and the folder holds a copy.
+    found = newest_checkout(out.parent)
     clock = FlightClock()
     flight = build_flight(   # every check (folder, detector, numbers) before anything connects
-        FlightConfig(mission=cfg, out_dir=_out(args, "flight"), vision=settings.vision_options(),
+        FlightConfig(mission=cfg, out_dir=out, vision=settings.vision_options(),
                      on_log=_print_log,
                      header={"where": "real flight", "port": port, "drone_address": address, "latency_ms": latency_ms,
-                             "settings_file": str(settings.path or ""), "profile": settings.profile}),
+                             "settings_file": str(settings.path or ""), "profile": settings.profile,
+                             **checkout_header(found)}),
         Devices(port=port, drone_address=address, video_latency_s=latency_ms / 1000.0),
         clock)
     with flight.open():
@@ -198,8 +204,10 @@ def _fly(args) -> int:
                 return 1
         # every log line of the flight carries the mission time (None until the runner starts the clock)
         set_mission_clock(lambda: clock.now() if clock.started else None)
+        runner = flight.runner      # the flight folder exists from here on
+        copy_checkout(found, flight.folder)
         try:
-            with flight_view(args, flight.runner, flight.folder):   # the dashboard, printed before take-off
+            with flight_view(args, runner, flight.folder):   # the dashboard, printed before take-off
                 finished = flight.run(max_seconds=args.max_seconds)
         finally:
             set_mission_clock(None)
