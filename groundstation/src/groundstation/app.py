@@ -18,8 +18,8 @@ function with its simulated Nano's pty and its simulated drone's address, and a 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import pathlib
-import sys
 
 from . import signing
 from .checks import check_positive
@@ -33,6 +33,8 @@ from .mission.flightlog import check_new_flight_folder
 from .mission.runner import CONTROL_HZ, Runner
 from .protocol import BAUD_DEFAULT
 from .vision import Analyzer
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass
@@ -173,7 +175,7 @@ class Flight:
             try:
                 self.drone.wait_frame(timeout=self.devices.first_frame_timeout_s)
             except GroundStationError as exc:
-                print(f"warning: {exc} (the preflight will wait for it)", file=sys.stderr)
+                log.warning("%s (the preflight will wait for it)", exc)
         except BaseException:
             self.close()
             raise

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import logging
 import threading
+
+log = logging.getLogger(__name__)
 
 
 class Worker:
@@ -18,6 +21,7 @@ class Worker:
         self.join_timeout = join_timeout
         self.stop_event = threading.Event()
         self._thread: threading.Thread | None = None
+        self.error: Exception | None = None
 
     @property
     def running(self) -> bool:
@@ -26,11 +30,23 @@ class Worker:
     def start(self) -> None:
         if self._thread is None:
             self.stop_event.clear()
-            self._thread = threading.Thread(target=self.target, name=self.name, daemon=True)
+            self.error = None
+            self._thread = threading.Thread(target=self._guarded, name=self.name, daemon=True)
             self._thread.start()
+
+    def _guarded(self) -> None:
+        # A bug in one thread is one log line and a stopped part (its client notices the silence),
+        # not a traceback on the operator's console in the middle of a flight.
+        try:
+            self.target()
+        except Exception as exc:  # noqa: BLE001 - logged, kept in ``error``
+            self.error = exc
+            log.error("drone: the %s thread stopped: %s: %s", self.name, type(exc).__name__, exc)
 
     def stop(self) -> None:
         self.stop_event.set()
         if self._thread is not None:
             self._thread.join(timeout=self.join_timeout)
+            if self._thread.is_alive():
+                log.warning("drone: the %s thread did not stop within %g s", self.name, self.join_timeout)
             self._thread = None

@@ -15,6 +15,7 @@ with what to do, from ``messages()``, ``get()`` and ``commander.send(...).check(
 
 from __future__ import annotations
 
+import logging
 import queue
 import threading
 import time
@@ -24,6 +25,8 @@ from ..protocol import BAUD_DEFAULT
 from .commander import Commander
 from .session import Received, Session
 from .transport import LinkStatus, PortLost, SerialTransport, open_serial
+
+log = logging.getLogger(__name__)
 
 _CLOSED = object()
 
@@ -136,6 +139,9 @@ class Link:
             self._queue.put_nowait(item)
         except queue.Full:
             self.overflow += 1
+            if self.overflow in (1, 10, 100) or self.overflow % 1000 == 0:
+                log.warning("link: the message queue is full (nobody reads it); %d messages dropped",
+                            self.overflow)
 
     # ------------------------------------------------------------------------------------------
     def _check_problem(self):
