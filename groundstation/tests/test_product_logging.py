@@ -66,7 +66,7 @@ def test_a_lost_port_and_its_reopen_are_logged(caplog):
     assert "not there yet" in records(caplog, name, logging.DEBUG)[0].getMessage()
 
 
-def test_a_commander_retry_is_info_and_giving_up_a_warning(caplog):
+def test_a_commander_retry_and_a_nack_are_info(caplog):
     caplog.set_level(logging.INFO, logger="groundstation")
     c, _ = commander_for(None, "ack")
     assert c.send(Ping(), timeout=0.5, retries=3).ok
@@ -77,7 +77,7 @@ def test_a_commander_retry_is_info_and_giving_up_a_warning(caplog):
     caplog.clear()
     c, _ = commander_for("nack")
     assert not c.send(Ping(), timeout=0.3).ok
-    assert [r.levelno for r in records(caplog, name)] == [logging.WARNING]
+    assert [r.levelno for r in records(caplog, name)] == [logging.INFO]
     assert "NACK" in records(caplog, name)[0].getMessage()
 
 

@@ -116,7 +116,7 @@ class ARDrone:
             self._wait(lambda: self.handshake.is_done(demo), timeout,
                        "the drone did not acknowledge general:navdata_demo")
         except BaseException as exc:
-            log.error("drone: connecting to %s failed: %s", self.address, exc)
+            log.info("drone: connecting to %s failed: %s", self.address, exc)   # the caller reports it
             self.close()
             raise
         log.info("drone: connected to %s (navdata_demo acknowledged)", self.address)

@@ -191,7 +191,8 @@ class NavdataClient:
         if self.stats["bootstraps"] == 1:
             log.info("drone: navdata bootstrap sent to %s:%d", *self.destination)
         elif self.stats["bootstraps"] in (2, 10) or self.stats["bootstraps"] % 60 == 0:
-            log.warning("drone: no navdata from %s:%d for %g s; bootstrap %d sent", *self.destination,
+            # navdata that never came is the caller's error; navdata that stopped is a warning
+            log.log(logging.WARNING if self.stats["packets"] else logging.INFO,"drone: no navdata from %s:%d for %g s; bootstrap %d sent", *self.destination,
                         self.silence, self.stats["bootstraps"])
         self.handshake.restart()
 

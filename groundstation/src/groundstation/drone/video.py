@@ -412,8 +412,11 @@ class VideoClient:
             except OSError as exc:
                 self.stats["connect_failures"] += 1
                 if self.stats["connect_failures"] == 1 or str(exc) != str(self.last_error):
-                    log.warning("video: cannot connect to %s:%d (%s); trying again every %g s",
-                                *self.destination, exc, self.silence)
+                    # before the first connection the caller's own error says it (one line at the
+                    # default level); losing a stream that worked is the operator's business
+                    log.log(logging.WARNING if self.stats["connects"] else logging.INFO,
+                            "video: cannot connect to %s:%d (%s); trying again every %g s",
+                            *self.destination, exc, self.silence)
                 self.last_error = exc
                 self._stop.wait(self.silence)
                 continue

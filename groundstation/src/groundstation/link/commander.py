@@ -153,7 +153,7 @@ class Commander:
         name = message.NAME
         problem = self._problem()
         if problem:
-            log.error("commander: %s not sent: %s", name, problem)
+            log.debug("commander: %s not sent: %s", name, problem)   # the outcome says it
             return CommandOutcome(name, False, None, 0, problem, ProtocolError(problem))
         self.ensure_signer()  # no key: KeyFileError now, not a silence taken for a lost link
         self.counters["commands"] += 1
@@ -179,7 +179,7 @@ class Commander:
                     self._answers.pop(s, None)
         detail = (f"no ACK for {name} after {retries + 1} attempts of {timeout:g} s ({self._status()})"
                   f"{self._signing_hint()}")
-        log.warning("commander: %s", detail)
+        log.info("commander: %s", detail)   # the outcome goes to the caller, who reports it
         return CommandOutcome(name, False, None, attempts, detail, LinkError(detail))
 
     def _attempt(self, message, seqs: list, timeout: float):
@@ -227,6 +227,6 @@ class Commander:
                 reason = str(answer.reason)
             error = CommandRefused(f"the Nano refused {name}: {reason}")
             error.nack = answer
-            log.warning("commander: the Nano refused %s: %s (NACK)", name, reason)
+            log.info("commander: the Nano refused %s: %s (NACK)", name, reason)
             return CommandOutcome(name, False, answer, attempts, f"NACK {reason}", error)
         return CommandOutcome(name, True, answer, attempts, f"ack seq {answer.cmd_seq}")
