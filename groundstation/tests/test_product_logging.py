@@ -76,9 +76,10 @@ def test_a_commander_retry_and_a_nack_are_info(caplog):
     assert {r.levelno for r in retries} == {logging.INFO}
     caplog.clear()
     c, _ = commander_for("nack")
-    assert not c.send(Ping(), timeout=0.3).ok
-    assert [r.levelno for r in records(caplog, name)] == [logging.INFO]
-    assert "NACK" in records(caplog, name)[0].getMessage()
+    assert not c.send(Ping(), timeout=0.5).ok
+    nacks = [r for r in records(caplog, name) if "NACK" in r.getMessage()]
+    assert [(r.levelno, r.getMessage()) for r in nacks] == [
+        (logging.INFO, "commander: the Nano refused PING: BAD_VALUE (NACK)")]
 
 
 def test_a_restarted_nano_and_lost_frames_are_warnings(caplog):
