@@ -10,7 +10,7 @@ import pytest
 from hilrig.world import (Jitter, Pose, Scenario, approach_frames, catalogue, lidar_distance, load_scenario,
                           parse_scenario, passable_sides, render)
 from hilrig.world import cli
-from hilrig.world.paper_cases import dumps, paper_scenarios
+from hilrig.world.paper_cases import dumps, multi_scenarios, paper_scenarios
 from hilrig.world.scenario import SCENARIO_DIR
 
 
@@ -34,11 +34,12 @@ def test_the_catalogue_holds_the_papers_cases(cat):
         for side in ("left", "right"):
             for d in (0, 60, 120):
                 assert f"side-{kind}-{side}-d{d}" in cat
-    assert len(cat) == 22
+    assert len([n for n in cat if not n.startswith("multi-")]) == 22
+    assert {"multi-two-in-line", "multi-three-staggered", "multi-narrow-gap"} <= set(cat)
 
 
 def test_catalogue_files_are_what_the_generator_writes():
-    for name, obj in paper_scenarios().items():
+    for name, obj in {**paper_scenarios(), **multi_scenarios()}.items():
         assert (SCENARIO_DIR / f"{name}.json").read_text() == dumps(obj) + "\n", name
 
 
@@ -46,6 +47,8 @@ def test_catalogue_roles_sides_and_geometry_agree(cat):
     for name, s in cat.items():
         assert isinstance(s, Scenario) and s.name == name
         assert s.roles[s.frontal] == "frontal"
+        if name.startswith("multi-"):
+            continue
         assert s.free_sides == passable_sides(s.world, s.frontal), name
         fx0, fx1, _, _ = s.frontal_box.footprint()
         assert s.start.x < fx0 < s.goal
@@ -179,7 +182,8 @@ def mutate(change):
 @pytest.mark.parametrize("change, expected", [
     (lambda o: o.pop("boxes"), "missing 'boxes'"),
     (lambda o: o.update(colour=1), "unknown key 'colour'"),
-    (lambda o: o.update(format=2), "format: expected 1"),
+    (lambda o: o.update(format=3), "format: expected 1 or 2"),
+    (lambda o: o.update(format=True), "format: expected 1 or 2"),
     (lambda o: o["boxes"][0].update(role="front"), "boxes[0].role"),
     (lambda o: o["boxes"][0].update(size=[0.5, 0, 1]), "boxes[0].size[1]"),
     (lambda o: o["boxes"][0].update(position=[5, 0]), "boxes[0].position"),
@@ -201,6 +205,67 @@ def mutate(change):
 ])
 def test_bad_scenarios_name_the_problem(change, expected, tmp_path):
     assert expected in _error(mutate(change), tmp_path)
+
+
+def minimal2():
+    """Format 2: two frontal boxes in line, each with its sides."""
+    obj = minimal()
+    obj["format"] = 2
+    second = copy.deepcopy(obj["boxes"][0])
+    second["position"] = [7.25, 0.4, 0]
+    second["preferred_side"] = "right"
+    obj["boxes"] = [second, obj["boxes"][0]]   # not in flight order: the scenario sorts them by x
+    return obj
+
+
+def test_format_2_holds_several_obstacles_each_with_its_sides():
+    s = parse_scenario(minimal2(), source="test")
+    assert [o.index for o in s.obstacles] == [1, 0]           # nearest the start first
+    assert s.frontal == 1 and s.preferred_side is None and s.free_sides == ("left", "right")
+    assert s.obstacles[1].preferred_side == "right"
+    assert s.frontal_boxes == (s.world.boxes[1], s.world.boxes[0])
+    from hilrig.world.scenario import scenario_to_json
+
+    again = parse_scenario(scenario_to_json(s), source="round trip")
+    assert again.obstacles == s.obstacles
+
+
+def test_format_2_free_sides_default_to_the_geometry():
+    obj = minimal2()
+    obj["boxes"].append({"role": "side", "position": [5.25, 1.0, 0], "size": [0.5, 0.7, 1.4],
+                         "surface": {"kind": "uniform", "colour": [200, 200, 200]}})
+    s = parse_scenario(obj, source="test")
+    assert s.obstacles[0].free_sides == ("right",)            # the side box blocks the left of the first
+    assert s.obstacles[1].free_sides == ("left", "right")
+
+
+@pytest.mark.parametrize("change, expected", [
+    (lambda o: o.update(preferred_side="left"), "unknown key 'preferred_side'"),
+    (lambda o: o["boxes"][0].update(preferred_side="up"), "boxes[0].preferred_side"),
+    (lambda o: o["boxes"][0].update(free_sides=["left"]), "boxes[0].preferred_side: 'right' is not among"),
+    (lambda o: o["boxes"][1].update(role="other", free_sides=["left"]), "belong to a box of role"),
+    (lambda o: [(b.update(role="fixed"), b.pop("preferred_side", None)) for b in o["boxes"]],
+     "at least one box must have role"),
+    (lambda o: o["boxes"][0].update(position=[9.5, 0.4, 0]), "boxes[0]: the frontal box"),
+])
+def test_bad_format_2_scenarios_name_the_problem(change, expected, tmp_path):
+    obj = minimal2()
+    change(obj)
+    assert expected in _error(obj, tmp_path)
+
+
+def test_the_multi_obstacle_cases(cat):
+    two = cat["multi-two-in-line"]
+    assert len(two.obstacles) == 2 and all(o.free_sides == ("left", "right") for o in two.obstacles)
+    assert two.world.room.size[0] - two.goal == pytest.approx(0.7)   # the front wall just past the goal
+    three = cat["multi-three-staggered"]
+    assert [o.preferred_side for o in three.obstacles] == [None, "right", "left"]
+    # each staggered box still stands across the take-off line
+    for box in three.frontal_boxes:
+        _, _, y0, y1 = box.footprint()
+        assert y0 < three.start.y < y1
+    gap = cat["multi-narrow-gap"]
+    assert gap.obstacles[0].free_sides == ()
 
 
 def test_unreadable_and_invalid_json_files(tmp_path):

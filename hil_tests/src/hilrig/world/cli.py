@@ -90,8 +90,9 @@ def cmd_list(args) -> int:
     cat = catalogue()
     width = max(len(n) for n in cat) if cat else 10
     for name, s in cat.items():
-        side = s.preferred_side or "either"
-        print(f"{name:<{width}}  free: {'+'.join(s.free_sides) or 'none':<10}  preferred: {side:<6}  {s.description}")
+        sides = ["+".join(o.free_sides) or "none" for o in s.obstacles]
+        preferred = [o.preferred_side or "either" for o in s.obstacles]
+        print(f"{name:<{width}}  free: {' / '.join(sides):<10}  preferred: {' / '.join(preferred):<6}  {s.description}")
     return 0
 
 

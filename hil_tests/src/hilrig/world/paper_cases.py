@@ -19,7 +19,10 @@ import json
 import pathlib
 import re
 
-from .scenario import FORMAT_VERSION, SCENARIO_DIR, passable_sides
+from .scenario import SCENARIO_DIR, passable_sides
+
+PAPER_FORMAT = 1   # the paper's single-obstacle cases stay in format 1 (which still loads)
+MULTI_FORMAT = 2   # several frontal obstacles, each with its own sides
 from .model import Box, World
 
 FRONT_FACE_X = 5.0
@@ -75,7 +78,7 @@ def paper_scenarios() -> dict:
         boxes = [_box(kind, "frontal", "frontal", FRONT_FACE_X, 0.0), *FIXED_BOXES]
         name = f"frontal-{kind}"
         out[name] = {
-            "format": FORMAT_VERSION, "name": name,
+            "format": PAPER_FORMAT, "name": name,
             "description": f"Single frontal {OBSTACLES[kind]['label']} on the centre line, 4 m ahead of the start.",
             "paper": f"Figure 12({'abcd'[kind - 1]}), Figure 14({'abcd'[kind - 1]})",
             "room": "hangar", "boxes": boxes, "start": START, "goal_x": GOAL_X,
@@ -93,13 +96,76 @@ def paper_scenarios() -> dict:
                 fig, where = figures[d]
                 name = f"side-{kind}-{side}-d{d}"
                 out[name] = {
-                    "format": FORMAT_VERSION, "name": name,
+                    "format": PAPER_FORMAT, "name": name,
                     "description": (f"Frontal {frontal['label']}; side {OBSTACLES[kind]['label']} on the {side}, "
                                     f"{where} the frontal one, {SIDE_GAP_M:.2f} m beside it."),
                     "paper": f"Figure 13, Figure {fig}({'abc'[n]})",
                     "room": "hangar", "boxes": boxes, "start": START, "goal_x": GOAL_X,
                     "preferred_side": away, "free_sides": _free_sides(boxes),
                 }
+    return out
+
+
+MULTI_GOAL_X = 9.3   # the front wall 0.7 m past the goal line, as in the flight of issue 15
+
+
+def _frontal(kind: int, name: str, x_front: float, y_centre: float, preferred=None) -> dict:
+    box = _box(kind, name, "frontal", x_front, y_centre)
+    box["preferred_side"] = preferred
+    return box
+
+
+def _fill_free_sides(boxes: list) -> list:
+    """Each frontal box's free_sides from the geometry (passable_sides), written into the file."""
+    from .scenario import _parse_surface, _Where
+
+    where = _Where("paper_cases")
+    world = World(boxes=tuple(Box(tuple(b["position"]), tuple(b["size"]),
+                                  _parse_surface(where, "surface", b["surface"], SCENARIO_DIR))
+                              for b in boxes))
+    for i, b in enumerate(boxes):
+        if b["role"] == "frontal":
+            b["free_sides"] = list(passable_sides(world, i))
+    return boxes
+
+
+def multi_scenarios() -> dict:
+    """name -> scenario JSON object (format 2) for the cases with several obstacles (the paper's
+    question 4): two in line, three staggered, a narrow gap to refuse."""
+    out = {}
+    boxes = _fill_free_sides([_frontal(2, "first", 3.5, 0.0), _frontal(1, "second", 6.0, 0.0)])
+    out["multi-two-in-line"] = {
+        "format": MULTI_FORMAT, "name": "multi-two-in-line",
+        "description": ("Two frontal obstacles on the centre line, 2.5 m apart (obstacle 2, then obstacle 1); "
+                        "the front wall 0.7 m past the goal line."),
+        "paper": "section 6, question 4 (multiple obstacles); issue 15", "room": "hangar",
+        "boxes": boxes, "start": START, "goal_x": MULTI_GOAL_X}
+    # staggered: each box still covers the centre line, shifted 0.2 m to one side, so the shorter
+    # way round (the preferred side) is the other one
+    boxes = _fill_free_sides([_frontal(1, "first", 2.9, 0.0), _frontal(2, "second", 5.0, 0.2, "right"),
+                              _frontal(1, "third", 7.1, -0.15, "left")])
+    out["multi-three-staggered"] = {
+        "format": MULTI_FORMAT, "name": "multi-three-staggered",
+        "description": ("Three frontal obstacles 2.1 m apart, the second shifted 0.2 m to the left, the third "
+                        "0.15 m to the right: a slalom; the preferred side is the shorter way round."),
+        "paper": "section 6, question 4 (multiple obstacles)", "room": "hangar",
+        "boxes": boxes, "start": START, "goal_x": MULTI_GOAL_X}
+    # a barrier across the room with 0.3 m gaps either side of the frontal box: narrower than the
+    # drone's 0.52 m hull, so there is no way past; the flight must stop and land before it
+    frontal = _frontal(2, "frontal", 5.0, 0.0)
+    inner = 0.4 + 0.3              # the frontal box's half width, then the gap
+    width = 4.9 - inner
+    wall_surface = {"kind": "texture", "image": "brick", "texel_m": 0.004}
+    barrier = [{"name": f"barrier-{side}", "role": "other", "size": [0.5, round(width, 4), 1.8],
+                "position": [5.25, round(sign * (inner + width / 2), 4), 0.0], "surface": wall_surface}
+               for side, sign in (("left", 1.0), ("right", -1.0))]
+    boxes = _fill_free_sides([frontal, *barrier])
+    out["multi-narrow-gap"] = {
+        "format": MULTI_FORMAT, "name": "multi-narrow-gap",
+        "description": ("A barrier across the room with a 0.3 m gap either side of the frontal obstacle, "
+                        "narrower than the drone: no side is free, the flight must refuse and land before it."),
+        "paper": "issue 15 (a narrow gap to refuse)", "room": "hangar",
+        "boxes": boxes, "start": START, "goal_x": MULTI_GOAL_X}
     return out
 
 
@@ -115,7 +181,7 @@ def write_catalogue(directory: pathlib.Path = SCENARIO_DIR) -> list:
     directory = pathlib.Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name, obj in paper_scenarios().items():
+    for name, obj in {**paper_scenarios(), **multi_scenarios()}.items():
         path = directory / f"{name}.json"
         path.write_text(dumps(obj) + "\n")
         paths.append(path)

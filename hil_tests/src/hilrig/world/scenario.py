@@ -20,7 +20,8 @@ from .model import ROOM_FACES, Box, Room, World
 from .renderer import lidar_distance, render
 from .textures import DEFAULT_CONTRAST, Surface
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2          # what scenario_to_json writes
+FORMATS = (1, 2)            # what parse_scenario reads: 1, one frontal box; 2, any number of them
 SCENARIO_DIR = pathlib.Path(__file__).resolve().parents[3] / "scenarios"
 ROOM_DIR = SCENARIO_DIR / "rooms"
 ROLES = ("frontal", "side", "fixed", "other")
@@ -35,13 +36,23 @@ LANE_MARGIN_M = 0.5
 
 
 @dataclass(frozen=True)
+class Obstacle:
+    """One frontal obstacle along the way: the box index, its preferred side ("left", "right" or
+    None) and the sides where a path past it exists."""
+
+    index: int
+    preferred_side: str | None = None
+    free_sides: tuple = SIDES
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A world with a start pose and a goal, and the roles of its boxes.
 
-    frontal: index of the frontal box in ``world.boxes``; side: index of the side box or None.
-    preferred_side: "left" (+y) or "right" (-y), away from the side obstacle; None when both
-    are equally fine. free_sides: the sides where a path past the frontal obstacle exists.
-    roles: the role of each box ("frontal", "side", "fixed" or "other").
+    obstacles: every frontal obstacle, nearest the start first (format 2 may have several);
+    frontal, preferred_side and free_sides are the first one's (what a single-obstacle case
+    asks). side: index of the first side box or None. roles: the role of each box ("frontal",
+    "side", "fixed" or "other").
     """
 
     name: str
@@ -56,6 +67,16 @@ class Scenario:
     description: str = ""
     paper: str = ""
     path: pathlib.Path | None = None
+    obstacles: tuple = ()
+
+    def __post_init__(self):
+        if not self.obstacles:   # built by hand with one frontal box: it is the only obstacle
+            object.__setattr__(self, "obstacles", (Obstacle(self.frontal, self.preferred_side, self.free_sides),))
+
+    @property
+    def frontal_boxes(self) -> tuple:
+        """The frontal boxes, in the order of ``obstacles``."""
+        return tuple(self.world.boxes[o.index] for o in self.obstacles)
 
     @property
     def frontal_box(self) -> Box:
@@ -170,14 +191,31 @@ def _read_json(file: pathlib.Path):
         raise ValueError(f"scenario {file}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
 
 
+def _parse_sides(where, path, obj, default) -> tuple:
+    preferred = obj.get("preferred_side")
+    if preferred not in (None, *SIDES):
+        where.fail(f"{path}preferred_side", f"{json.dumps(preferred)} is not one of left, right, null")
+    free = obj.get("free_sides", list(default))
+    if not isinstance(free, list) or any(s not in SIDES for s in free) or len(set(free)) != len(free):
+        where.fail(f"{path}free_sides", f"expected a list of distinct \"left\"/\"right\", got {json.dumps(free)}")
+    if preferred is not None and preferred not in free:
+        where.fail(f"{path}preferred_side", f"{preferred!r} is not among free_sides {free}")
+    return preferred, tuple(s for s in SIDES if s in free)
+
+
 def parse_scenario(obj, *, source: str = "<dict>", base_dir=None, path=None) -> Scenario:
-    """Build a Scenario from the decoded JSON object; ValueError names the bad field."""
+    """Build a Scenario from the decoded JSON object (format 1 or 2); ValueError names the bad field."""
     where = _Where(source)
     base_dir = pathlib.Path(base_dir) if base_dir is not None else pathlib.Path.cwd()
-    _expect_keys(where, "top level", obj, ("format", "name", "boxes", "start", "goal_x"),
-                 ("room", "description", "paper", "preferred_side", "free_sides"))
-    if obj["format"] != FORMAT_VERSION:
-        where.fail("format", f"expected {FORMAT_VERSION}, got {json.dumps(obj['format'])}")
+    if not isinstance(obj, dict):
+        where.fail("top level", f"expected an object, got {type(obj).__name__}")
+    version = obj.get("format")
+    if version not in FORMATS or isinstance(version, bool):
+        if "format" not in obj:
+            where.fail("top level", "missing 'format'")
+        where.fail("format", f"expected 1 or 2, got {json.dumps(version)}")
+    top_optional = ("room", "description", "paper") + (("preferred_side", "free_sides") if version == 1 else ())
+    _expect_keys(where, "top level", obj, ("format", "name", "boxes", "start", "goal_x"), top_optional)
     name = obj["name"]
     if not isinstance(name, str) or not name:
         where.fail("name", "expected a non-empty string")
@@ -185,12 +223,15 @@ def parse_scenario(obj, *, source: str = "<dict>", base_dir=None, path=None) -> 
     if not isinstance(obj["boxes"], list) or not obj["boxes"]:
         where.fail("boxes", "expected a non-empty list of boxes")
     boxes, roles = [], []
+    box_keys = ("name", "role", "yaw_deg") + (("preferred_side", "free_sides") if version == 2 else ())
     for i, b in enumerate(obj["boxes"]):
         p = f"boxes[{i}]"
-        _expect_keys(where, p, b, ("position", "size", "surface"), ("name", "role", "yaw_deg"))
+        _expect_keys(where, p, b, ("position", "size", "surface"), box_keys)
         role = b.get("role", "other")
         if role not in ROLES:
             where.fail(f"{p}.role", f"{json.dumps(role)} is not one of {', '.join(ROLES)}")
+        if role != "frontal" and ("preferred_side" in b or "free_sides" in b):
+            where.fail(p, "preferred_side and free_sides belong to a box of role \"frontal\"")
         bname = b.get("name", f"box{i}")
         if not isinstance(bname, str):
             where.fail(f"{p}.name", "expected a string")
@@ -205,11 +246,14 @@ def parse_scenario(obj, *, source: str = "<dict>", base_dir=None, path=None) -> 
         boxes.append(box)
         roles.append(role)
     frontal = [i for i, r in enumerate(roles) if r == "frontal"]
-    if len(frontal) != 1:
-        where.fail("boxes", f"exactly one box must have role \"frontal\", found {len(frontal)}")
     side = [i for i, r in enumerate(roles) if r == "side"]
-    if len(side) > 1:
-        where.fail("boxes", f"at most one box may have role \"side\", found {len(side)}")
+    if version == 1:
+        if len(frontal) != 1:
+            where.fail("boxes", f"exactly one box must have role \"frontal\", found {len(frontal)}")
+        if len(side) > 1:
+            where.fail("boxes", f"at most one box may have role \"side\", found {len(side)}")
+    elif not frontal:
+        where.fail("boxes", "at least one box must have role \"frontal\"")
     world = World(room=room, boxes=tuple(boxes))
     start = _parse_pose(where, "start", obj["start"])
     if not room.contains(start.position):
@@ -220,25 +264,28 @@ def parse_scenario(obj, *, source: str = "<dict>", base_dir=None, path=None) -> 
     goal = _num(where, "goal_x", obj["goal_x"], 0.0, room.size[0])
     if goal <= start.x:
         where.fail("goal_x", f"{goal} is not ahead of the start (x = {start.x})")
-    f_box = boxes[frontal[0]]
-    xmin, xmax, ymin, ymax = f_box.footprint()
-    if not start.x < xmin < goal:
-        where.fail("goal_x", f"the frontal box (x {xmin:.2f} to {xmax:.2f}) must lie between the start and the goal")
-    preferred = obj.get("preferred_side")
-    if preferred not in (None, *SIDES):
-        where.fail("preferred_side", f"{json.dumps(preferred)} is not one of left, right, null")
-    free = obj.get("free_sides", list(SIDES))
-    if not isinstance(free, list) or any(s not in SIDES for s in free) or len(set(free)) != len(free):
-        where.fail("free_sides", f"expected a list of distinct \"left\"/\"right\", got {json.dumps(free)}")
-    if preferred is not None and preferred not in free:
-        where.fail("preferred_side", f"{preferred!r} is not among free_sides {free}")
+    for i in frontal:
+        xmin, xmax, _, _ = boxes[i].footprint()
+        if not start.x < xmin < goal:
+            field = "goal_x" if version == 1 else f"boxes[{i}]"
+            where.fail(field, f"the frontal box {boxes[i].name!r} (x {xmin:.2f} to {xmax:.2f}) must lie between "
+                              f"the start and the goal")
+    obstacles = []
+    for i in sorted(frontal, key=lambda k: boxes[k].footprint()[0]):
+        if version == 1:
+            preferred, free = _parse_sides(where, "", obj, SIDES)
+        else:   # the default of format 2: the geometry says which sides are free
+            preferred, free = _parse_sides(where, f"boxes[{i}].", obj["boxes"][i], passable_sides(world, i))
+        obstacles.append(Obstacle(i, preferred, free))
     for key in ("description", "paper"):
         if not isinstance(obj.get(key, ""), str):
             where.fail(key, "expected a string")
-    return Scenario(name=name, world=world, start=start, goal=goal, frontal=frontal[0],
-                    side=side[0] if side else None, preferred_side=preferred,
-                    free_sides=tuple(s for s in SIDES if s in free), roles=tuple(roles),
-                    description=obj.get("description", ""), paper=obj.get("paper", ""), path=path)
+    first = obstacles[0]
+    return Scenario(name=name, world=world, start=start, goal=goal, frontal=first.index,
+                    side=side[0] if side else None, preferred_side=first.preferred_side,
+                    free_sides=first.free_sides, roles=tuple(roles),
+                    description=obj.get("description", ""), paper=obj.get("paper", ""), path=path,
+                    obstacles=tuple(obstacles))
 
 
 def load_scenario(path_or_name) -> Scenario:
@@ -280,16 +327,21 @@ def scenario_to_json(s: Scenario) -> dict:
     for name in ROOM_FACES:
         room_obj[name] = getattr(room, name).to_json()
     boxes = []
-    for box, role in zip(s.world.boxes, s.roles or ("other",) * len(s.world.boxes)):
+    roles = list(s.roles or ("other",) * len(s.world.boxes))
+    by_index = {o.index: o for o in s.obstacles}
+    for i, box in enumerate(s.world.boxes):
+        role = "frontal" if i in by_index else ("other" if roles[i] == "frontal" else roles[i])
         b = {"name": box.name, "role": role, "position": list(box.position), "size": list(box.size),
              "surface": box.surface.to_json()}
         if box.yaw_deg:
             b["yaw_deg"] = box.yaw_deg
+        if i in by_index:
+            b["preferred_side"] = by_index[i].preferred_side
+            b["free_sides"] = list(by_index[i].free_sides)
         boxes.append(b)
     start = dataclasses.asdict(s.start)
     return {"format": FORMAT_VERSION, "name": s.name, "description": s.description, "paper": s.paper,
-            "room": room_obj, "boxes": boxes, "start": start, "goal_x": s.goal,
-            "preferred_side": s.preferred_side, "free_sides": list(s.free_sides)}
+            "room": room_obj, "boxes": boxes, "start": start, "goal_x": s.goal}
 
 
 # ----------------------------------------------------------------------------- geometry of the cases
