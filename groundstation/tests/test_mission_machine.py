@@ -258,15 +258,17 @@ def test_nominal_flight_state_sequence_and_commands():
     c = s.m.cfg
     assert y_clear_expected - s.m.odo.y >= c.hull_radius_m + c.lateral_margin_m - 0.05
     assert s.m.manoeuvre.side_y0 - s.m.odo.y >= 1.10 * math.tan(math.radians(25.0)) - 0.02
-    s.until_state(State.REARM, 20)
+    s.until_state(State.RETURN_TO_LINE, 20)
     assert s.m.odo.x >= s.m.manoeuvre.pass_target_x
+    s.until_state(State.REARM, 20)
+    assert abs(s.m.odo.y) <= c.line_tolerance_m
     assert s.of(NanoCommand)[-1] == NanoCommand("SET_MODE", "ACTIVE")
     s.run(0.2)
     s.feed(CommandResult(s.t, "SET_MODE", True, "ack seq 1"))
     assert s.m.state == State.CRUISE
     s.until_state(State.DONE, 40)
-    assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE_FOR_DECISION", "DECIDE", "SIDESTEP", "PASS", "REARM", "CRUISE",
-                          "BRAKE_FOR_GOAL", "LAND", "DONE"]
+    assert s.states() == ["TAKEOFF", "CRUISE", "BRAKE_FOR_DECISION", "DECIDE", "SIDESTEP", "PASS", "RETURN_TO_LINE",
+                          "REARM", "CRUISE", "BRAKE_FOR_GOAL", "LAND", "DONE"]
     fin = s.of(Finished)
     assert fin == [Finished("goal reached", True, "goal reached")]
     assert s.m.odo.x >= 6.0
@@ -488,29 +490,73 @@ def test_preflight_needs_a_valid_range():
     assert "no valid LIDAR distance (DISTANCE not VALID SENSOR FAULT)" in s.of(Finished)[0].reason
 
 
-def test_after_the_avoidance_the_drone_returns_to_the_take_off_line():
+def _passed(s, distance_cm=480):
+    s.boot_and_fly()
+    s.approach_and_decide("right", 0.9, -25.0)
+    s.until_state(State.SIDESTEP, 5)
+    s.run(0.5)
+    s.distance_cm = distance_cm
+    s.until_state(State.RETURN_TO_LINE, 30)
+
+
+def test_after_the_avoidance_the_drone_returns_to_the_line_sideways_before_re_arming():
     s = Script(MissionConfig(goal_m=9.0))
+    _passed(s)
+    x_back = s.m.odo.x
+    assert s.m.odo.y < -0.6
+    s.run(0.5)
+    assert all(a.roll < 0 and a.pitch > -0.02 for a in s.of(DroneCommand)[-3:])  # back to the left, not forward
+    s.until_state(State.REARM, 20)
+    assert abs(s.m.odo.y) <= s.m.cfg.line_tolerance_m
+    assert s.m.odo.x - x_back < 0.1             # the return flew no nearer to what lies ahead
+    s.feed(CommandResult(s.t, "SET_MODE", True, "ack"))
+    s.run(0.5)
+    assert all(a.roll == pytest.approx(0.0, abs=0.02) and a.pitch < 0 for a in s.of(DroneCommand)[-3:])
+    s.until_state(State.DONE, 40)
+    assert abs(s.m.odo.y) < 0.1 and s.of(Finished)[0].success
+
+
+def test_the_next_obstacle_entering_the_beam_while_returning_keeps_the_lane():
+    s = Script(MissionConfig(goal_m=9.0))
+    _passed(s)
+    lane = s.m.odo.y
+    s.run(1.0)
+    s.distance_cm = 120                          # the second obstacle of two in line enters the beam
+    s.until_state(State.BACK_TO_LANE, 1)
+    s.until_state(State.REARM, 10)
+    assert s.m.odo.y == pytest.approx(lane, abs=s.m.cfg.line_tolerance_m)
+    assert [e for e in s.of(LogEvent) if e.kind == "blocked" and "while returning" in e.text]
+    s.feed(CommandResult(s.t, "SET_MODE", True, "ack"))
+    s.distance_cm = 480                          # free ahead in the lane
+    s.until_state(State.DONE, 40)
+    assert s.of(Finished)[0].success and s.m.odo.y == pytest.approx(lane, abs=0.1)   # the goal, off the line
+
+
+def test_what_lies_beyond_the_goal_is_not_an_obstacle_to_sidestep():
+    # the second avoidance ends near the goal: the front wall ahead is not sidestepped, the goal is reached
+    s = Script(MissionConfig(goal_m=2.3))
     s.boot_and_fly()
     s.approach_and_decide("right", 0.9, -25.0)
     s.until_state(State.SIDESTEP, 5)
     s.run(0.5)
     s.distance_cm = 480
-    s.until_state(State.REARM, 30)
-    y_off = s.m.odo.y
-    assert y_off < -0.6
-    s.feed(CommandResult(s.t, "SET_MODE", True, "ack"))
-    s.run(0.5)
-    assert all(a.roll < 0 and a.pitch < 0 for a in s.of(DroneCommand)[-3:])  # forward and back to the left
-    s.until_state(State.DONE, 40)
-    assert abs(s.m.odo.y) < 0.1 and s.of(Finished)[0].success
+    s.until_state(State.PASS, 20)
+    assert s.m.manoeuvre.pass_target_x > s.m.cfg.goal_m    # the goal comes before the pass's end
+    s.run_until(lambda: s.m.odo.x > 1.9, 20)
+    s.distance_cm = 80                           # the wall: x + 0.15 + 0.8 m is beyond the goal line
+    s.run(0.3)
+    assert s.m.state == State.PASS
+    s.until_state(State.DONE, 30)
+    assert "goal reached while passing" in " ".join(e.text for e in s.of(LogEvent) if e.kind == "state")
+    assert s.of(Finished)[0].success and s.m.odo.y < -0.5   # wherever the drone is laterally
 
 
-def test_no_sideways_correction_during_an_approach():
+def test_cruise_flies_straight_even_off_the_line():
     s = Script(MissionConfig(goal_m=9.0))
     s.boot_and_fly()
-    s.m.odo.y = -0.5                          # off the line (after an avoidance, say)
+    s.m.odo.y = -0.5                          # off the line (a lane kept, say)
     s.run(0.3)
-    assert s.of(DroneCommand)[-1].roll < 0    # steering back to the left
+    assert s.of(DroneCommand)[-1].roll == pytest.approx(0.0, abs=0.02)
     s.trigger(1)
     s.run(0.3)
     assert s.of(DroneCommand)[-1].roll == pytest.approx(0.0, abs=0.02)   # straight while the frames are taken

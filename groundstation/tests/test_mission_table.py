@@ -55,6 +55,12 @@ def _pass(s):
     s.run(0.2)
 
 
+def _return(s):
+    _pass(s)
+    s.until_state(S.RETURN_TO_LINE, 30)
+    s.run(0.8)
+
+
 def _retry(s):
     _cruise(s)
     _safety(s)
@@ -83,6 +89,8 @@ REACH = {
     S.DECIDE: _decide,
     S.SIDESTEP: _sidestep,
     S.PASS: _pass,
+    S.RETURN_TO_LINE: _return,
+    S.BACK_TO_LANE: lambda s: (_return(s), setattr(s, "distance_cm", 120), s.run(0.1)),
     S.BACKOFF_SIDESTEP: lambda s: (_sidestep(s), _safety(s)),
     S.BACKOFF_RETRY: _retry,
     S.BACKOFF_TO_LAND: lambda s: (_decide(s), s.feed(DecisionResult(s.t, "none", None, 0.0, "no", cycle=s.m.cycle)),
@@ -91,6 +99,7 @@ REACH = {
     S.HOLD_LIDAR_CRUISE: lambda s: (_cruise(s), _lidar_bad(s)),
     S.HOLD_LIDAR_SIDESTEP: lambda s: (_sidestep(s), _lidar_bad(s)),
     S.HOLD_LIDAR_PASS: lambda s: (_pass(s), _lidar_bad(s)),
+    S.HOLD_LIDAR_RETURN: lambda s: (_return(s), _lidar_bad(s)),
     S.HOLD_VIDEO: lambda s: (_cruise(s), setattr(s, "video_up", False), s.until_state(S.HOLD_VIDEO, 3)),
     S.HOLD_LINK: lambda s: (_cruise(s), setattr(s, "link_up", False), s.until_state(S.HOLD_LINK, 3)),
     S.HOVER: lambda s: (_cruise(s), s.feed(Operator(s.t, "hover"))),
@@ -106,6 +115,7 @@ ENTRY = {
     **{st: DroneCommand("hover") for st in (S.BRAKE_FOR_DECISION, S.BRAKE_FOR_RETRY, S.BRAKE_FOR_GOAL, S.BRAKE_TO_LAND,
                                             S.BACKOFF_SIDESTEP, S.BACKOFF_RETRY, S.BACKOFF_TO_LAND,
                                             S.HOLD_LIDAR_CRUISE, S.HOLD_LIDAR_SIDESTEP, S.HOLD_LIDAR_PASS,
+                                            S.RETURN_TO_LINE, S.BACK_TO_LANE, S.HOLD_LIDAR_RETURN,
                                             S.HOLD_VIDEO, S.HOLD_LINK, S.HOVER)},
 }
 
@@ -119,6 +129,9 @@ WHILE = {
     S.CRUISE: lambda s: _moves(s) and all(a.pitch < 0 for a in _moves(s)),
     S.SIDESTEP: lambda s: _moves(s) and all(a.roll > 0 for a in _moves(s)),             # to the right
     S.PASS: lambda s: all(a.pitch < 0 for a in _moves(s)),
+    # sideways back to the left (the sidestep went right), not forward
+    S.RETURN_TO_LINE: lambda s: _moves(s) and all(a.roll < 0 and a.pitch > -0.02 for a in _moves(s)),
+    S.BACK_TO_LANE: lambda s: s.of(DroneCommand)[-1].command == "move" and s.of(DroneCommand)[-1].roll > 0,
     S.BACKOFF_SIDESTEP: lambda s: s.of(DroneCommand)[-1].command == "move" and s.of(DroneCommand)[-1].pitch > 0,
     S.BACKOFF_RETRY: lambda s: s.of(DroneCommand)[-1].command == "move" and s.of(DroneCommand)[-1].pitch > 0,
     S.BACKOFF_TO_LAND: lambda s: s.of(DroneCommand)[-1].command == "move" and s.of(DroneCommand)[-1].pitch > 0,
@@ -233,8 +246,21 @@ SCENARIOS = {
     ("SAFETY", S.BACKOFF_SIDESTEP, "at most safety_limit SAFETY episodes"): ({}, _safety, "SAFETY at 55 cm"),
     ("SAFETY", S.BACKOFF_TO_LAND, "more than safety_limit SAFETY episodes"):
         ({"safety_limit": 0}, _safety, "SAFETY at 55 cm"),
-    ("tick", S.REARM, "past the obstacle's assumed depth"): ({}, _until(S.REARM, 30), "past the obstacle"),
-    ("DISTANCE", S.SIDESTEP, "something under pass_stop_m ahead"):
+    ("tick", S.BRAKE_FOR_GOAL, "goal_m flown: the goal is reached wherever the drone is laterally"):
+        ({}, lambda s: (setattr(s.m.odo, "x", 6.05), s.step()), "goal reached while passing"),
+    ("tick", S.REARM, "past the obstacle's assumed depth, on the take-off line (or keep_offset)"):
+        ({"return_to_line": False}, _until(S.REARM, 30), "past the obstacle"),
+    ("tick", S.RETURN_TO_LINE, "past the obstacle's assumed depth, off the take-off line"):
+        ({}, _until(S.RETURN_TO_LINE, 30), "back to the take-off line"),
+    ("tick", S.REARM, "on the take-off line, the LIDAR reading retry_clear_cm or more (or what lies beyond the goal)"):
+        ({}, _until(S.REARM, 20), "on the take-off line, the LIDAR reads 480 cm"),
+    ("tick", S.BACK_TO_LANE,
+     "the LIDAR reads under retry_clear_cm, before the goal: the next obstacle, too near for three triggers"):
+        ({}, lambda s: (setattr(s, "distance_cm", 120), s.run(0.2)), "the next obstacle at 120 cm"),
+    ("SAFETY", S.BACK_TO_LANE, "SAFETY while returning"): ({}, _safety, "SAFETY at 55 cm"),
+    ("tick", S.REARM, "back in the lane PASS flew (known free ahead): re-arm there"):
+        ({}, _until(S.REARM, 20), "back in the lane"),
+    ("DISTANCE", S.SIDESTEP, "something under pass_stop_m ahead, before the goal line"):
         ({}, lambda s: (setattr(s, "distance_cm", 80), s.run(0.2)), "lane ahead blocked at 80 cm"),
     ("tick", S.SIDESTEP, "backoff_m flown back, no SAFETY for safety_clear_s"):
         ({}, _until(S.SIDESTEP, 10), "sidestep more"),
@@ -263,6 +289,10 @@ SCENARIOS = {
     ("tick", S.SIDESTEP, "LIDAR valid again"):
         ({}, lambda s: (setattr(s, "dist_flags", DistFlag.VALID), s.run(0.2)), "LIDAR valid again"),
     ("tick", S.PASS, "LIDAR valid again"):
+        ({}, lambda s: (setattr(s, "dist_flags", DistFlag.VALID), s.run(0.2)), "LIDAR valid again"),
+    ("tick", S.HOLD_LIDAR_RETURN, "LIDAR not valid"):
+        ({}, lambda s: (setattr(s, "distance_up", False), s.run(0.6)), "no valid DISTANCE for 0.5 s"),
+    ("tick", S.RETURN_TO_LINE, "LIDAR valid again"):
         ({}, lambda s: (setattr(s, "dist_flags", DistFlag.VALID), s.run(0.2)), "LIDAR valid again"),
     ("tick", S.LAND, "LIDAR not valid for lidar_recover_s"): ({}, _until(S.LAND, 5), "LIDAR not valid for 3."),
     ("tick", S.HOLD_VIDEO, "no new video frame for video_stall_s"):

@@ -258,6 +258,8 @@ def test_the_multi_obstacle_cases(cat):
     two = cat["multi-two-in-line"]
     assert len(two.obstacles) == 2 and all(o.free_sides == ("left", "right") for o in two.obstacles)
     assert two.world.room.size[0] - two.goal == pytest.approx(0.7)   # the front wall just past the goal
+    gaps = [b.footprint()[0] - a.footprint()[0] for a, b in zip(two.frontal_boxes, two.frontal_boxes[1:])]
+    assert gaps == [pytest.approx(3.5)]
     three = cat["multi-three-staggered"]
     assert [o.preferred_side for o in three.obstacles] == [None, "right", "left"]
     # each staggered box still stands across the take-off line

@@ -108,9 +108,10 @@ class MissionConfig:
     retry_backoff_max_m: float = 1.0    # ...but no farther than this (backwards along the path just flown)
     lidar_timeout_s: float = 0.5        # no valid DISTANCE for this long (they come at 10 Hz): the LIDAR is blind
     lidar_recover_s: float = 3.0        # a blind LIDAR this long ends the flight (land)
-    # After an avoidance, fly back to the take-off line while cruising on (the LIDAR watching ahead).
+    # After an avoidance, fly back to the take-off line (RETURN_TO_LINE: sideways, not forward, so that
+    # the next obstacle enters the LIDAR's beam before the drone moves toward it).
     return_to_line: bool = True
-    return_speed: float = 0.12          # sideways, m/s: with 0.3 m/s forward, 2.5 m forward per metre sideways
+    return_speed: float = 0.20          # sideways, m/s: the beam sweeps across what lies ahead of the line
 
     # --- what the mission derives from the Nano's CONFIG (the Nano's configuration is the truth) ---
     # Preflight: the LIDAR must read beyond threshold 1 + hysteresis (where the Nano arms threshold 1)

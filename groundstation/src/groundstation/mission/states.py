@@ -30,10 +30,24 @@ class Manoeuvre:
     min_offset: float = 0.0          # sideways at least this far (the decided bearing at the obstacle)
     clear_from_y: float | None = None   # y where the LIDAR first read clear in this sidestep
     pass_target_x: float | None = None  # PASS ends here
+    lane_y: float | None = None      # y of the lane PASS flew (known free ahead): BACK_TO_LANE's target
     backoff_from_x: float = 0.0      # x where the back-off began
     safety_count: int = 0            # SAFETY episodes while avoiding
 
 AIRBORNE = ("FLYING", "HOVERING", "GOTO_FIX")   # navdata control states of a drone in the air
+
+
+def beyond_goal(m, distance_m: float) -> bool:
+    """Whether what the LIDAR reads ``distance_m`` ahead lies beyond the goal line (with the hull and the
+    margin): not an obstacle to avoid, the flight ends before it wherever the drone is laterally."""
+    c = m.cfg
+    return m.odo.x + c.lidar_offset_m + distance_m > c.goal_m + c.hull_radius_m + c.lateral_margin_m
+
+
+def _toward(m, target_y: float, speed: float) -> float:
+    """The sideways command (m/s, + left) toward ``target_y``."""
+    off = target_y - m.odo.y
+    return max(-speed, min(speed, off))
 
 
 class Handler:
@@ -187,14 +201,11 @@ class Cruise(Handler):
         if m.odo.x >= c.goal_m:
             m.go(State.BRAKE_FOR_GOAL, f"goal reached ({m.odo.x:.2f} m from the take-off point)", out)
             return
-        lateral = 0.0
-        off = m.line_y - m.odo.y
-        # (not during an approach: the vision's three frames want a straight approach)
-        if c.return_to_line and abs(off) > c.line_tolerance_m and not m.approach.triggers:
-            # back toward the take-off line after an avoidance, forward at once: the obstacle is
-            # behind (PASS flew past its assumed depth) and the LIDAR watches the way ahead
-            lateral = max(-c.return_speed, min(c.return_speed, off))
-        m.move(c.cruise_speed, lateral, out)
+        # Straight ahead only: the way back to the take-off line is RETURN_TO_LINE's, sideways and not
+        # forward, so that the next obstacle enters the beam before the drone moves toward it (a drone
+        # moving forward while it slides back clipped the second of two obstacles in line with its hull
+        # before the beam, on its centre line, ever saw it).
+        m.move(c.cruise_speed, 0.0, out)
 
 
 class Brake(Handler):
@@ -298,7 +309,7 @@ class Sidestep(Handler):
             _safety_while_avoiding(m, msg, out)
         elif isinstance(msg, Distance):
             cm = m.distance_cm
-            if cm / 100.0 > (m.manoeuvre.obstacle_m or 0.0) + m.cfg.clear_jump_m:
+            if cm / 100.0 > (m.manoeuvre.obstacle_m or 0.0) + m.cfg.clear_jump_m or beyond_goal(m, cm / 100.0):
                 if m.manoeuvre.clear_from_y is None:
                     m.manoeuvre.clear_from_y = m.odo.y
                     m.log(out, "clear", f"LIDAR clear ({cm} cm) at y = {m.odo.y:+.2f} m", y=m.odo.y,
@@ -337,16 +348,78 @@ class Pass(Handler):
         msg = getattr(event, "message", None)
         if isinstance(msg, Safety):
             _safety_while_avoiding(m, msg, out)
-        elif isinstance(msg, Distance) and m.distance_cm / 100.0 < m.cfg.pass_stop_m:
+        elif (isinstance(msg, Distance) and m.distance_cm / 100.0 < m.cfg.pass_stop_m
+              and not beyond_goal(m, m.distance_cm / 100.0)):
             m.log(out, "blocked", f"{m.distance_cm} cm ahead while passing: sidestep more", distance_cm=m.distance_cm)
             m.manoeuvre.clear_from_y = None
             m.go(State.SIDESTEP, f"lane ahead blocked at {m.distance_cm} cm", out)
 
     def on_tick(self, m, out):
-        if m.odo.x >= m.manoeuvre.pass_target_x:
-            m.go(State.REARM, f"past the obstacle (x = {m.odo.x:.2f} m): re-arm the triggers", out)
+        c = m.cfg
+        if m.odo.x >= c.goal_m:
+            m.go(State.BRAKE_FOR_GOAL, f"goal reached while passing ({m.odo.x:.2f} m from the take-off point, "
+                 f"{m.odo.y - m.line_y:+.2f} m beside the line)", out)
             return
-        m.move(m.cfg.avoid_speed, 0.0, out)
+        if m.odo.x >= m.manoeuvre.pass_target_x:
+            m.manoeuvre.lane_y = m.odo.y
+            if c.return_to_line and abs(m.line_y - m.odo.y) > c.line_tolerance_m:
+                m.go(State.RETURN_TO_LINE, f"past the obstacle (x = {m.odo.x:.2f} m): back to the take-off line "
+                     f"({m.line_y - m.odo.y:+.2f} m), sideways", out)
+            else:
+                m.go(State.REARM, f"past the obstacle (x = {m.odo.x:.2f} m): re-arm the triggers", out)
+            return
+        m.move(c.avoid_speed, 0.0, out)
+
+
+class ReturnToLine(Handler):
+    """Sideways back to the take-off line, not forward, the Nano still PASSIVE: the next obstacle comes
+    into the beam here, before the drone moves toward it. On the line with the LIDAR reading far enough
+    for the Nano to arm threshold 1 cleanly: re-arm. Nearer (and before the goal line): back to the lane."""
+
+    state = State.RETURN_TO_LINE
+    acts_on_safety = True
+
+    def enter(self, m, out):
+        out.append(DroneCommand("hover"))
+
+    def on_event(self, m, event, out):
+        msg = getattr(event, "message", None)
+        if isinstance(msg, Safety):
+            m.log(out, "safety", f"SAFETY: {msg.distance_cm} cm (< {msg.safety_cm}) while returning to the line",
+                  distance_cm=msg.distance_cm)
+            m.go(State.BACK_TO_LANE, f"SAFETY at {msg.distance_cm} cm: back to the lane flown", out)
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        clear = m.retry_clear_cm()
+        cm = m.distance_cm
+        if clear is not None and cm < clear and not beyond_goal(m, cm / 100.0):
+            m.log(out, "blocked", f"{cm} cm ahead at y = {m.odo.y:+.2f} m while returning: an obstacle too near "
+                  f"for three triggers (the Nano arms threshold 1 beyond {clear} cm)", distance_cm=cm, y=m.odo.y)
+            m.go(State.BACK_TO_LANE, f"the next obstacle at {cm} cm: keep the lane flown", out)
+            return
+        if abs(m.line_y - m.odo.y) <= c.line_tolerance_m:
+            m.go(State.REARM, f"on the take-off line, the LIDAR reads {cm} cm: re-arm the triggers", out)
+            return
+        m.move(0.0, _toward(m, m.line_y, c.return_speed), out)
+
+
+class BackToLane(Handler):
+    """Back to the lane PASS flew (free ahead as far as the LIDAR read), then re-arm there; the flight goes
+    on beside the take-off line (the goal is reached wherever the drone is laterally)."""
+
+    state = State.BACK_TO_LANE
+
+    def enter(self, m, out):
+        out.append(DroneCommand("hover"))
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        lane = m.manoeuvre.lane_y if m.manoeuvre.lane_y is not None else m.odo.y
+        if abs(lane - m.odo.y) <= c.line_tolerance_m:
+            m.go(State.REARM, f"back in the lane ({m.odo.y - m.line_y:+.2f} m beside the line): re-arm", out)
+            return
+        m.move(0.0, _toward(m, lane, c.return_speed), out)
 
 
 class Backoff(Handler):
@@ -528,6 +601,6 @@ class Emergency(Handler):
 
 HANDLERS = {h.state: h for h in (
     Preflight(), Takeoff(), Cruise(), BrakeForDecision(), BrakeForRetry(), BrakeForGoal(), BrakeToLand(),
-    Decide(), Sidestep(), Pass(), BackoffSidestep(), BackoffRetry(), BackoffToLand(), Rearm(),
+    Decide(), Sidestep(), Pass(), ReturnToLine(), BackToLane(), BackoffSidestep(), BackoffRetry(), BackoffToLand(), Rearm(),
     *(HoldLidar(s) for s in HOLD_LIDAR), HoldVideo(), HoldLink(), Hover(), Land(), Done(), Emergency())}
 assert set(HANDLERS) == set(State), "every state has its handler"

@@ -28,6 +28,8 @@ class State(str, enum.Enum):
     DECIDE = "DECIDE"                           # hover until the vision's decision (or its timeout)
     SIDESTEP = "SIDESTEP"                       # sideways to the decided side until the lane is clear
     PASS = "PASS"                               # forward past the obstacle
+    RETURN_TO_LINE = "RETURN_TO_LINE"           # sideways back to the take-off line, not forward, Nano PASSIVE
+    BACK_TO_LANE = "BACK_TO_LANE"               # the next obstacle came into the beam: back to the lane flown
     BACKOFF_SIDESTEP = "BACKOFF_SIDESTEP"       # SAFETY while avoiding: back off, then sidestep more
     BACKOFF_RETRY = "BACKOFF_RETRY"             # back off until the Nano can re-arm, approach again
     BACKOFF_TO_LAND = "BACKOFF_TO_LAND"         # no usable decision: back off, then land
@@ -35,6 +37,7 @@ class State(str, enum.Enum):
     HOLD_LIDAR_CRUISE = "HOLD_LIDAR_CRUISE"     # the LIDAR is not valid: hover, resume CRUISE
     HOLD_LIDAR_SIDESTEP = "HOLD_LIDAR_SIDESTEP"  # ... resume SIDESTEP
     HOLD_LIDAR_PASS = "HOLD_LIDAR_PASS"         # ... resume PASS
+    HOLD_LIDAR_RETURN = "HOLD_LIDAR_RETURN"     # ... resume RETURN_TO_LINE
     HOLD_VIDEO = "HOLD_VIDEO"                   # the video stalled in cruise: hover, resume CRUISE
     HOLD_LINK = "HOLD_LINK"                     # the Nano is silent: hover, then land
     HOVER = "HOVER"                             # the operator said hover: hold until told otherwise
@@ -54,14 +57,18 @@ class State(str, enum.Enum):
 S = State
 BRAKES = (S.BRAKE_FOR_DECISION, S.BRAKE_FOR_RETRY, S.BRAKE_FOR_GOAL, S.BRAKE_TO_LAND)
 BACKOFFS = (S.BACKOFF_SIDESTEP, S.BACKOFF_RETRY, S.BACKOFF_TO_LAND)
-HOLD_LIDAR = {S.CRUISE: S.HOLD_LIDAR_CRUISE, S.SIDESTEP: S.HOLD_LIDAR_SIDESTEP, S.PASS: S.HOLD_LIDAR_PASS}
+HOLD_LIDAR = {S.CRUISE: S.HOLD_LIDAR_CRUISE, S.SIDESTEP: S.HOLD_LIDAR_SIDESTEP, S.PASS: S.HOLD_LIDAR_PASS,
+              S.RETURN_TO_LINE: S.HOLD_LIDAR_RETURN}
 HOLDS = (*HOLD_LIDAR.values(), S.HOLD_VIDEO, S.HOLD_LINK)
 # In the air (the motors run): the operator's commands and the drone's emergency apply.
-FLYING = (S.TAKEOFF, S.CRUISE, *BRAKES, S.DECIDE, S.SIDESTEP, S.PASS, *BACKOFFS, S.REARM, *HOLDS, S.HOVER)
+RETURNS = (S.RETURN_TO_LINE, S.BACK_TO_LANE)
+FLYING = (S.TAKEOFF, S.CRUISE, *BRAKES, S.DECIDE, S.SIDESTEP, S.PASS, *RETURNS, *BACKOFFS, S.REARM, *HOLDS,
+          S.HOVER)
 # Moving forward or sideways toward where the LIDAR looks: never without a valid range.
 LIDAR_WATCHED = tuple(HOLD_LIDAR)
 # The states that rely on the Nano (its triggers, SAFETY, DISTANCE): a silent link ends them.
-LINK_WATCHED = (S.CRUISE, *BRAKES, S.DECIDE, S.SIDESTEP, S.PASS, *BACKOFFS, S.REARM, *HOLD_LIDAR.values())
+LINK_WATCHED = (S.CRUISE, *BRAKES, S.DECIDE, S.SIDESTEP, S.PASS, *RETURNS, *BACKOFFS, S.REARM,
+                *HOLD_LIDAR.values())
 # Airborne after the take-off: navdata lost or a low battery lands.
 NAVDATA_WATCHED = tuple(s for s in FLYING if s != S.TAKEOFF)
 
@@ -124,8 +131,16 @@ TRANSITIONS = (
     _t(S.SIDESTEP, "tick", S.LAND, "farther than max_sidestep_m"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_SIDESTEP, "at most safety_limit SAFETY episodes"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_TO_LAND, "more than safety_limit SAFETY episodes"),
-    _t(S.PASS, "tick", S.REARM, "past the obstacle's assumed depth"),
-    _t(S.PASS, "DISTANCE", S.SIDESTEP, "something under pass_stop_m ahead"),
+    _t(S.PASS, "tick", S.BRAKE_FOR_GOAL, "goal_m flown: the goal is reached wherever the drone is laterally"),
+    _t(S.PASS, "tick", S.REARM, "past the obstacle's assumed depth, on the take-off line (or keep_offset)"),
+    _t(S.PASS, "tick", S.RETURN_TO_LINE, "past the obstacle's assumed depth, off the take-off line"),
+    _t(S.RETURN_TO_LINE, "tick", S.REARM,
+       "on the take-off line, the LIDAR reading retry_clear_cm or more (or what lies beyond the goal)"),
+    _t(S.RETURN_TO_LINE, "tick", S.BACK_TO_LANE,
+       "the LIDAR reads under retry_clear_cm, before the goal: the next obstacle, too near for three triggers"),
+    _t(S.RETURN_TO_LINE, "SAFETY", S.BACK_TO_LANE, "SAFETY while returning"),
+    _t(S.BACK_TO_LANE, "tick", S.REARM, "back in the lane PASS flew (known free ahead): re-arm there"),
+    _t(S.PASS, "DISTANCE", S.SIDESTEP, "something under pass_stop_m ahead, before the goal line"),
     _t(S.BACKOFF_SIDESTEP, "tick", S.SIDESTEP, "backoff_m flown back, no SAFETY for safety_clear_s"),
     _t(S.BACKOFF_TO_LAND, "tick", S.LAND, "backoff_m flown back, no SAFETY for safety_clear_s"),
     _t((S.BACKOFF_SIDESTEP, S.BACKOFF_TO_LAND), "tick", S.LAND, "SAFETY still after backoff_limit_factor x backoff_m"),
@@ -141,6 +156,8 @@ TRANSITIONS = (
     _t(S.HOLD_LIDAR_CRUISE, "tick", S.CRUISE, "LIDAR valid again"),
     _t(S.HOLD_LIDAR_SIDESTEP, "tick", S.SIDESTEP, "LIDAR valid again"),
     _t(S.HOLD_LIDAR_PASS, "tick", S.PASS, "LIDAR valid again"),
+    _t(S.RETURN_TO_LINE, "tick", S.HOLD_LIDAR_RETURN, "LIDAR not valid"),
+    _t(S.HOLD_LIDAR_RETURN, "tick", S.RETURN_TO_LINE, "LIDAR valid again"),
     _t(tuple(HOLD_LIDAR.values()), "tick", S.LAND, "LIDAR not valid for lidar_recover_s"),
     _t(S.CRUISE, "tick", S.HOLD_VIDEO, "no new video frame for video_stall_s"),
     _t(S.HOLD_VIDEO, "tick", S.CRUISE, "video back"),

@@ -107,6 +107,11 @@ def paper_scenarios() -> dict:
 
 
 MULTI_GOAL_X = 9.3   # the front wall 0.7 m past the goal line, as in the flight of issue 15
+# Obstacles in line 3.5 m apart (front to front): PASS ends 1.31 m past the front face of one (its
+# assumed 0.8 m depth, the hull and the margin), and the LIDAR must then read the next one beyond
+# the Nano's re-arm distance (165 cm) for a clean approach. Three of them need a longer room.
+MULTI_SPACING_M = 3.5
+LONG_ROOM, LONG_GOAL_X = "hangar-long", 12.8
 
 
 def _frontal(kind: int, name: str, x_front: float, y_centre: float, preferred=None) -> dict:
@@ -133,23 +138,24 @@ def multi_scenarios() -> dict:
     """name -> scenario JSON object (format 2) for the cases with several obstacles (the paper's
     question 4): two in line, three staggered, a narrow gap to refuse."""
     out = {}
-    boxes = _fill_free_sides([_frontal(2, "first", 3.5, 0.0), _frontal(1, "second", 6.0, 0.0)])
+    boxes = _fill_free_sides([_frontal(2, "first", 3.0, 0.0), _frontal(1, "second", 3.0 + MULTI_SPACING_M, 0.0)])
     out["multi-two-in-line"] = {
         "format": MULTI_FORMAT, "name": "multi-two-in-line",
-        "description": ("Two frontal obstacles on the centre line, 2.5 m apart (obstacle 2, then obstacle 1); "
+        "description": ("Two frontal obstacles on the centre line, 3.5 m apart (obstacle 2, then obstacle 1); "
                         "the front wall 0.7 m past the goal line."),
         "paper": "section 6, question 4 (multiple obstacles); issue 15", "room": "hangar",
         "boxes": boxes, "start": START, "goal_x": MULTI_GOAL_X}
     # staggered: each box still covers the centre line, shifted 0.2 m to one side, so the shorter
     # way round (the preferred side) is the other one
-    boxes = _fill_free_sides([_frontal(1, "first", 2.9, 0.0), _frontal(2, "second", 5.0, 0.2, "right"),
-                              _frontal(1, "third", 7.1, -0.15, "left")])
+    boxes = _fill_free_sides([_frontal(1, "first", 3.0, 0.0),
+                              _frontal(2, "second", 3.0 + MULTI_SPACING_M, 0.2, "right"),
+                              _frontal(1, "third", 3.0 + 2 * MULTI_SPACING_M, -0.15, "left")])
     out["multi-three-staggered"] = {
         "format": MULTI_FORMAT, "name": "multi-three-staggered",
-        "description": ("Three frontal obstacles 2.1 m apart, the second shifted 0.2 m to the left, the third "
-                        "0.15 m to the right: a slalom; the preferred side is the shorter way round."),
-        "paper": "section 6, question 4 (multiple obstacles)", "room": "hangar",
-        "boxes": boxes, "start": START, "goal_x": MULTI_GOAL_X}
+        "description": ("Three frontal obstacles 3.5 m apart in a 14 m room, the second shifted 0.2 m to the left, "
+                        "the third 0.15 m to the right: a slalom; the preferred side is the shorter way round."),
+        "paper": "section 6, question 4 (multiple obstacles)", "room": LONG_ROOM,
+        "boxes": boxes, "start": START, "goal_x": LONG_GOAL_X}
     # a barrier across the room with 0.3 m gaps either side of the frontal box: narrower than the
     # drone's 0.52 m hull, so there is no way past; the flight must stop and land before it
     frontal = _frontal(2, "frontal", 5.0, 0.0)
