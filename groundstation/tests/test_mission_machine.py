@@ -551,6 +551,20 @@ def test_what_lies_beyond_the_goal_is_not_an_obstacle_to_sidestep():
     assert s.of(Finished)[0].success and s.m.odo.y < -0.5   # wherever the drone is laterally
 
 
+def test_a_wall_just_past_the_goal_line_does_not_stop_the_flight_short():
+    # issue 15: the front wall 0.7 m past the goal line read 72 cm (under emergency_stop_m) 0.17 m short of it
+    s = Script(MissionConfig(goal_m=6.0))
+    s.boot_and_fly()
+    s.m.odo.x = 5.0
+    s.trigger(1, 150)                         # the wall: beyond the goal, ignored
+    s.m.odo.x = 5.83
+    s.distance_cm = 72                        # 5.83 + 0.15 + 0.72 = 6.70 m: the hull keeps 0.44 m at the goal
+    s.run(0.2)
+    assert s.m.state == State.CRUISE
+    s.until_state(State.DONE, 10)
+    assert s.of(Finished)[0].success
+
+
 def test_cruise_flies_straight_even_off_the_line():
     s = Script(MissionConfig(goal_m=9.0))
     s.boot_and_fly()

@@ -216,7 +216,9 @@ SCENARIOS = {
          "the Nano went PASSIVE but TRIGGER 3 never arrived"),
     ("DISTANCE", S.BRAKE_FOR_RETRY, "under the Nano's T3 - missed_trigger_margin_cm with fewer than three TRIGGERs"):
         ({}, lambda s: (setattr(s, "distance_cm", 109), s.run(0.2)), "the LIDAR reads 109 cm with no TRIGGER"),
-    ("DISTANCE", S.BRAKE_TO_LAND, "under emergency_stop_m outside an approach (beyond the goal)"):
+    ("DISTANCE", S.BRAKE_TO_LAND,
+     "under emergency_stop_m outside an approach (beyond the goal), unless the goal line comes first with "
+     "the hull and its margin (but always under hull + margin)"):
         ({}, lambda s: (s.m.odo.__setattr__("x", 5.0), s.trigger(1, 150), setattr(s, "distance_cm", 70), s.run(0.2)),
          "70 cm from what lies beyond the goal"),
     ("tick", S.DECIDE, "stopped (under brake_speed, or brake_timeout_s)"):

@@ -241,13 +241,14 @@ class FlightResult:
 
 def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0, config=None, on_log=None,
         max_seconds: float = 240.0, vision_options=None, nano_options=None, drone_options=None,
-        on_runner=None, on_ready=None) -> FlightResult:
+        on_runner=None, on_ready=None, seed: int = 1, address: str | None = None) -> FlightResult:
     """Fly ``scenario`` in the rig with the ground station's runner; write the flight folder ``out_dir``.
 
     ``config``: a ``MissionConfig`` (its ``goal_m`` is set from the scenario); ``on_log(t, LogEvent)``
     for progress; ``on_runner(runner, rig)`` is called before the flight starts (tests use it to
     inject faults); ``on_ready()`` once every argument is checked, before anything starts (the
-    command line prints its first lines there). A bad argument is a ``ValueError`` (or
+    command line prints its first lines there). ``seed``: both simulators' noise; ``address``: the
+    drone's loopback address (a free 127.0.6.x by default). A bad argument is a ``ValueError`` (or
     ``GroundStationError``) before any folder is created; ``GroundStationError`` when the rig or
     the ground station cannot start.
     """
@@ -260,7 +261,7 @@ def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0
     check_positive(max_seconds, "max_seconds")
     clock = ScaledClock(speed)
     rig_dir = pathlib.Path(out_dir) / "rig"
-    rig = ClosedLoop(scenario, latency_ms=latency_ms, speed=speed, workdir=rig_dir,
+    rig = ClosedLoop(scenario, latency_ms=latency_ms, speed=speed, workdir=rig_dir, seed=seed, address=address,
                      nano_options=nano_options, drone_options=drone_options)
     sc = rig.scenario
     cfg = dataclasses.replace(config or MissionConfig(), goal_m=round(sc.goal - sc.start.x, 3))
@@ -303,6 +304,57 @@ def _true_distance_at(rows, t_s):
     return best["lidar_m"] * 100.0 if abs(best["t"] - t_s) < 0.1 else None
 
 
+def obstacle_passages(sc, rows) -> list[dict]:
+    """How the true path went past each frontal obstacle of ``sc`` (nearest the start first).
+
+    For each: ``passed`` (the drone got beyond its back face), ``side`` ("left", "right", or None
+    when it was never beside it), ``side_free`` / ``side_preferred`` against the scenario, and
+    ``min_gap_m``, the smallest sideways gap between the drone's centre and the box's side while the
+    drone's x overlapped the box (hull included: 0.26 m is touching)."""
+    out = []
+    for o in sc.obstacles:
+        x0, x1, y0, y1 = sc.world.boxes[o.index].footprint()
+        beside = [r for r in rows if x0 - 0.26 <= r["x"] <= x1 + 0.26]
+        gaps = [max(y0 - r["y"], r["y"] - y1) for r in beside]
+        side = None
+        if beside:
+            mean_y = sum(r["y"] for r in beside) / len(beside)
+            side = "left" if mean_y > (y0 + y1) / 2 else "right"
+        passed = any(r["x"] > x1 for r in rows)
+        out.append({"box": sc.world.boxes[o.index].name, "passed": passed, "side": side,
+                    "free_sides": list(o.free_sides), "preferred_side": o.preferred_side,
+                    "side_free": side in o.free_sides if passed else None,
+                    "side_preferred": (o.preferred_side in (None, side)) if passed else None,
+                    "min_gap_m": round(min(gaps), 3) if gaps else None})
+    return out
+
+
+HULL_HALF_WIDTH_M = 0.26   # the AR.Drone 2.0 with its indoor hull, 0.52 m across
+
+
+def min_clearance(sc, rows) -> float | None:
+    """The smallest gap (m) between the hull (a 0.26 m circle round the drone's true centre) and any
+    box's footprint over the airborne rows; 0 or less is a touch. None without airborne rows."""
+    best = None
+    feet = [b.footprint() for b in sc.world.boxes]
+    for r in rows:
+        if r.get("z", 0.0) < 0.1:
+            continue
+        for x0, x1, y0, y1 in feet:
+            dx = max(x0 - r["x"], 0.0, r["x"] - x1)
+            dy = max(y0 - r["y"], 0.0, r["y"] - y1)
+            gap = (dx * dx + dy * dy) ** 0.5 - HULL_HALF_WIDTH_M
+            best = gap if best is None else min(best, gap)
+    return None if best is None else round(best, 3)
+
+
+def left_room(sc, rows) -> bool:
+    """Whether the hull ever crossed a wall of the room (true positions)."""
+    lo, hi = sc.world.room.lo, sc.world.room.hi
+    h = HULL_HALF_WIDTH_M
+    return any(not (lo[0] + h <= r["x"] <= hi[0] - h and lo[1] + h <= r["y"] <= hi[1] - h) for r in rows)
+
+
 def evaluate(sc, runner, truth_end, collisions, rows) -> dict:
     """The flight against the simulator's truth: goal, collisions, side, frames, re-arm."""
     m = runner.mission
@@ -338,8 +390,13 @@ def evaluate(sc, runner, truth_end, collisions, rows) -> dict:
         "min_gap_beside_obstacle_m": round(min(beside), 3) if beside else None,
         "max_true_offset_m": round(max((abs(r["y"] - sc.start.y) for r in rows), default=0.0), 3),
         "landed": m.state.value == "DONE" and truth_end["z"] < 0.05,
+        "obstacles": obstacle_passages(sc, rows),
+        "min_clearance_m": min_clearance(sc, rows),
+        "left_room": left_room(sc, rows),
         "outcome": finished.outcome if finished else "unfinished", "reason": finished.reason if finished else "",
     }
-    checks["ok"] = bool(finished and finished.success and not collisions and checks["side_free"]
-                        and checks["past_obstacle"] and checks["landed"])
+    passages = checks["obstacles"]
+    checks["past_obstacle"] = all(p["passed"] for p in passages)
+    checks["ok"] = bool(finished and finished.success and not collisions and checks["past_obstacle"]
+                        and all(p["side_free"] for p in passages) and checks["landed"])
     return checks

@@ -151,7 +151,9 @@ class Cruise(Handler):
                 got = sorted(m.approach.triggers)
                 have = "only TRIGGER " + ", ".join(map(str, got)) if got else "no TRIGGER"
                 m.approach_broken(f"the LIDAR reads {cm} cm with {have} of the three: triggers missed", out)
-            elif cm / 100.0 < c.emergency_stop_m:
+            elif cm / 100.0 < c.emergency_stop_m and (not beyond_goal(m, cm / 100.0) or cm / 100.0 < (
+                    c.hull_radius_m + c.lateral_margin_m - c.lidar_offset_m)):
+                # (what lies that far beyond the goal line leaves the hull its margin at the goal: fly on to it)
                 why = f"{cm} cm from what lies beyond the goal"
                 m.approach.broken = m.approach.broken or why
                 m.go(State.BRAKE_TO_LAND, why, out)

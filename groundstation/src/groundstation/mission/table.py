@@ -115,7 +115,9 @@ TRANSITIONS = (
     _t(S.CRUISE, "MODE", S.BRAKE_FOR_RETRY, "PASSIVE after the third trigger, but TRIGGER 3 never came"),
     _t(S.CRUISE, "DISTANCE", S.BRAKE_FOR_RETRY,
        "under the Nano's T3 - missed_trigger_margin_cm with fewer than three TRIGGERs"),
-    _t(S.CRUISE, "DISTANCE", S.BRAKE_TO_LAND, "under emergency_stop_m outside an approach (beyond the goal)"),
+    _t(S.CRUISE, "DISTANCE", S.BRAKE_TO_LAND,
+       "under emergency_stop_m outside an approach (beyond the goal), unless the goal line comes first with "
+       "the hull and its margin (but always under hull + margin)"),
     _t(S.BRAKE_FOR_DECISION, "tick", S.DECIDE, "stopped (under brake_speed, or brake_timeout_s)"),
     _t(S.BRAKE_FOR_RETRY, "tick", S.BACKOFF_RETRY, "stopped; approach_retries left for this obstacle"),
     _t(S.BRAKE_FOR_RETRY, "tick", S.BACKOFF_TO_LAND, "stopped; no retry left"),

@@ -11,6 +11,7 @@ BENCHMARKS = {
     "video": "hilrig.bench.video",    # video ingest against plain decoding, render-to-frame latency
     "simdrone": "hilrig.bench.simdrone",  # simulated drone: render, encode, real-time frame rate
     "mission": "hilrig.bench.mission",  # closed-loop flights: outcome, frame matching against newest-frame
+    "campaign": "hilrig.bench.campaign",  # the paper's experiment: every case, N randomised trials, paths drawn
 }
 
 

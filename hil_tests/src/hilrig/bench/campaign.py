@@ -1,0 +1,375 @@
+"""The paper's experiment as a campaign of closed-loop flights (section 5, Figures 14 to 17): every case,
+N randomised trials each, flown in the rig (the real firmware on simnano, the simulated AR.Drone 2.0,
+the ground station's mission), flights in parallel; per case the outcome and a figure of every path.
+
+    .venv/bin/python -m hilrig.bench campaign [--cases paper,multi | a,b,...] [--trials 5] [--parallel 2]
+        [--out flights/campaign] [--seed 1] [--speed 0.5] [--cruise-speed 0.3] [--ray ADDRESS]
+        [--doc docs/benchmarks/campaign.md]
+
+Each flight is planned from ``--seed`` alone (start offset and heading, video latency 300 to 500 ms,
+the simulators' noise seed), flies into OUT/flights/ID/ and writes ``result.json`` there last: a
+campaign run again with the same OUT skips the flights that have one (it resumes after an
+interruption). ``--ray ADDRESS`` sends the flights to a Ray cluster (``local`` starts one here);
+the plan, and so each flight's inputs, are the same as locally.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import dataclasses
+import hashlib
+import json
+import pathlib
+import statistics
+import sys
+import time
+
+LATENCY_RANGE_MS = (300.0, 500.0)   # the AR.Drone 2.0's video latency varies with the link and the load
+START_LATERAL_M = 0.10              # the take-off spot, +- (one hand's placing)
+START_YAW_DEG = 3.0                 # the take-off heading, +- (by eye)
+ADDRESS_BLOCK = 8                   # loopback hosts reserved per parallel slot (127.0.6.x): no two flights share
+FIRST_HOST = 100
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightSpec:
+    """One planned flight: everything random about it, drawn from the campaign's seed."""
+
+    id: str
+    case: str
+    trial: int
+    seed: int
+    latency_ms: float
+    start_dy_m: float
+    start_dyaw_deg: float
+    cruise_speed: float
+
+
+def _case_names(text: str) -> list[str]:
+    from ..world import catalogue
+
+    cat = catalogue()
+    out = []
+    for item in [t.strip() for t in text.split(",") if t.strip()]:
+        if item == "paper":
+            out += [n for n in cat if not n.startswith("multi-")]
+        elif item == "multi":
+            out += [n for n in cat if n.startswith("multi-")]
+        else:
+            out.append(item)
+    return list(dict.fromkeys(out))
+
+
+def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3) -> list[FlightSpec]:
+    """The campaign's flights; the same arguments give the same plan on any machine."""
+    import numpy as np
+
+    specs = []
+    for case in cases:
+        digest = int.from_bytes(hashlib.sha256(f"{seed}/{case}".encode()).digest()[:8], "little")
+        rng = np.random.default_rng(digest)
+        for trial in range(1, trials + 1):
+            specs.append(FlightSpec(
+                id=f"{pathlib.Path(case).stem}-v{cruise_speed:.2f}-t{trial:02d}", case=case, trial=trial,
+                seed=int(rng.integers(1, 2**31 - 1)), latency_ms=round(float(rng.uniform(*LATENCY_RANGE_MS)), 1),
+                start_dy_m=round(float(rng.uniform(-START_LATERAL_M, START_LATERAL_M)), 3),
+                start_dyaw_deg=round(float(rng.uniform(-START_YAW_DEG, START_YAW_DEG)), 2),
+                cruise_speed=cruise_speed))
+    return specs
+
+
+def _trial_scenario(spec: FlightSpec, folder: pathlib.Path) -> str:
+    """The case with the trial's start pose, written into the flight's folder (scenario format 2)."""
+    from ..world import load_scenario
+    from ..world.paper_cases import dumps
+    from ..world.scenario import scenario_to_json
+
+    sc = load_scenario(spec.case)
+    obj = scenario_to_json(sc)
+    obj["name"] = f"{sc.name}-trial{spec.trial}"
+    obj["start"]["y"] = round(sc.start.y + spec.start_dy_m, 4)
+    obj["start"]["yaw_deg"] = round(sc.start.yaw_deg + spec.start_dyaw_deg, 3)
+    path = folder / "scenario.json"
+    path.write_text(dumps(obj) + "\n")
+    return str(path)
+
+
+def _mission_time(rows) -> float | None:
+    air = [r["t"] for r in rows if r.get("z", 0.0) > 0.05]
+    return round(air[-1] - air[0], 2) if air else None
+
+
+def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
+    """Fly one planned flight into ROOT/flights/ID (or return its result.json when it is already there)."""
+    spec = FlightSpec(**spec)
+    folder = pathlib.Path(root) / "flights" / spec.id
+    done = folder / "result.json"
+    if done.is_file():
+        try:
+            return json.loads(done.read_text())
+        except (OSError, json.JSONDecodeError):
+            pass   # a result cut short: fly it again
+    import dataclasses as dc
+
+    from groundstation.mission.config import MissionConfig
+
+    from ..ardrone.testing import free_address
+    from ..closedloop import fly, read_pose_log
+    from ..world import load_scenario
+
+    folder.mkdir(parents=True, exist_ok=True)
+    flight_dir = folder / "flight"
+    t0 = time.monotonic()
+    result = {"spec": dc.asdict(spec)}
+    try:
+        scenario = _trial_scenario(spec, folder)
+        address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
+        flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
+                    config=MissionConfig(cruise_speed=spec.cruise_speed), max_seconds=400.0)
+        rows = read_pose_log(flight_dir / "rig" / "sim_drone.jsonl")
+        c = flown.checks
+        sc = load_scenario(spec.case)
+        frames = []
+        decided = {f["cycle"] for f in c["frames"] if f["index"] == 3}
+        for f, rec in zip(c["frames"], flown.summary.get("frames", [])):
+            if f["cycle"] not in decided:
+                continue
+            threshold = (150, 135, 120)[f["index"] - 1]
+            trigger_s = (rec["timestamp_ms"] - rec["error_ms"]) / 1000.0
+            paper = _true_cm(rows, trigger_s - spec.latency_ms / 1000.0)
+            frames.append({"error_ms": f["error_ms"], "ours_cm": None if f["true_cm_at_capture"] is None
+                           else round(abs(f["true_cm_at_capture"] - threshold), 1),
+                           "paper_cm": None if paper is None else round(abs(paper - threshold), 1)})
+        refuse = all(not o.free_sides for o in sc.obstacles[:1])   # no way past: the flight must stop before it
+        result.update({
+            "outcome": c["outcome"], "reason": c["reason"], "goal_reached": c["outcome"] == "goal reached",
+            "refusal_case": refuse, "collisions": len(c["collisions"]), "left_room": c["left_room"],
+            "landed": c["landed"], "obstacles": c["obstacles"], "min_clearance_m": c["min_clearance_m"],
+            "mission_time_s": _mission_time(rows), "frames": frames, "states": c["states"],
+            "path": [(round(r["x"], 3), round(r["y"], 3)) for r in rows[::10]],
+        })
+    except Exception as exc:   # noqa: BLE001 -- one failed flight is a result, not the campaign's end
+        result.update({"outcome": "rig error", "reason": f"{type(exc).__name__}: {exc}", "goal_reached": False,
+                       "collisions": 0, "left_room": False, "landed": False, "obstacles": [], "path": []})
+    result["wall_s"] = round(time.monotonic() - t0, 1)
+    tmp = done.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(done)   # last: a flight without result.json was interrupted
+    return result
+
+
+def _true_cm(rows, t_s):
+    if not rows:
+        return None
+    best = min(rows, key=lambda r: abs(r["t"] - t_s))
+    return best["lidar_m"] * 100.0 if abs(best["t"] - t_s) < 0.1 else None
+
+
+def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str | None = None,
+                 progress=print) -> list[dict]:
+    """Fly every spec (at most ``parallel`` at once, each in its own slot of addresses); results in plan order."""
+    root = pathlib.Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "plan.json").write_text(json.dumps([dataclasses.asdict(s) for s in specs], indent=1))
+    results: dict[int, dict] = {}
+    pending = list(enumerate(specs))
+    if ray_address is not None:
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(address=None if ray_address == "local" else ray_address, num_cpus=parallel
+                     if ray_address == "local" else None, include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(num_cpus=1)(run_flight)
+        running = {}
+        free_slots = list(range(parallel))
+        while pending or running:
+            while pending and free_slots:
+                i, spec = pending.pop(0)
+                slot = free_slots.pop(0)
+                running[remote.remote(dataclasses.asdict(spec), str(root.resolve()), speed, slot)] = (i, slot)
+            ready, _ = ray.wait(list(running), num_returns=1)
+            i, slot = running.pop(ready[0])
+            free_slots.append(slot)
+            results[i] = ray.get(ready[0])
+            progress(_line(len(results), len(specs), results[i]))
+        return [results[i] for i in range(len(specs))]
+    with concurrent.futures.ProcessPoolExecutor(max_workers=parallel) as pool:
+        running = {}
+        free_slots = list(range(parallel))
+        while pending or running:
+            while pending and free_slots:
+                i, spec = pending.pop(0)
+                slot = free_slots.pop(0)
+                running[pool.submit(run_flight, dataclasses.asdict(spec), str(root), speed, slot)] = (i, slot)
+            done, _ = concurrent.futures.wait(list(running), return_when=concurrent.futures.FIRST_COMPLETED)
+            for fut in done:
+                i, slot = running.pop(fut)
+                free_slots.append(slot)
+                results[i] = fut.result()
+                progress(_line(len(results), len(specs), results[i]))
+    return [results[i] for i in range(len(specs))]
+
+
+def _line(n, total, r) -> str:
+    s = r["spec"]
+    sides = ",".join(str(o.get("side")) for o in r.get("obstacles", []))
+    return (f"[{n}/{total}] {s['id']}: {r['outcome']} ({r['reason']}); sides {sides or '-'}; "
+            f"collisions {r['collisions']}; {r.get('wall_s', 0):.0f} s")
+
+
+def case_ok(r) -> bool:
+    """A flight that did what its case asks: the goal on free sides without collision, or (no side free)
+    a safe stop before the obstacle."""
+    if r["collisions"] or r.get("left_room"):
+        return False
+    if r.get("refusal_case"):
+        return r.get("landed", False) and not r["goal_reached"]
+    return r["goal_reached"] and all(o["side_free"] for o in r["obstacles"])
+
+
+def table(results) -> str:
+    by_case: dict[str, list] = {}
+    for r in results:
+        by_case.setdefault(r["spec"]["case"], []).append(r)
+    lines = ["| case | flights | as asked | goal reached | collisions | preferred side | min clearance (m) "
+             "| mission time (s), median | frame error ours / newest frame (cm), median | match error (ms), median |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for case, rs in by_case.items():
+        pref = [o["side_preferred"] for r in rs for o in r["obstacles"] if o.get("preferred_side") and o["passed"]]
+        clear = [r["min_clearance_m"] for r in rs if r.get("min_clearance_m") is not None]
+        times = [r["mission_time_s"] for r in rs if r.get("mission_time_s") is not None]
+        ours = [f["ours_cm"] for r in rs for f in r.get("frames", []) if f["ours_cm"] is not None]
+        paper = [f["paper_cm"] for r in rs for f in r.get("frames", []) if f["paper_cm"] is not None]
+        errs = [abs(f["error_ms"]) for r in rs for f in r.get("frames", [])]
+        med = lambda v, fmt="%.1f": fmt % statistics.median(v) if v else "-"  # noqa: E731
+        lines.append(
+            f"| {case} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {sum(r['goal_reached'] for r in rs)} | "
+            f"{sum(r['collisions'] for r in rs)} | {f'{sum(pref)}/{len(pref)}' if pref else 'n/a'} | "
+            f"{'%.2f' % min(clear) if clear else '-'} | {med(times)} | {med(ours)} / {med(paper)} | {med(errs, '%.0f')} |")
+    return "\n".join(lines)
+
+
+def figures(results, root) -> list[pathlib.Path]:
+    """One picture per case: the room from above, its boxes, every trial's true path (Figures 14 to 17)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    from ..world import load_scenario
+
+    out_dir = pathlib.Path(root) / "figures"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    by_case: dict[str, list] = {}
+    for r in results:
+        by_case.setdefault(r["spec"]["case"], []).append(r)
+    paths = []
+    for case, rs in by_case.items():
+        sc = load_scenario(case)
+        fig, ax = plt.subplots(figsize=(8, 5))
+        lo, hi = sc.world.room.lo, sc.world.room.hi
+        ax.add_patch(Rectangle((lo[0], lo[1]), hi[0] - lo[0], hi[1] - lo[1], fill=False, lw=1.5))
+        frontal = {o.index for o in sc.obstacles}
+        for i, b in enumerate(sc.world.boxes):
+            x0, x1, y0, y1 = b.footprint()
+            colour = "tab:orange" if i in frontal else ("tab:red" if sc.roles and sc.roles[i] == "fixed" else "grey")
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color=colour, alpha=0.8))
+        ax.axvline(sc.goal, color="green", ls="--", lw=1, label="goal line")
+        for r in rs:
+            if r["path"]:
+                xs, ys = zip(*r["path"])
+                ax.plot(xs, ys, lw=1, color="tab:blue" if case_ok(r) else "tab:red")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(max(lo[1], -3.0), min(hi[1], 3.0))
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m, forward)")
+        ax.set_ylabel("y (m, left)")
+        ok = sum(case_ok(r) for r in rs)
+        ax.set_title(f"{case}: {ok}/{len(rs)} flights as asked (blue), others red")
+        path = out_dir / f"{pathlib.Path(case).stem}.png"
+        fig.savefig(path, dpi=90, bbox_inches="tight")
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hilrig.bench campaign", description=__doc__.split("\n\n")[0])
+    p.add_argument("--cases", default="paper,multi", help="paper, multi, or names/files, comma-separated")
+    p.add_argument("--trials", type=int, default=5)
+    p.add_argument("--parallel", type=int, default=2, help="flights at once (each its own simnano and drone)")
+    p.add_argument("--out", default="flights/campaign", help="campaign folder (a second run resumes it)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--speed", type=float, default=0.5, help="simulated seconds per wall second")
+    p.add_argument("--cruise-speed", type=float, default=0.3, help="m/s")
+    p.add_argument("--ray", metavar="ADDRESS", default=None, help="a Ray cluster's address, or 'local'")
+    p.add_argument("--doc", default=None, help="where the Markdown goes (default docs/benchmarks/campaign.md)")
+    args = p.parse_args(argv)
+    from groundstation.checks import check_positive
+
+    from .. import bench
+    from ..closedloop import SPEED_RANGE
+
+    try:
+        if not isinstance(args.trials, int) or args.trials < 1:
+            raise ValueError(f"--trials: expected a whole number >= 1, got {args.trials}")
+        if not 1 <= args.parallel <= 16:
+            raise ValueError(f"--parallel: expected 1 to 16 flights at once, got {args.parallel}")
+        check_positive(args.cruise_speed, "--cruise-speed")
+        if not SPEED_RANGE[0] <= args.speed <= SPEED_RANGE[1]:
+            raise ValueError(f"--speed: {args.speed} is outside [{SPEED_RANGE[0]}, {SPEED_RANGE[1]}]")
+        cases = _case_names(args.cases)
+        if not cases:
+            raise ValueError("--cases: no case named")
+        from ..world import load_scenario
+
+        for c in cases:
+            load_scenario(c)
+    except ValueError as exc:
+        print(f"campaign: {exc}", file=sys.stderr)
+        return 1
+    from ..nano import build
+
+    build()
+    specs = plan(cases, args.trials, args.seed, args.cruise_speed)
+    print(f"campaign: {len(cases)} cases x {args.trials} trials = {len(specs)} flights, {args.parallel} at once, "
+          f"into {args.out}", flush=True)
+    t0 = time.monotonic()
+    try:
+        results = run_campaign(specs, args.out, speed=args.speed, parallel=args.parallel, ray_address=args.ray,
+                               progress=lambda line: print(line, flush=True))
+    except KeyboardInterrupt:
+        print("campaign: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+    pics = figures(results, args.out)
+    flights_ok = sum(case_ok(r) for r in results)
+    text = "\n".join([
+        f"Flights: {len(results)} ({len(cases)} cases x {args.trials} trials), seed {args.seed}, cruise "
+        f"{args.cruise_speed:g} m/s, simulators at x{args.speed:g}, {args.parallel} in parallel"
+        f"{' on Ray ' + args.ray if args.ray else ''}; wall time {time.monotonic() - t0:.0f} s.", "",
+        "Randomised per trial: the start (+-0.10 m sideways, +-3 degrees of heading), the video latency "
+        "(300 to 500 ms), the simulators' noise seed. 'as asked': the goal reached with no collision on a "
+        "free side of every obstacle, or, where no side is free, landed before it untouched. 'newest frame': "
+        "the true distance of the frame the paper's selection would have analysed (the newest at the "
+        "trigger), from the same flights.", "",
+        table(results), "",
+        f"{flights_ok} of {len(results)} flights as asked; "
+        f"{sum(r['collisions'] for r in results)} collisions; "
+        f"{sum(bool(r.get('left_room')) for r in results)} left the room.", "",
+        "Figures (every trial's true path over the room): " + ", ".join(str(q) for q in pics),
+    ])
+    print(text)
+    command = "python -m hilrig.bench campaign " + " ".join(argv if argv is not None else sys.argv[1:])
+    if args.doc:
+        doc = pathlib.Path(args.doc)
+        doc.parent.mkdir(parents=True, exist_ok=True)
+        doc.write_text(f"# Benchmark: campaign\n\nCommand: `{command}`\n\n{text}\n")
+    else:
+        bench.record("campaign", command, text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

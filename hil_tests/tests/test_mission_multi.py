@@ -1,0 +1,53 @@
+"""The flight past two obstacles in line (issue 15's "Why"), in the rig: the real firmware on simnano,
+the simulated AR.Drone 2.0 and its video, the vision, the ground station's mission.
+
+The second obstacle comes into the beam while the drone returns to the take-off line after the
+first; the front wall stands 0.7 m past the goal line. The mission must approach the second one
+cleanly (three TRIGGERs at 150/135/120 cm, not one at 94 cm), avoid it, and land at the goal
+without taking the wall for an obstacle.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+SCENARIO = "multi-two-in-line"
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    from hilrig.closedloop import fly
+    from hilrig.nano import build
+
+    build()
+    return fly(SCENARIO, tmp_path_factory.mktemp("two-in-line"), speed=0.5, max_seconds=300.0)
+
+
+def test_two_obstacles_in_line_are_both_avoided_and_the_goal_is_reached(flight):
+    c = flight.checks
+    assert c["collisions"] == [] and not c["left_room"]
+    assert c["min_clearance_m"] is not None and c["min_clearance_m"] > 0.0
+    first, second = c["obstacles"]
+    for passage in (first, second):
+        assert passage["passed"] and passage["side_free"], passage
+        assert passage["min_gap_m"] > 0.26, passage      # the hull beside each box, not over it
+    # the way back to the line after the first avoidance is sideways, then the Nano is re-armed there
+    states = c["states"]
+    assert states.count("SIDESTEP") >= 2 and "RETURN_TO_LINE" in states
+    i = states.index("RETURN_TO_LINE")
+    assert states[i + 1:i + 3] == ["REARM", "CRUISE"]
+    assert "no clear lane" not in c["reason"]
+    assert c["outcome"] == "goal reached" and c["landed"]
+    assert c["final_true_position"]["x"] >= c["goal_x"] - 0.2
+    assert flight.finished.success and flight.ok
+
+
+def test_the_second_approach_is_triggered_cleanly(flight):
+    c = flight.checks
+    # each decision came from a clean approach of three TRIGGERs, the frames near their distances
+    cycles = sorted({f["cycle"] for f in c["frames"]})
+    decided = [cy for cy in cycles if sorted(f["index"] for f in c["frames"] if f["cycle"] == cy) == [1, 2, 3]]
+    assert len(decided) >= 2, c["frames"]
+    for f in c["frames"]:
+        if f["cycle"] in decided[-2:] and f["true_cm_at_capture"] is not None:
+            assert abs(f["true_cm_at_capture"] - (165 - 15 * f["index"])) <= 10.0, f
