@@ -55,7 +55,8 @@ def test_closed_loop_flight_avoids_on_the_free_side_and_reaches_the_goal(rig_fli
     assert c["side"] == "right" and c["side_free"]
     assert c["collisions"] == []
     assert c["rearm_ack"]
-    assert c["states"][:7] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_DECISION", "DECIDE", "SIDESTEP", "PASS", "REARM"]
+    assert c["states"][:8] == ["TAKEOFF", "CRUISE", "BRAKE_FOR_DECISION", "DECIDE", "SIDESTEP", "PASS", "RETURN_TO_LINE",
+                             "REARM"]
     assert c["states"][-3:] == ["BRAKE_FOR_GOAL", "LAND", "DONE"]
     assert c["landed"] and c["past_obstacle"]
     # all against the simulator's truth, not the mission's own estimate

@@ -243,8 +243,9 @@ def table(results) -> str:
         paper = [f["paper_cm"] for r in rs for f in r.get("frames", []) if f["paper_cm"] is not None]
         errs = [abs(f["error_ms"]) for r in rs for f in r.get("frames", [])]
         med = lambda v, fmt="%.1f": fmt % statistics.median(v) if v else "-"  # noqa: E731
+        name = pathlib.Path(case).stem if case.endswith(".json") else case
         lines.append(
-            f"| {case} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {sum(r['goal_reached'] for r in rs)} | "
+            f"| {name} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {sum(r['goal_reached'] for r in rs)} | "
             f"{sum(r['collisions'] for r in rs)} | {f'{sum(pref)}/{len(pref)}' if pref else 'n/a'} | "
             f"{'%.2f' % min(clear) if clear else '-'} | {med(times)} | {med(ours)} / {med(paper)} | {med(errs, '%.0f')} |")
     return "\n".join(lines)

@@ -1,0 +1,104 @@
+"""The campaign runner (``python -m hilrig.bench campaign``): the plan, a short campaign of two flights
+flown two at once in the rig, its resumption, the figure and the document; the same flight on a local
+Ray cluster."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hilrig.bench import campaign
+from hilrig.world import load_scenario
+from hilrig.world.paper_cases import dumps
+from hilrig.world.scenario import scenario_to_json
+
+
+@pytest.fixture(scope="module")
+def short_case(tmp_path_factory):
+    """frontal-1 with the goal 1.9 m past the obstacle's front: a short flight with one avoidance."""
+    obj = scenario_to_json(load_scenario("frontal-1"))
+    obj["name"] = "short-frontal"
+    box = next(b for b in obj["boxes"] if b["role"] == "frontal")
+    box["position"][0] = 3.15          # front face at x = 2.9 m, 1.9 m from the start
+    obj["goal_x"] = 4.8
+    path = tmp_path_factory.mktemp("case") / "short-frontal.json"
+    path.write_text(dumps(obj))
+    return str(path)
+
+
+def test_the_plan_depends_on_the_seed_only():
+    a = campaign.plan(["frontal-1", "multi-two-in-line"], 3, seed=7)
+    assert a == campaign.plan(["frontal-1", "multi-two-in-line"], 3, seed=7)
+    assert a != campaign.plan(["frontal-1", "multi-two-in-line"], 3, seed=8)
+    assert len({s.id for s in a}) == 6 and len({s.seed for s in a}) == 6
+    for s in a:
+        assert 300.0 <= s.latency_ms <= 500.0
+        assert abs(s.start_dy_m) <= 0.1 and abs(s.start_dyaw_deg) <= 3.0
+    # a case's trials do not change when other cases join the campaign
+    assert [s for s in a if s.case == "frontal-1"] == campaign.plan(["frontal-1"], 3, seed=7)
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--trials", "0"], "--trials"),
+    (["--parallel", "40"], "--parallel"),
+    (["--cases", "no-such-case"], "neither a file nor a catalogue name"),
+    (["--speed", "9"], "--speed"),
+])
+def test_bad_arguments_are_one_line(args, expected, capsys, tmp_path):
+    assert campaign.main([*args, "--out", str(tmp_path), "--doc", str(tmp_path / "c.md")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expected in err and "Traceback" not in err
+
+
+@pytest.fixture(scope="module")
+def short_campaign(short_case, tmp_path_factory):
+    root = tmp_path_factory.mktemp("campaign")
+    doc = root / "campaign.md"
+    status = campaign.main(["--cases", short_case, "--trials", "2", "--parallel", "2", "--out", str(root),
+                            "--doc", str(doc)])
+    return root, doc, status
+
+
+def test_a_short_campaign_flies_two_flights_at_once(short_campaign):
+    root, doc, status = short_campaign
+    assert status == 0
+    results = [json.loads(p.read_text()) for p in sorted((root / "flights").glob("*/result.json"))]
+    assert len(results) == 2
+    for r in results:
+        assert r["outcome"] != "rig error", r["reason"]
+        assert r["collisions"] == 0 and not r["left_room"]
+        assert r["goal_reached"] and campaign.case_ok(r), (r["outcome"], r["reason"])
+        assert r["min_clearance_m"] > 0.0 and r["mission_time_s"] > 5.0
+        assert len(r["path"]) > 20
+    assert (root / "figures" / "short-frontal.png").stat().st_size > 5000
+    text = doc.read_text()
+    assert "| short-frontal | 2 | 2 | 2 | 0 |" in text and "Command: `python -m hilrig.bench campaign" in text
+
+
+def test_a_campaign_run_again_resumes_without_flying_again(short_campaign, short_case):
+    root, _, _ = short_campaign
+    stamps = {p: p.stat().st_mtime_ns for p in (root / "flights").glob("*/result.json")}
+    (root / "flights" / sorted(p.parent.name for p in stamps)[0] / "result.json").unlink()   # one interrupted
+    specs = campaign.plan([short_case], 2, seed=1)
+    flown = []
+    results = campaign.run_campaign(specs[1:], root, speed=0.5, parallel=1, progress=flown.append)
+    assert len(results) == 1 and len(flown) == 1
+    kept = root / "flights" / specs[1].id / "result.json"
+    assert kept.stat().st_mtime_ns == stamps[kept]     # the finished flight was not flown again
+
+
+def test_ray_local_cluster_flies_the_same_flight(short_campaign, short_case, tmp_path):
+    import ray
+    root, _, _ = short_campaign
+    spec = campaign.plan([short_case], 2, seed=1)[1]
+    local = json.loads((root / "flights" / spec.id / "result.json").read_text())
+    try:
+        [remote] = campaign.run_campaign([spec], tmp_path, speed=0.5, parallel=1, ray_address="local",
+                                         progress=lambda line: None)
+    finally:
+        ray.shutdown()
+    assert remote["spec"] == local["spec"]             # the same inputs, drawn from the seed
+    for key in ("outcome", "goal_reached", "collisions", "left_room", "landed"):
+        assert remote[key] == local[key], key
+    assert [o["passed"] for o in remote["obstacles"]] == [o["passed"] for o in local["obstacles"]]
