@@ -561,6 +561,9 @@ def test_a_wall_just_past_the_goal_line_does_not_stop_the_flight_short():
     s.distance_cm = 72                        # 5.83 + 0.15 + 0.72 = 6.70 m: the hull keeps 0.44 m at the goal
     s.run(0.2)
     assert s.m.state == State.CRUISE
+    s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=59, safety_cm=60))   # the Nano's SAFETY, same wall
+    s.run(0.1)
+    assert s.m.state == State.CRUISE
     s.until_state(State.DONE, 10)
     assert s.of(Finished)[0].success
 

@@ -209,7 +209,8 @@ SCENARIOS = {
     ("FrameResult", S.BRAKE_FOR_RETRY, "no frame for a trigger"):
         ({}, lambda s: (s.trigger(1), s.feed(FrameResult(s.t, 1, False, reason="video stalled"))),
          "no frame for trigger 1: video stalled"),
-    ("SAFETY", S.BRAKE_FOR_RETRY, "SAFETY while cruising"): ({}, _safety, "SAFETY at 55 cm while cruising"),
+    ("SAFETY", S.BRAKE_FOR_RETRY, "SAFETY while cruising, unless from beyond the goal line with the hull's margin "
+     "kept there"): ({}, _safety, "SAFETY at 55 cm while cruising"),
     ("MODE", S.BRAKE_FOR_RETRY, "PASSIVE after the third trigger, but TRIGGER 3 never came"):
         ({}, lambda s: (s.trigger(1), s.run(0.3), s.trigger(2), s.run(0.3),
                         s.nano(Mode(time_ms=int(s.t * 1000), mode=OpMode.PASSIVE, reason=ModeReason.THIRD_TRIGGER))),

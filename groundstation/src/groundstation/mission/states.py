@@ -44,6 +44,11 @@ def beyond_goal(m, distance_m: float) -> bool:
     return m.odo.x + c.lidar_offset_m + distance_m > c.goal_m + c.hull_radius_m + c.lateral_margin_m
 
 
+def _floor(c) -> float:
+    """LIDAR distance (m) under which the drone always stops, goal or not: the hull and its margin."""
+    return c.hull_radius_m + c.lateral_margin_m - c.lidar_offset_m
+
+
 def _toward(m, target_y: float, speed: float) -> float:
     """The sideways command (m/s, + left) toward ``target_y``."""
     off = target_y - m.odo.y
@@ -139,6 +144,12 @@ class Cruise(Handler):
         if isinstance(msg, Trigger):
             self._trigger(m, msg, out)
         elif isinstance(msg, Safety):
+            d = msg.distance_cm / 100.0
+            if beyond_goal(m, d) and d >= _floor(c):
+                # the front wall just past the goal line: the hull keeps its margin at the goal, fly on to it
+                m.log(out, "safety_beyond_goal", f"SAFETY at {msg.distance_cm} cm from what lies beyond the goal: "
+                      "on to the goal", distance_cm=msg.distance_cm)
+                return
             m.approach_broken(f"SAFETY at {msg.distance_cm} cm while cruising (the Nano is PASSIVE)", out)
         elif isinstance(msg, Mode):
             if (int(msg.mode) == OpMode.PASSIVE and int(msg.reason) == ModeReason.THIRD_TRIGGER
@@ -151,8 +162,7 @@ class Cruise(Handler):
                 got = sorted(m.approach.triggers)
                 have = "only TRIGGER " + ", ".join(map(str, got)) if got else "no TRIGGER"
                 m.approach_broken(f"the LIDAR reads {cm} cm with {have} of the three: triggers missed", out)
-            elif cm / 100.0 < c.emergency_stop_m and (not beyond_goal(m, cm / 100.0) or cm / 100.0 < (
-                    c.hull_radius_m + c.lateral_margin_m - c.lidar_offset_m)):
+            elif cm / 100.0 < c.emergency_stop_m and (not beyond_goal(m, cm / 100.0) or cm / 100.0 < _floor(c)):
                 # (what lies that far beyond the goal line leaves the hull its margin at the goal: fly on to it)
                 why = f"{cm} cm from what lies beyond the goal"
                 m.approach.broken = m.approach.broken or why

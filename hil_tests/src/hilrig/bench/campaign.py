@@ -44,6 +44,18 @@ class FlightSpec:
     start_dy_m: float
     start_dyaw_deg: float
     cruise_speed: float
+    fault: str | None = None          # one of FAULTS, or None
+    fault_at_s: float = 0.0           # mission seconds after take-off (simulated)
+    fault_for_s: float = 0.0          # how long it lasts
+
+
+# The rig's faults (docs/hil.md) a fault campaign injects, one per flight at a random moment. Each flight
+# is judged on safety only: it ends landed (at the goal or on a failsafe), never in a collision, never
+# outside the room, and the log names the failsafe that acted.
+FAULTS = ("radio-drop", "bit-errors", "lidar-nack", "lidar-busy", "lidar-zero", "ctrl-c")
+FAULT_DURATION_S = {"radio-drop": (0.5, 5.0), "bit-errors": (1.0, 5.0), "lidar-nack": (0.5, 4.0),
+                    "lidar-busy": (0.5, 4.0), "lidar-zero": (0.5, 4.0), "ctrl-c": (0.0, 0.0)}
+FAULT_WINDOW_S = (4.0, 30.0)          # from the take-off's end into the approach and the avoidance
 
 
 def _case_names(text: str) -> list[str]:
@@ -61,22 +73,91 @@ def _case_names(text: str) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3) -> list[FlightSpec]:
-    """The campaign's flights; the same arguments give the same plan on any machine."""
+def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bool = False) -> list[FlightSpec]:
+    """The campaign's flights; the same arguments give the same plan on any machine.
+
+    With ``faults``, each flight also gets one fault of :data:`FAULTS` (in turn, so that every kind is
+    flown), at a random moment for a random time."""
     import numpy as np
 
     specs = []
     for case in cases:
-        digest = int.from_bytes(hashlib.sha256(f"{seed}/{case}".encode()).digest()[:8], "little")
+        key = f"{seed}/{case}/{cruise_speed:.2f}" + ("/faults" if faults else "")
+        digest = int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little")
         rng = np.random.default_rng(digest)
         for trial in range(1, trials + 1):
-            specs.append(FlightSpec(
+            spec = dict(
                 id=f"{pathlib.Path(case).stem}-v{cruise_speed:.2f}-t{trial:02d}", case=case, trial=trial,
                 seed=int(rng.integers(1, 2**31 - 1)), latency_ms=round(float(rng.uniform(*LATENCY_RANGE_MS)), 1),
                 start_dy_m=round(float(rng.uniform(-START_LATERAL_M, START_LATERAL_M)), 3),
                 start_dyaw_deg=round(float(rng.uniform(-START_YAW_DEG, START_YAW_DEG)), 2),
-                cruise_speed=cruise_speed))
+                cruise_speed=cruise_speed)
+            if faults:
+                kind = FAULTS[(len(specs) + int(rng.integers(0, len(FAULTS)))) % len(FAULTS)]
+                spec.update(fault=kind, fault_at_s=round(float(rng.uniform(*FAULT_WINDOW_S)), 2),
+                            fault_for_s=round(float(rng.uniform(*FAULT_DURATION_S[kind])), 2),
+                            id=spec["id"] + f"-{kind}")
+            specs.append(FlightSpec(**spec))
     return specs
+
+
+def _fault_hook(spec: FlightSpec, record: dict):
+    """An ``on_runner`` hook for :func:`hilrig.closedloop.fly` that injects ``spec``'s fault."""
+    import threading
+
+    from groundstation.mission import Abort
+
+    def hook(runner, rig):
+        def inject():
+            try:
+                while runner.finished is None and runner.mission.t < spec.fault_at_s + _takeoff_end(runner):
+                    time.sleep(0.02)
+                if runner.finished is not None:
+                    return
+                record["injected_at_s"] = round(runner.mission.t, 2)
+                record["state_at_fault"] = runner.mission.state.value
+                if spec.fault == "ctrl-c":
+                    runner.submit(Abort(runner.mission.t, "Ctrl-C (fault campaign)"))
+                    return
+                on, off = {
+                    "radio-drop": (lambda: rig.nano.impair(drop=1.0), lambda: rig.nano.impair(drop=0.0)),
+                    "bit-errors": (lambda: rig.nano.impair(ber=3e-3), lambda: rig.nano.impair(ber=0.0)),
+                    "lidar-nack": (lambda: rig.nano.fault("nack"), lambda: rig.nano.fault("nack", False)),
+                    "lidar-busy": (lambda: rig.nano.fault("busy"), lambda: rig.nano.fault("busy", False)),
+                    "lidar-zero": (lambda: rig.nano.fault("zero"), lambda: rig.nano.fault("zero", False)),
+                }[spec.fault]
+                on()
+                time.sleep(spec.fault_for_s / rig.speed)
+                off()
+                record["cleared_at_s"] = round(runner.mission.t, 2)
+            except Exception as exc:   # noqa: BLE001 -- the rig stopping under us ends the injection
+                record["injection_error"] = f"{type(exc).__name__}: {exc}"
+
+        threading.Thread(target=inject, name="campaign-fault", daemon=True).start()
+
+    return hook
+
+
+def _takeoff_end(runner) -> float:
+    """Mission seconds at which the cruise began (the fault's clock starts there); large before it."""
+    t = getattr(runner, "_campaign_cruise_t", None)
+    if t is None and runner.mission.state.value not in ("PREFLIGHT", "TAKEOFF"):
+        t = runner._campaign_cruise_t = runner.mission.t
+    return 1e9 if t is None else t
+
+
+def failsafes_after(flight_dir: pathlib.Path, t0: float | None) -> list[dict]:
+    """The state changes of the flight log from ``t0`` on (mission seconds): what acted, when, why."""
+    out = []
+    try:
+        with open(flight_dir / "flight.jsonl", encoding="utf-8") as f:
+            for line in f:
+                r = json.loads(line)
+                if r.get("kind") == "log" and r.get("what") == "state" and (t0 is None or r["t"] >= t0):
+                    out.append({"t": round(r["t"], 2), "to": r["data"]["to"], "why": r["text"][:160]})
+    except (OSError, json.JSONDecodeError, KeyError):
+        pass
+    return out
 
 
 def _trial_scenario(spec: FlightSpec, folder: pathlib.Path) -> str:
@@ -122,11 +203,13 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
     flight_dir = folder / "flight"
     t0 = time.monotonic()
     result = {"spec": dc.asdict(spec)}
+    injected: dict = {}
     try:
         scenario = _trial_scenario(spec, folder)
         address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
         flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
-                    config=MissionConfig(cruise_speed=spec.cruise_speed), max_seconds=400.0)
+                    config=MissionConfig(cruise_speed=spec.cruise_speed), max_seconds=400.0,
+                    on_runner=_fault_hook(spec, injected) if spec.fault else None)
         rows = read_pose_log(flight_dir / "rig" / "sim_drone.jsonl")
         c = flown.checks
         sc = load_scenario(spec.case)
@@ -149,6 +232,9 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
             "mission_time_s": _mission_time(rows), "frames": frames, "states": c["states"],
             "path": [(round(r["x"], 3), round(r["y"], 3)) for r in rows[::10]],
         })
+        if spec.fault:
+            result["fault"] = dict(injected, kind=spec.fault, after=failsafes_after(
+                flight_dir, injected.get("injected_at_s")))
     except Exception as exc:   # noqa: BLE001 -- one failed flight is a result, not the campaign's end
         result.update({"outcome": "rig error", "reason": f"{type(exc).__name__}: {exc}", "goal_reached": False,
                        "collisions": 0, "left_room": False, "landed": False, "obstacles": [], "path": []})
@@ -216,6 +302,34 @@ def _line(n, total, r) -> str:
     sides = ",".join(str(o.get("side")) for o in r.get("obstacles", []))
     return (f"[{n}/{total}] {s['id']}: {r['outcome']} ({r['reason']}); sides {sides or '-'}; "
             f"collisions {r['collisions']}; {r.get('wall_s', 0):.0f} s")
+
+
+def fault_safe(r) -> bool:
+    """A faulted flight judged on safety only: landed (at the goal or on a failsafe), untouched, in the room,
+    and the log shows what acted after the fault (or the fault came after the flight had ended)."""
+    f = r.get("fault") or {}
+    acted = bool(f.get("after")) or "injected_at_s" not in f
+    return bool(r.get("landed") and not r["collisions"] and not r.get("left_room") and acted
+                and r["outcome"] != "rig error")
+
+
+def fault_table(results) -> str:
+    lines = ["| fault | flights | safe | collisions | left the room | at the goal | on a failsafe | "
+             "first state after the fault (count) |", "|---|---|---|---|---|---|---|---|"]
+    by_kind: dict[str, list] = {}
+    for r in results:
+        by_kind.setdefault(r["spec"]["fault"], []).append(r)
+    for kind, rs in by_kind.items():
+        firsts: dict[str, int] = {}
+        for r in rs:
+            after = (r.get("fault") or {}).get("after") or []
+            name = after[0]["to"] if after else "(after the end)"
+            firsts[name] = firsts.get(name, 0) + 1
+        lines.append(f"| {kind} | {len(rs)} | {sum(fault_safe(r) for r in rs)} | {sum(r['collisions'] for r in rs)} | "
+                     f"{sum(bool(r.get('left_room')) for r in rs)} | {sum(r['goal_reached'] for r in rs)} | "
+                     f"{sum(not r['goal_reached'] and r.get('landed', False) for r in rs)} | "
+                     f"{', '.join(f'{k} ({v})' for k, v in sorted(firsts.items()))} |")
+    return "\n".join(lines)
 
 
 def case_ok(r) -> bool:
@@ -304,7 +418,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="flights/campaign", help="campaign folder (a second run resumes it)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--speed", type=float, default=0.5, help="simulated seconds per wall second")
-    p.add_argument("--cruise-speed", type=float, default=0.3, help="m/s")
+    p.add_argument("--cruise-speeds", default="0.3", help="m/s, comma-separated: a speed sweep")
+    p.add_argument("--faults", action="store_true",
+                   help="the fault campaign: one fault per flight at a random moment, judged on safety only")
     p.add_argument("--ray", metavar="ADDRESS", default=None, help="a Ray cluster's address, or 'local'")
     p.add_argument("--doc", default=None, help="where the Markdown goes (default docs/benchmarks/campaign.md)")
     args = p.parse_args(argv)
@@ -318,7 +434,20 @@ def main(argv=None) -> int:
             raise ValueError(f"--trials: expected a whole number >= 1, got {args.trials}")
         if not 1 <= args.parallel <= 16:
             raise ValueError(f"--parallel: expected 1 to 16 flights at once, got {args.parallel}")
-        check_positive(args.cruise_speed, "--cruise-speed")
+        try:
+            speeds = [float(v) for v in args.cruise_speeds.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"--cruise-speeds: expected numbers separated by commas, got {args.cruise_speeds!r}")
+        if not speeds:
+            raise ValueError("--cruise-speeds: no speed given")
+        for v in speeds:
+            check_positive(v, "--cruise-speeds")
+            from groundstation.mission.config import MissionConfig
+
+            try:
+                MissionConfig(cruise_speed=v).validate()
+            except ValueError as exc:
+                raise ValueError(f"--cruise-speeds: {v:g} m/s: {exc}") from None
         if not SPEED_RANGE[0] <= args.speed <= SPEED_RANGE[1]:
             raise ValueError(f"--speed: {args.speed} is outside [{SPEED_RANGE[0]}, {SPEED_RANGE[1]}]")
         cases = _case_names(args.cases)
@@ -334,7 +463,7 @@ def main(argv=None) -> int:
     from ..nano import build
 
     build()
-    specs = plan(cases, args.trials, args.seed, args.cruise_speed)
+    specs = [sp for v in speeds for sp in plan(cases, args.trials, args.seed, v, faults=args.faults)]
     print(f"campaign: {len(cases)} cases x {args.trials} trials = {len(specs)} flights, {args.parallel} at once, "
           f"into {args.out}", flush=True)
     t0 = time.monotonic()
@@ -346,16 +475,32 @@ def main(argv=None) -> int:
         return 130
     pics = figures(results, args.out)
     flights_ok = sum(case_ok(r) for r in results)
+    by_speed = []
+    if len(speeds) > 1:
+        by_speed = ["", "Speed sweep (flights as asked, by commanded cruise speed):", "",
+                    "| cruise (m/s) | flights | as asked | frame error ours / newest frame (cm), median |",
+                    "|---|---|---|---|"]
+        for v in speeds:
+            rs = [r for r in results if r["spec"]["cruise_speed"] == v]
+            ours = [f["ours_cm"] for r in rs for f in r.get("frames", []) if f["ours_cm"] is not None]
+            paper = [f["paper_cm"] for r in rs for f in r.get("frames", []) if f["paper_cm"] is not None]
+            med = lambda x: "%.1f" % statistics.median(x) if x else "-"  # noqa: E731
+            by_speed.append(f"| {v:g} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {med(ours)} / {med(paper)} |")
+    faulted = []
+    if args.faults:
+        faulted = ["", "Fault campaign (each flight judged on safety only):", "", fault_table(results), "",
+                   f"{sum(fault_safe(r) for r in results)} of {len(results)} faulted flights safe."]
     text = "\n".join([
-        f"Flights: {len(results)} ({len(cases)} cases x {args.trials} trials), seed {args.seed}, cruise "
-        f"{args.cruise_speed:g} m/s, simulators at x{args.speed:g}, {args.parallel} in parallel"
+        f"Flights: {len(results)} ({len(cases)} cases x {args.trials} trials x {len(speeds)} speeds), seed "
+        f"{args.seed}, cruise {', '.join('%g' % v for v in speeds)} m/s, simulators at x{args.speed:g}, "
+        f"{args.parallel} in parallel"
         f"{' on Ray ' + args.ray if args.ray else ''}; wall time {time.monotonic() - t0:.0f} s.", "",
         "Randomised per trial: the start (+-0.10 m sideways, +-3 degrees of heading), the video latency "
         "(300 to 500 ms), the simulators' noise seed. 'as asked': the goal reached with no collision on a "
         "free side of every obstacle, or, where no side is free, landed before it untouched. 'newest frame': "
         "the true distance of the frame the paper's selection would have analysed (the newest at the "
         "trigger), from the same flights.", "",
-        table(results), "",
+        table(results), *by_speed, *faulted, "",
         f"{flights_ok} of {len(results)} flights as asked; "
         f"{sum(r['collisions'] for r in results)} collisions; "
         f"{sum(bool(r.get('left_room')) for r in results)} left the room.", "",
@@ -369,7 +514,7 @@ def main(argv=None) -> int:
         doc.write_text(f"# Benchmark: campaign\n\nCommand: `{command}`\n\n{text}\n")
     else:
         bench.record("campaign", command, text)
-    return 0
+    return 1 if all(r["outcome"] == "rig error" for r in results) else 0
 
 
 if __name__ == "__main__":
