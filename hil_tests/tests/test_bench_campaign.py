@@ -102,3 +102,32 @@ def test_ray_local_cluster_flies_the_same_flight(short_campaign, short_case, tmp
     for key in ("outcome", "goal_reached", "collisions", "left_room", "landed"):
         assert remote[key] == local[key], key
     assert [o["passed"] for o in remote["obstacles"]] == [o["passed"] for o in local["obstacles"]]
+
+
+def test_the_fault_plan_flies_every_fault_at_random_moments():
+    specs = campaign.plan(["frontal-1", "multi-two-in-line"], 6, seed=3, faults=True)
+    assert {s.fault for s in specs} == set(campaign.FAULTS)
+    for s in specs:
+        lo, hi = campaign.FAULT_DURATION_S[s.fault]
+        assert campaign.FAULT_WINDOW_S[0] <= s.fault_at_s <= campaign.FAULT_WINDOW_S[1]
+        assert lo <= s.fault_for_s <= hi and s.id.endswith(s.fault)
+    assert specs == campaign.plan(["frontal-1", "multi-two-in-line"], 6, seed=3, faults=True)
+
+
+def _faulted(**kw):
+    r = {"spec": {"fault": "radio-drop"}, "outcome": "landed", "goal_reached": False, "landed": True,
+         "collisions": 0, "left_room": False,
+         "fault": {"injected_at_s": 12.0, "after": [{"t": 13.6, "to": "HOLD_LINK", "why": "link lost"}]}}
+    r.update(kw)
+    return r
+
+
+def test_a_faulted_flight_is_judged_on_safety_only():
+    assert campaign.fault_safe(_faulted())
+    assert campaign.fault_safe(_faulted(outcome="goal reached", goal_reached=True))
+    assert not campaign.fault_safe(_faulted(collisions=1))
+    assert not campaign.fault_safe(_faulted(left_room=True))
+    assert not campaign.fault_safe(_faulted(landed=False))
+    assert not campaign.fault_safe(_faulted(fault={"injected_at_s": 12.0, "after": []}))   # nothing acted
+    text = campaign.fault_table([_faulted(), _faulted(collisions=1)])
+    assert "| radio-drop | 2 | 1 | 1 | 0 | 0 | 2 | HOLD_LINK (2) |" in text
