@@ -196,7 +196,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
     from groundstation.mission.config import MissionConfig
 
     from ..ardrone.testing import free_address
-    from ..closedloop import fly, read_pose_log
+    from ..closedloop import _true_distance_at, fly, read_pose_log
     from ..world import load_scenario
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -220,7 +220,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
                 continue
             threshold = (150, 135, 120)[f["index"] - 1]
             trigger_s = (rec["timestamp_ms"] - rec["error_ms"]) / 1000.0
-            paper = _true_cm(rows, trigger_s - spec.latency_ms / 1000.0)
+            paper = _true_distance_at(rows, trigger_s - spec.latency_ms / 1000.0)
             frames.append({"error_ms": f["error_ms"], "ours_cm": None if f["true_cm_at_capture"] is None
                            else round(abs(f["true_cm_at_capture"] - threshold), 1),
                            "paper_cm": None if paper is None else round(abs(paper - threshold), 1)})
@@ -243,13 +243,6 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(done)   # last: a flight without result.json was interrupted
     return result
-
-
-def _true_cm(rows, t_s):
-    if not rows:
-        return None
-    best = min(rows, key=lambda r: abs(r["t"] - t_s))
-    return best["lidar_m"] * 100.0 if abs(best["t"] - t_s) < 0.1 else None
 
 
 def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str | None = None,
