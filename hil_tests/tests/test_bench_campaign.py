@@ -44,6 +44,8 @@ def test_the_plan_depends_on_the_seed_only():
     (["--parallel", "40"], "--parallel"),
     (["--cases", "no-such-case"], "neither a file nor a catalogue name"),
     (["--speed", "9"], "--speed"),
+    (["--cruise-speeds", "2.0"], "--cruise-speeds: 2 m/s: cruise_speed"),
+    (["--cruise-speeds", "fast"], "--cruise-speeds"),
 ])
 def test_bad_arguments_are_one_line(args, expected, capsys, tmp_path):
     assert campaign.main([*args, "--out", str(tmp_path), "--doc", str(tmp_path / "c.md")]) == 1
@@ -106,6 +108,13 @@ def test_ray_local_cluster_flies_the_same_flight(short_campaign, short_case, tmp
     for key in ("outcome", "goal_reached", "collisions", "left_room", "landed"):
         assert remote[key] == local[key], key
     assert [o["passed"] for o in remote["obstacles"]] == [o["passed"] for o in local["obstacles"]]
+
+
+def test_an_out_that_is_a_file_is_one_line(tmp_path, capsys):
+    afile = tmp_path / "file"
+    afile.write_text("x")
+    assert campaign.main(["--cases", "frontal-1", "--trials", "1", "--out", str(afile)]) == 1
+    assert "--out" in capsys.readouterr().err
 
 
 def test_the_fault_plan_flies_every_fault_at_random_moments():

@@ -32,6 +32,10 @@ ADDRESS_BLOCK = 8                   # loopback hosts reserved per parallel slot 
 FIRST_HOST = 100
 
 
+class CampaignError(Exception):
+    """The campaign cannot run (its cluster cannot be reached): one line for the user."""
+
+
 @dataclasses.dataclass(frozen=True)
 class FlightSpec:
     """One planned flight: everything random about it, drawn from the campaign's seed."""
@@ -257,8 +261,11 @@ def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str |
         import ray
 
         if not ray.is_initialized():
-            ray.init(address=None if ray_address == "local" else ray_address, num_cpus=parallel
-                     if ray_address == "local" else None, include_dashboard=False, log_to_driver=False)
+            try:
+                ray.init(address=None if ray_address == "local" else ray_address, num_cpus=parallel
+                         if ray_address == "local" else None, include_dashboard=False, log_to_driver=False)
+            except Exception as exc:   # noqa: BLE001 -- Ray's own errors: no cluster there, refused, ...
+                raise CampaignError(f"--ray {ray_address}: cannot join the Ray cluster: {exc}") from None
         remote = ray.remote(num_cpus=1)(run_flight)
         running = {}
         free_slots = list(range(parallel))
@@ -450,6 +457,9 @@ def main(argv=None) -> int:
 
         for c in cases:
             load_scenario(c)
+        out = pathlib.Path(args.out)
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out: {out} exists and is not a folder")
     except ValueError as exc:
         print(f"campaign: {exc}", file=sys.stderr)
         return 1
@@ -466,6 +476,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("campaign: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    except (CampaignError, OSError) as exc:
+        print(f"campaign: {exc}", file=sys.stderr)
+        return 1
     pics = figures(results, args.out)
     flights_ok = sum(case_ok(r) for r in results)
     by_speed = []
