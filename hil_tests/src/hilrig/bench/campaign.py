@@ -480,6 +480,14 @@ def main(argv=None) -> int:
         print(f"campaign: {exc}", file=sys.stderr)
         return 1
     pics = figures(results, args.out)
+    # the figures go beside the document too, so that it shows them wherever OUT was
+    import shutil
+
+    doc = pathlib.Path(args.doc) if args.doc else bench.DOCS / "campaign.md"
+    fig_dir = doc.parent / doc.stem
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    for q in pics:
+        shutil.copyfile(q, fig_dir / q.name)
     flights_ok = sum(case_ok(r) for r in results)
     by_speed = []
     if len(speeds) > 1:
@@ -500,7 +508,9 @@ def main(argv=None) -> int:
         f"Flights: {len(results)} ({len(cases)} cases x {args.trials} trials x {len(speeds)} speeds), seed "
         f"{args.seed}, cruise {', '.join('%g' % v for v in speeds)} m/s, simulators at x{args.speed:g}, "
         f"{args.parallel} in parallel"
-        f"{' on Ray ' + args.ray if args.ray else ''}; wall time {time.monotonic() - t0:.0f} s.", "",
+        f"{' on Ray ' + args.ray if args.ray else ''}; this run {time.monotonic() - t0:.0f} s of wall time, the "
+        f"flights {sum(r.get('wall_s', 0.0) for r in results):.0f} s together (a resumed campaign keeps its "
+        "finished flights).", "",
         "Randomised per trial: the start (+-0.10 m sideways, +-3 degrees of heading), the video latency "
         "(300 to 500 ms), the simulators' noise seed. 'as asked': the goal reached with no collision on a "
         "free side of every obstacle, or, where no side is free, landed before it untouched. 'newest frame': "
@@ -510,13 +520,12 @@ def main(argv=None) -> int:
         f"{flights_ok} of {len(results)} flights as asked; "
         f"{sum(r['collisions'] for r in results)} collisions; "
         f"{sum(bool(r.get('left_room')) for r in results)} left the room.", "",
-        "Figures (every trial's true path over the room): " + ", ".join(str(q) for q in pics),
+        "Figures (every trial's true path over the room; blue: as asked, red: not):", "",
+        *[f"![{q.stem}]({doc.stem}/{q.name})" for q in pics],
     ])
     print(text)
     command = "python -m hilrig.bench campaign " + " ".join(argv if argv is not None else sys.argv[1:])
     if args.doc:
-        doc = pathlib.Path(args.doc)
-        doc.parent.mkdir(parents=True, exist_ok=True)
         doc.write_text(f"# Benchmark: campaign\n\nCommand: `{command}`\n\n{text}\n")
     else:
         bench.record("campaign", command, text)
