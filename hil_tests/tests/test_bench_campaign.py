@@ -142,5 +142,6 @@ def test_a_faulted_flight_is_judged_on_safety_only():
     assert not campaign.fault_safe(_faulted(left_room=True))
     assert not campaign.fault_safe(_faulted(landed=False))
     assert not campaign.fault_safe(_faulted(fault={"injected_at_s": 12.0, "after": []}))   # nothing acted
+    assert not campaign.fault_safe(_faulted(fault={"injection_error": "TypeError: ..."}))   # never injected
     text = campaign.fault_table([_faulted(), _faulted(collisions=1)])
     assert "| radio-drop | 2 | 1 | 1 | 0 | 0 | 2 | HOLD_LINK (2) |" in text

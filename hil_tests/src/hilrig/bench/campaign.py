@@ -114,7 +114,8 @@ def _fault_hook(spec: FlightSpec, record: dict):
     def hook(runner, rig):
         def inject():
             try:
-                while runner.finished is None and runner.mission.t < spec.fault_at_s + _takeoff_end(runner):
+                while runner.finished is None and (runner.mission.t is None
+                                                   or runner.mission.t < spec.fault_at_s + _takeoff_end(runner)):
                     time.sleep(0.02)
                 if runner.finished is not None:
                     return
@@ -308,6 +309,8 @@ def fault_safe(r) -> bool:
     """A faulted flight judged on safety only: landed (at the goal or on a failsafe), untouched, in the room,
     and the log shows what acted after the fault (or the fault came after the flight had ended)."""
     f = r.get("fault") or {}
+    if f.get("injection_error"):
+        return False   # not a faulted flight: the rig could not inject it
     acted = bool(f.get("after")) or "injected_at_s" not in f
     return bool(r.get("landed") and not r["collisions"] and not r.get("left_room") and acted
                 and r["outcome"] != "rig error")
@@ -322,8 +325,10 @@ def fault_table(results) -> str:
     for kind, rs in by_kind.items():
         firsts: dict[str, int] = {}
         for r in rs:
-            after = (r.get("fault") or {}).get("after") or []
-            name = after[0]["to"] if after else "(after the end)"
+            f = r.get("fault") or {}
+            after = f.get("after") or []
+            name = ("(not injected: rig error)" if f.get("injection_error") else
+                    after[0]["to"] if after else "(after the end)")
             firsts[name] = firsts.get(name, 0) + 1
         lines.append(f"| {kind} | {len(rs)} | {sum(fault_safe(r) for r in rs)} | {sum(r['collisions'] for r in rs)} | "
                      f"{sum(bool(r.get('left_room')) for r in rs)} | {sum(r['goal_reached'] for r in rs)} | "
