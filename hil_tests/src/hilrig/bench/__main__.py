@@ -18,6 +18,7 @@ BENCHMARKS = {
     "mission": ("hilrig.bench.mission", "closed-loop flights: outcome, frame matching against newest-frame"),
     "crc": ("hilrig.bench.crc", "the Python CRC-16: binascii.crc_hqx against a table-driven loop"),
     "dashboard": ("hilrig.bench.dashboard", "the operator's dashboard open vs closed: vision and tick timing"),
+    "campaign": ("hilrig.bench.campaign", "the paper's experiment: every case, N randomised trials, paths drawn"),
 }
 
 
