@@ -188,7 +188,7 @@ def test_a_texture_that_is_not_an_image_is_refused_when_the_scenario_loads(tmp_p
     path = _scenario_with_texture(tmp_path, "notes.png")
     with pytest.raises(ValueError, match=r"boxes\[0\]\.surface: image: cannot read .*notes\.png.* as an image"):
         SimDrone(address=free_address(), lockstep=True, scenario=str(path))
-    assert cli.main(["--address", free_address(), "--scenario", str(path), "--quiet"]) == 2
+    assert cli.main(["--address", free_address(), "--scenario", str(path), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("ardrone-sim: error: scenario") and "notes.png" in err and "\n" not in err
 
