@@ -147,10 +147,11 @@ class _Decision:
 
 class _Analyzer:
     def __init__(self):
-        self.added, self.decided = [], 0
+        self.added, self.decided, self.lidar_cm = [], 0, []
 
-    def add(self, image, index):
+    def add(self, image, index, lidar_cm=None):
         self.added.append(index)
+        self.lidar_cm.append(lidar_cm)
 
     def decide(self):
         self.decided += 1
@@ -206,6 +207,7 @@ def test_the_worker_decides_at_once_after_frame_3_with_the_local_time_it_was_giv
     assert [type(r).__name__ for r in results] == ["FrameResult"] * 3 + ["DecisionResult"]
     assert [r.frame_number for r in results[:3]] == [10, 20, 30] and all(r.ok for r in results[:3])
     assert results[3].side == "right" and analyzer.added == [1, 2, 3] and analyzer.decided == 1
+    assert analyzer.lidar_cm == [135, 120, 105]       # each trigger's measured distance anchors the depth scale
     assert (tmp_path / "f" / "trigger3.png").is_file()
     runner.log.close()
     log = (tmp_path / "f" / "flight.jsonl").read_text()

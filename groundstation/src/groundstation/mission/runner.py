@@ -456,7 +456,7 @@ class Runner:
             image = frame.image
             if request.index == 1:
                 self._added[request.cycle] = set()
-            self.analyzer.add(image, request.index)
+            self.analyzer.add(image, request.index, lidar_cm=request.measured_cm)   # the LIDAR anchors the depth scale
             name = frame_name(request.cycle, request.index)
             pictures.write_png(self.out / name, image)
             error_ms = match.error_s * 1000.0 * clock.rate
