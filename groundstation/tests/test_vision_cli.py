@@ -25,6 +25,10 @@ def test_json_has_the_documented_fields(capsys):
     d = json.loads(out)
     for key in ("side", "bearing_deg", "target_px", "confidence", "timings_ms", "reason", "detector"):
         assert key in d
+    assert d["side"] == "right" and d["method"] == "fused" and d["details"]["fusion"]["paper_side"] == "right"
+    code, out, err = run(capsys, *SCENE, "--json", "--method", "free-space")
+    assert code == 0
+    d = json.loads(out)
     assert d["side"] == "right" and d["detector"] == "sift" and d["method"] == "free-space"
     assert d["lateral_offset_m"] < -0.4 and 1.0 < d["depth"]["median_m"] < 10 and d["depth"]["points"] > 50
     assert d["bearing_deg"] < 0 and len(d["target_px"]) == 2
@@ -150,7 +154,7 @@ def test_template_is_selectable_on_the_command_line(capsys):
 
 
 def test_options_of_one_method_are_refused_with_another(capsys):
-    assert main(["analyze", *SCENE, "--template", "table3"]) == 1
+    assert main(["analyze", *SCENE, "--method", "free-space", "--template", "table3"]) == 1
     assert "--template applies to --method paper" in capsys.readouterr().err
     assert main(["analyze", *SCENE, "--method", "paper", "--camera", "ardrone2"]) == 1
     assert "--method free-space" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""The vision on rendered scenes of the catalogue (hilrig.world): the free-space method (default),
+"""The vision on rendered scenes of the catalogue (hilrig.world): the fused method (default),
 the paper's where named, and mirrored scenes giving mirrored decisions.
 
 Single randomised approaches are noisy (a dim frame, a drifting pose), so the side-obstacle cases
@@ -124,8 +124,13 @@ def test_mirrored_scene_gives_the_mirrored_decision(cat, name):
     assert m.side in tuple(MIRROR[s] for s in scenario.free_sides)
     if scenario.preferred_side:
         assert d.side == scenario.preferred_side and m.side == MIRROR[scenario.preferred_side]
-    assert m.lateral_offset_m == pytest.approx(-d.lateral_offset_m, abs=0.15)
-    assert (d.lateral_offset_m > 0) == (d.side == "left") and (d.bearing_deg > 0) == (d.side == "left")
+    assert m.bearing_deg == pytest.approx(-d.bearing_deg, abs=2.0)
+    # The fused method (default) has the free-space offset when free space shows its side free.
+    assert (d.lateral_offset_m is None) == (m.lateral_offset_m is None)
+    if d.lateral_offset_m is not None:
+        assert m.lateral_offset_m == pytest.approx(-d.lateral_offset_m, abs=0.15)
+        assert (d.lateral_offset_m > 0) == (d.side == "left")
+    assert (d.bearing_deg > 0) == (d.side == "left")
 
 
 def test_degraded_camera_side_obstacle_scene_is_avoided_on_the_free_side(cat):
@@ -139,7 +144,9 @@ def test_degraded_camera_side_obstacle_scene_is_avoided_on_the_free_side(cat):
     camera = CameraModel(c.width, c.height, c.fx, c.fy, c.cx, c.cy, (fl.k1, fl.k2, fl.p1, fl.p2, 0.0), "rig")
     scenario = cat["side-1-right-d60"]
     frames = approach_frames(scenario, rng=np.random.default_rng(77), degraded=True)
-    d = analyze(*[f.image for f in frames], camera=camera)
+    d = analyze(*[f.image for f in frames], camera=camera, method="free-space")
     assert d.side in ("left", "none")  # never the blocked right
     assert d.side == "left", d.reason
     assert 0.4 < d.lateral_offset_m < 1.3
+    fused = analyze(*[f.image for f in frames], camera=camera)
+    assert fused.method == "fused" and fused.side == "left", fused.reason

@@ -9,7 +9,7 @@ import sys
 # Literal copies of groundstation.vision's DETECTORS, METHODS and TEMPLATE_NAMES (a test keeps
 # them equal): the vision package loads OpenCV, which other subcommands should not wait for.
 DETECTORS = ("sift", "surf", "orb", "akaze")
-METHODS = ("free-space", "paper", "baseline")
+METHODS = ("fused", "free-space", "paper", "baseline")
 TEMPLATE_NAMES = ("geometric", "table3")
 
 
@@ -28,8 +28,9 @@ def register(subparsers) -> None:
     p.add_argument("frames", nargs=3, metavar="FRAME", help="frames 1, 2 and 3 (PNG, JPEG, ...)")
     p.add_argument("--detector", choices=DETECTORS, default="sift",
                    help="keypoint detector (default sift; surf falls back to sift when absent)")
-    p.add_argument("--method", choices=METHODS, default="free-space",
-                   help="free-space: depth map and corridor (default); paper: the first paper's region "
+    p.add_argument("--method", choices=METHODS, default="fused",
+                   help="fused: the paper's side vetoed by the free-space evidence (default); "
+                        "free-space: depth map and corridor; paper: the first paper's region "
                         "classification; baseline: convex-hull growth")
     p.add_argument("--camera", default=None, metavar="pinhole|ardrone2|CAMERA.json",
                    help="camera model for undistortion (free-space; default: a pinhole of --hfov; "
@@ -188,15 +189,15 @@ def run_calibrate(args) -> int:
 def run(args) -> int:
     from ..vision import analyze, read_frame, write_annotation
 
-    if args.method != "paper" and args.template != "geometric":
-        raise ValueError(f"template: --template applies to --method paper, not {args.method}")
-    if args.method != "free-space" and (args.camera is not None or args.lidar_cm is not None):
-        raise ValueError(f"camera: --camera and --lidar-cm apply to --method free-space, not {args.method}")
+    if args.method not in ("paper", "fused") and args.template != "geometric":
+        raise ValueError(f"template: --template applies to --method paper or fused, not {args.method}")
+    if args.method not in ("free-space", "fused") and (args.camera is not None or args.lidar_cm is not None):
+        raise ValueError(f"camera: --camera and --lidar-cm apply to --method free-space or fused, not {args.method}")
     frames = [read_frame(path) for path in args.frames]
     options = {"hfov_deg": args.hfov}
-    if args.method == "paper":
+    if args.method in ("paper", "fused"):
         options["template"] = args.template
-    if args.method == "free-space":
+    if args.method in ("free-space", "fused"):
         options["camera"] = args.camera
         options["lidar_cm"] = args.lidar_cm
     decision = analyze(*frames, detector=args.detector, method=args.method, **options)

@@ -19,6 +19,7 @@ from .camera import CameraModel, get_camera, load_camera
 from .decision import HFOV_DEG, Decision, bearing_deg
 from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
+from .fused import fuse_decisions
 from .safepath import DRONE_WIDTH_M, choose_path
 from .features import detect_features, resolve_detector
 from .tracking import apply_motion, corners, fit_motion, follow, match_gain
@@ -28,7 +29,7 @@ from .regions import (FREE, LEFT, MIDDLE, MIDDLE_FRACTION, OBSTACLE, OBSTACLE_FR
                       SECTION_NAMES, TIE_BREAKS, SectionRatios, assign_sections, choose_side, fuse)
 from .template import REFERENCE_DISTANCE_CM, get_template
 
-METHODS = ("free-space", "paper", "baseline")
+METHODS = ("fused", "free-space", "paper", "baseline")
 NOMINAL_LIDAR_CM = (150.0, 135.0, 120.0)
 # The passage beside the frontal obstacle runs to this far past its front face (m): the box's
 # depth is unknown; the catalogue's boxes are 0.5 m deep and its lanes end 0.5 m past them.
@@ -66,9 +67,10 @@ class Analyzer:
     ----------
     detector : {"sift", "surf", "orb", "akaze"}
         Keypoint detector; "surf" falls back to SIFT (with a note) when this OpenCV lacks it.
-    method : {"free-space", "paper", "baseline"}
-        Metric depth, free space and the corridor the drone fits through (default); the first
-        paper's region classification; or the second paper's Algorithm 1.
+    method : {"fused", "free-space", "paper", "baseline"}
+        "fused" (default): the paper's side vetoed by the free-space evidence (see ``fused``);
+        "free-space": metric depth, free space and the corridor the drone fits through; "paper":
+        the first paper's region classification; "baseline": the second paper's Algorithm 1.
     template : {"geometric", "table3"} or Template
         Reference distance-ratio template.
     reference_distance_cm : float
@@ -110,13 +112,14 @@ class Analyzer:
     'left'
     """
 
-    def __init__(self, *, detector: str = "sift", method: str = "free-space", template="geometric",
+    def __init__(self, *, detector: str = "sift", method: str = "fused", template="geometric",
                  reference_distance_cm: float = REFERENCE_DISTANCE_CM, hfov_deg: float = HFOV_DEG,
                  fraction: float = OBSTACLE_FRACTION, middle_fraction: float = MIDDLE_FRACTION,
                  n_clusters: int = N_CLUSTERS, random_state: int = RANDOM_STATE,
                  min_scale_ratio: float = MIN_SCALE_RATIO, ratio: float = RATIO,
                  pairing: str = "local", tie_break: str = "evidence", motion_prior: bool = True,
                  camera=None, pass_length_m: float = PASS_LENGTH_M, drone_width_m: float = DRONE_WIDTH_M):
+        options = {k: v for k, v in locals().items() if k not in ("self", "method")}
         self.method = check_choice(method, "method", METHODS)
         self.detector, note = resolve_detector(detector)
         self.requested_detector = detector
@@ -139,6 +142,9 @@ class Analyzer:
         self.pass_length_m = check_range(pass_length_m, "pass_length_m", 0.0, 10.0)
         self.drone_width_m = check_range(drone_width_m, "drone_width_m", 0.05, 5.0)
         self._notes = [note] if note else []
+        # The fused method runs both methods on the same frames and combines their decisions.
+        self._parts = ({m: Analyzer(method=m, **options) for m in ("paper", "free-space")}
+                       if self.method == "fused" else {})
         self.reset()
 
     @staticmethod
@@ -156,6 +162,8 @@ class Analyzer:
         self._timings = {}
         self._lidar_cm = list(NOMINAL_LIDAR_CM)
         self._next = 1
+        for part in getattr(self, "_parts", {}).values():
+            part.reset()
 
     # -- incremental part ------------------------------------------------------------------
     def add(self, frame, index: int, lidar_cm: float | None = None) -> None:
@@ -183,6 +191,11 @@ class Analyzer:
         check_choice(index, "index", (1, 2, 3))
         if lidar_cm is not None:
             check_range(lidar_cm, "lidar_cm", 10.0, 4000.0)
+        if self._parts:
+            for part in self._parts.values():
+                part.add(frame, index, lidar_cm)
+            self._next = index + 1
+            return
         if index == 1:
             self.reset()
         elif index != self._next:
@@ -242,10 +255,49 @@ class Analyzer:
             decision.timings_ms["after_frame3"] = self._timings["features3"] + decision.timings_ms["decide"]
             decision.notes = self._notes + decision.notes
             return decision
+        if self._parts:
+            return self._decide_fused()
         with single_threaded():
             if self.method == "paper":
                 return self._decide_paper()
             return self._decide_free_space()
+
+    # -- the fused method ----------------------------------------------------------------
+    def _decide_fused(self) -> Decision:
+        paper = self._parts["paper"].decide()
+        free = self._parts["free-space"].decide()
+        sides = free.details.get("path", {}).get("sides", {})
+        status = {}
+        for side in ("left", "right"):
+            info = sides.get(side)
+            status[side] = ("unknown" if info is None else "free" if info["free"] else
+                            "blocked" if info.get("blocked") else "unknown")
+        choice = fuse_decisions(paper.side, paper.confidence, free.side, free.confidence, status)
+        base = free if choice.source == "free-space" else paper
+        timings = {f"paper.{k}": v for k, v in paper.timings_ms.items()}
+        timings.update({f"free_space.{k}": v for k, v in free.timings_ms.items()})
+        # The two methods run one after the other after frame 3: their latencies add.
+        timings["after_frame3"] = paper.timings_ms["after_frame3"] + free.timings_ms["after_frame3"]
+        offset = None
+        if choice.source == "free-space":
+            offset = free.lateral_offset_m
+        elif choice.source == "paper" and status[choice.side] == "free":
+            offset = sides[choice.side]["offset_m"]
+        details = {"paper": paper.details, "free_space": free.details,
+                   "fusion": {"paper_side": paper.side, "paper_confidence": paper.confidence,
+                              "free_space_side": free.side, "free_space_confidence": free.confidence,
+                              "status": status, "source": choice.source},
+                   "paper_reason": paper.reason, "free_space_reason": free.reason}
+        side = choice.side
+        return Decision(side=side, bearing_deg=None if side == "none" else base.bearing_deg,
+                        target_px=None if side == "none" else base.target_px, confidence=choice.confidence,
+                        reason=f"{choice.reason} (paper: {paper.reason}; free space: {free.reason})",
+                        detector=self.detector, method="fused", points=base.points, labels=base.labels,
+                        sections=base.sections, timings_ms=timings,
+                        notes=list(dict.fromkeys(paper.notes + free.notes)), details=details,
+                        shape=self._parts["paper"]._shape, lateral_offset_m=offset,
+                        depth_m=free.depth_m if base is free else None,
+                        depth_sigma_m=free.depth_sigma_m if base is free else None)
 
     # -- the paper's method ----------------------------------------------------------------
     def _decide_paper(self) -> Decision:
@@ -488,7 +540,7 @@ def _median_ratio(section_ratios) -> float:
     return float(np.median(values)) if values.size else float("nan")
 
 
-def analyze(frame1, frame2, frame3, *, detector: str = "sift", method: str = "free-space", lidar_cm=None,
+def analyze(frame1, frame2, frame3, *, detector: str = "sift", method: str = "fused", lidar_cm=None,
             **options) -> Decision:
     """Analyse the three frames of an approach (150, 135 and 120 cm) and decide the safe side.
 
@@ -497,7 +549,7 @@ def analyze(frame1, frame2, frame3, *, detector: str = "sift", method: str = "fr
     frame1, frame2, frame3 : ndarray, shape (H, W) or (H, W, 3)
         Grey or BGR frames, the same size, in capture order.
     detector : {"sift", "surf", "orb", "akaze"}
-    method : {"free-space", "paper", "baseline"}
+    method : {"fused", "free-space", "paper", "baseline"}
     lidar_cm : sequence of 3 float, optional
         The LIDAR's readings at the three frames (cm); default 150, 135, 120.
     **options

@@ -61,6 +61,9 @@ class SidePath:
     clearance_m: float | None
     evidence: int               # free-evidence points of the far bands the corridor crosses
     reason: str
+    # Every corridor of this side within view crosses a near band (depth evidence, not merely
+    # unknown): the side is known to be blocked.
+    blocked: bool = False
 
 
 @dataclasses.dataclass
@@ -150,11 +153,15 @@ def choose_path(space: FreeSpace, *, lidar_m: float, left_tan: float, right_tan:
         meets = (u_lo[:, None] < edges[None, :-1]) & (u_hi[:, None] > edges[None, 1:]) & far[None, :]
         evidence = (meets * space.n_far[None, :]).sum(1)
         ok = ~crossed & in_view & (evidence > 0)
+        near_iv = np.array([[a, b] for a, b, _, kind in intervals if kind == "near"], float).reshape(-1, 2)
+        by_near = ((lo[:, None] < near_iv[None, :, 1]) & (hi[:, None] > near_iv[None, :, 0])).any(1) \
+            if len(near_iv) else np.zeros(len(y), bool)
+        blocked = bool(in_view.any() and by_near[in_view].all())
         if not ok.any():
             why = ("no corridor within the field of view" if not in_view.any() else
                    "every corridor crosses an obstacle or an area without features" if (~crossed & in_view).sum() == 0
                    else "no free space is seen through the corridors that do not cross an obstacle")
-            sides[side] = SidePath(side, False, None, None, 0, why)
+            sides[side] = SidePath(side, False, None, None, 0, why, blocked)
             continue
         i = int(np.argmax(ok))
         offset = float(y[i])

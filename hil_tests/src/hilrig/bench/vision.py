@@ -46,7 +46,8 @@ def variants(*, ablations: bool = False):
     """(label, analyze keyword arguments) of every variant measured."""
     from groundstation.vision import available_detectors
 
-    out = [("free-space/sift (default)", {"detector": "sift", "method": "free-space"})]
+    out = [("fused/sift (default)", {"detector": "sift", "method": "fused"}),
+           ("free-space/sift", {"detector": "sift", "method": "free-space"})]
     out += [(f"paper/{d}", {"detector": d, "method": "paper"}) for d in (available_detectors() if ablations else ["sift"])]
     published = {"detector": "sift", "method": "paper", "pairing": "section", "tie_break": "paper",
                  "min_scale_ratio": 1.0, "template": "table3"}
@@ -129,7 +130,7 @@ def _approach_job(job):
     lidar = [100.0 * f.lidar_m for f in frames]
     out = {}
     for label, kwargs in labels_kwargs:
-        extra = {"lidar_cm": lidar, "camera": camera} if kwargs.get("method") == "free-space" else {}
+        extra = {"lidar_cm": lidar, "camera": camera} if kwargs.get("method") in ("free-space", "fused") else {}
         d = analyze(*images, **kwargs, **extra)
         truth = truth_of(d.points, frames[2])
         pred = d.labels == OBSTACLE
@@ -137,6 +138,7 @@ def _approach_job(job):
                "fn": int((truth & ~pred).sum()), "mirrored": None, "depth_err": None}
         if d.depth_m is not None:
             res["depth_err"] = _depth_errors(d, frames[2])
+        if kwargs.get("method") in ("free-space", "fused"):
             flipped = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], **kwargs, **extra)
             res["mirrored"] = flipped.side == MIRROR_OF[d.side]
             res["mirror_side"] = flipped.side
@@ -430,11 +432,11 @@ def main(argv=None) -> int:
                 print(f"{c}, {tex} textures")
                 print(table)
                 text.append(f"### {c.capitalize()} frames, {tex} textures\n\n{table}")
-                fs = stats.get((c, tex, "free-space/sift (default)"))
+                fs = stats.get((c, tex, "fused/sift (default)"))
                 if fs and fs["unsafe_cases"]:
-                    text.append("Blocked side chosen by the free-space method: " + "; ".join(fs["unsafe_cases"]) + ".")
+                    text.append("Blocked side chosen by the fused method (the default): " + "; ".join(fs["unsafe_cases"]) + ".")
         for c in conditions:
-            text.append(per_scenario_table(stats, (c, "catalogue", "free-space/sift (default)")))
+            text.append(per_scenario_table(stats, (c, "catalogue", "fused/sift (default)")))
         parts.append("## Decision quality over the catalogue\n\n" + "\n\n".join(text))
     if "table3" not in args.skip:
         print("table 3: textured board at known distances")
