@@ -1,6 +1,7 @@
 """Ground-station vision: where is the obstacle region, where is the free region, which way to go.
 
-The default method ("free-space") goes beyond the paper, as its conclusion proposes: a metric
+The default method ("fused") takes the paper method's side and lets the free-space evidence veto
+it (``fused``). The "free-space" method goes beyond the paper, as its conclusion proposes: a metric
 depth for every tracked point from the expansion cues, anchored on the LIDAR, a free-space map
 per image column band, and the corridor the drone fits through. The first paper's method
 (Ramli and Shamsudin, 2023, sections 3.2 to 3.4) stays selectable (``method="paper"``), as plain
@@ -9,6 +10,7 @@ functions, one module per stage; :func:`analyze` / :class:`Analyzer` chain them:
 =================  ==========================================================================
 ``camera``         camera model (intrinsics, distortion), AR.Drone 2.0 defaults, calibration
 ``tracking``       frame 3 by optical flow from the frame-2 points (free-space method)
+``fused``          the default decision: the paper's side, vetoed by the free-space map
 ``depth``          depth and uncertainty of each point from the expansion, LIDAR anchor
 ``freespace``      per column band: nearest depth, confidence; unknown where featureless
 ``safepath``       the corridor: side, lateral offset, bearing, confidence; "none" = hover

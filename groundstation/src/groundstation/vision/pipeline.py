@@ -264,40 +264,7 @@ class Analyzer:
 
     # -- the fused method ----------------------------------------------------------------
     def _decide_fused(self) -> Decision:
-        paper = self._parts["paper"].decide()
-        free = self._parts["free-space"].decide()
-        sides = free.details.get("path", {}).get("sides", {})
-        status = {}
-        for side in ("left", "right"):
-            info = sides.get(side)
-            status[side] = ("unknown" if info is None else "free" if info["free"] else
-                            "blocked" if info.get("blocked") else "unknown")
-        choice = fuse_decisions(paper.side, paper.confidence, free.side, free.confidence, status)
-        base = free if choice.source == "free-space" else paper
-        timings = {f"paper.{k}": v for k, v in paper.timings_ms.items()}
-        timings.update({f"free_space.{k}": v for k, v in free.timings_ms.items()})
-        # The two methods run one after the other after frame 3: their latencies add.
-        timings["after_frame3"] = paper.timings_ms["after_frame3"] + free.timings_ms["after_frame3"]
-        offset = None
-        if choice.source == "free-space":
-            offset = free.lateral_offset_m
-        elif choice.source == "paper" and status[choice.side] == "free":
-            offset = sides[choice.side]["offset_m"]
-        details = {"paper": paper.details, "free_space": free.details,
-                   "fusion": {"paper_side": paper.side, "paper_confidence": paper.confidence,
-                              "free_space_side": free.side, "free_space_confidence": free.confidence,
-                              "status": status, "source": choice.source},
-                   "paper_reason": paper.reason, "free_space_reason": free.reason}
-        side = choice.side
-        return Decision(side=side, bearing_deg=None if side == "none" else base.bearing_deg,
-                        target_px=None if side == "none" else base.target_px, confidence=choice.confidence,
-                        reason=f"{choice.reason} (paper: {paper.reason}; free space: {free.reason})",
-                        detector=self.detector, method="fused", points=base.points, labels=base.labels,
-                        sections=base.sections, timings_ms=timings,
-                        notes=list(dict.fromkeys(paper.notes + free.notes)), details=details,
-                        shape=self._parts["paper"]._shape, lateral_offset_m=offset,
-                        depth_m=free.depth_m if base is free else None,
-                        depth_sigma_m=free.depth_sigma_m if base is free else None)
+        return fuse_analyses(self._parts["paper"].decide(), self._parts["free-space"].decide())
 
     # -- the paper's method ----------------------------------------------------------------
     def _decide_paper(self) -> Decision:
@@ -532,6 +499,57 @@ class Analyzer:
         details["path"] = path.as_dict()
         conf = path.confidence * min(1.0, len(raw3) / FULL_EVIDENCE_TRACKS)
         return finish(path.side, path.reason, labels=labels, conf=conf, path=path, depth=depth)
+
+
+def fuse_analyses(paper: Decision, free: Decision) -> Decision:
+    """The fused decision from the paper method's and the free-space method's decisions on the
+    same three frames (see :func:`groundstation.vision.fused.fuse_decisions` for the rule).
+
+    Parameters
+    ----------
+    paper, free : Decision
+        Decisions of ``method="paper"`` and ``method="free-space"``.
+
+    Returns
+    -------
+    Decision
+        method "fused"; points, labels and depths of the method whose bearing it takes.
+    """
+    if paper.method != "paper" or free.method != "free-space":
+        raise ValueError(f"paper, free: expected a paper and a free-space decision, got {paper.method!r} "
+                         f"and {free.method!r}")
+    sides = free.details.get("path", {}).get("sides", {})
+    status = {}
+    for side in ("left", "right"):
+        info = sides.get(side)
+        status[side] = ("unknown" if info is None else "free" if info["free"] else
+                        "blocked" if info.get("blocked") else "unknown")
+    choice = fuse_decisions(paper.side, min(1.0, paper.confidence), free.side, min(1.0, free.confidence), status)
+    base = free if choice.source == "free-space" else paper
+    timings = {f"paper.{k}": v for k, v in paper.timings_ms.items()}
+    timings.update({f"free_space.{k}": v for k, v in free.timings_ms.items()})
+    # The two methods run one after the other after frame 3: their latencies add.
+    timings["after_frame3"] = paper.timings_ms["after_frame3"] + free.timings_ms["after_frame3"]
+    offset = None
+    if choice.source == "free-space":
+        offset = free.lateral_offset_m
+    elif choice.source == "paper" and status[choice.side] == "free":
+        offset = sides[choice.side]["offset_m"]
+    details = {"paper": paper.details, "free_space": free.details,
+               "fusion": {"paper_side": paper.side, "paper_confidence": paper.confidence,
+                          "free_space_side": free.side, "free_space_confidence": free.confidence,
+                          "status": status, "source": choice.source},
+               "paper_reason": paper.reason, "free_space_reason": free.reason}
+    side = choice.side
+    return Decision(side=side, bearing_deg=None if side == "none" else base.bearing_deg,
+                    target_px=None if side == "none" else base.target_px, confidence=choice.confidence,
+                    reason=f"{choice.reason} (paper: {paper.reason}; free space: {free.reason})",
+                    detector=paper.detector, method="fused", points=base.points, labels=base.labels,
+                    sections=base.sections, timings_ms=timings,
+                    notes=list(dict.fromkeys(paper.notes + free.notes)), details=details,
+                    shape=paper.shape, lateral_offset_m=offset,
+                    depth_m=free.depth_m if base is free else None,
+                    depth_sigma_m=free.depth_sigma_m if base is free else None)
 
 
 def _median_ratio(section_ratios) -> float:

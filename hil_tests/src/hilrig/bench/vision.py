@@ -110,6 +110,7 @@ def rig_camera_model():
 def _approach_job(job):
     """One approach (scenario, trial, condition, texture set) analysed by every variant."""
     from groundstation.vision import OBSTACLE, analyze
+    from groundstation.vision.pipeline import fuse_analyses
     from hilrig.world import approach_frames, catalogue
 
     name, si, trial, condition, textures, labels_kwargs = job
@@ -129,16 +130,24 @@ def _approach_job(job):
         camera = rig_camera_model()
     lidar = [100.0 * f.lidar_m for f in frames]
     out = {}
-    for label, kwargs in labels_kwargs:
+    decisions = {}
+    # The fused method is computed from the paper's and the free-space decisions of the same
+    # frames (what Analyzer(method="fused") does), not run a second time.
+    order = sorted(labels_kwargs, key=lambda lk: lk[1].get("method") == "fused")
+    for label, kwargs in order:
         extra = {"lidar_cm": lidar, "camera": camera} if kwargs.get("method") in ("free-space", "fused") else {}
-        d = analyze(*images, **kwargs, **extra)
+        if kwargs.get("method") == "fused" and {"paper/sift", "free-space/sift"} <= set(decisions):
+            d = fuse_analyses(decisions["paper/sift"], decisions["free-space/sift"])
+        else:
+            d = analyze(*images, **kwargs, **extra)
+        decisions[label] = d
         truth = truth_of(d.points, frames[2])
         pred = d.labels == OBSTACLE
         res = {"side": d.side, "tp": int((truth & pred).sum()), "fp": int((~truth & pred).sum()),
                "fn": int((truth & ~pred).sum()), "mirrored": None, "depth_err": None}
         if d.depth_m is not None:
             res["depth_err"] = _depth_errors(d, frames[2])
-        if kwargs.get("method") in ("free-space", "fused"):
+        if kwargs.get("method") == "free-space":
             flipped = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], **kwargs, **extra)
             res["mirrored"] = flipped.side == MIRROR_OF[d.side]
             res["mirror_side"] = flipped.side
