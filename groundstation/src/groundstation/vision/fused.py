@@ -8,7 +8,8 @@ says that side is blocked:
 * paper side S, free space says S is blocked (every corridor on S crosses a near band): take the
   other side when free space shows it free, else hover ("none");
 * paper side S, free space says S is free or does not know: keep S and the paper's bearing, with
-  the free-space lateral offset when S is free there;
+  the free-space lateral offset when S is free there; except when S is unknown and the free-space
+  path chose the other side with a higher confidence than the paper's: then the other side;
 * paper "none": take the free-space side when it is confident enough, else hover.
 
 The rule is its own mirror image: swapping "left" and "right" in every input swaps them in the
@@ -111,5 +112,10 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         fs = f if free_side == paper_side else 0.0
         return FusedChoice(paper_side, "paper", 1.0 - (1.0 - p) * (1.0 - fs),
                            f"the paper's {paper_side}, free in the free-space map too")
+    if free_side == other and f > p:
+        # No evidence for the paper's side, more confident evidence for the other: the other.
+        return FusedChoice(other, "free-space", f,
+                           f"the paper's {paper_side} ({p:.2f}) is unknown in the free-space map, which shows "
+                           f"the {other} free with more confidence ({f:.2f})")
     return FusedChoice(paper_side, "paper", p,
                        f"the paper's {paper_side}; free space has no evidence against it")
