@@ -71,7 +71,7 @@ def test_surf_built_without_nonfree_falls_back_to_sift_saying_why(monkeypatch, c
 
     assert main(["analyze", *SCENE, "--detector", "surf"]) == 0
     out = capsys.readouterr()
-    assert f"note: {note}" in out.err and "(free-space, sift)" in out.out
+    assert f"note: {note}" in out.err and "(fused, sift)" in out.out
     assert main(["analyze", *SCENE, "--detector", "surf", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["detector"] == "sift" and d["notes"] == [note]

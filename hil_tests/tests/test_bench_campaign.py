@@ -62,6 +62,7 @@ def short_campaign(short_case, tmp_path_factory):
     return root, doc, status
 
 
+@pytest.mark.campaign_flights
 def test_a_short_campaign_flies_two_flights_at_once(short_campaign):
     root, doc, status = short_campaign
     assert status == 0
@@ -94,6 +95,7 @@ def test_a_campaign_run_again_resumes_without_flying_again(short_campaign, short
     assert kept.stat().st_mtime_ns == stamps[kept]     # the finished flight was not flown again
 
 
+@pytest.mark.campaign_flights
 def test_ray_local_cluster_flies_the_same_flight(short_campaign, short_case, tmp_path):
     import ray
     root, _, _ = short_campaign

@@ -32,6 +32,8 @@ STATE_COLOURS = {
     "PREFLIGHT": "#d9d9d9", "TAKEOFF": "#c6dbef", "CRUISE": "#9ecae1", "BRAKE": "#fdd0a2", "DECIDE": "#fdae6b",
     "SIDESTEP": "#a1d99b", "PASS": "#74c476", "REARM": "#bcbddc", "BACKOFF": "#fcbba1",
     "HOLD": "#f0e68c", "HOVER": "#f0f0f0", "LAND": "#fb6a4a", "DONE": "#bdbdbd", "EMERGENCY": "#a50f15",
+    "RETURN": "#c7e9c0",   # RETURN_TO_LINE: sideways back to the take-off line
+    "BACK": "#e5f5e0",     # BACK_TO_LANE: back to the lane flown past the last obstacle
 }
 
 

@@ -94,7 +94,7 @@ def _draw_depth(img, decision):
         centre = (int(round(x)), int(round(y)))
         cv2.circle(img, centre, 3 if lab != -1 else 2, colour if good else GREY, -1, cv2.LINE_AA)
     fs = details.get("free_space")
-    if fs:
+    if isinstance(fs, dict) and "edges_tan" in fs:   # the fused method's details carry its own summary
         edges = np.asarray(fs["edges_tan"], float)
         left, right = edges[0], edges[-1]
         xs = np.round((left - edges) / (left - right) * (w - 1)).astype(int)
