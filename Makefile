@@ -59,8 +59,9 @@ test-c:
 	$(MAKE) -C firmware/arduino_nano test
 	$(MAKE) -C hil_tests build
 
+# A hang anywhere cannot outlast CI: after 45 min pytest gets Ctrl-C (it prints what ran), then is killed.
 test-py:
-	$(PYTEST)
+	timeout --signal=INT --kill-after=60 2700 $(PYTEST)
 
 demo: setup
 	$(MAKE) -C firmware/arduino_nano

@@ -5,6 +5,7 @@ Ray cluster."""
 from __future__ import annotations
 
 import json
+import pathlib
 
 import pytest
 
@@ -147,3 +148,39 @@ def test_a_faulted_flight_is_judged_on_safety_only():
     assert not campaign.fault_safe(_faulted(fault={"injection_error": "TypeError: ..."}))   # never injected
     text = campaign.fault_table([_faulted(), _faulted(collisions=1)])
     assert "| radio-drop | 2 | 1 | 1 | 0 | 0 | 2 | HOLD_LINK (2) |" in text
+
+
+def test_a_flight_past_its_wall_limit_is_stopped_with_all_it_started(short_case, tmp_path, monkeypatch):
+    """A stuck flight cannot hang the campaign: at its wall limit its process group (the flight, simnano, the
+    simulated drone) is killed, the flight counts as a rig error, and nothing of it is left running."""
+    groups = []
+    kill = campaign._kill_group
+
+    def spy(proc):
+        groups.append(proc.pid)
+        kill(proc)
+
+    monkeypatch.setattr(campaign, "flight_wall_limit_s", lambda speed: 4.0)
+    monkeypatch.setattr(campaign, "_kill_group", spy)
+    [spec] = campaign.plan([short_case], 1, seed=3)
+    lines = []
+    [r] = campaign.run_campaign([spec], tmp_path, speed=0.5, parallel=1, progress=lines.append)
+    assert r["outcome"] == "rig error" and "did not end within 4 s" in r["reason"], r["reason"]
+    assert json.loads((tmp_path / "flights" / spec.id / "result.json").read_text())["outcome"] == "rig error"
+    assert len(lines) == 1 and groups
+    assert not _running_in_groups(groups), "processes of the stopped flight still running"
+
+
+def _running_in_groups(groups) -> list[str]:
+    """Processes of those process groups that still run (a killed orphan may stay a zombie a moment)."""
+    import os
+
+    left = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and int(fields[2]) in groups:
+            left.append(pid)
+    return left

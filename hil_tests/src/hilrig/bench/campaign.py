@@ -16,11 +16,13 @@ the plan, and so each flight's inputs, are the same as locally.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import dataclasses
 import hashlib
 import json
+import multiprocessing
+import os
 import pathlib
+import signal
 import statistics
 import sys
 import time
@@ -30,6 +32,8 @@ START_LATERAL_M = 0.10              # the take-off spot, +- (one hand's placing)
 START_YAW_DEG = 3.0                 # the take-off heading, +- (by eye)
 ADDRESS_BLOCK = 8                   # loopback hosts reserved per parallel slot (127.0.6.x): no two flights share
 FIRST_HOST = 100
+FLIGHT_MAX_S = 400.0                # simulated seconds a campaign flight may last (fly()'s max_seconds)
+FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig around a flight
 
 
 class CampaignError(Exception):
@@ -213,7 +217,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         scenario = _trial_scenario(spec, folder)
         address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
         flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
-                    config=MissionConfig(cruise_speed=spec.cruise_speed), max_seconds=400.0,
+                    config=MissionConfig(cruise_speed=spec.cruise_speed), max_seconds=FLIGHT_MAX_S,
                     on_runner=_fault_hook(spec, injected) if spec.fault else None)
         rows = read_pose_log(flight_dir / "rig" / "sim_drone.jsonl")
         c = flown.checks
@@ -268,34 +272,104 @@ def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str |
             except Exception as exc:   # noqa: BLE001 -- Ray's own errors: no cluster there, refused, ...
                 raise CampaignError(f"--ray {ray_address}: cannot join the Ray cluster: {exc}") from None
         remote = ray.remote(num_cpus=1)(run_flight)
+        limit = flight_wall_limit_s(speed)
         running = {}
         free_slots = list(range(parallel))
         while pending or running:
             while pending and free_slots:
                 i, spec = pending.pop(0)
                 slot = free_slots.pop(0)
-                running[remote.remote(dataclasses.asdict(spec), str(root.resolve()), speed, slot)] = (i, slot)
-            ready, _ = ray.wait(list(running), num_returns=1)
-            i, slot = running.pop(ready[0])
-            free_slots.append(slot)
-            results[i] = ray.get(ready[0])
-            progress(_line(len(results), len(specs), results[i]))
-        return [results[i] for i in range(len(specs))]
-    with concurrent.futures.ProcessPoolExecutor(max_workers=parallel) as pool:
-        running = {}
-        free_slots = list(range(parallel))
-        while pending or running:
-            while pending and free_slots:
-                i, spec = pending.pop(0)
-                slot = free_slots.pop(0)
-                running[pool.submit(run_flight, dataclasses.asdict(spec), str(root), speed, slot)] = (i, slot)
-            done, _ = concurrent.futures.wait(list(running), return_when=concurrent.futures.FIRST_COMPLETED)
-            for fut in done:
-                i, slot = running.pop(fut)
+                ref = remote.remote(dataclasses.asdict(spec), str(root.resolve()), speed, slot)
+                running[ref] = (i, slot, dataclasses.asdict(spec), time.monotonic())
+            ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
+            now = time.monotonic()
+            late = [ref for ref, (_, _, _, t) in running.items() if ref not in ready and now - t > limit]
+            for ref in ready + late:
+                i, slot, sd, started = running.pop(ref)
                 free_slots.append(slot)
-                results[i] = fut.result()
+                if ref in late:
+                    ray.cancel(ref, force=True)
+                    results[i] = _stopped_result(sd, root / "flights" / sd["id"], f"the flight did not end "
+                                                 f"within {limit:.0f} s of wall time and was stopped", now - started)
+                else:
+                    results[i] = ray.get(ref)
                 progress(_line(len(results), len(specs), results[i]))
-    return [results[i] for i in range(len(specs))]
+        return [results[i] for i in range(len(specs))]
+    return _run_local(pending, results, root, speed, parallel, progress, len(specs))
+
+
+def flight_wall_limit_s(speed: float) -> float:
+    """Wall seconds after which a flight's process is stopped: its simulated limit at ``speed`` plus set-up."""
+    return FLIGHT_MAX_S / speed + FLIGHT_SETUP_S
+
+
+def _flight_process(spec: dict, root: str, speed: float, slot: int) -> None:
+    os.setpgrp()   # its own process group: a stuck flight is stopped together with the simulators it started
+    run_flight(spec, root, speed, slot)
+
+
+def _stopped_result(spec: dict, folder: pathlib.Path, why: str, wall_s: float) -> dict:
+    """The result of a flight whose process had to be stopped or died: a rig error, written like any other."""
+    result = {"spec": spec, "outcome": "rig error", "reason": why, "goal_reached": False, "collisions": 0,
+              "left_room": False, "landed": False, "obstacles": [], "path": [], "wall_s": round(wall_s, 1)}
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "result.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _kill_group(proc) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.join(5.0)
+
+
+def _run_local(pending, results, root, speed, parallel, progress, total) -> list[dict]:
+    """Each flight in a fresh (spawned, not forked) process of its own group, at most ``parallel`` at once;
+    a flight past :func:`flight_wall_limit_s` is stopped with everything it started and counts as a rig
+    error. Nothing is left running when this returns or raises (Ctrl-C included)."""
+    ctx = multiprocessing.get_context("spawn")   # a fork of a process with threads can inherit a held lock
+    limit = flight_wall_limit_s(speed)
+    running: dict = {}
+    free_slots = list(range(parallel))
+    try:
+        while pending or running:
+            while pending and free_slots:
+                i, spec = pending.pop(0)
+                slot = free_slots.pop(0)
+                sd = dataclasses.asdict(spec)
+                proc = ctx.Process(target=_flight_process, args=(sd, str(root), speed, slot),
+                                   name=f"flight-{spec.id}", daemon=False)
+                proc.start()
+                running[proc] = (i, slot, sd, time.monotonic())
+            time.sleep(0.2)
+            for proc in list(running):
+                i, slot, sd, started = running[proc]
+                folder = pathlib.Path(root) / "flights" / sd["id"]
+                wall = time.monotonic() - started
+                if proc.is_alive() and wall <= limit:
+                    continue
+                if proc.is_alive():
+                    _kill_group(proc)
+                    result = _stopped_result(sd, folder, f"the flight did not end within {limit:.0f} s of wall "
+                                             "time and was stopped", wall)
+                else:
+                    proc.join()
+                    _kill_group(proc)   # whatever the flight started and left behind
+                    try:
+                        result = json.loads((folder / "result.json").read_text())
+                    except (OSError, json.JSONDecodeError):
+                        result = _stopped_result(sd, folder, f"the flight's process ended (exit code "
+                                                 f"{proc.exitcode}) without a result", wall)
+                del running[proc]
+                free_slots.append(slot)
+                results[i] = result
+                progress(_line(len(results), total, result))
+    finally:
+        for proc in running:
+            _kill_group(proc)
+    return [results[i] for i in sorted(results)]
 
 
 def _line(n, total, r) -> str:
