@@ -32,7 +32,13 @@ SENT_PATH_POINTS = 300     # the top view is ~600 px wide: more points would onl
 VIDEO_RATE_SPAN_S = 2.0    # the drone's frame rate is measured over this much mission time
 MAX_EVENTS = 40            # event lines kept for the page
 MAX_HISTORY = 200          # state changes kept
+SENT_DISTANCE_POINTS = 400  # the LIDAR plot is ~600 px wide: the 20 s window is thinned to this many points
 COMMANDS = ("hover", "land", "emergency")
+# The vision is at work from a TRIGGER until the frame it asked for is analysed (its ``frame``
+# record; for frame 3: until the ``decision`` record). The server stays quiet meanwhile so that the
+# decision never waits for the page; at most this long (wall seconds, above the video's latency)
+# should a record never come.
+VISION_QUIET_MAX_S = 3.0
 
 # Log lines ("log" records) worth showing the operator, as on the console.
 EVENT_KINDS = ("state", "trigger", "trigger_ignored", "frame", "frame_missing", "decision", "clear", "blocked",
@@ -87,6 +93,8 @@ class FlightView:
         self.want_frames = want_frames
         self.frame_source = frame_source
         self._polled_key = None
+        self._vision_since = None   # wall clock (monotonic) of the TRIGGER the vision works on, None when idle
+        self._vision_limit = VISION_QUIET_MAX_S
         self.mode = mode
         self._lock = threading.Lock()
         self.version = 0          # bumped on every change the page should see
@@ -132,6 +140,7 @@ class FlightView:
             self._latency = None
             self._frame = None                          # (seq, image, capture_time, arrival)
             self._frame_seq = 0
+            self._vision_since = None
             self.version += 1
 
     # -- feeding (flight threads) ----------------------------------------------------------------------
@@ -191,11 +200,14 @@ class FlightView:
             _append_point(self.truth_path, (float(pose["x"]), float(pose["y"])))
         elif kind == "frame":
             cycle, index = int(rec.get("cycle", 1)), int(rec["index"])
+            if index < 3:
+                self._vision_since = None   # frame 3 is followed by the decision at once
             self._new_cycle(cycle)
             self._picture(f"trigger{index}", rec.get("file"),
                           f"TRIGGER {index}: frame {rec.get('frame_number')}, {rec.get('measured_cm')} cm, "
                           f"{_num(rec.get('error_ms'), '+.0f')} ms from the trigger")
         elif kind == "decision":
+            self._vision_since = None
             cycle = int(rec.get("cycle", 1))
             self._new_cycle(cycle)
             timings = rec.get("timings_ms") or {}
@@ -212,10 +224,15 @@ class FlightView:
         elif kind == "summary":
             self.outcome = {"outcome": rec.get("outcome"), "success": rec.get("success"), "reason": rec.get("reason")}
         elif kind == "error":
+            if rec.get("what") in ("frame", "vision"):
+                self._vision_since = None
             self.errors.append({"t": t, "what": rec.get("what"), "text": str(rec.get("text", ""))[:300]})
         elif kind == "link":
-            # a flight layer that logs the link's counters (and the XBee's RSSI) now and then
+            # the runner logs the link's counters about once a second (and the XBee's RSSI if it had it)
             self.link.update({k: v for k, v in rec.items() if k not in ("t", "kind")})
+        elif kind == "attitude":
+            # the runner logs the full navdata's attitude about once a second: what a replay shows
+            self.nav.update({k: rec.get(k) for k in ("pitch_deg", "roll_deg", "vz", "yaw_deg") if k in rec})
 
     def _event(self, t, rec) -> None:
         name = rec.get("event")
@@ -253,6 +270,8 @@ class FlightView:
             self.safety_cm = int(m["safety_cm"])
         elif name == "TRIGGER":
             if not any(abs(tt - t) < 1e-6 and i == m["index"] for tt, i, _, _ in self.triggers):
+                if self.mode == "live":   # a new trigger (not one of the link's copies): the vision gets work
+                    self._vision_since = time.monotonic()
                 self.triggers.append((t, int(m["index"]), int(m["measured_cm"]), self.cycle))
         elif name == "SAFETY":
             self.safety_events.append((t, int(m["distance_cm"])))
@@ -280,6 +299,8 @@ class FlightView:
                 lidar_offset = float((self.header.get("config") or {}).get("lidar_offset_m", 0.0))
                 self.obstacles_seen.append((float(data["x"]) + lidar_offset + float(data["measured_cm"]) / 100.0,
                                             float(data.get("y", 0.0))))
+        elif what in ("trigger_ignored", "frame_missing", "abort", "emergency"):
+            self._vision_since = None   # no frame will be analysed for this trigger
         if what in EVENT_KINDS:
             text = f"[{data.get('to')}] {data.get('why', '')}" if what == "state" else str(rec.get("text", ""))
             self.events.append({"t": t, "what": what, "text": text[:400]})
@@ -317,6 +338,23 @@ class FlightView:
         path = self.folder / pathlib.PurePath(p["file"]).name   # a log names files inside its folder only
         return path
 
+    def vision_working(self) -> bool:
+        """True while the flight's vision works on a trigger's frame (from the TRIGGER until its
+        frame is analysed, or until the decision for frame 3): the server sends nothing then.
+        Capped at the video's latency plus ``VISION_QUIET_MAX_S`` should the record never come."""
+        since = self._vision_since
+        if since is None:
+            return False
+        if time.monotonic() - since > self._vision_limit:
+            self._vision_since = None
+            return False
+        return True
+
+    def set_video_latency(self, seconds: float) -> None:
+        """The video's latency in wall seconds: the quiet window of :meth:`vision_working` waits
+        this long for the frame on top of ``VISION_QUIET_MAX_S``."""
+        self._vision_limit = VISION_QUIET_MAX_S + max(0.0, float(seconds))
+
     def poll(self) -> None:
         """Read the optional live sources (link counters, full navdata); called by the server."""
         if self.link_stats_source is not None:
@@ -343,7 +381,8 @@ class FlightView:
         with self._lock:
             t = self.t
             lo = None if t is None else t - self.window_s
-            distance = [[round(tt, 3), cm] for tt, cm in self.distance if lo is None or tt >= lo]
+            distance = _thin([[round(tt, 3), cm] for tt, cm in self.distance if lo is None or tt >= lo],
+                             SENT_DISTANCE_POINTS)
             rejected = sum(int(self.link.get(k, 0) or 0)
                            for k in ("crc_errors", "bad_length", "unknown_msgid", "version_mismatch"))
             # frames lost and rejected are the link decoder's counts (sequence gaps in the log would

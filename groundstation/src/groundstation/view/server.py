@@ -4,11 +4,20 @@ One page (``/``, its script and style from the package: the field laptop is offl
 (``/ws``) per browser, the trigger frames and the decision's picture as JPEG (``/picture/<slot>``),
 and two small JSON endpoints (``/api/state``, ``POST /api/command``) for scripts.
 
-Over the WebSocket the server sends the page's state as JSON about 12 times a second (only when it
+Over the WebSocket the server sends the page's state as JSON 10 times a second (only when it
 changed) and the video as binary messages, one JPEG each. A frame is encoded once, only when a browser
 is connected, and sent to a browser only after it acknowledged the previous one (``{"type": "ack"}``):
 at most one frame in flight per browser. A slow browser misses frames; nothing queues up for it, and
-its state updates are skipped while its socket's buffer is full.
+its state updates are skipped while its socket's buffer is full. A page whose tab is hidden says so
+(``{"type": "video", "on": false}``) and gets no video until it is shown again.
+
+What the page costs the flight is kept small (docs/benchmarks/dashboard.md): the video goes at most
+10 frames a second at 320 pixels wide (what an operator needs to see where the drone goes; the
+decoder's picture is taken as it is, never decoded again), the server's thread runs at a lower CPU
+priority than the flight's, and while the flight's vision works on a trigger's frame (from the
+TRIGGER until the frame is analysed, and for frame 3 until the decision) the server sends nothing:
+no video, no state, no pictures, and the page shows "vision at work" -- a second of held video at
+each trigger, so that the decision never shares the CPU with the browser.
 
 Security: on a loopback address anyone on this laptop can already fly the drone; elsewhere (a tablet
 at the field, ``--view-address 0.0.0.0``) a random token is required (``?token=`` in the URL, or
@@ -33,6 +42,7 @@ from importlib import resources
 from urllib.parse import urlsplit
 
 import cv2
+import numpy as np
 from aiohttp import WSMsgType, web
 
 from ..checks import check_range
@@ -42,12 +52,17 @@ from .cli import DEFAULT_PORT
 log = logging.getLogger(__name__)
 
 STATE_PERIOD_S = 0.1           # 10 state updates a second (the issue's rate; most of a browser's cost is painting them)
+VIDEO_FPS = 10.0               # at most this many video frames a second to a browser (the drone sends 15 or 30)
+VIDEO_WIDTH = 320              # video frames are scaled down to this width (pixels) before JPEG encoding
+QUIET_POLL_S = 0.05            # while the vision works, the pumps look this often whether it is done
+SERVER_NICE = 5                # the server's thread is this much nicer than the flight's (Linux: per thread)
 POLL_PERIOD_S = 1.0            # link counters, full navdata
 FRAME_POLL_S = 1.0 / 40        # a frame_source is looked at this often (the drone sends 15 or 30 a second)
-JPEG_QUALITY = 80
+JPEG_QUALITY = 75
 MAX_MESSAGE_BYTES = 4096       # the page's messages are a few dozen bytes
 MAX_BUFFERED_BYTES = 256 * 1024  # a browser whose socket holds more than this gets no state until it drains
 PICTURE_CACHE = 16
+PNG_END = b"IEND\xaeB`\x82"     # the last chunk of a PNG file: a picture without it is still being written
 
 ASSETS = {"app.js": "application/javascript", "style.css": "text/css"}
 
@@ -72,11 +87,12 @@ def _asset(name: str) -> bytes:
 
 
 class _Client:
-    __slots__ = ("ws", "transport", "awaiting_ack", "frame_seq", "state_version", "lock", "missed_seq")
+    __slots__ = ("ws", "transport", "awaiting_ack", "frame_seq", "state_version", "lock", "missed_seq", "video_on")
 
     def __init__(self, ws, transport):
         self.ws, self.transport = ws, transport
         self.awaiting_ack = False
+        self.video_on = True       # False while the page's tab is hidden
         self.frame_seq = 0
         self.state_version = -1
         self.lock = asyncio.Lock()
@@ -105,10 +121,17 @@ class ViewServer:
         The replay's controls (play, pause, step, seek) come from the page to it.
     jpeg_quality : int
         Video and pictures, 1-100.
+    state_period_s : float
+        Seconds between state updates (0.01-1).
+    video_fps : float
+        At most this many video frames a second to each browser (1-60).
+    video_width : int
+        Video frames wider than this are scaled down to it (pixels, 80-1920) before encoding.
     """
 
     def __init__(self, view, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, token: str | None = None,
-                 player=None, jpeg_quality: int = JPEG_QUALITY, state_period_s: float = STATE_PERIOD_S):
+                 player=None, jpeg_quality: int = JPEG_QUALITY, state_period_s: float = STATE_PERIOD_S,
+                 video_fps: float = VIDEO_FPS, video_width: int = VIDEO_WIDTH):
         if not isinstance(host, str) or not host:
             raise ValueError(f"host: {host!r} is not an address")
         check_range(port, "port", 0, 65535)
@@ -121,9 +144,11 @@ class ViewServer:
         self.player = player
         self.jpeg_quality = int(check_range(jpeg_quality, "jpeg_quality", 1, 100))
         self.state_period = float(check_range(state_period_s, "state_period_s", 0.01, 1.0))
+        self.video_period = 1.0 / float(check_range(video_fps, "video_fps", 1.0, 60.0))
+        self.video_width = int(check_range(video_width, "video_width", 80, 1920))
         self.counters = {"connections": 0, "refused": 0, "bad_messages": 0, "frames_sent": 0, "frames_skipped": 0,
                          "frames_encoded": 0, "encode_s": 0.0, "states_sent": 0, "states_skipped": 0,
-                         "commands": 0, "errors": 0}
+                         "commands": 0, "errors": 0, "quiet_s": 0.0, "quiet_windows": 0}
         self.clients: set[_Client] = set()
         self._loop = None
         self._thread = None
@@ -133,6 +158,8 @@ class ViewServer:
         self._frame_event = None
         self._stopping = None
         self._jpeg = (0, None)     # (frame seq, bytes)
+        self._next_frame_at = 0.0  # monotonic time before which no new frame is encoded
+        self._quiet = False        # the vision is at work: the pumps hold
         self._pictures: dict = {}  # (slot, version) -> bytes
         self._index = None
 
@@ -178,6 +205,7 @@ class ViewServer:
         self.stop()
 
     def _serve(self) -> None:
+        _lower_priority()
         loop = asyncio.new_event_loop()
         self._loop = loop
         try:
@@ -215,7 +243,8 @@ class ViewServer:
             self.port = sockets[0].getsockname()[1]
         self.view.frame_listener = self._on_frame
         self._started.set()
-        tasks = [asyncio.ensure_future(self._video_pump()), asyncio.ensure_future(self._state_pump())]
+        tasks = [asyncio.ensure_future(self._video_pump()), asyncio.ensure_future(self._state_pump()),
+                 asyncio.ensure_future(self._quiet_watch())]
         await self._stopping.wait()
         for task in tasks:
             task.cancel()
@@ -274,6 +303,7 @@ class ViewServer:
         slot = request.match_info["slot"]
         if slot not in ("trigger1", "trigger2", "trigger3", "decision"):
             raise web.HTTPNotFound(text="no such picture\n")
+        await self._vision_idle()
         data = self._picture_jpeg(slot)
         if data is None:
             raise web.HTTPNotFound(text="not there yet\n")
@@ -325,6 +355,8 @@ class ViewServer:
                                            "controls": self.view.on_command is not None,
                                            "replay": None if self.player is None else self.player.describe()})
             await self._send_state(client)
+            if self._quiet:
+                await self._send_json(client, {"type": "vision", "working": True})
             self._frame_event.set()
             async for msg in ws:
                 if msg.type == WSMsgType.TEXT:
@@ -365,6 +397,10 @@ class ViewServer:
         if kind == "ack":
             client.awaiting_ack = False
             self._frame_event.set()   # a newer frame may be waiting for it (or be polled now)
+            return None
+        if kind == "video":
+            client.video_on = msg.get("on") is not False
+            self._frame_event.set()
             return None
         if kind == "command":
             return self._do_command(msg)
@@ -415,7 +451,7 @@ class ViewServer:
             try:
                 if self.player is not None:
                     self.player.advance()
-                if not self.clients:
+                if not self.clients or self._quiet:
                     continue
                 now = time.monotonic()
                 if now - last_poll >= POLL_PERIOD_S:
@@ -438,6 +474,36 @@ class ViewServer:
             except Exception:  # noqa: BLE001 - a bad record must not stop the page's updates
                 self.counters["errors"] += 1
 
+    # -- the flight's vision first --------------------------------------------------------------------
+    async def _quiet_watch(self) -> None:
+        """Follow ``view.vision_working()``; tell the pages when the vision starts and stops."""
+        started = None
+        while True:
+            await asyncio.sleep(QUIET_POLL_S)
+            try:
+                working = self.view.vision_working()
+                if working == self._quiet:
+                    continue
+                self._quiet = working
+                if working:
+                    started = time.monotonic()
+                    self.counters["quiet_windows"] += 1
+                else:
+                    self.counters["quiet_s"] += time.monotonic() - started if started is not None else 0.0
+                    self._frame_event.set()   # the newest frame at once
+                payload = _dumps({"type": "vision", "working": working})
+                for c in list(self.clients):
+                    asyncio.ensure_future(self._send(c, payload, text=True))
+            except asyncio.CancelledError:
+                raise
+            except Exception:  # noqa: BLE001 - the page's problem, never the flight's
+                self.counters["errors"] += 1
+
+    async def _vision_idle(self) -> None:
+        """Return once the flight's vision is not at work (at once when it is not)."""
+        while self._quiet or self.view.vision_working():
+            await asyncio.sleep(QUIET_POLL_S)
+
     # -- video ---------------------------------------------------------------------------------------
     def _on_frame(self) -> None:
         """Called on the flight's video thread for every new frame: wake the pump when someone watches."""
@@ -450,6 +516,10 @@ class ViewServer:
 
     def _encode(self, image) -> bytes | None:
         t0 = time.perf_counter()
+        h, w = image.shape[:2]
+        if w > self.video_width:   # OpenCV works without the GIL: the flight's threads go on meanwhile
+            image = cv2.resize(image, (self.video_width, max(1, round(h * self.video_width / w))),
+                               interpolation=cv2.INTER_AREA)
         ok, buf = cv2.imencode(".jpg", image, [int(cv2.IMWRITE_JPEG_QUALITY), self.jpeg_quality])
         self.counters["encode_s"] += time.perf_counter() - t0
         if not ok:
@@ -459,7 +529,14 @@ class ViewServer:
 
     async def _video_pump(self) -> None:
         while True:
-            if self.view.frame_source is not None and any(not c.awaiting_ack for c in self.clients):
+            if self._quiet:
+                await self._vision_idle()
+                continue
+            wait = self._next_frame_at - time.monotonic()
+            if wait > 0:   # at most video_fps frames a second, whatever the drone sends
+                await asyncio.sleep(wait)
+                continue
+            if self.view.frame_source is not None and any(not c.awaiting_ack and c.video_on for c in self.clients):
                 # polled: the newest frame only, taken on this thread, only while someone watches
                 try:
                     self.view.poll_frame()
@@ -474,12 +551,13 @@ class ViewServer:
             self._frame_event.clear()
             try:
                 latest = self.view.latest_frame()
-                if latest is None or not self.clients:
+                if latest is None or not self.clients or self._quiet:
                     continue
                 seq, image = latest[0], latest[1]
-                ready = [c for c in self.clients if not c.awaiting_ack and c.frame_seq < seq and not c.ws.closed]
+                ready = [c for c in self.clients
+                         if not c.awaiting_ack and c.video_on and c.frame_seq < seq and not c.ws.closed]
                 for c in self.clients:
-                    if c.awaiting_ack and c.frame_seq < seq and c.missed_seq != seq:
+                    if c.awaiting_ack and c.video_on and c.frame_seq < seq and c.missed_seq != seq:
                         c.missed_seq = seq   # counted once per frame a slow browser misses
                         self.counters["frames_skipped"] += 1
                 if not ready:
@@ -490,6 +568,7 @@ class ViewServer:
                         continue
                     self._jpeg = (seq, data)
                 data = self._jpeg[1]
+                self._next_frame_at = time.monotonic() + self.video_period
                 for c in ready:
                     c.awaiting_ack, c.frame_seq = True, seq
                     self.counters["frames_sent"] += 1
@@ -511,9 +590,13 @@ class ViewServer:
         if key in self._pictures:
             return self._pictures[key]
         path = self.view.picture_path(slot)
-        if path is None or not path.is_file():
+        try:
+            raw = path.read_bytes() if path is not None else b""
+        except OSError:
             return None
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if not raw.endswith(PNG_END):
+            return None   # not there yet, or still being written (the page asks again with the next state)
+        image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
         if image is None:
             return None
         ok, buf = cv2.imencode(".jpg", image, [int(cv2.IMWRITE_JPEG_QUALITY), self.jpeg_quality])
@@ -548,6 +631,21 @@ def _default(value):
     if isinstance(value, (set, tuple)):
         return list(value)
     return str(value)
+
+
+def _lower_priority() -> None:
+    """Make the calling thread ``SERVER_NICE`` nicer (Linux keeps a nice value per thread; elsewhere
+    it would be the whole process's, so nothing is done)."""
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + SERVER_NICE))
+    except (AttributeError, OSError):
+        pass   # not allowed here: the server runs at the flight's priority
 
 
 def _this_host() -> str:

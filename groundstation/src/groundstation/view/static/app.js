@@ -8,7 +8,7 @@ const withToken = (path) => token ? `${path}${path.includes("?") ? "&" : "?"}tok
 const $ = (id) => document.getElementById(id);
 
 // What the tests and the operator can read back: counts of what arrived and was drawn.
-const dashboard = window.dashboard = { frames: 0, states: 0, state: null, connected: false, results: [] };
+const dashboard = window.dashboard = { frames: 0, states: 0, state: null, connected: false, results: [], visionBusy: 0 };
 
 let ws = null;
 let pending = null;       // the newest state not drawn yet
@@ -19,7 +19,7 @@ function connect() {
   const proto = location.protocol === "https:" ? "wss" : "ws";
   ws = new WebSocket(`${proto}://${location.host}${withToken("/ws")}`);
   ws.binaryType = "blob";
-  ws.onopen = () => { setConn(true); };
+  ws.onopen = () => { setConn(true); if (document.hidden) send({ type: "video", on: false }); };
   ws.onclose = () => { setConn(false); setTimeout(connect, 1000); };
   ws.onerror = () => {};
   ws.onmessage = (ev) => {
@@ -49,6 +49,10 @@ function onMessage(msg) {
     dashboard.states += 1;
     pending = msg;
     requestAnimationFrame(render);
+  } else if (msg.type === "vision") {
+    // the flight's vision is at work on a trigger's frame: the server holds video and state meanwhile
+    if (msg.working) dashboard.visionBusy += 1;
+    $("vision-busy").classList.toggle("hidden", !msg.working);
   } else if (msg.type === "hello") {
     setMode(msg.mode, msg.controls);
   } else if (msg.type === "result") {
@@ -67,6 +71,8 @@ function setMode(mode, hasControls) {
 }
 
 // -- video ---------------------------------------------------------------------------------------
+// A hidden tab asks for no video: nothing is encoded or decoded for a page nobody sees.
+document.addEventListener("visibilitychange", () => send({ type: "video", on: !document.hidden }));
 const video = $("video");
 const videoCtx = video.getContext("2d");
 
@@ -159,7 +165,10 @@ function renderNumbers(s) {
   setText("link-messages", l.messages ?? "?");
   setText("link-lost", l.lost ?? "?");
   setText("link-rejected", l.rejected ?? "?");
-  setText("link-rssi", l.rssi_dbm !== undefined && l.rssi_dbm !== null ? `${l.rssi_dbm} dBm` : "not reported");
+  // The XBee in transparent mode gives its RSSI (ATDB) only in command mode, which would stop the
+  // link for a second or more: unknown in flight ("groundstation xbee status" reads it on the ground).
+  setText("link-rssi", l.rssi_dbm !== undefined && l.rssi_dbm !== null ? `${l.rssi_dbm} dBm`
+    : "unknown in flight (XBee transparent mode; see groundstation xbee status)");
   const h = l.health || {};
   $("link-health").textContent = h.measure_rate_hz !== undefined
     ? `${h.measure_rate_hz} Hz, ${h.invalid_readings} invalid, ${h.i2c_errors} I2C err, ${h.tx_dropped} tx drop` : "?";
