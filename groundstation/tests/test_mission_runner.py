@@ -251,3 +251,27 @@ def test_a_trigger_carries_its_local_time_into_the_frame_request(tmp_path):
         jobs.append(runner._vision_jobs.get_nowait())
     assert jobs == [FrameJob(RequestFrame(1, 4242, 150, 1), 49.99)]
     runner.log.close()
+
+
+def test_the_link_counters_and_the_attitude_are_logged_about_once_a_second(tmp_path):
+    import json
+    import types
+
+    link = _FakeLink()
+    link.stats = {"frames_ok": 12, "lost": 2, "crc_errors": 1, "port": "/dev/ttyUSB0", "open": True}
+    runner = Runner(link, _FakeDrone(), _Analyzer(), tmp_path / "f", clock=FlightClock())
+    runner.clock.start()
+    for _ in range(5):   # five ticks within a second: one record of each
+        runner._tick()
+    runner._last_status_t -= 1.0
+    runner._tick()
+    demo = types.SimpleNamespace(theta_deg=-4.5, phi_deg=1.25, psi_deg=90.0, vz=0.1)
+    runner._log_status(3.0, types.SimpleNamespace(demo=demo))
+    runner.log.close()
+    records = [json.loads(line) for line in (tmp_path / "f" / "flight.jsonl").read_text().splitlines()]
+    links = [r for r in records if r["kind"] == "link"]
+    attitudes = [r for r in records if r["kind"] == "attitude"]
+    assert len(links) == 3 and len(attitudes) == 1      # not 25 a second
+    assert links[0]["lost"] == 2 and links[0]["crc_errors"] == 1 and "port" not in links[0] and "open" not in links[0]
+    assert attitudes[0] == {"t": 3.0, "kind": "attitude", "pitch_deg": -4.5, "roll_deg": 1.25, "yaw_deg": 90.0,
+                            "vz": 0.1}

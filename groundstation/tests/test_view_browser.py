@@ -488,3 +488,64 @@ def test_replay_steps_through_the_flight_folder(live, page):
 def _states(folder):
     return [json.loads(line).get("data", {}).get("to") for line in (folder / "flight.jsonl").read_text().splitlines()
             if '"state"' in line]
+
+
+def test_while_the_vision_works_the_server_sends_nothing_and_a_hidden_page_gets_no_video(tmp_path):
+    view = FlightView(folder=tmp_path)
+    stop = threading.Event()
+
+    def video():
+        n = 0
+        while not stop.wait(0.02):
+            n += 1
+            view.frame(picture(n))
+            view.record({"t": n * 0.02, "kind": "in", "event": "Tick", "video_frames": n, "video_age": 0.0})
+
+    feeder = threading.Thread(target=video, daemon=True)
+    trigger = {"name": "TRIGGER", "time_ms": 5900, "index": 3, "threshold_cm": 120, "measured_cm": 120, "seq": 9}
+
+    async def watch(ws):
+        async def collect(seconds, ack=True):
+            got = {"frames": [], "states": 0, "vision": []}
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                try:
+                    msg = await ws.receive(timeout=0.05)
+                except asyncio.TimeoutError:
+                    continue
+                if msg.type == aiohttp.WSMsgType.BINARY:
+                    got["frames"].append(msg.data)
+                    if ack:
+                        await ws.send_str('{"type": "ack"}')
+                elif msg.type == aiohttp.WSMsgType.TEXT:
+                    m = json.loads(msg.data)
+                    got["states"] += m["type"] == "state"
+                    if m["type"] == "vision":
+                        got["vision"].append(m["working"])
+            return got
+
+        before = await collect(1.0)
+        view.record({"t": 5.9, "kind": "in", "event": "NanoMessage", "message": trigger})
+        await collect(0.2)   # the server notices within its poll period
+        during = await collect(0.8)
+        view.record({"t": 6.5, "kind": "decision", "cycle": 1, "side": "left", "timings_ms": {}})
+        after = await collect(1.0)
+        await ws.send_str('{"type": "video", "on": false}')
+        await collect(0.2)
+        hidden = await collect(0.6)
+        return before, during, after, hidden
+
+    with ViewServer(view, port=0) as server:
+        feeder.start()
+        try:
+            before, during, after, hidden = run_async(raw_ws(ws_url(server), watch))
+        finally:
+            stop.set()
+            feeder.join(2)
+    # 50 frames a second come in; at most 10 a second go out, scaled to 320 pixels wide
+    assert 5 <= len(before["frames"]) <= 12 and before["states"] >= 5
+    assert cv2.imdecode(np.frombuffer(before["frames"][0], np.uint8), cv2.IMREAD_COLOR).shape == (180, 320, 3)
+    assert during["frames"] == [] and during["states"] == 0     # nothing while the vision decides
+    assert after["vision"] == [False] and len(after["frames"]) >= 5 and after["states"] >= 5
+    assert hidden["frames"] == [] and hidden["states"] >= 3      # a hidden tab: state, no video
+    assert server.counters["quiet_windows"] == 1 and server.counters["quiet_s"] > 0.7

@@ -295,3 +295,49 @@ def test_replay_command_line_refuses_bad_view_arguments_in_one_line(tmp_path, ca
     assert main(["replay", str(tmp_path), "--view", "0"]) == 1          # not a flight folder: nothing served
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not a flight folder" in err
+
+
+def test_a_replay_shows_the_logged_attitude_and_link_counters():
+    view = FlightView(mode="replay")
+    view.record({"t": 2.0, "kind": "attitude", "pitch_deg": -4.5, "roll_deg": 1.25, "yaw_deg": 90.0, "vz": 0.1})
+    view.record({"t": 2.0, "kind": "link", "frames_ok": 40, "lost": 2, "crc_errors": 1, "bad_length": 0})
+    s = view.snapshot()
+    assert (s["nav"]["pitch_deg"], s["nav"]["roll_deg"], s["nav"]["yaw_deg"], s["nav"]["vz"]) == (-4.5, 1.25, 90.0, 0.1)
+    assert s["link"]["lost"] == 2 and s["link"]["rejected"] == 1 and s["link"]["rssi_dbm"] is None
+
+
+def test_the_vision_at_work_from_a_trigger_until_its_frame_or_the_decision(monkeypatch):
+    import groundstation.view.model as model
+
+    view = FlightView()
+    trigger = {"name": "TRIGGER", "time_ms": 5900, "threshold_cm": 150, "measured_cm": 150, "seq": 70}
+    assert not view.vision_working()
+    view.record(nano(5.9, index=1, **trigger))
+    assert view.vision_working()
+    view.record(nano(5.9, index=1, **trigger))          # a copy the link passes on: nothing new
+    view.record({"t": 6.3, "kind": "frame", "cycle": 1, "index": 1, "file": "trigger1.png"})
+    assert not view.vision_working()                     # frame 1's features are done
+    view.record(nano(7.0, index=3, **{**trigger, "time_ms": 7000}))
+    view.record({"t": 7.4, "kind": "frame", "cycle": 1, "index": 3, "file": "trigger3.png"})
+    assert view.vision_working()                         # frame 3: the decision follows at once
+    view.record({"t": 7.6, "kind": "decision", "cycle": 1, "side": "left", "timings_ms": {}})
+    assert not view.vision_working()
+    view.record(nano(9.0, index=1, **{**trigger, "time_ms": 9000}))
+    view.record({"t": 9.0, "kind": "log", "what": "trigger_ignored", "text": "not approaching", "data": {}})
+    assert not view.vision_working()                     # no frame will be analysed for it
+    # with a video latency the page goes on until the frame is due; a record that never comes holds
+    # it for VISION_QUIET_MAX_S past that at most
+    view.set_video_latency(0.4)
+    clock = [100.0]
+    monkeypatch.setattr(model.time, "monotonic", lambda: clock[0])
+    view.record(nano(11.0, index=1, **{**trigger, "time_ms": 11000}))
+    assert not view.vision_working()
+    clock[0] += 0.4 - model.VISION_QUIET_LEAD_S + 0.01
+    assert view.vision_working()
+    clock[0] += model.VISION_QUIET_MAX_S + model.VISION_QUIET_LEAD_S - 0.02
+    assert view.vision_working()
+    clock[0] += 0.02
+    assert not view.vision_working()
+    replay = FlightView(mode="replay")
+    replay.record(nano(5.9, index=1, **trigger))
+    assert not replay.vision_working()                   # a replay has no vision at work

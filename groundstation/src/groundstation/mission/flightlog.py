@@ -13,6 +13,9 @@ Each line of ``flight.jsonl`` is one JSON object with ``t`` (seconds of the miss
 - ``frame``: the frame picked for a trigger (PaVE number and timestamp, error, file);
 - ``decision``: the vision's full decision (without the per-point list);
 - ``truth``: the simulated drone's true pose (simulation only), for the trajectory picture;
+- ``link``: the XBee link's counters (frames_ok, lost, crc_errors, ...), about once a second;
+- ``attitude``: the drone's pitch, roll, yaw (degrees) and vertical speed (m/s) from navdata,
+  about once a second (the state machine's NavSample leaves them out; the operator's replay shows them);
 - ``summary``: the outcome, at the end.
 """
 

@@ -46,6 +46,7 @@ from .table import State
 CONTROL_HZ = 25.0
 FRAME_MAX_ERROR_S = 0.12   # mission seconds: more than this from the trigger is a stalled video
 FRAME_WAIT_S = 2.0         # mission seconds beyond the video latency to wait for a trigger's frame
+STATUS_PERIOD_S = 1.0      # mission seconds between "link" and "attitude" records: what a replay shows of them
 
 _log = logging.getLogger(__name__)
 
@@ -136,6 +137,7 @@ class Runner:
         self._vision_jobs: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self._last_nav_obj = None
+        self._last_status_t = None
         self._last_frame_number = None
         self._trigger_local: dict = {}   # TRIGGER time_ms -> its local capture time (runner thread)
         self._last_drone_error: str | None = None
@@ -307,7 +309,29 @@ class Runner:
             if pose:
                 self.truth_path.append((t, pose["x"], pose["y"]))
                 self.log.write("truth", t, pose=pose)
+        if self._last_status_t is None or t - self._last_status_t >= STATUS_PERIOD_S:
+            self._last_status_t = t
+            self._log_status(t, nav)
         self._feed(Tick(t, self.drone.video.total, age))
+
+    def _log_status(self, t: float, nav) -> None:
+        """The link's counters and the drone's attitude, about once a second: the state machine
+        needs neither, but the operator's page of a replay does (``groundstation.view``)."""
+        try:
+            stats = self.link.stats
+        except Exception:  # noqa: BLE001 - a link without counters: nothing to log
+            stats = None
+        if isinstance(stats, dict):
+            counts = {k: v for k, v in stats.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+            if counts:
+                self.log.write("link", t, **counts)
+        demo = getattr(nav, "demo", None)
+        if demo is not None:
+            try:
+                self.log.write("attitude", t, pitch_deg=float(demo.theta_deg), roll_deg=float(demo.phi_deg),
+                               yaw_deg=float(demo.psi_deg), vz=float(demo.vz))
+            except (AttributeError, TypeError, ValueError):
+                pass   # a navdata packet without its demo option
 
     def _remember_trigger(self, item) -> None:
         local = item.local_time

@@ -34,11 +34,11 @@ MAX_EVENTS = 40            # event lines kept for the page
 MAX_HISTORY = 200          # state changes kept
 SENT_DISTANCE_POINTS = 400  # the LIDAR plot is ~600 px wide: the 20 s window is thinned to this many points
 COMMANDS = ("hover", "land", "emergency")
-# The vision is at work from a TRIGGER until the frame it asked for is analysed (its ``frame``
-# record; for frame 3: until the ``decision`` record). The server stays quiet meanwhile so that the
-# decision never waits for the page; at most this long (wall seconds, above the video's latency)
-# should a record never come.
-VISION_QUIET_MAX_S = 3.0
+# The vision is at work from a TRIGGER's frame's arrival (the TRIGGER plus the video's latency) until
+# that frame is analysed (its ``frame`` record; for frame 3: until the ``decision`` record). The
+# server stays quiet meanwhile so that the decision never waits for the page. Wall seconds:
+VISION_QUIET_LEAD_S = 0.15   # quiet this much before the frame is due (the TRIGGER's own delay on the link)
+VISION_QUIET_MAX_S = 3.0     # and for this long after it at most, should the record never come
 
 # Log lines ("log" records) worth showing the operator, as on the console.
 EVENT_KINDS = ("state", "trigger", "trigger_ignored", "frame", "frame_missing", "decision", "clear", "blocked",
@@ -94,7 +94,7 @@ class FlightView:
         self.frame_source = frame_source
         self._polled_key = None
         self._vision_since = None   # wall clock (monotonic) of the TRIGGER the vision works on, None when idle
-        self._vision_limit = VISION_QUIET_MAX_S
+        self._video_latency = 0.0   # wall seconds from a TRIGGER to its frame's arrival
         self.mode = mode
         self._lock = threading.Lock()
         self.version = 0          # bumped on every change the page should see
@@ -339,21 +339,23 @@ class FlightView:
         return path
 
     def vision_working(self) -> bool:
-        """True while the flight's vision works on a trigger's frame (from the TRIGGER until its
-        frame is analysed, or until the decision for frame 3): the server sends nothing then.
-        Capped at the video's latency plus ``VISION_QUIET_MAX_S`` should the record never come."""
+        """True while the flight's vision works on a trigger's frame -- from the frame's arrival
+        (the TRIGGER plus the video's latency, less ``VISION_QUIET_LEAD_S``) until the frame is
+        analysed, or until the decision for frame 3: the server sends nothing then. At most
+        ``VISION_QUIET_MAX_S`` past the frame's arrival, should the record never come."""
         since = self._vision_since
         if since is None:
             return False
-        if time.monotonic() - since > self._vision_limit:
+        elapsed = time.monotonic() - since
+        if elapsed > self._video_latency + VISION_QUIET_MAX_S:
             self._vision_since = None
             return False
-        return True
+        return elapsed >= self._video_latency - VISION_QUIET_LEAD_S
 
     def set_video_latency(self, seconds: float) -> None:
-        """The video's latency in wall seconds: the quiet window of :meth:`vision_working` waits
-        this long for the frame on top of ``VISION_QUIET_MAX_S``."""
-        self._vision_limit = VISION_QUIET_MAX_S + max(0.0, float(seconds))
+        """The video's latency (wall seconds from a TRIGGER to its frame on the laptop): the page
+        goes on until the frame is due, see :meth:`vision_working`."""
+        self._video_latency = max(0.0, float(seconds))
 
     def poll(self) -> None:
         """Read the optional live sources (link counters, full navdata); called by the server."""

@@ -38,6 +38,9 @@ def attach(view: FlightView, runner) -> FlightView:
     drone = getattr(runner, "drone", None)
     if drone is not None and hasattr(drone, "navdata"):
         view.navdata_source = lambda: drone.navdata
+    latency = getattr(getattr(drone, "selector", None), "latency", None)
+    if isinstance(latency, (int, float)):
+        view.set_video_latency(latency)   # the vision waits this long for a trigger's frame: so does the page
     video = getattr(drone, "video", None)
     if video is not None and callable(getattr(video, "latest", None)):
         view.frame_source = _newest_frame(video, getattr(drone, "selector", None), runner)

@@ -1,21 +1,34 @@
 """Does the operator's dashboard slow the flight? Closed-loop flights in the rig with the dashboard
 served but no browser on it ("closed") and with a headless chromium showing it the whole flight
-("open"), in the same run: the vision's decision time after frame 3, the runner's tick jitter,
-what the server sent and what it cost.
+("open"), in the same run: the vision's decision time after frame 3 (wall and CPU), the runner's
+tick jitter, what the server sent and what the server and the browser cost.
 
-    .venv/bin/python -m hilrig.bench dashboard [--scenario side-1-left-d0] [--speed 0.5] [--pairs 1]
-                                               [--screenshots docs]
+    .venv/bin/python -m hilrig.bench dashboard [--scenario side-1-left-d0] [--speed 1.0] [--pairs 3]
+                                               [--stop-after 5] [--screenshots docs]
 
-Flights alternate closed, open, closed, open, ... (``--pairs``) so that a load that changes during
-the run falls on both. Tick jitter: the standard deviation of the runner's tick period (from the
-flight log's Tick times, in wall milliseconds) and its 99th percentile. ``--screenshots DIR`` also
-writes the pictures of docs/operator.md (a live flight just after its decision, and its replay).
+Flights come in pairs, closed and open, the order alternating from pair to pair (closed-open,
+open-closed, ...) so that a load that drifts during the run falls on both alike; figures are the
+median over the flights of a condition, with their range. Each flight ends ``--stop-after`` mission
+seconds after its decision (the operator's LAND: the benchmark measures the approach and the
+decision, not the flight to the goal).
+
+The decision's wall time (``after_frame3``: frame 3's features and the decision) is what the
+mission waits for, but on a shared machine it mostly measures the machine's load. Beside it the
+benchmark measures, over the same span, the CPU time of the vision (its thread and OpenCV's and
+BLAS's worker threads: every thread of the process that Python did not start) from
+``/proc/self/task/*/schedstat``, and the time the vision's thread waited for a CPU (run queue):
+the CPU time shows whether the dashboard makes the vision's own work slower, the wall time minus
+the CPU time what it waited for (the GIL, a CPU). Tick jitter: the standard deviation of the
+runner's tick period (from the flight log's Tick times, in wall milliseconds) and its 99th
+percentile. ``--screenshots DIR`` also writes the pictures of docs/operator.md (a live flight just
+after its decision, and its replay).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import resource
 import statistics
@@ -26,6 +39,7 @@ import time
 
 CHROMIUM = "/usr/bin/chromium"
 VIEWPORT = {"width": 1720, "height": 1130}   # the whole page: the screenshots of docs/operator.md
+CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 def _tick_periods_ms(folder: pathlib.Path, speed: float) -> list[float]:
@@ -55,8 +69,82 @@ def _cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None, shots=None) -> dict:
-    """One flight with the dashboard served; ``browser``: a Playwright browser to show it in."""
+def _tasks() -> dict:
+    """``{tid: (ns on a CPU, ns waiting for one)}`` of every thread of this process."""
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/schedstat", encoding="ascii") as f:
+                run, wait = f.read().split()[:2]
+            out[int(tid)] = (int(run), int(wait))
+        except (OSError, ValueError):
+            pass   # a thread that ended meanwhile
+    return out
+
+
+def _children_cpu_s(prefix: str = "chrom") -> float:
+    """CPU seconds used so far by this process's descendants whose name starts with ``prefix``."""
+    parent, info = {}, {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", encoding="utf-8", errors="replace") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1:stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2:].split()
+        parent[int(entry)] = int(fields[1])
+        info[int(entry)] = (name, (int(fields[11]) + int(fields[12])) / CLK_TCK)
+    me, total = os.getpid(), 0.0
+    for pid, (name, cpu) in info.items():
+        p, seen = parent.get(pid), 0
+        while p not in (None, 0, 1, me) and seen < 64:
+            p, seen = parent.get(p), seen + 1
+        if p == me and name.startswith(prefix):
+            total += cpu
+    return total
+
+
+class VisionMeter:
+    """Wraps a runner's analyzer: wall time, CPU time and run-queue wait of each decision, from
+    frame 3 in to the decision out (what ``after_frame3`` covers)."""
+
+    def __init__(self, analyzer):
+        self.decisions = []        # dicts: wall_ms, cpu_ms, queue_ms
+        self._start = None
+        add, decide = analyzer.add, analyzer.decide
+
+        def metered_add(frame, index, lidar_cm=None):
+            if index == 3:
+                self._start = (_tasks(), time.perf_counter())
+            return add(frame, index, lidar_cm)
+
+        def metered_decide():
+            try:
+                return decide()
+            finally:
+                if self._start is not None:
+                    self._finish()
+
+        analyzer.add, analyzer.decide = metered_add, metered_decide
+
+    def _finish(self) -> None:
+        wall = time.perf_counter() - self._start[1]
+        before, after = self._start[0], _tasks()
+        self._start = None
+        me = threading.get_native_id()
+        python = {t.native_id for t in threading.enumerate()} - {me}
+        cpu = sum(after[tid][0] - before.get(tid, (0, 0))[0] for tid in after if tid not in python)
+        queue = after[me][1] - before.get(me, (0, 0))[1] if me in after else 0
+        self.decisions.append({"wall_ms": wall * 1e3, "cpu_ms": cpu / 1e6, "queue_ms": queue / 1e6})
+
+
+def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None, shots=None,
+             stop_after: float | None = None) -> dict:
+    """One flight with the dashboard served; ``browser``: a Playwright browser to show it in;
+    ``stop_after``: mission seconds after the decision when the flight is told to land."""
     from groundstation.view import FlightView, ViewServer, attach
 
     from ..closedloop import fly
@@ -65,6 +153,7 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
     box = {}
 
     def on_runner(runner, rig):
+        box["meter"] = VisionMeter(runner.analyzer)
         view = attach(FlightView(folder=folder), runner)
         box["server"] = ViewServer(view, port=0).start()
         box["runner"] = runner
@@ -78,40 +167,65 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
         finally:
             started.set()
 
-    cpu0, t0 = _cpu_s(), time.monotonic()
+    cpu0, t0, chrome0 = _cpu_s(), time.monotonic(), _children_cpu_s()
     th = threading.Thread(target=flight, name="bench-flight")
     th.start()
     started.wait(120)
     page = None
-    drawn = 0
+    drawn = busy = 0
+    server_cpu = None
     try:
         if browser is not None and "server" in box:
             page = browser.new_page(viewport=VIEWPORT)
             page.goto(box["server"].url)
-            live_shot = shots is not None
-            while th.is_alive():
-                th.join(0.25)
-                if live_shot and _past_decision(box["runner"]):
-                    time.sleep(1.5 / speed)    # the decision's picture and arrow on the page
-                    page.screenshot(path=str(shots / "operator-live.png"))
-                    live_shot = False
-            if live_shot:   # never got past a decision: the page as the flight ended
+        live_shot = page is not None and shots is not None
+        stop_at = None
+        while th.is_alive():
+            th.join(0.25)
+            runner = box.get("runner")
+            if runner is None:
+                continue
+            if stop_after is not None and stop_at is None and box["meter"].decisions:
+                stop_at = runner.now() + stop_after
+            if stop_at is not None and runner.now() >= stop_at:
+                runner.abort("benchmark: measured, landing")
+                stop_at = float("inf")
+            if live_shot and _past_decision(runner):
+                time.sleep(1.5 / speed)    # the decision's picture and arrow on the page
                 page.screenshot(path=str(shots / "operator-live.png"))
+                live_shot = False
+        if live_shot:   # never got past a decision: the page as the flight ended
+            page.screenshot(path=str(shots / "operator-live.png"))
+        if page is not None:
             drawn = page.evaluate("window.dashboard.frames")
+            busy = page.evaluate("window.dashboard.visionBusy")
         th.join()
     finally:
         if page is not None:
             page.close()
         if "server" in box:
+            server_cpu = _thread_cpu_s(box["server"])
             box["server"].stop()
     if "error" in box:
         raise box["error"]
     result = box["result"]
     periods = _tick_periods_ms(folder, speed)
     counters = dict(box["server"].counters)
-    return {"ok": result.ok, "outcome": result.checks.get("outcome"), "wall_s": time.monotonic() - t0,
-            "cpu_s": _cpu_s() - cpu0, "after_frame3_ms": _after_frame3_ms(folder), "periods_ms": periods,
-            "frames_drawn": drawn, "server": counters}
+    return {"ok": bool(box["meter"].decisions), "outcome": result.checks.get("outcome"),
+            "wall_s": time.monotonic() - t0, "cpu_s": _cpu_s() - cpu0, "after_frame3_ms": _after_frame3_ms(folder),
+            "vision": box["meter"].decisions, "periods_ms": periods, "frames_drawn": drawn, "busy_seen": busy,
+            "server": counters, "server_cpu_s": server_cpu, "browser_cpu_s": _children_cpu_s() - chrome0}
+
+
+def _thread_cpu_s(server):
+    th = getattr(server, "_thread", None)
+    if th is None or th.native_id is None:
+        return None
+    try:
+        with open(f"/proc/self/task/{th.native_id}/schedstat", encoding="ascii") as f:
+            return int(f.read().split()[0]) / 1e9
+    except (OSError, ValueError):
+        return None
 
 
 def _past_decision(runner) -> bool:
@@ -147,15 +261,43 @@ def _stats(values):
     return statistics.fmean(s), statistics.pstdev(s), p99
 
 
+def _median(values):
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else None
+
+
+def _spread(values, fmt):
+    values = [v for v in values if v is not None]
+    if not values:
+        return "-"
+    med = format(statistics.median(values), fmt)
+    return med if len(values) == 1 else f"{med} ({format(min(values), fmt)}-{format(max(values), fmt)})"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilrig.bench dashboard", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="side-1-left-d0")
-    p.add_argument("--speed", type=float, default=0.5)
-    p.add_argument("--pairs", type=int, default=1, help="closed/open flight pairs (default %(default)s)")
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default %(default)s)")
+    p.add_argument("--pairs", type=int, default=3, help="closed/open flight pairs (default %(default)s)")
+    p.add_argument("--stop-after", type=float, default=5.0, metavar="S",
+                   help="land S mission seconds after the decision; 0: fly to the goal (default %(default)s)")
     p.add_argument("--screenshots", metavar="DIR", help="also write docs/operator.md's pictures into DIR")
     args = p.parse_args(argv)
+    prog = "python -m hilrig.bench dashboard: error:"
     if args.pairs < 1:
-        print("python -m hilrig.bench dashboard: error: --pairs must be at least 1", file=sys.stderr)
+        print(f"{prog} --pairs must be at least 1", file=sys.stderr)
+        return 2
+    if not 0.05 <= args.speed <= 4.0:
+        print(f"{prog} --speed must be within 0.05-4", file=sys.stderr)
+        return 2
+    if not 0.0 <= args.stop_after <= 100.0:
+        print(f"{prog} --stop-after must be within 0-100 s", file=sys.stderr)
+        return 2
+    if not os.path.exists("/proc/self/task"):
+        print(f"{prog} needs Linux's /proc (per-thread CPU times)", file=sys.stderr)
+        return 2
+    if not os.path.exists(CHROMIUM):
+        print(f"{prog} {CHROMIUM} is missing (tools/ensure-apt.sh installs it)", file=sys.stderr)
         return 2
     from playwright.sync_api import sync_playwright
 
@@ -164,79 +306,96 @@ def main(argv=None) -> int:
     shots = None if args.screenshots is None else pathlib.Path(args.screenshots)
     if shots is not None:
         shots.mkdir(parents=True, exist_ok=True)
+    stop_after = args.stop_after or None
     runs = {"closed": [], "open": []}
+    t_start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="bench-dashboard-") as tmp, sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM)
         try:
             for i in range(args.pairs):
-                for cond in ("closed", "open"):
+                for cond in (("closed", "open") if i % 2 == 0 else ("open", "closed")):
                     folder = pathlib.Path(tmp) / f"{cond}{i}"
-                    want_shot = shots if (cond == "open" and i == 0) else None
-                    r = fly_once(args.scenario, folder, speed=args.speed,
-                                 browser=browser if cond == "open" else None, shots=want_shot)
+                    want_shot = shots if (cond == "open" and not runs["open"]) else None
+                    r = fly_once(args.scenario, folder, speed=args.speed, browser=browser if cond == "open" else None,
+                                 shots=want_shot, stop_after=stop_after)
                     runs[cond].append(r)
                     mean, sd, p99 = _stats(r["periods_ms"])
-                    print(f"{cond:6s} flight {i + 1}: {r['outcome']}; decision after frame 3 "
-                          f"{', '.join('%.0f' % v for v in r['after_frame3_ms']) or '-'} ms; tick period "
-                          f"{mean:.2f} ms, sd {sd:.2f} ms, p99 {p99:.2f} ms; frames sent {r['server']['frames_sent']}, "
-                          f"drawn {r['frames_drawn']}, skipped {r['server']['frames_skipped']}; encode "
-                          f"{r['server']['encode_s']:.2f} s; CPU {r['cpu_s']:.1f} s in {r['wall_s']:.0f} s",
+                    v = r["vision"][0] if r["vision"] else {}
+                    print(f"{cond:6s} flight {len(runs[cond])}: {r['outcome']}; decision after frame 3 "
+                          f"{v.get('wall_ms', float('nan')):.0f} ms wall, {v.get('cpu_ms', float('nan')):.0f} ms CPU, "
+                          f"{v.get('queue_ms', float('nan')):.0f} ms waiting for a CPU; tick period {mean:.2f} ms, "
+                          f"sd {sd:.2f} ms, p99 {p99:.2f} ms; frames sent {r['server']['frames_sent']}, drawn "
+                          f"{r['frames_drawn']}; server {r['server_cpu_s'] or 0:.1f} s CPU, browser "
+                          f"{r['browser_cpu_s']:.1f} s CPU; process {r['cpu_s']:.1f} s CPU in {r['wall_s']:.0f} s",
                           flush=True)
                     if want_shot is not None:
                         replay_shot(folder, browser, shots / "operator-replay.png")
         finally:
             browser.close()
+    elapsed = time.monotonic() - t_start
 
     def agg(cond):
         rs = runs[cond]
-        dec = [v for r in rs for v in r["after_frame3_ms"]]
-        periods = [v for r in rs for v in r["periods_ms"]]
-        mean, sd, p99 = _stats(periods)
-        frames = sum(r["server"]["frames_encoded"] for r in rs)
-        enc = sum(r["server"]["encode_s"] for r in rs)
-        return {"decision_ms": statistics.fmean(dec) if dec else None, "decisions": len(dec), "period_ms": mean,
-                "jitter_ms": sd, "p99_ms": p99, "ticks": len(periods), "cpu_s": sum(r["cpu_s"] for r in rs),
-                "wall_s": sum(r["wall_s"] for r in rs), "sent": sum(r["server"]["frames_sent"] for r in rs),
-                "drawn": sum(r["frames_drawn"] for r in rs), "skipped": sum(r["server"]["frames_skipped"] for r in rs),
+        first = [r["vision"][0] if r["vision"] else {} for r in rs]
+        sds = [_stats(r["periods_ms"])[1] for r in rs]
+        p99s = [_stats(r["periods_ms"])[2] for r in rs]
+        return {"n": len(rs), "decided": sum(1 for r in rs if r["ok"]),
+                "wall": [v.get("wall_ms") for v in first], "cpu": [v.get("cpu_ms") for v in first],
+                "queue": [v.get("queue_ms") for v in first], "sd": sds, "p99": p99s,
+                "period": [_stats(r["periods_ms"])[0] for r in rs],
+                "sent": sum(r["server"]["frames_sent"] for r in rs), "drawn": sum(r["frames_drawn"] for r in rs),
                 "states": sum(r["server"]["states_sent"] for r in rs),
-                "encode_ms": 1000.0 * enc / frames if frames else None, "ok": all(r["ok"] for r in rs)}
+                "quiet_s": sum(r["server"].get("quiet_s", 0.0) for r in rs),
+                "server_cpu": [r["server_cpu_s"] / r["wall_s"] * 100 if r["server_cpu_s"] is not None else None for r in rs],
+                "browser_cpu": [r["browser_cpu_s"] / r["wall_s"] * 100 for r in rs],
+                "encode_ms": (1000.0 * sum(r["server"]["encode_s"] for r in rs) /
+                              max(1, sum(r["server"]["frames_encoded"] for r in rs)))}
 
     c, o = agg("closed"), agg("open")
 
-    def diff(a, b):
+    def diff(key):
+        a, b = _median(c[key]), _median(o[key])
         return None if a in (None, 0) or b is None else 100.0 * (b - a) / a
 
     def f(v, fmt=".1f"):
         return "-" if v is None else format(v, fmt)
 
-    d_dec, d_jit, d_p99 = diff(c["decision_ms"], o["decision_ms"]), diff(c["jitter_ms"], o["jitter_ms"]), \
-        diff(c["p99_ms"], o["p99_ms"])
     lines = [
-        "| dashboard | flights ok | decision after frame 3 (ms, mean of n) | tick period mean (ms) | tick jitter sd (ms) "
-        "| tick p99 (ms) | ticks | process CPU (s) / wall (s) | frames sent / drawn / skipped | states sent "
-        "| JPEG encode (ms/frame) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| dashboard | flights (decided) | decision after frame 3, wall (ms) | its CPU time (ms) | waiting for a CPU (ms) "
+        "| tick period (ms) | tick jitter sd (ms) | tick p99 (ms) | frames sent / drawn | states sent | server thread CPU (% of a core) "
+        "| browser CPU (% of a core) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, a in (("closed (served, no browser)", c), ("open (headless chromium)", o)):
-        lines.append(f"| {name} | {a['ok']} | {f(a['decision_ms'], '.0f')} (n={a['decisions']}) | {f(a['period_ms'], '.2f')} "
-                     f"| {f(a['jitter_ms'], '.2f')} | {f(a['p99_ms'], '.2f')} | {a['ticks']} | {a['cpu_s']:.1f} / "
-                     f"{a['wall_s']:.0f} | {a['sent']} / {a['drawn']} / {a['skipped']} | {a['states']} "
-                     f"| {f(a['encode_ms'], '.2f')} |")
-    verdict = all(v is not None and v < 5.0 for v in (d_dec, d_jit))
+        lines.append(f"| {name} | {a['n']} ({a['decided']}) | {_spread(a['wall'], '.0f')} | {_spread(a['cpu'], '.0f')} "
+                     f"| {_spread(a['queue'], '.0f')} | {_spread(a['period'], '.2f')} | {_spread(a['sd'], '.2f')} "
+                     f"| {_spread(a['p99'], '.1f')} | {a['sent']} / {a['drawn']} | {a['states']} "
+                     f"| {_spread(a['server_cpu'], '.1f')} | {_spread(a['browser_cpu'], '.1f')} |")
+    d_wall, d_cpu, d_sd, d_p99 = diff("wall"), diff("cpu"), diff("sd"), diff("p99")
+    under = {k: v is not None and v < 5.0 for k, v in (("wall", d_wall), ("cpu", d_cpu), ("sd", d_sd))}
     lines += [
         "",
-        f"Open vs closed: decision after frame 3 {f(d_dec, '+.1f')} %, tick jitter (sd) {f(d_jit, '+.1f')} %, "
-        f"tick p99 {f(d_p99, '+.1f')} %. The issue asks for a difference under 5 %: "
-        f"{'yes' if verdict else 'NOT on this run'}.",
-        f"Scenario {args.scenario}, speed x{args.speed:g}, {args.pairs} pair(s) of flights, closed and open alternated. "
-        "Tick times come from the flight log (the runner's Tick events), converted to wall milliseconds; the "
-        "decision time is the vision's own `after_frame3` timing of each flight (one per flight: use --pairs for more).",
-        "Timing figures need a quiet machine: the lead re-runs this command before quoting them.",
+        f"Open vs closed (medians): decision after frame 3 {f(d_wall, '+.1f')} % wall, {f(d_cpu, '+.1f')} % CPU time; "
+        f"tick jitter (sd) {f(d_sd, '+.1f')} %, tick p99 {f(d_p99, '+.1f')} %. Under the issue's 5 %: decision wall "
+        f"{'yes' if under['wall'] else 'NO'}, decision CPU {'yes' if under['cpu'] else 'NO'}, tick jitter "
+        f"{'yes' if under['sd'] else 'NO'}.",
+        f"Video: {o['sent']} frames sent at most 10 a second, 320 px wide, {f(o['encode_ms'], '.2f')} ms to scale and encode "
+        f"one; the server held video and state for {o['quiet_s']:.1f} s in all (open flights) while the vision worked.",
+        "",
+        f"Scenario {args.scenario}, speed x{args.speed:g}, {args.pairs} pair(s) of flights (closed/open, the order "
+        f"alternating), each landed {f(stop_after, 'g')} mission s after its decision; {elapsed:.0f} s in all. "
+        "Figures: median over the flights (range). Decision: one per flight, the span of the vision's `after_frame3` "
+        "(frame 3's features and the decision); CPU time of the vision's thread and of the process's non-Python "
+        "threads (OpenCV's, BLAS's) over that span, and the run-queue wait of the vision's thread "
+        "(/proc/self/task/*/schedstat). Ticks: the runner's Tick times from the flight log, in wall ms. The simulated "
+        "drone runs in this process too (as in every rig flight), in both conditions alike.",
+        "Wall-time figures need a quiet machine: the lead re-runs this command before quoting them.",
     ]
     text = "\n".join(lines)
     print(text)
-    bench.record("dashboard", "python -m hilrig.bench dashboard " + " ".join(argv or sys.argv[1:]), text)
-    return 0 if c["ok"] and o["ok"] else 1
+    bench.record("dashboard", "python -m hilrig.bench dashboard " + " ".join(argv if argv is not None else sys.argv[1:]),
+                 text)
+    return 0 if c["decided"] == c["n"] and o["decided"] == o["n"] else 1
 
 
 if __name__ == "__main__":
