@@ -506,7 +506,7 @@ def test_while_the_vision_works_the_server_sends_nothing_and_a_hidden_page_gets_
 
     async def watch(ws):
         async def collect(seconds, ack=True):
-            got = {"frames": [], "states": 0, "vision": []}
+            got = {"frames": [], "states": 0, "vision": [], "parts": []}
             end = time.monotonic() + seconds
             while time.monotonic() < end:
                 try:
@@ -520,6 +520,8 @@ def test_while_the_vision_works_the_server_sends_nothing_and_a_hidden_page_gets_
                 elif msg.type == aiohttp.WSMsgType.TEXT:
                     m = json.loads(msg.data)
                     got["states"] += m["type"] == "state"
+                    if m["type"] == "state":
+                        got["parts"].append((m["delta"], set(m) - {"type", "delta"}))
                     if m["type"] == "vision":
                         got["vision"].append(m["working"])
             return got
@@ -544,6 +546,9 @@ def test_while_the_vision_works_the_server_sends_nothing_and_a_hidden_page_gets_
             feeder.join(2)
     # 50 frames a second come in; at most 10 a second go out, scaled to 320 pixels wide
     assert 5 <= len(before["frames"]) <= 12 and before["states"] >= 5
+    # the first state whole, then only what changed (the flight's description never does here)
+    assert before["parts"][0][0] is False and {"flight", "lidar", "nav", "top"} <= before["parts"][0][1]
+    assert all(delta and "flight" not in parts and "t" in parts for delta, parts in before["parts"][1:])
     assert cv2.imdecode(np.frombuffer(before["frames"][0], np.uint8), cv2.IMREAD_COLOR).shape == (180, 320, 3)
     assert during["frames"] == [] and during["states"] == 0     # nothing while the vision decides
     assert after["vision"] == [False] and len(after["frames"]) >= 5 and after["states"] >= 5

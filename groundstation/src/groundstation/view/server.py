@@ -5,7 +5,7 @@ One page (``/``, its script and style from the package: the field laptop is offl
 and two small JSON endpoints (``/api/state``, ``POST /api/command``) for scripts.
 
 Over the WebSocket the server sends the page's state as JSON 10 times a second (only when it
-changed) and the video as binary messages, one JPEG each. A frame is encoded once, only when a browser
+changed, and then only the parts that changed: ``"delta": true``) and the video as binary messages, one JPEG each. A frame is encoded once, only when a browser
 is connected, and sent to a browser only after it acknowledged the previous one (``{"type": "ack"}``):
 at most one frame in flight per browser. A slow browser misses frames; nothing queues up for it, and
 its state updates are skipped while its socket's buffer is full. A page whose tab is hidden says so
@@ -87,12 +87,14 @@ def _asset(name: str) -> bytes:
 
 
 class _Client:
-    __slots__ = ("ws", "transport", "awaiting_ack", "frame_seq", "state_version", "lock", "missed_seq", "video_on")
+    __slots__ = ("ws", "transport", "awaiting_ack", "frame_seq", "state_version", "lock", "missed_seq", "video_on",
+                 "sent_parts")
 
     def __init__(self, ws, transport):
         self.ws, self.transport = ws, transport
         self.awaiting_ack = False
         self.video_on = True       # False while the page's tab is hidden
+        self.sent_parts: dict = {}  # the state's top-level parts as last sent (JSON text): deltas from these
         self.frame_seq = 0
         self.state_version = -1
         self.lock = asyncio.Lock()
@@ -430,11 +432,23 @@ class ViewServer:
         except (ConnectionError, RuntimeError):
             return False
 
-    async def _send_state(self, client: _Client, snapshot_json: str | None = None) -> None:
-        if snapshot_json is None:
-            snapshot_json = _dumps({"type": "state", **self._snapshot()})
-        if await self._send(client, snapshot_json, text=True):
+    async def _send_state(self, client: _Client, parts: dict | None = None) -> None:
+        """The state to ``client``: whole the first time, then only its top-level parts that changed
+        since (``"delta": true``; the page merges them into what it has)."""
+        if parts is None:
+            parts = self._snapshot_parts()
+        delta = bool(client.sent_parts)
+        changed = [k for k, v in parts.items() if client.sent_parts.get(k) != v]
+        client.sent_parts.update((k, parts[k]) for k in changed)
+        text = ('{"type":"state","delta":' + ("true" if delta else "false") +
+                "".join(f",{json.dumps(k)}:{parts[k]}" for k in changed) + "}")
+        if await self._send(client, text, text=True):
             self.counters["states_sent"] += 1
+        else:
+            client.sent_parts.clear()   # not sent: the next one goes whole
+
+    def _snapshot_parts(self) -> dict:
+        return {k: _dumps(v) for k, v in self._snapshot().items()}
 
     def _snapshot(self) -> dict:
         snap = self.view.snapshot()
@@ -458,17 +472,17 @@ class ViewServer:
                     last_poll = now
                     self.view.poll()
                 version = self.view.version
-                payload = None
+                parts = None
                 for c in list(self.clients):
                     if c.state_version == version and self.player is None:
                         continue
                     if c.buffered() > MAX_BUFFERED_BYTES:
                         self.counters["states_skipped"] += 1
                         continue
-                    if payload is None:
-                        payload = _dumps({"type": "state", **self._snapshot()})
+                    if parts is None:
+                        parts = self._snapshot_parts()
                     c.state_version = version
-                    asyncio.ensure_future(self._send_state(c, payload))
+                    asyncio.ensure_future(self._send_state(c, parts))
             except asyncio.CancelledError:
                 raise
             except Exception:  # noqa: BLE001 - a bad record must not stop the page's updates

@@ -11,6 +11,7 @@ const $ = (id) => document.getElementById(id);
 const dashboard = window.dashboard = { frames: 0, states: 0, state: null, connected: false, results: [], visionBusy: 0 };
 
 let ws = null;
+let current = null;       // the state as the server's messages built it up
 let pending = null;       // the newest state not drawn yet
 let pictureVersions = {};
 let controls = false;
@@ -20,7 +21,7 @@ function connect() {
   ws = new WebSocket(`${proto}://${location.host}${withToken("/ws")}`);
   ws.binaryType = "blob";
   ws.onopen = () => { setConn(true); if (document.hidden) send({ type: "video", on: false }); };
-  ws.onclose = () => { setConn(false); setTimeout(connect, 1000); };
+  ws.onclose = () => { setConn(false); current = null; setTimeout(connect, 1000); };
   ws.onerror = () => {};
   ws.onmessage = (ev) => {
     if (typeof ev.data === "string") {
@@ -46,8 +47,10 @@ function send(obj) {
 
 function onMessage(msg) {
   if (msg.type === "state") {
+    // the first state is whole; the next ones carry only the parts that changed
     dashboard.states += 1;
-    pending = msg;
+    current = msg.delta && current ? Object.assign(current, msg) : msg;
+    pending = current;
     requestAnimationFrame(render);
   } else if (msg.type === "vision") {
     // the flight's vision is at work on a trigger's frame: the server holds video and state meanwhile
