@@ -5,10 +5,11 @@ One page (``/``, its script and style from the package: the field laptop is offl
 and two small JSON endpoints (``/api/state``, ``POST /api/command``) for scripts.
 
 Over the WebSocket the server sends the page's state as JSON 10 times a second (only when it
-changed, and then only the parts that changed: ``"delta": true``) and the video as binary messages, one JPEG each. A frame is encoded once, only when a browser
-is connected, and sent to a browser only after it acknowledged the previous one (``{"type": "ack"}``):
-at most one frame in flight per browser. A slow browser misses frames; nothing queues up for it, and
-its state updates are skipped while its socket's buffer is full. A page whose tab is hidden says so
+changed, and then only the parts that changed: ``"delta": true``) and the video as binary
+messages, one JPEG each. A frame is encoded once, only when a browser is connected, and sent to a
+browser only after it acknowledged the previous one (``{"type": "ack"}``): at most one frame in
+flight per browser. A slow browser misses frames; nothing queues up for it, and its state updates
+are skipped while its socket's buffer is full. A page whose tab is hidden says so
 (``{"type": "video", "on": false}``) and gets no video until it is shown again.
 
 What the page costs the flight is kept small (docs/benchmarks/dashboard.md): the video goes at most
