@@ -18,7 +18,10 @@ benchmark measures, over the same span, the CPU time of the vision (its thread a
 BLAS's worker threads: every thread of the process that Python did not start) from
 ``/proc/self/task/*/schedstat``, and the time the vision's thread waited for a CPU (run queue):
 the CPU time shows whether the dashboard makes the vision's own work slower, the wall time minus
-the CPU time what it waited for (the GIL, a CPU). Tick jitter: the standard deviation of the
+the CPU time what it waited for (the GIL, a CPU). Each flight's frames differ (so does the work of
+their decision, by tens of per cent), so after each flight the same three frames are analysed again
+on this thread, with no flight and no browser (twice, the faster kept): the in-flight figures are
+also given as ratios to that reference, which compares the conditions on like work. Tick jitter: the standard deviation of the
 runner's tick period (from the flight log's Tick times, in wall milliseconds) and its 99th
 percentile. ``--screenshots DIR`` also writes the pictures of docs/operator.md (a live flight just
 after its decision, and its replay).
@@ -210,11 +213,42 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
         raise box["error"]
     result = box["result"]
     periods = _tick_periods_ms(folder, speed)
+    reference = reference_decision(folder) if box["meter"].decisions else None
     counters = dict(box["server"].counters)
     return {"ok": bool(box["meter"].decisions), "outcome": result.checks.get("outcome"),
             "wall_s": time.monotonic() - t0, "cpu_s": _cpu_s() - cpu0, "after_frame3_ms": _after_frame3_ms(folder),
-            "vision": box["meter"].decisions, "periods_ms": periods, "frames_drawn": drawn, "busy_seen": busy,
+            "vision": box["meter"].decisions, "reference": reference, "periods_ms": periods, "frames_drawn": drawn, "busy_seen": busy,
             "server": counters, "server_cpu_s": server_cpu, "browser_cpu_s": _children_cpu_s() - chrome0}
+
+
+def reference_decision(folder: pathlib.Path, repeats: int = 2):
+    """The flight's three trigger frames analysed again (no flight, no browser): the fastest of
+    ``repeats`` decisions as ``{"wall_ms", "cpu_ms", "queue_ms"}``, or None without three frames."""
+    from groundstation.mission.pictures import read_png
+    from groundstation.vision import Analyzer
+
+    header, frames = None, {}
+    with open(folder / "flight.jsonl", encoding="utf-8") as f:
+        for line in f:
+            rec = json.loads(line)
+            if rec.get("kind") == "header":
+                header = rec
+            elif rec.get("kind") == "frame" and rec.get("cycle", 1) == 1:
+                frames[int(rec["index"])] = rec
+    if header is None or set(frames) != {1, 2, 3}:
+        return None
+    images = {i: read_png(folder / frames[i]["file"]) for i in (1, 2, 3)}
+    best = None
+    for _ in range(repeats):
+        analyzer = Analyzer(**(header.get("vision") or {}))
+        meter = VisionMeter(analyzer)
+        for i in (1, 2, 3):
+            analyzer.add(images[i], i, lidar_cm=frames[i].get("measured_cm"))
+        analyzer.decide()
+        d = meter.decisions[0]
+        if best is None or d["cpu_ms"] < best["cpu_ms"]:
+            best = d
+    return best
 
 
 def _thread_cpu_s(server):
@@ -321,9 +355,12 @@ def main(argv=None) -> int:
                     runs[cond].append(r)
                     mean, sd, p99 = _stats(r["periods_ms"])
                     v = r["vision"][0] if r["vision"] else {}
+                    ref = r["reference"] or {}
                     print(f"{cond:6s} flight {len(runs[cond])}: {r['outcome']}; decision after frame 3 "
                           f"{v.get('wall_ms', float('nan')):.0f} ms wall, {v.get('cpu_ms', float('nan')):.0f} ms CPU, "
-                          f"{v.get('queue_ms', float('nan')):.0f} ms waiting for a CPU; tick period {mean:.2f} ms, "
+                          f"{v.get('queue_ms', float('nan')):.0f} ms waiting for a CPU (the same frames again: "
+                          f"{ref.get('wall_ms', float('nan')):.0f} ms wall, {ref.get('cpu_ms', float('nan')):.0f} ms "
+                          f"CPU); tick period {mean:.2f} ms, "
                           f"sd {sd:.2f} ms, p99 {p99:.2f} ms; frames sent {r['server']['frames_sent']}, drawn "
                           f"{r['frames_drawn']}; server {r['server_cpu_s'] or 0:.1f} s CPU, browser "
                           f"{r['browser_cpu_s']:.1f} s CPU; process {r['cpu_s']:.1f} s CPU in {r['wall_s']:.0f} s",
@@ -337,11 +374,16 @@ def main(argv=None) -> int:
     def agg(cond):
         rs = runs[cond]
         first = [r["vision"][0] if r["vision"] else {} for r in rs]
+        refs = [r["reference"] or {} for r in rs]
+
+        def ratio(key):
+            return [v[key] / ref[key] if v.get(key) and ref.get(key) else None for v, ref in zip(first, refs)]
         sds = [_stats(r["periods_ms"])[1] for r in rs]
         p99s = [_stats(r["periods_ms"])[2] for r in rs]
         return {"n": len(rs), "decided": sum(1 for r in rs if r["ok"]),
                 "wall": [v.get("wall_ms") for v in first], "cpu": [v.get("cpu_ms") for v in first],
                 "queue": [v.get("queue_ms") for v in first], "sd": sds, "p99": p99s,
+                "wall_ratio": ratio("wall_ms"), "cpu_ratio": ratio("cpu_ms"),
                 "period": [_stats(r["periods_ms"])[0] for r in rs],
                 "sent": sum(r["server"]["frames_sent"] for r in rs), "drawn": sum(r["frames_drawn"] for r in rs),
                 "states": sum(r["server"]["states_sent"] for r in rs),
@@ -366,19 +408,28 @@ def main(argv=None) -> int:
         "| browser CPU (% of a core) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    ratio_lines = [
+        "| dashboard | decision wall / the same frames again | decision CPU / the same frames again |",
+        "| --- | --- | --- |",
+    ]
     for name, a in (("closed (served, no browser)", c), ("open (headless chromium)", o)):
         lines.append(f"| {name} | {a['n']} ({a['decided']}) | {_spread(a['wall'], '.0f')} | {_spread(a['cpu'], '.0f')} "
                      f"| {_spread(a['queue'], '.0f')} | {_spread(a['period'], '.2f')} | {_spread(a['sd'], '.2f')} "
                      f"| {_spread(a['p99'], '.1f')} | {a['sent']} / {a['drawn']} | {a['states']} "
                      f"| {_spread(a['server_cpu'], '.1f')} | {_spread(a['browser_cpu'], '.1f')} |")
+        ratio_lines.append(f"| {name} | {_spread(a['wall_ratio'], '.2f')} | {_spread(a['cpu_ratio'], '.2f')} |")
     d_wall, d_cpu, d_sd, d_p99 = diff("wall"), diff("cpu"), diff("sd"), diff("p99")
-    under = {k: v is not None and v < 5.0 for k, v in (("wall", d_wall), ("cpu", d_cpu), ("sd", d_sd))}
+    d_rwall, d_rcpu = diff("wall_ratio"), diff("cpu_ratio")
+    under = {k: v is not None and v < 5.0 for k, v in (("wall", d_wall), ("cpu", d_cpu), ("sd", d_sd),
+                                                           ("rcpu", d_rcpu))}
+    lines += ["", *ratio_lines]
     lines += [
         "",
         f"Open vs closed (medians): decision after frame 3 {f(d_wall, '+.1f')} % wall, {f(d_cpu, '+.1f')} % CPU time; "
+        f"against the same frames analysed again {f(d_rwall, '+.1f')} % wall, {f(d_rcpu, '+.1f')} % CPU; "
         f"tick jitter (sd) {f(d_sd, '+.1f')} %, tick p99 {f(d_p99, '+.1f')} %. Under the issue's 5 %: decision wall "
-        f"{'yes' if under['wall'] else 'NO'}, decision CPU {'yes' if under['cpu'] else 'NO'}, tick jitter "
-        f"{'yes' if under['sd'] else 'NO'}.",
+        f"{'yes' if under['wall'] else 'NO'}, decision CPU {'yes' if under['cpu'] else 'NO'}, decision CPU on like "
+        f"work (ratio) {'yes' if under['rcpu'] else 'NO'}, tick jitter {'yes' if under['sd'] else 'NO'}.",
         f"Video: {o['sent']} frames sent at most 10 a second, 320 px wide, {f(o['encode_ms'], '.2f')} ms to scale and encode "
         f"one; the server held video and state for {o['quiet_s']:.1f} s in all (open flights) while the vision worked.",
         "",
