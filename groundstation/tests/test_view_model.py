@@ -325,16 +325,13 @@ def test_the_vision_at_work_from_a_trigger_until_its_frame_or_the_decision(monke
     view.record(nano(9.0, index=1, **{**trigger, "time_ms": 9000}))
     view.record({"t": 9.0, "kind": "log", "what": "trigger_ignored", "text": "not approaching", "data": {}})
     assert not view.vision_working()                     # no frame will be analysed for it
-    # with a video latency the page goes on until the frame is due; a record that never comes holds
-    # it for VISION_QUIET_MAX_S past that at most
+    # a record that never comes holds the page for the video's latency and VISION_QUIET_MAX_S at most
     view.set_video_latency(0.4)
     clock = [100.0]
     monkeypatch.setattr(model.time, "monotonic", lambda: clock[0])
     view.record(nano(11.0, index=1, **{**trigger, "time_ms": 11000}))
-    assert not view.vision_working()
-    clock[0] += 0.4 - model.VISION_QUIET_LEAD_S + 0.01
     assert view.vision_working()
-    clock[0] += model.VISION_QUIET_MAX_S + model.VISION_QUIET_LEAD_S - 0.02
+    clock[0] += 0.4 + model.VISION_QUIET_MAX_S - 0.01
     assert view.vision_working()
     clock[0] += 0.02
     assert not view.vision_working()

@@ -34,11 +34,12 @@ MAX_EVENTS = 40            # event lines kept for the page
 MAX_HISTORY = 200          # state changes kept
 SENT_DISTANCE_POINTS = 400  # the LIDAR plot is ~600 px wide: the 20 s window is thinned to this many points
 COMMANDS = ("hover", "land", "emergency")
-# The vision is at work from a TRIGGER's frame's arrival (the TRIGGER plus the video's latency) until
-# that frame is analysed (its ``frame`` record; for frame 3: until the ``decision`` record). The
-# server stays quiet meanwhile so that the decision never waits for the page. Wall seconds:
-VISION_QUIET_LEAD_S = 0.15   # quiet this much before the frame is due (the TRIGGER's own delay on the link)
-VISION_QUIET_MAX_S = 3.0     # and for this long after it at most, should the record never come
+# The vision is at work from a TRIGGER until its frame is analysed (the ``frame`` record; for frame
+# 3: until the ``decision`` record): the frame is captured then, reaches the laptop a video latency
+# later (its arrival time, read by the video thread, places it against the trigger), and is
+# analysed. The server stays quiet meanwhile so that none of it waits for the page; at most the
+# video's latency plus this long (wall seconds), should the record never come.
+VISION_QUIET_MAX_S = 3.0
 
 # Log lines ("log" records) worth showing the operator, as on the console.
 EVENT_KINDS = ("state", "trigger", "trigger_ignored", "frame", "frame_missing", "decision", "clear", "blocked",
@@ -339,22 +340,20 @@ class FlightView:
         return path
 
     def vision_working(self) -> bool:
-        """True while the flight's vision works on a trigger's frame -- from the frame's arrival
-        (the TRIGGER plus the video's latency, less ``VISION_QUIET_LEAD_S``) until the frame is
-        analysed, or until the decision for frame 3: the server sends nothing then. At most
-        ``VISION_QUIET_MAX_S`` past the frame's arrival, should the record never come."""
+        """True while the flight's vision works on a trigger's frame -- from the TRIGGER until the
+        frame is analysed, or until the decision for frame 3: the server sends nothing then. At
+        most the video's latency plus ``VISION_QUIET_MAX_S``, should the record never come."""
         since = self._vision_since
         if since is None:
             return False
-        elapsed = time.monotonic() - since
-        if elapsed > self._video_latency + VISION_QUIET_MAX_S:
+        if time.monotonic() - since > self._video_latency + VISION_QUIET_MAX_S:
             self._vision_since = None
             return False
-        return elapsed >= self._video_latency - VISION_QUIET_LEAD_S
+        return True
 
     def set_video_latency(self, seconds: float) -> None:
-        """The video's latency (wall seconds from a TRIGGER to its frame on the laptop): the page
-        goes on until the frame is due, see :meth:`vision_working`."""
+        """The video's latency (wall seconds from a TRIGGER to its frame on the laptop): the
+        longest quiet of :meth:`vision_working` is this plus ``VISION_QUIET_MAX_S``."""
         self._video_latency = max(0.0, float(seconds))
 
     def poll(self) -> None:

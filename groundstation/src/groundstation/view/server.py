@@ -16,9 +16,10 @@ What the page costs the flight is kept small (docs/benchmarks/dashboard.md): the
 10 frames a second at 320 pixels wide (what an operator needs to see where the drone goes; the
 decoder's picture is taken as it is, never decoded again), the server's thread runs at a lower CPU
 priority than the flight's, and while the flight's vision works on a trigger's frame (from the
-frame's arrival until it is analysed, and for frame 3 until the decision) the server sends
-nothing: no video, no state, no pictures, and the page shows "vision at work" -- a few tenths of
-a second of held video at each trigger, so that the decision never shares the CPU with the browser.
+TRIGGER until its frame is analysed, and for frame 3 until the decision) the server sends
+nothing: no video, no state, no pictures, and the page shows "vision at work" -- the video's
+latency and the analysis of held video at each trigger, so that the frame's arrival and the
+decision never share the CPU with the browser.
 
 Security: on a loopback address anyone on this laptop can already fly the drone; elsewhere (a tablet
 at the field, ``--view-address 0.0.0.0``) a random token is required (``?token=`` in the URL, or
