@@ -323,13 +323,21 @@ def test_the_vision_at_work_from_a_trigger_until_its_frame_or_the_decision(monke
     view.record({"t": 7.6, "kind": "decision", "cycle": 1, "side": "left", "timings_ms": {}})
     assert not view.vision_working()
     view.record(nano(9.0, index=1, **{**trigger, "time_ms": 9000}))
-    view.record({"t": 9.0, "kind": "log", "what": "trigger_ignored", "text": "not approaching", "data": {}})
+    view.record({"t": 9.0, "kind": "log", "what": "trigger_ignored", "text": "not approaching", "data": {"index": 1}})
     assert not view.vision_working()                     # no frame will be analysed for it
+    # the three TRIGGERs before frame 1 is analysed: frame 1 done is not the vision done
+    for i, t in ((1, 10.0), (2, 10.5), (3, 11.0)):
+        view.record(nano(t, index=i, **{**trigger, "time_ms": int(t * 1000)}))
+    view.record({"t": 11.2, "kind": "frame", "cycle": 2, "index": 1, "file": "cycle2_trigger1.png"})
+    view.record({"t": 11.4, "kind": "frame", "cycle": 2, "index": 2, "file": "cycle2_trigger2.png"})
+    assert view.vision_working()
+    view.record({"t": 11.6, "kind": "error", "what": "vision", "text": "no decision"})
+    assert not view.vision_working()
     # a record that never comes holds the page for the video's latency and VISION_QUIET_MAX_S at most
     view.set_video_latency(0.4)
     clock = [100.0]
     monkeypatch.setattr(model.time, "monotonic", lambda: clock[0])
-    view.record(nano(11.0, index=1, **{**trigger, "time_ms": 11000}))
+    view.record(nano(12.0, index=1, **{**trigger, "time_ms": 12000}))
     assert view.vision_working()
     clock[0] += 0.4 + model.VISION_QUIET_MAX_S - 0.01
     assert view.vision_working()

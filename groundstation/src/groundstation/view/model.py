@@ -94,7 +94,7 @@ class FlightView:
         self.want_frames = want_frames
         self.frame_source = frame_source
         self._polled_key = None
-        self._vision_since = None   # wall clock (monotonic) of the TRIGGER the vision works on, None when idle
+        self._vision_work = {}      # trigger index -> wall clock (monotonic) of its TRIGGER, until its frame is analysed
         self._video_latency = 0.0   # wall seconds from a TRIGGER to its frame's arrival
         self.mode = mode
         self._lock = threading.Lock()
@@ -141,7 +141,7 @@ class FlightView:
             self._latency = None
             self._frame = None                          # (seq, image, capture_time, arrival)
             self._frame_seq = 0
-            self._vision_since = None
+            self._vision_work = {}
             self.version += 1
 
     # -- feeding (flight threads) ----------------------------------------------------------------------
@@ -202,13 +202,13 @@ class FlightView:
         elif kind == "frame":
             cycle, index = int(rec.get("cycle", 1)), int(rec["index"])
             if index < 3:
-                self._vision_since = None   # frame 3 is followed by the decision at once
+                self._vision_work.pop(index, None)   # frame 3 is followed by the decision at once
             self._new_cycle(cycle)
             self._picture(f"trigger{index}", rec.get("file"),
                           f"TRIGGER {index}: frame {rec.get('frame_number')}, {rec.get('measured_cm')} cm, "
                           f"{_num(rec.get('error_ms'), '+.0f')} ms from the trigger")
         elif kind == "decision":
-            self._vision_since = None
+            self._vision_work.clear()
             cycle = int(rec.get("cycle", 1))
             self._new_cycle(cycle)
             timings = rec.get("timings_ms") or {}
@@ -225,8 +225,10 @@ class FlightView:
         elif kind == "summary":
             self.outcome = {"outcome": rec.get("outcome"), "success": rec.get("success"), "reason": rec.get("reason")}
         elif kind == "error":
-            if rec.get("what") in ("frame", "vision"):
-                self._vision_since = None
+            if rec.get("what") == "frame":
+                self._vision_work.pop(rec.get("index"), None)
+            elif rec.get("what") == "vision":
+                self._vision_work.clear()
             self.errors.append({"t": t, "what": rec.get("what"), "text": str(rec.get("text", ""))[:300]})
         elif kind == "link":
             # the runner logs the link's counters about once a second (and the XBee's RSSI if it had it)
@@ -272,7 +274,7 @@ class FlightView:
         elif name == "TRIGGER":
             if not any(abs(tt - t) < 1e-6 and i == m["index"] for tt, i, _, _ in self.triggers):
                 if self.mode == "live":   # a new trigger (not one of the link's copies): the vision gets work
-                    self._vision_since = time.monotonic()
+                    self._vision_work[int(m["index"])] = time.monotonic()
                 self.triggers.append((t, int(m["index"]), int(m["measured_cm"]), self.cycle))
         elif name == "SAFETY":
             self.safety_events.append((t, int(m["distance_cm"])))
@@ -300,8 +302,10 @@ class FlightView:
                 lidar_offset = float((self.header.get("config") or {}).get("lidar_offset_m", 0.0))
                 self.obstacles_seen.append((float(data["x"]) + lidar_offset + float(data["measured_cm"]) / 100.0,
                                             float(data.get("y", 0.0))))
-        elif what in ("trigger_ignored", "frame_missing", "abort", "emergency"):
-            self._vision_since = None   # no frame will be analysed for this trigger
+        elif what in ("trigger_ignored", "frame_missing"):
+            self._vision_work.pop(data.get("index"), None)   # no frame will be analysed for this trigger
+        elif what in ("abort", "emergency"):
+            self._vision_work.clear()
         if what in EVENT_KINDS:
             text = f"[{data.get('to')}] {data.get('why', '')}" if what == "state" else str(rec.get("text", ""))
             self.events.append({"t": t, "what": what, "text": text[:400]})
@@ -341,15 +345,18 @@ class FlightView:
 
     def vision_working(self) -> bool:
         """True while the flight's vision works on a trigger's frame -- from the TRIGGER until the
-        frame is analysed, or until the decision for frame 3: the server sends nothing then. At
-        most the video's latency plus ``VISION_QUIET_MAX_S``, should the record never come."""
-        since = self._vision_since
-        if since is None:
+        frame is analysed, or until the decision for frame 3: the server sends nothing then. The
+        three TRIGGERs of an approach may all come before frame 1 is analysed: each one is followed
+        on its own. At most the video's latency plus ``VISION_QUIET_MAX_S`` after its TRIGGER,
+        should the record never come."""
+        work = self._vision_work
+        if not work:
             return False
-        if time.monotonic() - since > self._video_latency + VISION_QUIET_MAX_S:
-            self._vision_since = None
-            return False
-        return True
+        now = time.monotonic()
+        for index, since in list(work.items()):
+            if now - since > self._video_latency + VISION_QUIET_MAX_S:
+                work.pop(index, None)
+        return bool(work)
 
     def set_video_latency(self, seconds: float) -> None:
         """The video's latency (wall seconds from a TRIGGER to its frame on the laptop): the

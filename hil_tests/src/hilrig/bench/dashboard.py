@@ -115,13 +115,14 @@ class VisionMeter:
     frame 3 in to the decision out (what ``after_frame3`` covers)."""
 
     def __init__(self, analyzer):
-        self.decisions = []        # dicts: wall_ms, cpu_ms, queue_ms
+        self.decisions = []        # dicts: wall_ms, cpu_ms (thread_ms of it on the vision's thread), queue_ms
         self._start = None
+        self.probe = None          # probe() -> anything, noted at the start and the end (the server's quiet)
         add, decide = analyzer.add, analyzer.decide
 
         def metered_add(frame, index, lidar_cm=None):
             if index == 3:
-                self._start = (_tasks(), time.perf_counter())
+                self._start = (_tasks(), time.perf_counter(), self.probe() if self.probe else None)
             return add(frame, index, lidar_cm)
 
         def metered_decide():
@@ -135,13 +136,16 @@ class VisionMeter:
 
     def _finish(self) -> None:
         wall = time.perf_counter() - self._start[1]
-        before, after = self._start[0], _tasks()
+        before, after, probed = self._start[0], _tasks(), self._start[2]
         self._start = None
         me = threading.get_native_id()
         python = {t.native_id for t in threading.enumerate()} - {me}
         cpu = sum(after[tid][0] - before.get(tid, (0, 0))[0] for tid in after if tid not in python)
         queue = after[me][1] - before.get(me, (0, 0))[1] if me in after else 0
-        self.decisions.append({"wall_ms": wall * 1e3, "cpu_ms": cpu / 1e6, "queue_ms": queue / 1e6})
+        own = after[me][0] - before.get(me, (0, 0))[0] if me in after else 0
+        self.decisions.append({"wall_ms": wall * 1e3, "cpu_ms": cpu / 1e6, "thread_ms": own / 1e6,
+                               "queue_ms": queue / 1e6,
+                               "probe": (probed, self.probe() if self.probe else None)})
 
 
 def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None, shots=None,
@@ -159,6 +163,7 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
         box["meter"] = VisionMeter(runner.analyzer)
         view = attach(FlightView(folder=folder), runner)
         box["server"] = ViewServer(view, port=0).start()
+        box["meter"].probe = lambda: box["server"]._quiet   # noqa: SLF001 - was the page held?
         box["runner"] = runner
         started.set()
 
@@ -360,7 +365,8 @@ def main(argv=None) -> int:
                           f"{v.get('wall_ms', float('nan')):.0f} ms wall, {v.get('cpu_ms', float('nan')):.0f} ms CPU, "
                           f"{v.get('queue_ms', float('nan')):.0f} ms waiting for a CPU (the same frames again: "
                           f"{ref.get('wall_ms', float('nan')):.0f} ms wall, {ref.get('cpu_ms', float('nan')):.0f} ms "
-                          f"CPU); tick period {mean:.2f} ms, "
+                          f"CPU; {v.get('thread_ms', float('nan')):.0f} ms of it on the vision's thread; page "
+                          f"held {v.get('probe')}); tick period {mean:.2f} ms, "
                           f"sd {sd:.2f} ms, p99 {p99:.2f} ms; frames sent {r['server']['frames_sent']}, drawn "
                           f"{r['frames_drawn']}; server {r['server_cpu_s'] or 0:.1f} s CPU, browser "
                           f"{r['browser_cpu_s']:.1f} s CPU; process {r['cpu_s']:.1f} s CPU in {r['wall_s']:.0f} s",
