@@ -339,7 +339,10 @@ def test_the_vision_at_work_from_a_trigger_until_its_frame_or_the_decision(monke
     monkeypatch.setattr(model.time, "monotonic", lambda: clock[0])
     view.record(nano(12.0, index=1, **{**trigger, "time_ms": 12000}))
     assert view.vision_working()
-    clock[0] += 0.4 + model.VISION_QUIET_MAX_S - 0.01
+    view.record(nano(12.5, index=2, **{**trigger, "time_ms": 12500}))
+    clock[0] += 2.0
+    view.record({"t": 14.0, "kind": "frame", "cycle": 3, "index": 1, "file": "cycle3_trigger1.png"})
+    clock[0] += 0.4 + model.VISION_QUIET_MAX_S - 0.01   # frame 2's wait counts from frame 1's analysis
     assert view.vision_working()
     clock[0] += 0.02
     assert not view.vision_working()

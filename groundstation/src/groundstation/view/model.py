@@ -38,8 +38,10 @@ COMMANDS = ("hover", "land", "emergency")
 # 3: until the ``decision`` record): the frame is captured then, reaches the laptop a video latency
 # later (its arrival time, read by the video thread, places it against the trigger), and is
 # analysed. The server stays quiet meanwhile so that none of it waits for the page; at most the
-# video's latency plus this long (wall seconds), should the record never come.
-VISION_QUIET_MAX_S = 3.0
+# video's latency plus this long (wall seconds) after the TRIGGER or after the vision's last
+# progress (a frame analysed: on a loaded laptop the three frames queue up), should the record
+# never come.
+VISION_QUIET_MAX_S = 5.0
 
 # Log lines ("log" records) worth showing the operator, as on the console.
 EVENT_KINDS = ("state", "trigger", "trigger_ignored", "frame", "frame_missing", "decision", "clear", "blocked",
@@ -203,6 +205,7 @@ class FlightView:
             cycle, index = int(rec.get("cycle", 1)), int(rec["index"])
             if index < 3:
                 self._vision_work.pop(index, None)   # frame 3 is followed by the decision at once
+            self._vision_progress()
             self._new_cycle(cycle)
             self._picture(f"trigger{index}", rec.get("file"),
                           f"TRIGGER {index}: frame {rec.get('frame_number')}, {rec.get('measured_cm')} cm, "
@@ -343,12 +346,18 @@ class FlightView:
         path = self.folder / pathlib.PurePath(p["file"]).name   # a log names files inside its folder only
         return path
 
+    def _vision_progress(self) -> None:
+        """A frame analysed: the frames still waiting have their work ahead of them from now."""
+        now = time.monotonic()
+        for index in self._vision_work:
+            self._vision_work[index] = now
+
     def vision_working(self) -> bool:
         """True while the flight's vision works on a trigger's frame -- from the TRIGGER until the
         frame is analysed, or until the decision for frame 3: the server sends nothing then. The
         three TRIGGERs of an approach may all come before frame 1 is analysed: each one is followed
-        on its own. At most the video's latency plus ``VISION_QUIET_MAX_S`` after its TRIGGER,
-        should the record never come."""
+        on its own. At most the video's latency plus ``VISION_QUIET_MAX_S`` after its TRIGGER or
+        the vision's last progress, should the record never come."""
         work = self._vision_work
         if not work:
             return False
