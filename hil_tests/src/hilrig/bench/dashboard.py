@@ -21,7 +21,9 @@ the CPU time shows whether the dashboard makes the vision's own work slower, the
 the CPU time what it waited for (the GIL, a CPU). Each flight's frames differ (so does the work of
 their decision, by tens of per cent), so after each flight the same three frames are analysed again
 on this thread, with no flight and no browser (twice, the faster kept): the in-flight figures are
-also given as ratios to that reference, which compares the conditions on like work. Tick jitter: the standard deviation of the
+also given as ratios to that reference, which compares the conditions on like work. "Page held"
+counts the flights whose server was quiet (the vision first, ``groundstation.view.server``) both
+when frame 3 went in and when the decision came out. Tick jitter: the standard deviation of the
 runner's tick period (from the flight log's Tick times, in wall milliseconds) and its 99th
 percentile. ``--screenshots DIR`` also writes the pictures of docs/operator.md (a live flight just
 after its decision, and its replay).
@@ -365,8 +367,8 @@ def main(argv=None) -> int:
                           f"{v.get('wall_ms', float('nan')):.0f} ms wall, {v.get('cpu_ms', float('nan')):.0f} ms CPU, "
                           f"{v.get('queue_ms', float('nan')):.0f} ms waiting for a CPU (the same frames again: "
                           f"{ref.get('wall_ms', float('nan')):.0f} ms wall, {ref.get('cpu_ms', float('nan')):.0f} ms "
-                          f"CPU; {v.get('thread_ms', float('nan')):.0f} ms of it on the vision's thread; page "
-                          f"held {v.get('probe')}); tick period {mean:.2f} ms, "
+                          f"CPU); {v.get('thread_ms', float('nan')):.0f} ms CPU on the vision's own thread; page "
+                          f"held at frame 3 / at the decision: {v.get('probe')}; tick period {mean:.2f} ms, "
                           f"sd {sd:.2f} ms, p99 {p99:.2f} ms; frames sent {r['server']['frames_sent']}, drawn "
                           f"{r['frames_drawn']}; server {r['server_cpu_s'] or 0:.1f} s CPU, browser "
                           f"{r['browser_cpu_s']:.1f} s CPU; process {r['cpu_s']:.1f} s CPU in {r['wall_s']:.0f} s",
@@ -390,6 +392,7 @@ def main(argv=None) -> int:
                 "wall": [v.get("wall_ms") for v in first], "cpu": [v.get("cpu_ms") for v in first],
                 "queue": [v.get("queue_ms") for v in first], "sd": sds, "p99": p99s,
                 "wall_ratio": ratio("wall_ms"), "cpu_ratio": ratio("cpu_ms"),
+                "held": sum(1 for v in first if v.get("probe") == (True, True)),
                 "period": [_stats(r["periods_ms"])[0] for r in rs],
                 "sent": sum(r["server"]["frames_sent"] for r in rs), "drawn": sum(r["frames_drawn"] for r in rs),
                 "states": sum(r["server"]["states_sent"] for r in rs),
@@ -415,15 +418,17 @@ def main(argv=None) -> int:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     ratio_lines = [
-        "| dashboard | decision wall / the same frames again | decision CPU / the same frames again |",
-        "| --- | --- | --- |",
+        "| dashboard | decision wall / the same frames again | decision CPU / the same frames again "
+        "| page held from frame 3 to the decision (flights) |",
+        "| --- | --- | --- | --- |",
     ]
     for name, a in (("closed (served, no browser)", c), ("open (headless chromium)", o)):
         lines.append(f"| {name} | {a['n']} ({a['decided']}) | {_spread(a['wall'], '.0f')} | {_spread(a['cpu'], '.0f')} "
                      f"| {_spread(a['queue'], '.0f')} | {_spread(a['period'], '.2f')} | {_spread(a['sd'], '.2f')} "
                      f"| {_spread(a['p99'], '.1f')} | {a['sent']} / {a['drawn']} | {a['states']} "
                      f"| {_spread(a['server_cpu'], '.1f')} | {_spread(a['browser_cpu'], '.1f')} |")
-        ratio_lines.append(f"| {name} | {_spread(a['wall_ratio'], '.2f')} | {_spread(a['cpu_ratio'], '.2f')} |")
+        ratio_lines.append(f"| {name} | {_spread(a['wall_ratio'], '.2f')} | {_spread(a['cpu_ratio'], '.2f')} "
+                           f"| {a['held']} of {a['n']} |")
     d_wall, d_cpu, d_sd, d_p99 = diff("wall"), diff("cpu"), diff("sd"), diff("p99")
     d_rwall, d_rcpu = diff("wall_ratio"), diff("cpu_ratio")
     under = {k: v is not None and v < 5.0 for k, v in (("wall", d_wall), ("cpu", d_cpu), ("sd", d_sd),
