@@ -69,3 +69,31 @@ def test_the_reference_decision_analyses_the_flights_three_frames_again(tmp_path
     assert ref["cpu_ms"] > 0 and ref["wall_ms"] > 0
     (tmp_path / "flight.jsonl").write_text(json.dumps(lines[0]) + "\n")
     assert dashboard.reference_decision(tmp_path) is None      # no three frames: nothing to compare with
+
+
+def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
+    import hilrig.bench
+
+    order, recorded = [], {}
+
+    def fake_flight(scenario, folder, *, speed, browser=None, shots=None, stop_after=None):
+        cond = "open" if browser is not None else "closed"
+        order.append(cond)
+        n = len(order)
+        cpu = 150.0 if cond == "closed" else 153.0
+        return {"ok": True, "outcome": "landed", "wall_s": 40.0, "cpu_s": 12.0, "after_frame3_ms": [300.0],
+                "vision": [{"wall_ms": 300.0 + n, "cpu_ms": cpu, "thread_ms": 120.0, "queue_ms": 10.0,
+                            "probe": (True, True)}],
+                "reference": {"wall_ms": 200.0, "cpu_ms": 150.0, "queue_ms": 0.0}, "periods_ms": [40.0, 41.0, 39.0],
+                "frames_drawn": 10 if cond == "open" else 0, "busy_seen": 1,
+                "server": {"frames_sent": 10 if cond == "open" else 0, "frames_encoded": 10, "encode_s": 0.02,
+                           "states_sent": 5, "quiet_s": 1.0},
+                "server_cpu_s": 0.4, "browser_cpu_s": 4.0 if cond == "open" else 0.0}
+
+    monkeypatch.setattr(dashboard, "fly_once", fake_flight)
+    monkeypatch.setattr(hilrig.bench, "record", lambda name, command, text: recorded.update(text=text))
+    assert dashboard.main(["--pairs", "2"]) == 0
+    assert order == ["closed", "open", "open", "closed"]      # the order alternates from pair to pair
+    text = recorded["text"]
+    assert "decision CPU yes" in text and "+2.0 % CPU time" in text
+    assert "| closed (served, no browser) | 2 (2) |" in text and "2 of 2" in text
