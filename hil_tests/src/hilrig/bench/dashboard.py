@@ -3,7 +3,7 @@ served but no browser on it ("closed") and with a headless chromium showing it t
 ("open"), in the same run: the vision's decision time after frame 3 (wall and CPU), the runner's
 tick jitter, what the server sent and what the server and the browser cost.
 
-    .venv/bin/python -m hilrig.bench dashboard [--scenario side-1-left-d0] [--speed 1.0] [--pairs 3]
+    .venv/bin/python -m hilrig.bench dashboard [--scenario side-1-left-d0] [--speed 1.0] [--pairs 4]
                                                [--stop-after 3] [--screenshots docs]
 
 Flights come in pairs, closed and open, the order alternating from pair to pair (closed-open,
@@ -319,7 +319,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilrig.bench dashboard", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="side-1-left-d0")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default %(default)s)")
-    p.add_argument("--pairs", type=int, default=3, help="closed/open flight pairs (default %(default)s)")
+    p.add_argument("--pairs", type=int, default=4, help="closed/open flight pairs (default %(default)s)")
     p.add_argument("--stop-after", type=float, default=3.0, metavar="S",
                    help="land S mission seconds after the decision; 0: fly to the goal (default %(default)s)")
     p.add_argument("--screenshots", metavar="DIR", help="also write docs/operator.md's pictures into DIR")
