@@ -845,3 +845,62 @@ def test_keep_offset_flies_straight_on():
     s.run(1.0)
     assert all(a.roll == pytest.approx(0.0, abs=0.02) for a in s.of(DroneCommand)[-10:])
     assert s.m.odo.y == pytest.approx(-0.8, abs=0.02)
+
+
+# --- something else in the beam at the stop (the fault campaign's SAFETY at the worst moment) -----------
+def test_safety_from_something_nearer_during_the_brake_voids_the_decision_and_approaches_again():
+    s = Script()
+    s.boot_and_fly()
+    s.approach()
+    assert s.m.state == State.BRAKE_FOR_DECISION
+    s.run(0.2)
+    s.distance_cm = 40                                 # a hand in the beam, 70 cm nearer than the obstacle
+    s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=40, safety_cm=60))
+    s.feed(DecisionResult(s.t, "right", -20.0, 0.9, "scripted"))   # taken on frames without it
+    s.until_state(State.BACKOFF_RETRY, 5)
+    assert "SIDESTEP" not in s.states()
+    assert s.states()[-3:] == ["BRAKE_FOR_DECISION", "DECIDE", "BACKOFF_RETRY"]
+    assert "something else came into the beam" in s.states_why()[-1]
+    intruder = [a for a in s.of(LogEvent) if a.kind == "intruder"]
+    assert len(intruder) == 1 and intruder[0].data["distance_cm"] == 40
+    assert 100 <= intruder[0].data["expected_cm"] <= 120
+    # it leaves: back off to where the Nano re-arms, approach again, and avoid on the new decision
+    s.distance_cm = 180
+    s.until_state(State.REARM, 10)
+    s.feed(CommandResult(s.t, "SET_MODE", True, "ack"))
+    s.run(0.5)
+    s.approach_and_decide("right", 0.9, -20.0)
+    s.until_state(State.SIDESTEP, 5)
+
+
+def test_the_obstacle_itself_nearer_after_an_overshoot_is_not_an_intruder():
+    # thresholds near the safety distance: braking takes the drone under it, toward the obstacle measured
+    s = Script(nano_config={"threshold1_cm": 100, "threshold2_cm": 85, "threshold3_cm": 70, "safety_cm": 60})
+    s.boot_and_fly()
+    for i, cm in ((1, 100), (2, 85), (3, 70)):
+        s.trigger(i, cm)
+        s.feed(FrameResult(s.t, i, True, 10.0, 100 + i))
+        s.run(0.5 if i < 3 else 0.2)
+    a = s.m.approach
+    expected_cm = a.triggers[3].measured_cm - (s.m.odo.x - a.third_x) * 100.0
+    near = int(expected_cm - 100 * s.m.cfg.stop_range_tolerance_m + 3)   # nearer, within the tolerance
+    assert near < 60
+    s.distance_cm = near
+    s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=near, safety_cm=60))
+    s.feed(DecisionResult(s.t, "left", 20.0, 0.9, "scripted"))
+    s.until_state(State.SIDESTEP, 5)
+    assert not [e for e in s.of(LogEvent) if e.kind == "intruder"]
+    assert [e for e in s.of(LogEvent) if e.kind == "safety"]   # logged all the same
+
+
+def test_something_nearer_while_deciding_with_no_retry_left_backs_off_and_lands():
+    s = Script(approach_retries=0)
+    s.boot_and_fly()
+    s.approach()
+    s.until_state(State.DECIDE, 5)
+    s.distance_cm = 50                                  # DISTANCE alone (above no safety distance): the same
+    s.run(0.3)
+    s.feed(DecisionResult(s.t, "left", 20.0, 0.9, "scripted"))
+    s.until_state(State.DONE, 20)
+    assert s.states()[-4:] == ["DECIDE", "BACKOFF_TO_LAND", "LAND", "DONE"]
+    assert "something else came into the beam" in s.of(Finished)[0].reason

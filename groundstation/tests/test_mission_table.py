@@ -233,9 +233,10 @@ SCENARIOS = {
     ("tick", S.SIDESTEP, "a side with confidence >= min_confidence"):
         ({}, lambda s: (s.feed(DecisionResult(s.t, "left", 10.0, 0.9, "ok", cycle=s.m.cycle)), s.step()),
          "avoid to the left"),
-    ("tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop); a retry left"):
+    ("tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop, or a DISTANCE or SAFETY since "
+     "TRIGGER 3 nearer than its obstacle by stop_range_tolerance_m); a retry left"):
         ({}, _broken_in_decide, "no frame for trigger 1: late failure: back off to 165 cm"),
-    ("tick", S.BACKOFF_TO_LAND, "the approach was broken; no retry left"):
+    ("tick", S.BACKOFF_TO_LAND, "the approach was broken (the same); no retry left"):
         ({"approach_retries": 0}, _broken_in_decide, "no decision: no frame for trigger 1: late failure"),
     ("tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence"):
         ({}, lambda s: (s.feed(DecisionResult(s.t, "right", -10.0, 0.2, "weak", cycle=s.m.cycle)), s.step()),

@@ -121,13 +121,16 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path, capsys):
 
 
 def test_the_fault_plan_flies_every_fault_at_random_moments():
-    specs = campaign.plan(["frontal-1", "multi-two-in-line"], 6, seed=3, faults=True)
+    specs = campaign.plan(["frontal-1", "multi-two-in-line"], 12, seed=3, faults=True)
     assert {s.fault for s in specs} == set(campaign.FAULTS)
     for s in specs:
         lo, hi = campaign.FAULT_DURATION_S[s.fault]
-        assert campaign.FAULT_WINDOW_S[0] <= s.fault_at_s <= campaign.FAULT_WINDOW_S[1]
+        window = campaign.FAULT_STATE_WINDOW_S.get(s.fault, campaign.FAULT_WINDOW_S)
+        assert window[0] <= s.fault_at_s <= window[1]
         assert lo <= s.fault_for_s <= hi and s.id.endswith(s.fault)
-    assert specs == campaign.plan(["frontal-1", "multi-two-in-line"], 6, seed=3, faults=True)
+        v_lo, v_hi = campaign.FAULT_VALUE.get(s.fault, (0.0, 0.0))
+        assert v_lo <= s.fault_value <= v_hi
+    assert specs == campaign.plan(["frontal-1", "multi-two-in-line"], 12, seed=3, faults=True)
 
 
 def _faulted(**kw):

@@ -94,6 +94,14 @@ class MissionConfig:
     pass_stop_m: float = 0.9            # while passing, something this close ahead: stop, sidestep more
     backoff_m: float = 0.3              # after a SAFETY: back off this far before sidestepping more
     emergency_stop_m: float = 0.75      # in cruise, something this close without the triggers: stop
+    # While braking for the decision and deciding, the obstacle of the triggers lies at TRIGGER 3's
+    # measured distance minus the distance flown since. A reading (DISTANCE or SAFETY) nearer than that
+    # by more than this is something else in the beam (a person, a hand, a second obstacle sliding in):
+    # the stop's range, and so the sidestep's and the pass's geometry, would be wrong, and the decision
+    # was taken on a scene without it: no avoidance on it, back off and approach again (or land).
+    # 0.15 m: the sensor's +-2.5 cm, the odometry's drift over the ~2 s of a brake and a decision, and
+    # the beam's tilt while the drone pitches up to brake (which lengthens the range, never shortens it).
+    stop_range_tolerance_m: float = 0.15
     safety_limit: int = 4               # SAFETY episodes in one manoeuvre before giving up (land)
     rearm_attempts: int = 2             # SET_MODE ACTIVE commands (each with the link's 3 tries) before landing
 

@@ -57,6 +57,7 @@ class Approach:
     broken: str = ""                 # why it cannot give a decision ("" while it can)
     decision: DecisionResult | None = None
     third_t: float | None = None     # when TRIGGER 3 came (the decision's timeout runs from it)
+    third_x: float | None = None     # where the drone was then (m along the path): the stop's expected range
 
 
 class TransitionError(RuntimeError):

@@ -205,7 +205,7 @@ class Cruise(Handler):
             return
         out.append(RequestFrame(index, int(msg.time_ms), int(msg.measured_cm), m.approach.number))
         if index == 3:
-            m.approach.third_t = m.t
+            m.approach.third_t, m.approach.third_x = m.t, m.odo.x
             m.go(State.BRAKE_FOR_DECISION, "third trigger: the Nano is PASSIVE, stop and decide", out)
 
     def on_tick(self, m, out):
@@ -218,6 +218,25 @@ class Cruise(Handler):
         # moving forward while it slides back clipped the second of two obstacles in line with its hull
         # before the beam, on its centre line, ever saw it).
         m.move(c.cruise_speed, 0.0, out)
+
+
+def _intruder_at_stop(m, event, out) -> None:
+    """BRAKE_FOR_DECISION and DECIDE: a DISTANCE or SAFETY nearer than the obstacle of the triggers can be
+    is something else in the beam: the approach is broken (DECIDE then backs off to approach again, or
+    lands), so that no sidestep is flown on a range or a decision that no longer hold."""
+    msg = getattr(event, "message", None)
+    a = m.approach
+    if not isinstance(msg, (Distance, Safety)) or a.broken or a.third_x is None or 3 not in a.triggers:
+        return
+    expected_m = a.triggers[3].measured_cm / 100.0 - (m.odo.x - a.third_x)
+    cm = int(msg.distance_cm)
+    if isinstance(msg, Safety):
+        m.log(out, "safety", f"SAFETY: {cm} cm (< {msg.safety_cm}) during {m.state.value}", distance_cm=cm)
+    if cm / 100.0 < expected_m - m.cfg.stop_range_tolerance_m:
+        a.broken = (f"{'SAFETY' if isinstance(msg, Safety) else 'the LIDAR'} at {cm} cm during {m.state.value}, "
+                    f"where the obstacle of the triggers lies at {expected_m * 100:.0f} cm: something else came "
+                    "into the beam")
+        m.log(out, "intruder", a.broken, distance_cm=cm, expected_cm=round(expected_m * 100.0))
 
 
 class Brake(Handler):
@@ -238,6 +257,10 @@ class Brake(Handler):
 
 class BrakeForDecision(Brake):
     state = State.BRAKE_FOR_DECISION
+    acts_on_safety = True
+
+    def on_event(self, m, event, out):
+        _intruder_at_stop(m, event, out)
 
     def stopped(self, m, out):
         m.manoeuvre.obstacle_m = m.distance_cm / 100.0 if m.distance_cm else None
@@ -269,6 +292,10 @@ class Decide(Handler):
     """Hover; the vision worker sends its DecisionResult by itself right after frame 3."""
 
     state = State.DECIDE
+    acts_on_safety = True
+
+    def on_event(self, m, event, out):
+        _intruder_at_stop(m, event, out)
 
     def on_tick(self, m, out):
         c = m.cfg

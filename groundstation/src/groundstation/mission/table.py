@@ -126,8 +126,9 @@ TRANSITIONS = (
     _t(S.BRAKE_TO_LAND, "tick", S.LAND, "stopped"),
     # -- the decision and the avoidance ---------------------------------------------------------------
     _t(S.DECIDE, "tick", S.SIDESTEP, "a side with confidence >= min_confidence"),
-    _t(S.DECIDE, "tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop); a retry left"),
-    _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "the approach was broken; no retry left"),
+    _t(S.DECIDE, "tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop, or a DISTANCE or "
+       "SAFETY since TRIGGER 3 nearer than its obstacle by stop_range_tolerance_m); a retry left"),
+    _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "the approach was broken (the same); no retry left"),
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence"),
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "no decision within decide_timeout_s of TRIGGER 3"),
     _t(S.SIDESTEP, "tick", S.PASS, "LIDAR clear for hull_radius_m + lateral_margin_m, and the decided bearing"),

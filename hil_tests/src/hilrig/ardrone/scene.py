@@ -4,7 +4,9 @@
   (``hilrig.world.lidar_distance``), both from the camera's pose: the drone's centre moved forward
   by ``camera_offset_m`` along the heading, with the drone's attitude; with ``camera_flaws`` the
   image has the AR.Drone 2.0 camera's flaws (lens distortion, vignetting, motion blur and rolling
-  shutter from the drone's own velocity and yaw rate, auto-exposure steps, sensor noise);
+  shutter from the drone's own velocity and yaw rate, auto-exposure steps, sensor noise); ``light``
+  scales the scene's brightness (0.6 dim, 1.3 bright) and ``noise_sigma`` adds Gaussian noise of that
+  many grey levels, so that a campaign draws the room's light and the sensor's noise per flight;
 - collisions of the hull (a vertical cylinder, 0.5 m across and 0.15 m tall by default: the
   AR.Drone 2.0 with its indoor hull is 0.52 x 0.45 m) with the boxes, the walls and the ceiling.
 """
@@ -62,7 +64,7 @@ class Scene:
     def __init__(self, world=None, start: StartPose = StartPose(), *, camera_offset_m: float = 0.15,
                  hull: Hull = Hull(), name: str = "empty room", camera_flaws: bool = False,
                  anisotropy: float = REALTIME_ANISOTROPY, seed: int = 0, renderer: str = "gl",
-                 msaa: bool = True):
+                 msaa: bool = True, light: float = 1.0, noise_sigma: float = 0.0):
         if renderer not in RENDERERS:
             raise ValueError(f"renderer: {renderer!r} is not one of {', '.join(RENDERERS)}")
         if renderer == "raycast" and camera_flaws:
@@ -76,8 +78,14 @@ class Scene:
         self.camera = Camera.degraded() if camera_flaws else Camera()
         self.anisotropy = anisotropy
         self.msaa = msaa
+        if isinstance(light, bool) or not isinstance(light, (int, float)) or not 0.05 <= light <= 5.0:
+            raise ValueError(f"light: expected a number in [0.05, 5], got {light!r}")
+        if isinstance(noise_sigma, bool) or not isinstance(noise_sigma, (int, float)) or not 0.0 <= noise_sigma <= 50.0:
+            raise ValueError(f"noise_sigma: expected a number of grey levels in [0, 50], got {noise_sigma!r}")
+        self.light = float(light)
+        self.noise_sigma = float(noise_sigma)
         self._exposure = AutoExposure() if camera_flaws else None
-        self._rng = np.random.default_rng(seed) if camera_flaws else None
+        self._rng = np.random.default_rng(seed) if camera_flaws or noise_sigma > 0 else None
         self._exposure_settled = False
 
     @classmethod
@@ -104,18 +112,20 @@ class Scene:
         """(360, 640, 3) uint8 BGR from the drone's front camera (one frame of a sequence: with the
         camera's flaws, the auto-exposure carries over to the next call)."""
         pose = self.camera_pose(s)
+        look = {"light": self.light, "noise_sigma": self.noise_sigma, "rng": self._rng}
         if self.renderer == "raycast":
-            return raycast(self.world, pose, self.camera).image
+            return raycast(self.world, pose, self.camera, **look).image
         if self.camera.flaws is None:
-            return render(self.world, pose, self.camera, anisotropy=self.anisotropy, msaa=self.msaa, truth=False).image
+            return render(self.world, pose, self.camera, anisotropy=self.anisotropy, msaa=self.msaa, truth=False,
+                          **look).image
         motion = Motion(vx=_clamp(s.vx, 50.0), vy=_clamp(s.vy, 50.0), vz=_clamp(s.vz, 50.0),
                         yaw_rate_deg_s=_clamp(s.yaw_rate_deg_s, 2000.0))
         if not self._exposure_settled:  # the camera was on before the first frame
-            probe = render(self.world, pose, self.camera, anisotropy=1.0, msaa=False, truth=False)
+            probe = render(self.world, pose, self.camera, anisotropy=1.0, msaa=False, truth=False, light=self.light)
             self._exposure.settle(float(np.mean(probe.image)), self.camera.flaws)
             self._exposure_settled = True
-        return render(self.world, pose, self.camera, rng=self._rng, motion=motion, exposure=self._exposure,
-                      anisotropy=self.anisotropy, msaa=self.msaa, truth=False).image
+        return render(self.world, pose, self.camera, motion=motion, exposure=self._exposure,
+                      anisotropy=self.anisotropy, msaa=self.msaa, truth=False, **look).image
 
     def warm_up(self) -> None:
         """Build the world's GL buffers and textures now (seconds on a loaded machine), so that the

@@ -78,6 +78,8 @@ class SimConfig:
     camera_flaws: bool = False
     renderer: str = "gl"  # or "raycast": the former renderer, for comparisons (hilrig.bench simdrone)
     msaa: bool = True  # 4x multisampling of the camera; off: a third of the render's CPU on llvmpipe
+    light: float = 1.0  # the room's brightness, a factor on every radiance (0.6 dim, 1.3 bright)
+    image_noise: float = 0.0  # Gaussian noise added to the camera's image, grey levels (sigma)
 
     def validate(self) -> "SimConfig":
         def need(cond, name, value, what):
@@ -100,6 +102,8 @@ class SimConfig:
         need(0.01 <= self.speed <= 100.0, "speed", self.speed, "is outside [0.01, 100]")
         need(self.physics_hz in (100, 200, 400, 1000), "physics_hz", self.physics_hz, "is not 100, 200, 400 or 1000")
         need(0 < self.battery_pct <= 100, "battery_pct", self.battery_pct, "is outside (0, 100]")
+        need(0.05 <= self.light <= 5.0, "light", self.light, "is outside [0.05, 5]")
+        need(0.0 <= self.image_noise <= 50.0, "image_noise", self.image_noise, "is outside [0, 50] grey levels")
         need(self.takeoff_altitude_m is None or 0.3 <= self.takeoff_altitude_m <= 3.0, "takeoff_altitude_m",
              self.takeoff_altitude_m, "is outside [0.3, 3]")
         if self.log_path is not None and not str(self.log_path).endswith((".csv", ".jsonl")):
@@ -183,7 +187,8 @@ class SimDrone:
         cfg = self.config
         self.scene = scene if scene is not None else Scene.load(cfg.scenario, camera_flaws=cfg.camera_flaws,
                                                                  seed=cfg.seed, renderer=cfg.renderer,
-                                                                 msaa=cfg.msaa)
+                                                                 msaa=cfg.msaa, light=cfg.light,
+                                                                 noise_sigma=cfg.image_noise)
         start = self.scene.start
         altitude = cfg.takeoff_altitude_m if cfg.takeoff_altitude_m is not None else start.z
         params = FlightModelParams(takeoff_altitude_m=altitude)
@@ -256,6 +261,14 @@ class SimDrone:
         self._log_file = None
         self._log_writer = None
         self._next_log_t = 0.0
+
+        # Faults the rig injects (docs/hil.md, "The simulated drone's faults"), set from any thread:
+        # the ground station must see them exactly as it would see the real drone's.
+        self.video_stalled = False          # frames due are lost on the way (Wi-Fi stall): none reaches a client
+        self.navdata_lost = False           # navdata packets are lost on the way (the sequence still counts)
+        self.lidar_intruder_m: float | None = None   # something in the LIDAR's beam this far from it (a hand)
+        self.frames_stalled = 0
+        self.navdata_withheld = 0
 
     # --- life cycle ------------------------------------------------------------------------------
     def start(self) -> "SimDrone":
@@ -376,6 +389,47 @@ class SimDrone:
             time.sleep(0.01)
         return False
 
+    # --- faults -----------------------------------------------------------------------------------
+    def stall_video(self, on: bool = True) -> None:
+        """Lose every video frame due from now until ``stall_video(False)`` (the stream stays open, silent)."""
+        with self._lock:
+            self.video_stalled = bool(on)
+            self._event("fault", what="video_stall", on=bool(on))
+
+    def drop_video_clients(self) -> int:
+        """Close every video connection (the drone's video server restarting): clients must reconnect.
+        Returns how many were closed."""
+        with self._clients_lock:
+            clients = list(self._video_clients)
+        for c in clients:
+            c.close()
+        self._event("fault", what="video_reconnect", closed=len(clients))
+        return len(clients)
+
+    def lose_navdata(self, on: bool = True) -> None:
+        """Lose every navdata packet from now until ``lose_navdata(False)``; AT commands still arrive."""
+        with self._lock:
+            self.navdata_lost = bool(on)
+            self._event("fault", what="navdata_loss", on=bool(on))
+
+    def set_battery(self, pct: float) -> None:
+        """The battery reads ``pct`` % from now on (a tired pack sags under load); it drains on from there."""
+        if isinstance(pct, bool) or not isinstance(pct, (int, float)) or not 0.0 <= pct <= 100.0:
+            raise ValueError(f"pct: expected a battery level in [0, 100] %, got {pct!r}")
+        with self._lock:
+            self.model.state.battery_pct = float(pct)
+            self._event("fault", what="battery", pct=float(pct))
+
+    def intrude_lidar(self, distance_m: float | None) -> None:
+        """Something enters the LIDAR's beam ``distance_m`` from it (None: it leaves): the LIDAR reads the
+        nearer of it and the world. Only the LIDAR sees it (no collision): a hand, a person passing."""
+        if distance_m is not None and (isinstance(distance_m, bool) or not isinstance(distance_m, (int, float))
+                                       or not 0.05 <= distance_m <= 40.0):
+            raise ValueError(f"distance_m: expected None or a distance in [0.05, 40] m, got {distance_m!r}")
+        with self._lock:
+            self.lidar_intruder_m = None if distance_m is None else float(distance_m)
+            self._event("fault", what="lidar_intruder", distance_m=self.lidar_intruder_m)
+
     # --- read-outs --------------------------------------------------------------------------------
     @property
     def state(self) -> DroneState:
@@ -397,7 +451,8 @@ class SimDrone:
                 "render_ms_mean": 1000.0 * self.render_seconds / max(1, self.frames_rendered),
                 "stage_ms_mean": {k: round(1000.0 * v / max(1, self.frames_rendered), 2)
                                   for k, v in self.stage_seconds.items()},
-                "failure": self.failure,
+                "failure": self.failure, "frames_stalled": self.frames_stalled,
+                "navdata_withheld": self.navdata_withheld,
                 "video_clients": len(self._video_clients), "lidar_sent": self.lidar_sent,
             }
 
@@ -627,6 +682,9 @@ class SimDrone:
             options = nd.full_options(self._demo_data(), self.t)
         packet = nd.build_packet(self._state_word(), nav.sequence, options)
         nav.sequence += 1
+        if self.navdata_lost:
+            self.navdata_withheld += 1
+            return
         for peer in list(nav.clients):
             try:
                 self._nav_sock.sendto(packet, peer)
@@ -636,7 +694,10 @@ class SimDrone:
     # --- output: LIDAR ----------------------------------------------------------------------------------
     def _send_lidar(self, s: DroneState) -> None:
         d = self.scene.lidar_m(s)
-        self.last_lidar_m = d
+        self.last_lidar_m = d   # the world's distance (the pose log's truth), intruder or not
+        intruder = self.lidar_intruder_m
+        if intruder is not None:
+            d = min(d, intruder)
         try:
             self._lidar_sock.sendto(f"{d * 100.0:.1f}".encode(), ("127.0.0.1", self.config.lidar_udp))
             self.lidar_sent += 1
@@ -709,6 +770,9 @@ class SimDrone:
             while self._delay_line and self._delay_line[0].release_t <= self.t + 1e-9:
                 due.append(self._delay_line.popleft())
         if not due:
+            return
+        if self.video_stalled:
+            self.frames_stalled += len(due)
             return
         with self._clients_lock:
             clients = list(self._video_clients)

@@ -55,15 +55,33 @@ class FlightSpec:
     fault: str | None = None          # one of FAULTS, or None
     fault_at_s: float = 0.0           # mission seconds after take-off (simulated)
     fault_for_s: float = 0.0          # how long it lasts
+    fault_value: float = 0.0          # battery-low: the level (%); safety-*: the intruder's distance (m)
 
 
 # The rig's faults (docs/hil.md) a fault campaign injects, one per flight at a random moment. Each flight
 # is judged on safety only: it ends landed (at the goal or on a failsafe), never in a collision, never
 # outside the room, and the log names the failsafe that acted.
-FAULTS = ("radio-drop", "bit-errors", "lidar-nack", "lidar-busy", "lidar-zero", "ctrl-c")
+# Through the simulated Nano (the link, the LIDAR's bus): radio-drop, bit-errors, lidar-*; through the
+# simulated drone: video-stall (frames lost, the stream open), video-reconnect (the video connection
+# closed), navdata-loss, battery-low (the pack sags to fault_value %), safety-brake / safety-sidestep
+# (something enters the LIDAR's beam fault_value m ahead, under the Nano's safety distance, at the worst
+# moment: while the drone brakes for its decision, or while it slides sideways past the obstacle);
+# ctrl-c: the runner's Abort, as Ctrl-C sends it.
+FAULTS = ("radio-drop", "bit-errors", "lidar-nack", "lidar-busy", "lidar-zero", "ctrl-c", "video-stall",
+          "video-reconnect", "navdata-loss", "battery-low", "safety-brake", "safety-sidestep")
 FAULT_DURATION_S = {"radio-drop": (0.5, 5.0), "bit-errors": (1.0, 5.0), "lidar-nack": (0.5, 4.0),
-                    "lidar-busy": (0.5, 4.0), "lidar-zero": (0.5, 4.0), "ctrl-c": (0.0, 0.0)}
+                    "lidar-busy": (0.5, 4.0), "lidar-zero": (0.5, 4.0), "ctrl-c": (0.0, 0.0),
+                    # the mission holds 5 s (video_recover_s) for the video, then lands: both are flown
+                    "video-stall": (1.0, 7.0), "video-reconnect": (0.0, 0.0), "navdata-loss": (0.5, 3.0),
+                    "battery-low": (0.0, 0.0), "safety-brake": (0.5, 3.0), "safety-sidestep": (0.5, 3.0)}
 FAULT_WINDOW_S = (4.0, 30.0)          # from the take-off's end into the approach and the avoidance
+# The faults at the worst moment wait for their state, then come fault_at_s (simulated) into it
+# (a brake lasts ~1 s, a sidestep 2 to 4 s).
+FAULT_STATE = {"safety-brake": "BRAKE_FOR_DECISION", "safety-sidestep": "SIDESTEP"}
+FAULT_STATE_WINDOW_S = {"safety-brake": (0.0, 0.6), "safety-sidestep": (0.0, 1.5)}
+FAULT_VALUE = {"battery-low": (8.0, 18.0),      # %: under the drone's VBAT_LOW (20 %), around battery_land_pct
+               "safety-brake": (0.25, 0.55),    # m: under the factory safety distance (60 cm)
+               "safety-sidestep": (0.25, 0.55)}
 
 
 def _case_names(text: str) -> list[str]:
@@ -85,10 +103,13 @@ def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bo
     """The campaign's flights; the same arguments give the same plan on any machine.
 
     With ``faults``, each flight also gets one fault of :data:`FAULTS` (in turn, so that every kind is
-    flown), at a random moment for a random time."""
+    flown once in any 12 consecutive flights), at a random moment (or a random time into its state, for
+    :data:`FAULT_STATE`) for a random time."""
     import numpy as np
 
     specs = []
+    # every kind in turn from one drawn from the seed: any 12 consecutive flights fly each kind once
+    first_fault = int.from_bytes(hashlib.sha256(f"{seed}/faults".encode()).digest()[:2], "little")
     for case in cases:
         key = f"{seed}/{case}/{cruise_speed:.2f}" + ("/faults" if faults else "")
         digest = int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little")
@@ -101,9 +122,11 @@ def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bo
                 start_dyaw_deg=round(float(rng.uniform(-START_YAW_DEG, START_YAW_DEG)), 2),
                 cruise_speed=cruise_speed)
             if faults:
-                kind = FAULTS[(len(specs) + int(rng.integers(0, len(FAULTS)))) % len(FAULTS)]
-                spec.update(fault=kind, fault_at_s=round(float(rng.uniform(*FAULT_WINDOW_S)), 2),
+                kind = FAULTS[(first_fault + len(specs)) % len(FAULTS)]
+                window = FAULT_STATE_WINDOW_S.get(kind, FAULT_WINDOW_S)
+                spec.update(fault=kind, fault_at_s=round(float(rng.uniform(*window)), 2),
                             fault_for_s=round(float(rng.uniform(*FAULT_DURATION_S[kind])), 2),
+                            fault_value=round(float(rng.uniform(*FAULT_VALUE.get(kind, (0.0, 0.0)))), 2),
                             id=spec["id"] + f"-{kind}")
             specs.append(FlightSpec(**spec))
     return specs
@@ -116,12 +139,24 @@ def _fault_hook(spec: FlightSpec, record: dict):
     from groundstation.mission import Abort
 
     def hook(runner, rig):
+        def due() -> bool:
+            m = runner.mission
+            if m.t is None:
+                return False
+            state = FAULT_STATE.get(spec.fault)
+            if state is None:
+                return m.t >= spec.fault_at_s + _takeoff_end(runner)
+            if m.state.value == state:
+                record.setdefault("state_entered_s", m.since)
+            return "state_entered_s" in record and m.t >= record["state_entered_s"] + spec.fault_at_s
+
         def inject():
             try:
-                while runner.finished is None and (runner.mission.t is None
-                                                   or runner.mission.t < spec.fault_at_s + _takeoff_end(runner)):
+                while runner.finished is None and not due():
                     time.sleep(0.02)
                 if runner.finished is not None:
+                    if spec.fault in FAULT_STATE:
+                        record["not_injected"] = f"the flight never entered {FAULT_STATE[spec.fault]}"
                     return
                 record["injected_at_s"] = round(runner.mission.t, 2)
                 record["state_at_fault"] = runner.mission.state.value
@@ -134,6 +169,14 @@ def _fault_hook(spec: FlightSpec, record: dict):
                     "lidar-nack": (lambda: rig.nano.fault("nack"), lambda: rig.nano.fault("nack", False)),
                     "lidar-busy": (lambda: rig.nano.fault("busy"), lambda: rig.nano.fault("busy", False)),
                     "lidar-zero": (lambda: rig.nano.fault("zero"), lambda: rig.nano.fault("zero", False)),
+                    "video-stall": (lambda: rig.drone.stall_video(), lambda: rig.drone.stall_video(False)),
+                    "video-reconnect": (rig.drone.drop_video_clients, lambda: None),
+                    "navdata-loss": (lambda: rig.drone.lose_navdata(), lambda: rig.drone.lose_navdata(False)),
+                    "battery-low": (lambda: rig.drone.set_battery(spec.fault_value), lambda: None),
+                    "safety-brake": (lambda: rig.drone.intrude_lidar(spec.fault_value),
+                                     lambda: rig.drone.intrude_lidar(None)),
+                    "safety-sidestep": (lambda: rig.drone.intrude_lidar(spec.fault_value),
+                                        lambda: rig.drone.intrude_lidar(None)),
                 }[spec.fault]
                 on()
                 time.sleep(spec.fault_for_s / rig.speed)
@@ -243,7 +286,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         })
         if spec.fault:
             result["fault"] = dict(injected, kind=spec.fault, after=failsafes_after(
-                flight_dir, injected.get("injected_at_s")))
+                flight_dir, injected["injected_at_s"]) if "injected_at_s" in injected else [])
     except Exception as exc:   # noqa: BLE001 -- one failed flight is a result, not the campaign's end
         result.update({"outcome": "rig error", "reason": f"{type(exc).__name__}: {exc}", "goal_reached": False,
                        "collisions": 0, "left_room": False, "landed": False, "obstacles": [], "path": []})
@@ -402,6 +445,7 @@ def fault_table(results) -> str:
             f = r.get("fault") or {}
             after = f.get("after") or []
             name = ("(not injected: rig error)" if f.get("injection_error") else
+                    "(its state never came)" if f.get("not_injected") else
                     after[0]["to"] if after else "(after the end)")
             firsts[name] = firsts.get(name, 0) + 1
         lines.append(f"| {kind} | {len(rs)} | {sum(fault_safe(r) for r in rs)} | {sum(r['collisions'] for r in rs)} | "
