@@ -40,6 +40,42 @@ def test_the_plan_depends_on_the_seed_only():
     assert [s for s in a if s.case == "frontal-1"] == campaign.plan(["frontal-1"], 3, seed=7)
 
 
+def test_the_plan_draws_the_light_the_noise_and_the_camera_and_the_flight_gets_them(tmp_path, monkeypatch):
+    specs = campaign.plan(["frontal-1", "multi-two-in-line", "side-1-left-d0"], 8, seed=5, degraded_share=0.5)
+    for s in specs:
+        assert campaign.LIGHT_RANGE[0] <= s.light <= campaign.LIGHT_RANGE[1]
+        assert campaign.IMAGE_NOISE_RANGE[0] <= s.image_noise <= campaign.IMAGE_NOISE_RANGE[1]
+        assert campaign.LIDAR_NOISE_RANGE_CM[0] <= s.lidar_noise_cm <= campaign.LIDAR_NOISE_RANGE_CM[1]
+        if s.camera_flaws:
+            for k, (lo, hi) in campaign.FLAW_RANGES.items():
+                assert lo <= s.camera_flaws[k] <= hi
+    degraded = [s for s in specs if s.camera_flaws]
+    assert 4 <= len(degraded) <= 20 and len({s.light for s in specs}) == len(specs)
+    # the share decides the camera only: every other draw stays
+    clean = campaign.plan(["frontal-1", "multi-two-in-line", "side-1-left-d0"], 8, seed=5, degraded_share=0.0)
+    assert not any(s.camera_flaws for s in clean)
+    assert [(s.seed, s.light, s.lidar_noise_cm) for s in clean] == [(s.seed, s.light, s.lidar_noise_cm) for s in specs]
+    # the flight hands them to the simulated drone and the simulated Nano
+    seen = {}
+
+    def fake_fly(scenario, out_dir, **kw):
+        seen.update(kw)
+        raise RuntimeError("not flown here")
+    import hilrig.closedloop
+
+    monkeypatch.setattr(hilrig.closedloop, "fly", fake_fly)
+    spec = degraded[0]
+    r = campaign.run_flight(__import__("dataclasses").asdict(spec), str(tmp_path), 0.5)
+    assert r["outcome"] == "rig error" and "not flown here" in r["reason"]
+    assert seen["nano_options"] == {"noise": spec.lidar_noise_cm}
+    assert seen["drone_options"] == {"light": spec.light, "image_noise": spec.image_noise,
+                                     "camera_flaws": spec.camera_flaws}
+    from hilrig.ardrone.scene import Scene
+
+    camera = Scene.load("frontal-1", camera_flaws=spec.camera_flaws).camera
+    assert camera.flaws.blur_subframes == 1 and camera.flaws.read_noise_dn == spec.camera_flaws["read_noise_dn"]
+
+
 @pytest.mark.parametrize("args, expected", [
     (["--trials", "0"], "--trials"),
     (["--parallel", "40"], "--parallel"),
@@ -47,6 +83,7 @@ def test_the_plan_depends_on_the_seed_only():
     (["--speed", "9"], "--speed"),
     (["--cruise-speeds", "2.0"], "--cruise-speeds: 2 m/s: cruise_speed"),
     (["--cruise-speeds", "fast"], "--cruise-speeds"),
+    (["--degraded-share", "1.5"], "--degraded-share"),
 ])
 def test_bad_arguments_are_one_line(args, expected, capsys, tmp_path):
     assert campaign.main([*args, "--out", str(tmp_path), "--doc", str(tmp_path / "c.md")]) == 1

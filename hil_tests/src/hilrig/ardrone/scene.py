@@ -62,7 +62,7 @@ class Scene:
     """The world, the start pose, and the three queries the simulator makes of them."""
 
     def __init__(self, world=None, start: StartPose = StartPose(), *, camera_offset_m: float = 0.15,
-                 hull: Hull = Hull(), name: str = "empty room", camera_flaws: bool = False,
+                 hull: Hull = Hull(), name: str = "empty room", camera_flaws: bool | dict = False,
                  anisotropy: float = REALTIME_ANISOTROPY, seed: int = 0, renderer: str = "gl",
                  msaa: bool = True, light: float = 1.0, noise_sigma: float = 0.0):
         if renderer not in RENDERERS:
@@ -75,7 +75,16 @@ class Scene:
         self.camera_offset_m = camera_offset_m
         self.hull = hull
         self.name = name
-        self.camera = Camera.degraded() if camera_flaws else Camera()
+        # camera_flaws: True for the AR.Drone 2.0's (CameraFlaws()), or a dict of CameraFlaws fields to change
+        if isinstance(camera_flaws, dict):
+            try:
+                self.camera = Camera.degraded(**camera_flaws)
+            except TypeError as exc:   # a field CameraFlaws does not have
+                raise ValueError(f"camera_flaws: {exc}") from None
+        elif isinstance(camera_flaws, bool):
+            self.camera = Camera.degraded() if camera_flaws else Camera()
+        else:
+            raise ValueError(f"camera_flaws: expected True, False or a dict of CameraFlaws fields, got {camera_flaws!r}")
         self.anisotropy = anisotropy
         self.msaa = msaa
         if isinstance(light, bool) or not isinstance(light, (int, float)) or not 0.05 <= light <= 5.0:
@@ -84,8 +93,9 @@ class Scene:
             raise ValueError(f"noise_sigma: expected a number of grey levels in [0, 50], got {noise_sigma!r}")
         self.light = float(light)
         self.noise_sigma = float(noise_sigma)
-        self._exposure = AutoExposure() if camera_flaws else None
-        self._rng = np.random.default_rng(seed) if camera_flaws or noise_sigma > 0 else None
+        flawed = self.camera.flaws is not None
+        self._exposure = AutoExposure() if flawed else None
+        self._rng = np.random.default_rng(seed) if flawed or noise_sigma > 0 else None
         self._exposure_settled = False
 
     @classmethod

@@ -75,7 +75,7 @@ class SimConfig:
     clock_offset_ms: int = 0  # added to PaVE timestamps (the drone's clock started before ours)
     # The AR.Drone 2.0 camera's flaws in the video (hilrig.world.CameraFlaws); off by default: the
     # motion blur's sub-frames cost four renders a frame, more than real time on 2 cores leaves.
-    camera_flaws: bool = False
+    camera_flaws: bool | dict = False  # or a dict of CameraFlaws fields (a campaign draws them per flight)
     renderer: str = "gl"  # or "raycast": the former renderer, for comparisons (hilrig.bench simdrone)
     msaa: bool = True  # 4x multisampling of the camera; off: a third of the render's CPU on llvmpipe
     light: float = 1.0  # the room's brightness, a factor on every radiance (0.6 dim, 1.3 bright)

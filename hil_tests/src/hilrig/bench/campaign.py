@@ -32,6 +32,19 @@ START_LATERAL_M = 0.10              # the take-off spot, +- (one hand's placing)
 START_YAW_DEG = 3.0                 # the take-off heading, +- (by eye)
 ADDRESS_BLOCK = 8                   # loopback hosts reserved per parallel slot (127.0.6.x): no two flights share
 FIRST_HOST = 100
+# The room and the sensors, drawn per flight: the light (a factor on every radiance: 0.6 a dim room, 1.3
+# a sunny one), Gaussian noise on the camera's image (grey levels), the LIDAR's noise (cm; the datasheet
+# says +-2.5 cm), and on a share of the flights the AR.Drone 2.0 camera's flaws (hilrig.world.CameraFlaws:
+# lens distortion, vignetting, rolling shutter, auto-exposure, sensor noise) with their strengths drawn
+# around the published camera's. Real time allows one pose per row band (blur_subframes 1) and 4 bands:
+# the full motion blur (4 poses, 12 bands) costs ~16 renders a frame, far beyond 2 loaded cores.
+LIGHT_RANGE = (0.6, 1.3)
+IMAGE_NOISE_RANGE = (0.0, 4.0)
+LIDAR_NOISE_RANGE_CM = (0.5, 2.5)
+DEGRADED_CAMERA_SHARE = 0.25
+FLAW_RANGES = {"vignette_k2": (-0.40, -0.15), "exposure_s": (0.004, 0.016), "read_noise_dn": (1.0, 3.0),
+               "ae_target": (90.0, 130.0)}
+REALTIME_FLAWS = {"blur_subframes": 1, "shutter_bands": 4}
 FLIGHT_MAX_S = 400.0                # simulated seconds a campaign flight may last (fly()'s max_seconds)
 FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig around a flight
 
@@ -52,6 +65,10 @@ class FlightSpec:
     start_dy_m: float
     start_dyaw_deg: float
     cruise_speed: float
+    light: float = 1.0                # the room's brightness factor
+    image_noise: float = 0.0          # camera image noise, grey levels
+    lidar_noise_cm: float = 1.0       # the simulated LIDAR's noise (simnano --noise)
+    camera_flaws: dict | None = None  # CameraFlaws fields of a degraded camera, or None: a clean one
     fault: str | None = None          # one of FAULTS, or None
     fault_at_s: float = 0.0           # mission seconds after take-off (simulated)
     fault_for_s: float = 0.0          # how long it lasts
@@ -99,7 +116,8 @@ def _case_names(text: str) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bool = False) -> list[FlightSpec]:
+def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bool = False,
+         degraded_share: float = DEGRADED_CAMERA_SHARE) -> list[FlightSpec]:
     """The campaign's flights; the same arguments give the same plan on any machine.
 
     With ``faults``, each flight also gets one fault of :data:`FAULTS` (in turn, so that every kind is
@@ -121,6 +139,13 @@ def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bo
                 start_dy_m=round(float(rng.uniform(-START_LATERAL_M, START_LATERAL_M)), 3),
                 start_dyaw_deg=round(float(rng.uniform(-START_YAW_DEG, START_YAW_DEG)), 2),
                 cruise_speed=cruise_speed)
+            # the look of the room and the sensors (drawn whatever the share: a share changes no other draw)
+            spec.update(light=round(float(rng.uniform(*LIGHT_RANGE)), 3),
+                        image_noise=round(float(rng.uniform(*IMAGE_NOISE_RANGE)), 2),
+                        lidar_noise_cm=round(float(rng.uniform(*LIDAR_NOISE_RANGE_CM)), 2))
+            flaws = {k: round(float(rng.uniform(lo, hi)), 4) for k, (lo, hi) in FLAW_RANGES.items()}
+            if float(rng.uniform()) < degraded_share:
+                spec["camera_flaws"] = dict(flaws, **REALTIME_FLAWS)
             if faults:
                 kind = FAULTS[(first_fault + len(specs)) % len(FAULTS)]
                 window = FAULT_STATE_WINDOW_S.get(kind, FAULT_WINDOW_S)
@@ -261,6 +286,9 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
         flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
                     config=MissionConfig(cruise_speed=spec.cruise_speed), max_seconds=FLIGHT_MAX_S,
+                    nano_options={"noise": spec.lidar_noise_cm},
+                    drone_options={"light": spec.light, "image_noise": spec.image_noise,
+                                   "camera_flaws": spec.camera_flaws or False},
                     on_runner=_fault_hook(spec, injected) if spec.fault else None)
         rows = read_pose_log(flight_dir / "rig" / "sim_drone.jsonl")
         c = flown.checks
@@ -455,6 +483,18 @@ def fault_table(results) -> str:
     return "\n".join(lines)
 
 
+def look_table(results) -> str:
+    """One sentence: the flights as asked by camera (clean or degraded) and by light (dim, under 0.8)."""
+    def part(name, rs):
+        return f"{name} {sum(case_ok(r) for r in rs)}/{len(rs)}"
+    spec = lambda r: r["spec"]  # noqa: E731
+    groups = [("clean camera", [r for r in results if not spec(r).get("camera_flaws")]),
+              ("degraded camera", [r for r in results if spec(r).get("camera_flaws")]),
+              ("dim light (< 0.8)", [r for r in results if spec(r).get("light", 1.0) < 0.8]),
+              ("brighter", [r for r in results if spec(r).get("light", 1.0) >= 0.8])]
+    return "Flights as asked: " + ", ".join(part(n, rs) for n, rs in groups if rs) + "."
+
+
 def case_ok(r) -> bool:
     """A flight that did what its case asks: the goal on free sides without collision, or (no side free)
     a safe stop before the obstacle."""
@@ -544,6 +584,8 @@ def main(argv=None) -> int:
     p.add_argument("--cruise-speeds", default="0.3", help="m/s, comma-separated: a speed sweep")
     p.add_argument("--faults", action="store_true",
                    help="the fault campaign: one fault per flight at a random moment, judged on safety only")
+    p.add_argument("--degraded-share", type=float, default=DEGRADED_CAMERA_SHARE,
+                   help="share of the flights (0 to 1) flown with the degraded camera's flaws")
     p.add_argument("--ray", metavar="ADDRESS", default=None, help="a Ray cluster's address, or 'local'")
     p.add_argument("--doc", default=None, help="where the Markdown goes (default docs/benchmarks/campaign.md)")
     args = p.parse_args(argv)
@@ -571,6 +613,8 @@ def main(argv=None) -> int:
                 MissionConfig(cruise_speed=v).validate()
             except ValueError as exc:
                 raise ValueError(f"--cruise-speeds: {v:g} m/s: {exc}") from None
+        if not 0.0 <= args.degraded_share <= 1.0:
+            raise ValueError(f"--degraded-share: expected a share in [0, 1], got {args.degraded_share:g}")
         if not SPEED_RANGE[0] <= args.speed <= SPEED_RANGE[1]:
             raise ValueError(f"--speed: {args.speed} is outside [{SPEED_RANGE[0]}, {SPEED_RANGE[1]}]")
         cases = _case_names(args.cases)
@@ -589,7 +633,8 @@ def main(argv=None) -> int:
     from ..nano import build
 
     build()
-    specs = [sp for v in speeds for sp in plan(cases, args.trials, args.seed, v, faults=args.faults)]
+    specs = [sp for v in speeds for sp in plan(cases, args.trials, args.seed, v, faults=args.faults,
+                                               degraded_share=args.degraded_share)]
     print(f"campaign: {len(cases)} cases x {args.trials} trials = {len(specs)} flights, {args.parallel} at once, "
           f"into {args.out}", flush=True)
     t0 = time.monotonic()
@@ -635,7 +680,9 @@ def main(argv=None) -> int:
         f"flights {sum(r.get('wall_s', 0.0) for r in results):.0f} s together (a resumed campaign keeps its "
         "finished flights).", "",
         "Randomised per trial: the start (+-0.10 m sideways, +-3 degrees of heading), the video latency "
-        "(300 to 500 ms), the simulators' noise seed. 'as asked': the goal reached with no collision on a "
+        "(300 to 500 ms), the simulators' noise seed, the room's light (x0.6 to x1.3), the image noise (0 to "
+        "4 grey levels), the LIDAR's noise (0.5 to 2.5 cm), and on a share of the flights the degraded camera "
+        f"(CameraFlaws, strengths drawn, one pose per row band in real time). {look_table(results)} 'as asked': the goal reached with no collision on a "
         "free side of every obstacle, or, where no side is free, landed before it untouched. 'newest frame': "
         "the true distance of the frame the paper's selection would have analysed (the newest at the "
         "trigger), from the same flights.", "",
