@@ -11,7 +11,7 @@ from groundstation.cli import main
 from groundstation.mission import (CommandResult, DroneCommand, Finished, FrameResult, MissionConfig, NanoCommand,
                                    Operator, State, check_nano_config)
 from groundstation.mission.config import FACTORY_NANO_CONFIG, preflight_clear_cm, retry_clear_cm
-from groundstation.mission.events import event_from_dict, event_to_dict
+from groundstation.mission.events import LogEvent, event_from_dict, event_to_dict
 from groundstation.protocol import Mode, ModeReason, OpMode, Trigger
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
@@ -243,3 +243,53 @@ def test_operator_before_take_off_ends_the_mission_and_a_bad_command_is_refused(
         Operator(0.0, "fly")
     e = Operator(1.5, "hover")
     assert event_from_dict(event_to_dict(e)) == e
+
+
+# --- the trigger distances follow the cruise speed ----------------------------------------------------
+def test_the_stopping_distance_and_the_thresholds_for_each_speed():
+    from groundstation.mission.config import stopping_distance_m, threshold3_needed_cm, thresholds_for_speed
+
+    cfg = MissionConfig()
+    assert stopping_distance_m(cfg, 0.3) == pytest.approx(0.3 * 0.25 + 0.09 / 3.0)
+    assert stopping_distance_m(cfg, 1.0) == pytest.approx(0.25 + 1 / 3.0)
+    assert thresholds_for_speed(cfg, FACTORY_NANO_CONFIG) == FACTORY_NANO_CONFIG     # 0.3 m/s: the paper's
+    fast = MissionConfig(cruise_speed=1.5)
+    assert threshold3_needed_cm(fast, 60) == 60 + 113 + 10
+    t = thresholds_for_speed(fast, FACTORY_NANO_CONFIG)
+    assert (t["threshold1_cm"], t["threshold2_cm"], t["threshold3_cm"]) == (213, 198, 183)
+    assert {k: t[k] for k in ("hysteresis_cm", "safety_cm", "distance_rate_hz")} == {
+        "hysteresis_cm": 3, "safety_cm": 60, "distance_rate_hz": 10}
+    assert check_nano_config(fast, t) == []
+    problems = check_nano_config(fast, FACTORY_NANO_CONFIG)
+    assert len(problems) == 1 and problems[0].startswith(
+        "thresholds: T3 120 cm is too near for braking at 1.5 m/s: it takes 113 cm, so T3 must be at least 183 cm")
+    with pytest.raises(ValueError, match="nano"):
+        thresholds_for_speed(fast, {"threshold3_cm": 120})
+
+
+def test_a_fast_cruise_sets_the_nanos_thresholds_before_take_off():
+    s = Script(cruise_speed=1.0)
+    s.run(1.0)
+    assert s.set_configs == [(159, 144, 129, 3, 60, 10)]
+    assert s.m.nano_config["threshold3_cm"] == 129            # read back from the Nano, not assumed
+    assert s.m.state == State.TAKEOFF
+    assert [e for e in s.of(LogEvent) if e.kind == "nano_thresholds"]
+
+
+def test_the_paper_speed_keeps_the_nanos_thresholds_and_a_refused_set_config_is_a_refusal():
+    s = Script()
+    s.run(0.5)
+    assert s.set_configs == [] and s.m.state == State.TAKEOFF
+    s = Script(cruise_speed=1.0)
+    s.accept_set_config = False
+    s.run(1.0)
+    assert s.m.state == State.DONE
+    fin = s.of(Finished)[0]
+    assert fin.outcome == "preflight failed" and fin.reason.startswith("the Nano refused the thresholds for 1 m/s")
+
+
+def test_thresholds_that_do_not_follow_the_speed_are_refused_with_the_rule():
+    s = Script(cruise_speed=1.0, thresholds_follow_speed=False)
+    s.run(0.5)
+    assert s.set_configs == [] and s.m.state == State.DONE
+    assert "T3 120 cm is too near for braking at 1 m/s" in s.of(Finished)[0].reason

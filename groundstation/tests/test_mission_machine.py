@@ -9,7 +9,7 @@ import pytest
 from groundstation.mission import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
                                    LogEvent, MissionConfig, Mission, NanoCommand, NanoMessage, NavSample,
                                    RequestFrame, State, Tick, max_cruise_speed)
-from groundstation.mission.config import FACTORY_NANO_CONFIG
+from groundstation.mission.config import FACTORY_NANO_CONFIG, NANO_FIELDS
 from groundstation.protocol import Boot, Config, Distance, DistFlag, Health, LAYOUT_HASH, Mode, ModeReason, OpMode, \
     PROTOCOL_VERSION, Safety, Trigger
 
@@ -48,7 +48,10 @@ class Script:
         self._next_distance = 0.0
         self.nano_config = dict(FACTORY_NANO_CONFIG, **(nano_config or {}))
         self.answer_get_config = True
+        self.accept_set_config = True
+        self.set_configs = []
         self._pending = []
+        self._results = []
 
     # -- feeding ------------------------------------------------------------------------------
     def feed(self, event) -> list:
@@ -59,6 +62,12 @@ class Script:
                 self._command(a)
             elif isinstance(a, NanoCommand) and a.command == "GET_CONFIG" and self.answer_get_config:
                 self._pending.append(self.config_message())
+            elif isinstance(a, NanoCommand) and a.command == "SET_CONFIG":
+                self.set_configs.append(a.config)
+                if self.accept_set_config:
+                    self.nano_config = dict(zip(NANO_FIELDS, a.config))
+                self._results.append(CommandResult(self.t, "SET_CONFIG", self.accept_set_config,
+                                                   "ack" if self.accept_set_config else "NACK BAD_VALUE"))
         return out
 
     def config_message(self):
@@ -90,6 +99,8 @@ class Script:
         if self.control == "LANDING" and self.t >= self._landed_at:
             self.control, self.altitude, self.vx, self.vy, self.target = "LANDED", 0.0, 0.0, 0.0, (0.0, 0.0)
         out = []
+        while self._results and self.link_up:
+            out += self.feed(self._results.pop(0))
         while self._pending and self.link_up:
             message = self._pending.pop(0)
             out += self.feed(CommandResult(self.t, "GET_CONFIG", True, "ack"))
@@ -875,7 +886,9 @@ def test_safety_from_something_nearer_during_the_brake_voids_the_decision_and_ap
 
 def test_the_obstacle_itself_nearer_after_an_overshoot_is_not_an_intruder():
     # thresholds near the safety distance: braking takes the drone under it, toward the obstacle measured
-    s = Script(nano_config={"threshold1_cm": 100, "threshold2_cm": 85, "threshold3_cm": 70, "safety_cm": 60})
+    # (thresholds the mission would not fly at its speed: braking assumed instant for this test)
+    s = Script(nano_config={"threshold1_cm": 100, "threshold2_cm": 85, "threshold3_cm": 70, "safety_cm": 60},
+               brake_reaction_s=0.0, brake_margin_cm=0, thresholds_follow_speed=False)
     s.boot_and_fly()
     for i, cm in ((1, 100), (2, 85), (3, 70)):
         s.trigger(i, cm)

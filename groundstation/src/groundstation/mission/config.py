@@ -143,6 +143,22 @@ class MissionConfig:
     # How long to wait for the Nano's CONFIG after GET_CONFIG before asking again (seconds): the
     # ACK comes in ~30 ms over the XBee, the command's retries take ~1.5 s.
     config_request_s: float = 2.0
+    # The trigger distances follow the cruise speed (the paper flew 0.1 m/s with 150/135/120 cm): braking
+    # from TRIGGER 3 must end before the Nano's safety distance. Braking from v takes
+    # v * brake_reaction_s + v**2 / (2 * brake_decel_m_s2): the reaction is TRIGGER 3 over the XBee
+    # (~30 ms), the next control tick (40 ms), the AT command (30 ms) and the drone tilting back
+    # (~0.12 s); the AR.Drone 2.0's hover brake tilts up to its 12 degrees (g tan 12 = 2.1 m/s**2), 1.5
+    # on average with the attitude's lag. T3 must leave that, plus brake_margin_cm, before safety_cm.
+    brake_reaction_s: float = 0.25
+    brake_decel_m_s2: float = 1.5
+    brake_margin_cm: int = 10
+    # The nearest TRIGGER 3 the mission asks for, cm: the paper's 120 cm, for which the vision's
+    # references (and its expansion ratios, larger the nearer) were made; a faster cruise asks for more.
+    trigger3_min_cm: int = 120
+    # At preflight, set the Nano's thresholds (SET_CONFIG, persisted by the Nano) to T3 = the larger of
+    # trigger3_min_cm and what braking at cruise_speed needs, T2 = T3 + 15, T1 = T3 + 30 (the paper's
+    # spacing), when the Nano's differ. Off: the Nano's thresholds are flown as they are, or refused.
+    thresholds_follow_speed: bool = True
     # Only to replay logs written before the ground station read the Nano's CONFIG: assume the
     # firmware's factory configuration. Never set for a flight (the preflight would trust a guess).
     assume_factory_nano_config: bool = False
@@ -173,6 +189,8 @@ class MissionConfig:
         check_range(self.min_confidence, "min_confidence", 0.0, 1.0)
         check_range(self.threshold_spacing_min_cm, "threshold_spacing_min_cm", 1, self.threshold_spacing_max_cm)
         check_range(self.min_distance_rate_hz, "min_distance_rate_hz", 1, 50)
+        check_range(self.brake_decel_m_s2, "brake_decel_m_s2", 0.1, 20.0)
+        check_range(self.trigger3_min_cm, "trigger3_min_cm", 20, 3000)
         return self
 
     def as_dict(self) -> dict:
@@ -247,7 +265,51 @@ def check_nano_config(cfg: MissionConfig, nano) -> list[str]:
     if safety is not None and t[2] is not None and safety >= t[2]:
         problems.append(f"safety {safety} cm: not under the last threshold T3 {t[2]} cm, the Nano would send "
                         "SAFETY before the third frame")
+    elif safety is not None and t[2] is not None and t[2] < threshold3_needed_cm(cfg, safety):
+        problems.append(f"thresholds: T3 {t[2]} cm is too near for braking at {cfg.cruise_speed:g} m/s: it takes "
+                        f"{math.ceil(100 * stopping_distance_m(cfg) - 1e-9)} cm, so T3 must be at least "
+                        f"{threshold3_needed_cm(cfg, safety)} cm (safety {safety} cm + the brake + "
+                        f"{cfg.brake_margin_cm} cm)")
     return problems
+
+
+def stopping_distance_m(cfg: MissionConfig, speed: float | None = None) -> float:
+    """Distance (m) flown from TRIGGER 3 until the drone stops from ``speed`` (the cruise speed by default).
+
+    ``speed * brake_reaction_s + speed**2 / (2 * brake_decel_m_s2)``: 0.11 m at 0.3 m/s, 0.58 m at
+    1.0 m/s, 1.13 m at 1.5 m/s, 1.83 m at 2.0 m/s with the defaults.
+    """
+    v = cfg.cruise_speed if speed is None else speed
+    return v * cfg.brake_reaction_s + v * v / (2.0 * cfg.brake_decel_m_s2)
+
+
+def threshold3_needed_cm(cfg: MissionConfig, safety_cm: int) -> int:
+    """The nearest TRIGGER 3 (cm) from which braking at the cruise speed ends before ``safety_cm``."""
+    return int(safety_cm + math.ceil(100.0 * stopping_distance_m(cfg) - 1e-9) + cfg.brake_margin_cm)
+
+
+def thresholds_for_speed(cfg: MissionConfig, nano) -> dict:
+    """The Nano's configuration with the thresholds the cruise speed asks for (the other fields kept):
+    T3 the larger of ``trigger3_min_cm`` and :func:`threshold3_needed_cm`, then the paper's 15 cm spacing.
+
+    Parameters
+    ----------
+    cfg : MissionConfig
+    nano : Config or dict
+        The Nano's configuration (every field of ``NANO_FIELDS``).
+
+    Returns
+    -------
+    dict
+        Every field of ``NANO_FIELDS``, ready for SET_CONFIG.
+    """
+    f = nano_fields(nano)
+    missing = [k for k in NANO_FIELDS if k not in f]
+    if missing:
+        raise ValueError(f"nano: the configuration lacks {', '.join(missing)}")
+    step = round(TRIGGER_SPACING_M * 100)
+    t3 = max(cfg.trigger3_min_cm, threshold3_needed_cm(cfg, f["safety_cm"]))
+    return dict(f, threshold1_cm=t3 + 2 * step, threshold2_cm=t3 + step, threshold3_cm=t3)
 
 
 def preflight_clear_cm(cfg: MissionConfig, nano) -> int:

@@ -126,11 +126,13 @@ class DroneCommand:
 
 @dataclasses.dataclass(frozen=True)
 class NanoCommand:
-    """``SET_MODE`` to ``mode`` ("ACTIVE" re-arms the triggers), or ``GET_CONFIG`` (``mode`` unused:
-    the Nano answers with CONFIG, delivered as a NanoMessage); answered by a CommandResult."""
+    """``SET_MODE`` to ``mode`` ("ACTIVE" re-arms the triggers), ``GET_CONFIG`` (``mode`` unused:
+    the Nano answers with CONFIG, delivered as a NanoMessage), or ``SET_CONFIG`` with ``config``, the
+    values of ``groundstation.mission.config.NANO_FIELDS`` in that order; answered by a CommandResult."""
 
     command: str
     mode: str = "ACTIVE"
+    config: tuple = ()
 
 
 @dataclasses.dataclass(frozen=True)

@@ -98,6 +98,7 @@ class Mission:
         self.retries = 0           # approaches flown again after a broken one
         self.line_y = 0.0          # the take-off line (the mission flies along its take-off heading)
         self.preflight_rearm_sent = False
+        self.nano_config_sent = None   # the thresholds SET_CONFIG asked the Nano for (once a flight), or None
         self.airborne_t = None
         self.path = []             # (t, x, y, state) at each tick, for the trajectory picture
 

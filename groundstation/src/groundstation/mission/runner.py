@@ -34,9 +34,9 @@ import time
 
 from ..clock import FlightClock
 from ..errors import GroundStationError, LinkError, VideoError
-from ..protocol import GetConfig, OpMode, SetMode, Trigger
+from ..protocol import GetConfig, OpMode, SetConfig, SetMode, Trigger
 from . import pictures
-from .config import MissionConfig
+from .config import NANO_FIELDS, MissionConfig
 from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
                      NanoCommand, NanoMessage, NavSample, RequestFrame, Tick, action_to_dict, event_to_dict)
 from .flightlog import FlightLog
@@ -53,6 +53,7 @@ _log = logging.getLogger(__name__)
 NANO_COMMANDS = {
     "SET_MODE": lambda c: SetMode(mode=OpMode[c.mode]),
     "GET_CONFIG": lambda c: GetConfig(),
+    "SET_CONFIG": lambda c: SetConfig(**dict(zip(NANO_FIELDS, c.config))),
 }
 
 

@@ -13,6 +13,7 @@ import dataclasses
 import math
 
 from ..protocol import Config, Distance, Mode, ModeReason, OpMode, Safety, Trigger
+from .config import NANO_FIELDS, nano_fields, threshold3_needed_cm, thresholds_for_speed
 from .events import CommandResult, DroneCommand, NanoCommand, RequestFrame
 from .table import HOLD_LIDAR, State
 
@@ -87,12 +88,40 @@ class Preflight(Handler):
 
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
+        if isinstance(event, CommandResult) and event.command == "SET_CONFIG":
+            if event.ok:
+                m.nano_config, m.config_asked_t = None, None   # ask again: the Nano's CONFIG is the truth
+                m.log(out, "nano_config_set", f"SET_CONFIG acknowledged: {event.detail}".strip())
+            else:
+                reason = f"the Nano refused the thresholds for {m.cfg.cruise_speed:g} m/s (SET_CONFIG: {event.detail})"
+                m.go(State.DONE, f"preflight refused: {reason}", out)
+                m.finish("preflight failed", False, reason, out)
+            return
         if isinstance(msg, Config):
+            if self._set_thresholds(m, out):
+                return
             problems = m.nano_problems()
             if problems:
                 reason = "; ".join(problems)
                 m.go(State.DONE, f"preflight refused: {reason}", out)
                 m.finish("preflight failed", False, reason, out)
+
+    @staticmethod
+    def _set_thresholds(m, out) -> bool:
+        """The Nano's T3 too near for braking at the cruise speed: ask for the thresholds the speed needs
+        (SET_CONFIG, once a flight); True when asked. Its new CONFIG is then checked as any other."""
+        c, f = m.cfg, nano_fields(m.nano_config)
+        if not c.thresholds_follow_speed or m.nano_config_sent is not None or any(k not in f for k in NANO_FIELDS):
+            return False
+        if f["threshold3_cm"] >= threshold3_needed_cm(c, f["safety_cm"]) or f["safety_cm"] >= f["threshold3_cm"]:
+            return False
+        wanted = thresholds_for_speed(c, f)
+        m.nano_config_sent = tuple(wanted[k] for k in NANO_FIELDS)
+        m.log(out, "nano_thresholds", f"thresholds {f['threshold1_cm']} {f['threshold2_cm']} {f['threshold3_cm']} cm "
+              f"are too near for braking at {c.cruise_speed:g} m/s: SET_CONFIG {wanted['threshold1_cm']} "
+              f"{wanted['threshold2_cm']} {wanted['threshold3_cm']} cm", **{k: wanted[k] for k in NANO_FIELDS})
+        out.append(NanoCommand("SET_CONFIG", config=m.nano_config_sent))
+        return True
 
     def on_tick(self, m, out):
         c = m.cfg
