@@ -100,7 +100,9 @@ def _t(sources, on, target, when) -> Transition:
 TRANSITIONS = (
     # -- on the ground --------------------------------------------------------------------------------
     _t(S.PREFLIGHT, "tick", S.TAKEOFF, "every preflight check passes, the Nano's CONFIG included"),
-    _t(S.PREFLIGHT, "CONFIG", S.DONE, "the Nano's configuration cannot work with the mission: refused"),
+    _t(S.PREFLIGHT, "CONFIG", S.DONE, "the Nano's configuration cannot work with the mission: refused (a T3 too "
+       "near for braking at cruise_speed is first raised with SET_CONFIG, thresholds_follow_speed)"),
+    _t(S.PREFLIGHT, "CommandResult", S.DONE, "the Nano refused the SET_CONFIG of the thresholds for cruise_speed"),
     _t(S.PREFLIGHT, "tick", S.DONE, "a check still fails after preflight_timeout_s"),
     _t(S.PREFLIGHT, "Operator", S.DONE, "any operator command (or Abort) before take-off"),
     _t(S.TAKEOFF, "tick", S.CRUISE, "airborne for settle_s"),
