@@ -293,3 +293,24 @@ def test_thresholds_that_do_not_follow_the_speed_are_refused_with_the_rule():
     s.run(0.5)
     assert s.set_configs == [] and s.m.state == State.DONE
     assert "T3 120 cm is too near for braking at 1 m/s" in s.of(Finished)[0].reason
+
+
+def test_the_cruise_flies_at_most_what_the_measured_frame_rate_allows():
+    from groundstation.mission import max_cruise_speed
+
+    s = Script(cruise_speed=1.0)            # the fake video: a frame each 40 ms tick, 25 frames/s
+    s.boot_and_fly()
+    limit = max_cruise_speed(frame_period_s=0.04)
+    assert s.m.video_fps == pytest.approx(25.0, rel=0.01)
+    assert s.m.cruise_speed == pytest.approx(limit, abs=0.002) and limit < 0.6
+    logged = [e for e in s.of(LogEvent) if e.kind == "cruise_limited"]
+    assert len(logged) == 1 and "25.0 frames/s" in logged[0].text
+    s.run(3.0)
+    assert s.vx == pytest.approx(limit, abs=0.03)          # flown, not only said
+    free = Script(cruise_speed=1.0, cruise_limit_from_video=False)
+    free.boot_and_fly()
+    free.run(3.0)
+    assert free.m.cruise_speed == 1.0 and free.vx > limit + 0.1   # (max_tilt caps it near 0.73 m/s)
+    slow = Script()                          # 0.3 m/s is under the limit: nothing changes
+    slow.boot_and_fly()
+    assert slow.m.cruise_speed == 0.3 and not [e for e in slow.of(LogEvent) if e.kind == "cruise_limited"]

@@ -159,6 +159,11 @@ class MissionConfig:
     # trigger3_min_cm and what braking at cruise_speed needs, T2 = T3 + 15, T1 = T3 + 30 (the paper's
     # spacing), when the Nano's differ. Off: the Nano's thresholds are flown as they are, or refused.
     thresholds_follow_speed: bool = True
+    # The cruise speed is limited by the video: at the frame rate measured on the ground and during the
+    # take-off, a trigger's frame must be taken near its distance (max_cruise_speed()). On: the cruise
+    # flies at most that speed (logged); off: at cruise_speed whatever the video (a speed sweep that
+    # measures beyond the limit).
+    cruise_limit_from_video: bool = True
     # Only to replay logs written before the ground station read the Nano's CONFIG: assume the
     # firmware's factory configuration. Never set for a flight (the preflight would trust a guess).
     assume_factory_nano_config: bool = False

@@ -30,8 +30,8 @@ import dataclasses
 
 from ..protocol import LAYOUT_HASH, PROTOCOL_VERSION, Boot, Config, Distance, DistFlag, Health, Mode, OpMode, \
     Safety, Trigger
-from .config import (FACTORY_NANO_CONFIG, MissionConfig, check_nano_config, missed_trigger_cm, nano_fields,
-                     preflight_clear_cm, retry_clear_cm)
+from .config import (FACTORY_NANO_CONFIG, MissionConfig, check_nano_config, max_cruise_speed, missed_trigger_cm,
+                     nano_fields, preflight_clear_cm, retry_clear_cm)
 from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
                      NanoMessage, NavSample, Operator, Tick)
 from .navigation import Odometry, velocity_command
@@ -99,6 +99,9 @@ class Mission:
         self.line_y = 0.0          # the take-off line (the mission flies along its take-off heading)
         self.preflight_rearm_sent = False
         self.nano_config_sent = None   # the thresholds SET_CONFIG asked the Nano for (once a flight), or None
+        self.cruise_speed = self.cfg.cruise_speed   # m/s flown in CRUISE: cruise_speed, or the video's limit
+        self.video_rate_from = None    # (t, frames) of the first Tick with video, before the cruise
+        self.video_fps = None          # decoded frames per mission second, measured before the cruise
         self.airborne_t = None
         self.path = []             # (t, x, y, state) at each tick, for the trajectory picture
 
@@ -121,6 +124,7 @@ class Mission:
             self._on_nano(event, out)
         elif isinstance(event, Tick):
             self.video_frames, self.video_age = event.video_frames, event.video_age
+            self._measure_video_rate(event)
             self.odo.advance(event.t)
             self._on_tick(out)
             self.path.append((event.t, self.odo.x, self.odo.y, self.state.value))
@@ -141,6 +145,28 @@ class Mission:
         else:
             raise ValueError(f"event: {event!r} is not a mission event")
         return out
+
+    def _measure_video_rate(self, tick: Tick) -> None:
+        if self.state not in (State.PREFLIGHT, State.TAKEOFF) or not tick.video_frames:
+            return
+        if self.video_rate_from is None:
+            self.video_rate_from = (tick.t, tick.video_frames)
+        elif tick.t > self.video_rate_from[0]:
+            t0, n0 = self.video_rate_from
+            self.video_fps = (tick.video_frames - n0) / (tick.t - t0)
+
+    def limit_cruise_speed(self, out: list) -> None:
+        """At the cruise's start: fly at most :func:`max_cruise_speed` of the frame rate measured so far."""
+        c = self.cfg
+        if not c.cruise_limit_from_video or not self.video_fps or self.video_fps <= 0:
+            return
+        limit = max_cruise_speed(frame_period_s=min(5.0, 1.0 / self.video_fps))
+        if c.cruise_speed > limit:
+            self.cruise_speed = round(limit, 3)
+            self.log(out, "cruise_limited", f"cruise {c.cruise_speed:g} m/s is above the {limit:.2f} m/s the video "
+                     f"allows at {self.video_fps:.1f} frames/s (each trigger's frame within a quarter of the "
+                     f"spacing): cruising at {self.cruise_speed:g} m/s", fps=round(self.video_fps, 2),
+                     limit=round(limit, 3))
 
     # -- what the handlers use -------------------------------------------------------------------
     def go(self, state: State, why: str, out: list) -> None:

@@ -155,6 +155,7 @@ class Takeoff(Handler):
             out.append(DroneCommand("hover"))
             if m.t - m.airborne_t >= c.settle_s:
                 m.odo.x = m.odo.y = 0.0
+                m.limit_cruise_speed(out)
                 m.go(State.CRUISE, f"airborne at {nav.altitude_m:.2f} m", out)
         elif m.elapsed() > c.takeoff_timeout_s:
             m.land("the drone did not take off", out)
@@ -246,7 +247,7 @@ class Cruise(Handler):
         # forward, so that the next obstacle enters the beam before the drone moves toward it (a drone
         # moving forward while it slides back clipped the second of two obstacles in line with its hull
         # before the beam, on its centre line, ever saw it).
-        m.move(c.cruise_speed, 0.0, out)
+        m.move(m.cruise_speed, 0.0, out)
 
 
 def _intruder_at_stop(m, event, out) -> None:

@@ -69,6 +69,7 @@ class FlightSpec:
     image_noise: float = 0.0          # camera image noise, grey levels
     lidar_noise_cm: float = 1.0       # the simulated LIDAR's noise (simnano --noise)
     camera_flaws: dict | None = None  # CameraFlaws fields of a degraded camera, or None: a clean one
+    video_limit: bool = False         # MissionConfig.cruise_limit_from_video (off: the sweep flies its speed)
     fault: str | None = None          # one of FAULTS, or None
     fault_at_s: float = 0.0           # mission seconds after take-off (simulated)
     fault_for_s: float = 0.0          # how long it lasts
@@ -117,7 +118,7 @@ def _case_names(text: str) -> list[str]:
 
 
 def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bool = False,
-         degraded_share: float = DEGRADED_CAMERA_SHARE) -> list[FlightSpec]:
+         degraded_share: float = DEGRADED_CAMERA_SHARE, video_limit: bool = False) -> list[FlightSpec]:
     """The campaign's flights; the same arguments give the same plan on any machine.
 
     With ``faults``, each flight also gets one fault of :data:`FAULTS` (in turn, so that every kind is
@@ -138,7 +139,7 @@ def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bo
                 seed=int(rng.integers(1, 2**31 - 1)), latency_ms=round(float(rng.uniform(*LATENCY_RANGE_MS)), 1),
                 start_dy_m=round(float(rng.uniform(-START_LATERAL_M, START_LATERAL_M)), 3),
                 start_dyaw_deg=round(float(rng.uniform(-START_YAW_DEG, START_YAW_DEG)), 2),
-                cruise_speed=cruise_speed)
+                cruise_speed=cruise_speed, video_limit=video_limit)
             # the look of the room and the sensors (drawn whatever the share: a share changes no other draw)
             spec.update(light=round(float(rng.uniform(*LIGHT_RANGE)), 3),
                         image_noise=round(float(rng.uniform(*IMAGE_NOISE_RANGE)), 2),
@@ -237,6 +238,20 @@ def failsafes_after(flight_dir: pathlib.Path, t0: float | None) -> list[dict]:
     return out
 
 
+def flown_thresholds(flight_dir: pathlib.Path) -> list[int] | None:
+    """The Nano's T1, T2, T3 (cm) as its last CONFIG of the flight said (after a SET_CONFIG for the speed)."""
+    found = None
+    try:
+        with open(flight_dir / "flight.jsonl", encoding="utf-8") as f:
+            for line in f:
+                r = json.loads(line)
+                if r.get("kind") == "log" and r.get("what") == "nano_config":
+                    found = [int(r["data"][f"threshold{i}_cm"]) for i in (1, 2, 3)]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
+        pass
+    return found
+
+
 def _trial_scenario(spec: FlightSpec, folder: pathlib.Path) -> str:
     """The case with the trial's start pose, written into the flight's folder (scenario format 2)."""
     from ..world import load_scenario
@@ -285,7 +300,8 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         scenario = _trial_scenario(spec, folder)
         address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
         flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
-                    config=MissionConfig(cruise_speed=spec.cruise_speed), max_seconds=FLIGHT_MAX_S,
+                    config=MissionConfig(cruise_speed=spec.cruise_speed, cruise_limit_from_video=spec.video_limit),
+                    max_seconds=FLIGHT_MAX_S,
                     nano_options={"noise": spec.lidar_noise_cm},
                     drone_options={"light": spec.light, "image_noise": spec.image_noise,
                                    "camera_flaws": spec.camera_flaws or False},
@@ -311,6 +327,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
             "landed": c["landed"], "obstacles": c["obstacles"], "min_clearance_m": c["min_clearance_m"],
             "mission_time_s": _mission_time(rows), "frames": frames, "states": c["states"],
             "path": [(round(r["x"], 3), round(r["y"], 3)) for r in rows[::10]],
+            "thresholds_cm": flown_thresholds(flight_dir),
         })
         if spec.fault:
             result["fault"] = dict(injected, kind=spec.fault, after=failsafes_after(
@@ -586,6 +603,9 @@ def main(argv=None) -> int:
                    help="the fault campaign: one fault per flight at a random moment, judged on safety only")
     p.add_argument("--degraded-share", type=float, default=DEGRADED_CAMERA_SHARE,
                    help="share of the flights (0 to 1) flown with the degraded camera's flaws")
+    p.add_argument("--video-limit", action="store_true",
+                   help="keep the mission's cruise limit from the measured frame rate (off: each flight flies "
+                        "its commanded speed, what a speed sweep measures)")
     p.add_argument("--ray", metavar="ADDRESS", default=None, help="a Ray cluster's address, or 'local'")
     p.add_argument("--doc", default=None, help="where the Markdown goes (default docs/benchmarks/campaign.md)")
     args = p.parse_args(argv)
@@ -634,7 +654,7 @@ def main(argv=None) -> int:
 
     build()
     specs = [sp for v in speeds for sp in plan(cases, args.trials, args.seed, v, faults=args.faults,
-                                               degraded_share=args.degraded_share)]
+                                               degraded_share=args.degraded_share, video_limit=args.video_limit)]
     print(f"campaign: {len(cases)} cases x {args.trials} trials = {len(specs)} flights, {args.parallel} at once, "
           f"into {args.out}", flush=True)
     t0 = time.monotonic()
@@ -660,14 +680,16 @@ def main(argv=None) -> int:
     by_speed = []
     if len(speeds) > 1:
         by_speed = ["", "Speed sweep (flights as asked, by commanded cruise speed):", "",
-                    "| cruise (m/s) | flights | as asked | frame error ours / newest frame (cm), median |",
-                    "|---|---|---|---|"]
+                    "| cruise (m/s) | flights | as asked | thresholds flown (cm) | frame error ours / newest frame "
+                    "(cm), median |", "|---|---|---|---|---|"]
         for v in speeds:
             rs = [r for r in results if r["spec"]["cruise_speed"] == v]
             ours = [f["ours_cm"] for r in rs for f in r.get("frames", []) if f["ours_cm"] is not None]
             paper = [f["paper_cm"] for r in rs for f in r.get("frames", []) if f["paper_cm"] is not None]
             med = lambda x: "%.1f" % statistics.median(x) if x else "-"  # noqa: E731
-            by_speed.append(f"| {v:g} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {med(ours)} / {med(paper)} |")
+            flown = sorted({"/".join(map(str, r["thresholds_cm"])) for r in rs if r.get("thresholds_cm")})
+            by_speed.append(f"| {v:g} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {', '.join(flown) or '-'} | "
+                            f"{med(ours)} / {med(paper)} |")
     faulted = []
     if args.faults:
         faulted = ["", "Fault campaign (each flight judged on safety only):", "", fault_table(results), "",
