@@ -224,3 +224,94 @@ def _running_in_groups(groups) -> list[str]:
         if fields[0] != "Z" and int(fields[2]) in groups:
             left.append(pid)
     return left
+
+
+class _FakeRig:
+    """What the fault hook touches: the simulated drone and Nano, recorded."""
+
+    speed = 50.0    # the fault's duration passes quickly
+
+    def __init__(self):
+        self.calls = []
+        rig = self
+
+        class Part:
+            def __init__(self, name):
+                self.name = name
+
+            def __getattr__(self, method):
+                return lambda *a, **k: rig.calls.append((self.name, method, a))
+        self.drone, self.nano = Part("drone"), Part("nano")
+
+
+class _FakeRunner:
+    def __init__(self, states):
+        import types
+        self.finished = None
+        self._states = list(states)   # (t, state) the mission goes through, one per poll
+        self.mission = types.SimpleNamespace(t=None, since=0.0, state=types.SimpleNamespace(value="PREFLIGHT"))
+
+    def advance(self):
+        if self._states:
+            t, state = self._states.pop(0)
+            if state != self.mission.state.value:
+                self.mission.since = t
+            self.mission.t, self.mission.state.value = t, state
+        else:
+            self.finished = "done"
+
+
+@pytest.mark.parametrize("kind, value, expected", [
+    ("video-stall", 0.0, [("drone", "stall_video", ()), ("drone", "stall_video", (False,))]),
+    ("video-reconnect", 0.0, [("drone", "drop_video_clients", ())]),
+    ("navdata-loss", 0.0, [("drone", "lose_navdata", ()), ("drone", "lose_navdata", (False,))]),
+    ("battery-low", 12.0, [("drone", "set_battery", (12.0,))]),
+    ("safety-brake", 0.4, [("drone", "intrude_lidar", (0.4,)), ("drone", "intrude_lidar", (None,))]),
+    ("safety-sidestep", 0.4, [("drone", "intrude_lidar", (0.4,)), ("drone", "intrude_lidar", (None,))]),
+])
+def test_each_fault_of_the_drone_is_injected_through_the_simulated_drone_at_its_moment(kind, value, expected):
+    import threading
+    import time
+
+    states = [(t / 10, "TAKEOFF") for t in range(10)] + [(1.0 + t / 10, "CRUISE") for t in range(100)]
+    states[60:60] = [(6.0 + t / 10, "BRAKE_FOR_DECISION") for t in range(10)] + [(7.0 + t / 10, "SIDESTEP")
+                                                                                  for t in range(20)]
+    spec = campaign.FlightSpec(id="x", case="frontal-1", trial=1, seed=1, latency_ms=400.0, start_dy_m=0.0,
+                               start_dyaw_deg=0.0, cruise_speed=0.3, fault=kind, fault_at_s=0.3 if kind in
+                               campaign.FAULT_STATE else 2.0, fault_for_s=1.0, fault_value=value)
+    record: dict = {}
+    runner, rig = _FakeRunner(states), _FakeRig()
+    campaign._fault_hook(spec, record)(runner, rig)
+    done = threading.Event()
+
+    def drive():   # the mission's clock, until the fault is injected and cleared
+        while runner.finished is None and len(rig.calls) < len(expected):
+            runner.advance()
+            time.sleep(0.03)
+        done.set()
+    threading.Thread(target=drive, daemon=True).start()
+    assert done.wait(20.0)
+    assert rig.calls == expected
+    want_state = campaign.FAULT_STATE.get(kind)
+    if want_state:
+        assert record["state_at_fault"] == want_state
+        assert record["injected_at_s"] >= record["state_entered_s"] + 0.3 - 1e-9
+    else:
+        assert record["injected_at_s"] >= 1.0 + 2.0 - 1e-9    # 2 s after the cruise began at 1.0 s
+
+
+def test_a_fault_whose_state_never_comes_says_so():
+    spec = campaign.FlightSpec(id="x", case="frontal-1", trial=1, seed=1, latency_ms=400.0, start_dy_m=0.0,
+                               start_dyaw_deg=0.0, cruise_speed=0.3, fault="safety-sidestep", fault_at_s=0.1,
+                               fault_for_s=1.0, fault_value=0.4)
+    import time
+
+    record: dict = {}
+    runner, rig = _FakeRunner([(t / 10, "CRUISE") for t in range(5)]), _FakeRig()
+    campaign._fault_hook(spec, record)(runner, rig)
+    for _ in range(200):
+        runner.advance()
+        if "not_injected" in record:
+            break
+        time.sleep(0.02)
+    assert record["not_injected"] == "the flight never entered SIDESTEP" and rig.calls == []
