@@ -315,3 +315,18 @@ def test_a_fault_whose_state_never_comes_says_so():
             break
         time.sleep(0.02)
     assert record["not_injected"] == "the flight never entered SIDESTEP" and rig.calls == []
+
+
+@pytest.mark.campaign_flights
+@pytest.mark.parametrize("kind, at, value, failsafe", [
+    ("battery-low", 2.0, 12.0, "battery low"), ("navdata-loss", 2.0, 0.0, "navdata lost"),
+    ("video-stall", 2.0, 0.0, "video stalled")])
+def test_a_drone_fault_in_the_rig_ends_in_its_failsafe(kind, at, value, failsafe, tmp_path):
+    import dataclasses
+
+    spec = campaign.FlightSpec(id=f"f-{kind}", case=str(campaign.SHORT_CASE), trial=1, seed=3, latency_ms=400.0,
+                               start_dy_m=0.0, start_dyaw_deg=0.0, cruise_speed=0.3, fault=kind, fault_at_s=at,
+                               fault_for_s=6.0, fault_value=value)
+    r = campaign.run_flight(dataclasses.asdict(spec), str(tmp_path), 0.5)
+    assert campaign.fault_safe(r), r["reason"]
+    assert any(failsafe in a["why"] for a in r["fault"]["after"]), r["fault"]["after"]

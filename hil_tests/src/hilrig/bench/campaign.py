@@ -45,6 +45,9 @@ DEGRADED_CAMERA_SHARE = 0.25
 FLAW_RANGES = {"vignette_k2": (-0.40, -0.15), "exposure_s": (0.004, 0.016), "read_noise_dn": (1.0, 3.0),
                "ae_target": (90.0, 130.0)}
 REALTIME_FLAWS = {"blur_subframes": 1, "shutter_bands": 4}
+# frontal-1 with its obstacle 1.9 m from the start and the goal 3.8 m: one avoidance in ~40 s, for a
+# fault campaign that must fit in minutes (--cases hil_tests/src/hilrig/bench/cases/short-frontal.json)
+SHORT_CASE = pathlib.Path(__file__).resolve().parent / "cases" / "short-frontal.json"
 FLIGHT_MAX_S = 400.0                # simulated seconds a campaign flight may last (fly()'s max_seconds)
 FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig around a flight
 
@@ -112,6 +115,8 @@ def _case_names(text: str) -> list[str]:
             out += [n for n in cat if not n.startswith("multi-")]
         elif item == "multi":
             out += [n for n in cat if n.startswith("multi-")]
+        elif item == "short":
+            out.append(str(SHORT_CASE))
         else:
             out.append(item)
     return list(dict.fromkeys(out))
@@ -592,7 +597,8 @@ def figures(results, root) -> list[pathlib.Path]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilrig.bench campaign", description=__doc__.split("\n\n")[0])
-    p.add_argument("--cases", default="paper,multi", help="paper, multi, or names/files, comma-separated")
+    p.add_argument("--cases", default="paper,multi",
+                   help="paper, multi, short (a one-obstacle case of ~40 s), or names/files, comma-separated")
     p.add_argument("--trials", type=int, default=5)
     p.add_argument("--parallel", type=int, default=2, help="flights at once (each its own simnano and drone)")
     p.add_argument("--out", default="flights/campaign", help="campaign folder (a second run resumes it)")
