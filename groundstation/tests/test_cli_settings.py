@@ -101,7 +101,7 @@ goal_m = 5
 @pytest.mark.parametrize("text, profile, message", [
     ("[mission]\ncruse_speed = 0.2\n", None,
      "c.toml: [mission] unknown key 'cruse_speed' (did you mean 'cruise_speed'?)"),
-    ("[mission]\ncruise_speed = 3.0\n", None, "c.toml: [mission] cruise_speed: 3.0 is outside [0.05, 1.0]"),
+    ("[mission]\ncruise_speed = 3.0\n", None, "c.toml: [mission] cruise_speed: 3.0 is outside [0.05, 2.0]"),
     ("[mission]\ncruise_speed = 'fast'\n", None, "c.toml: [mission] cruise_speed: 'fast' must be a number"),
     ("[mission]\nsafety_limit = 2.5\n", None, "c.toml: [mission] safety_limit: 2.5 must be an integer"),
     ("[mission]\nreturn_to_line = 1\n", None, "c.toml: [mission] return_to_line: 1 must be true or false"),

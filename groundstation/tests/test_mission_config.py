@@ -268,7 +268,7 @@ def test_the_stopping_distance_and_the_thresholds_for_each_speed():
 
 
 def test_a_fast_cruise_sets_the_nanos_thresholds_before_take_off():
-    s = Script(cruise_speed=1.0)
+    s = Script(cruise_speed=1.0, max_tilt=0.6)
     s.run(1.0)
     assert s.set_configs == [(159, 144, 129, 3, 60, 10)]
     assert s.m.nano_config["threshold3_cm"] == 129            # read back from the Nano, not assumed
@@ -280,7 +280,7 @@ def test_the_paper_speed_keeps_the_nanos_thresholds_and_a_refused_set_config_is_
     s = Script()
     s.run(0.5)
     assert s.set_configs == [] and s.m.state == State.TAKEOFF
-    s = Script(cruise_speed=1.0)
+    s = Script(cruise_speed=1.0, max_tilt=0.6)
     s.accept_set_config = False
     s.run(1.0)
     assert s.m.state == State.DONE
@@ -289,7 +289,7 @@ def test_the_paper_speed_keeps_the_nanos_thresholds_and_a_refused_set_config_is_
 
 
 def test_thresholds_that_do_not_follow_the_speed_are_refused_with_the_rule():
-    s = Script(cruise_speed=1.0, thresholds_follow_speed=False)
+    s = Script(cruise_speed=1.0, max_tilt=0.6, thresholds_follow_speed=False)
     s.run(0.5)
     assert s.set_configs == [] and s.m.state == State.DONE
     assert "T3 120 cm is too near for braking at 1 m/s" in s.of(Finished)[0].reason
@@ -298,7 +298,7 @@ def test_thresholds_that_do_not_follow_the_speed_are_refused_with_the_rule():
 def test_the_cruise_flies_at_most_what_the_measured_frame_rate_allows():
     from groundstation.mission import max_cruise_speed
 
-    s = Script(cruise_speed=1.0)            # the fake video: a frame each 40 ms tick, 25 frames/s
+    s = Script(cruise_speed=1.0, max_tilt=0.6)            # the fake video: a frame each 40 ms tick, 25 frames/s
     s.boot_and_fly()
     limit = max_cruise_speed(frame_period_s=0.04)
     assert s.m.video_fps == pytest.approx(25.0, rel=0.01)
@@ -307,10 +307,18 @@ def test_the_cruise_flies_at_most_what_the_measured_frame_rate_allows():
     assert len(logged) == 1 and "25.0 frames/s" in logged[0].text
     s.run(3.0)
     assert s.vx == pytest.approx(limit, abs=0.03)          # flown, not only said
-    free = Script(cruise_speed=1.0, cruise_limit_from_video=False)
+    free = Script(cruise_speed=1.0, max_tilt=0.6, cruise_limit_from_video=False)
     free.boot_and_fly()
     free.run(3.0)
-    assert free.m.cruise_speed == 1.0 and free.vx > limit + 0.1   # (max_tilt caps it near 0.73 m/s)
+    assert free.m.cruise_speed == 1.0 and free.vx == pytest.approx(1.0, abs=0.05)
     slow = Script()                          # 0.3 m/s is under the limit: nothing changes
     slow.boot_and_fly()
     assert slow.m.cruise_speed == 0.3 and not [e for e in slow.of(LogEvent) if e.kind == "cruise_limited"]
+
+
+def test_a_cruise_the_tilt_cannot_fly_is_refused_by_name():
+    with pytest.raises(ValueError, match="max_tilt: 0.35 cannot fly cruise_speed 1 m/s"):
+        MissionConfig(cruise_speed=1.0).validate()
+    assert MissionConfig(cruise_speed=2.0, max_tilt=1.0).validate().cruise_speed == 2.0
+    with pytest.raises(ValueError, match="cruise_speed"):
+        MissionConfig(cruise_speed=2.5, max_tilt=1.0).validate()

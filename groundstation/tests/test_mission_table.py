@@ -193,7 +193,7 @@ SCENARIOS = {
      "near for braking at cruise_speed is first raised with SET_CONFIG, thresholds_follow_speed)"):
         ({}, lambda s: (s.nano_config.update(distance_rate_hz=2), s.nano(s.config_message())), "rate 2 Hz"),
     ("CommandResult", S.DONE, "the Nano refused the SET_CONFIG of the thresholds for cruise_speed"):
-        ({"cruise_speed": 1.0}, lambda s: (setattr(s, "accept_set_config", False), s.nano(s.config_message()),
+        ({"cruise_speed": 1.0, "max_tilt": 0.6}, lambda s: (setattr(s, "accept_set_config", False), s.nano(s.config_message()),
                                            s.step()), "the Nano refused the thresholds for 1 m/s"),
     ("tick", S.DONE, "a check still fails after preflight_timeout_s"):
         ({"preflight_timeout_s": 1.0}, lambda s: (setattr(s, "battery", 20.0), s.until_state(S.DONE, 3)),

@@ -72,6 +72,11 @@ def test_the_plan_draws_the_light_the_noise_and_the_camera_and_the_flight_gets_t
                                      "camera_flaws": spec.camera_flaws}
     from hilrig.ardrone.scene import Scene
 
+    assert seen["config"] == campaign.mission_config(spec.cruise_speed)
+    for v in (0.3, 1.0, 1.5, 2.0):   # each speed of a sweep can be flown: the tilt it needs, validated
+        cfg = campaign.mission_config(v).validate()
+        assert cfg.cruise_speed == v and cfg.max_tilt >= cfg.feed_forward * v and not cfg.cruise_limit_from_video
+    assert campaign.mission_config(0.3).max_tilt == 0.35
     camera = Scene.load("frontal-1", camera_flaws=spec.camera_flaws).camera
     assert camera.flaws.blur_subframes == 1 and camera.flaws.read_noise_dn == spec.camera_flaws["read_noise_dn"]
 
@@ -81,7 +86,7 @@ def test_the_plan_draws_the_light_the_noise_and_the_camera_and_the_flight_gets_t
     (["--parallel", "40"], "--parallel"),
     (["--cases", "no-such-case"], "neither a file nor a catalogue name"),
     (["--speed", "9"], "--speed"),
-    (["--cruise-speeds", "2.0"], "--cruise-speeds: 2 m/s: cruise_speed"),
+    (["--cruise-speeds", "2.5"], "--cruise-speeds: 2.5 m/s: cruise_speed"),
     (["--cruise-speeds", "fast"], "--cruise-speeds"),
     (["--degraded-share", "1.5"], "--degraded-share"),
 ])

@@ -188,9 +188,14 @@ class MissionConfig:
             if isinstance(v, float) and (not math.isfinite(v) or v < 0):
                 raise ValueError(f"{f.name}: {v!r} must be a finite number >= 0")
         check_range(self.goal_m, "goal_m", 0.5, 1000.0)
-        check_range(self.cruise_speed, "cruise_speed", 0.05, 1.0)
+        # the AR.Drone 2.0 settles near 2.1 m/s at full stick: a faster cruise cannot be flown (the limit
+        # that matters in flight is the video's, cruise_limit_from_video, measured, not fixed here)
+        check_range(self.cruise_speed, "cruise_speed", 0.05, 2.0)
         check_range(self.avoid_speed, "avoid_speed", 0.05, 1.0)
         check_range(self.max_tilt, "max_tilt", 0.05, 1.0)
+        if self.feed_forward * self.cruise_speed > self.max_tilt:
+            raise ValueError(f"max_tilt: {self.max_tilt:g} cannot fly cruise_speed {self.cruise_speed:g} m/s (its "
+                             f"feed-forward alone is {self.feed_forward * self.cruise_speed:.2f} of the stick)")
         check_range(self.min_confidence, "min_confidence", 0.0, 1.0)
         check_range(self.threshold_spacing_min_cm, "threshold_spacing_min_cm", 1, self.threshold_spacing_max_cm)
         check_range(self.min_distance_rate_hz, "min_distance_rate_hz", 1, 50)

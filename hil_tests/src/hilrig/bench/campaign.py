@@ -257,6 +257,16 @@ def flown_thresholds(flight_dir: pathlib.Path) -> list[int] | None:
     return found
 
 
+def mission_config(cruise_speed: float, video_limit: bool = False):
+    """The MissionConfig a campaign flight at ``cruise_speed`` flies with: the tilt it needs (the default
+    max_tilt, 0.35 of the stick, settles near 0.73 m/s), 30 % above its feed-forward, within the stick."""
+    from groundstation.mission.config import MissionConfig
+
+    base = MissionConfig()
+    tilt = max(base.max_tilt, min(1.0, 1.3 * base.feed_forward * cruise_speed))
+    return MissionConfig(cruise_speed=cruise_speed, cruise_limit_from_video=video_limit, max_tilt=round(tilt, 3))
+
+
 def _trial_scenario(spec: FlightSpec, folder: pathlib.Path) -> str:
     """The case with the trial's start pose, written into the flight's folder (scenario format 2)."""
     from ..world import load_scenario
@@ -290,8 +300,6 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
             pass   # a result cut short: fly it again
     import dataclasses as dc
 
-    from groundstation.mission.config import MissionConfig
-
     from ..ardrone.testing import free_address
     from ..closedloop import _true_distance_at, fly, read_pose_log
     from ..world import load_scenario
@@ -305,7 +313,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         scenario = _trial_scenario(spec, folder)
         address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
         flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
-                    config=MissionConfig(cruise_speed=spec.cruise_speed, cruise_limit_from_video=spec.video_limit),
+                    config=mission_config(spec.cruise_speed, spec.video_limit),
                     max_seconds=FLIGHT_MAX_S,
                     nano_options={"noise": spec.lidar_noise_cm},
                     drone_options={"light": spec.light, "image_noise": spec.image_noise,
@@ -633,10 +641,8 @@ def main(argv=None) -> int:
             raise ValueError("--cruise-speeds: no speed given")
         for v in speeds:
             check_positive(v, "--cruise-speeds")
-            from groundstation.mission.config import MissionConfig
-
             try:
-                MissionConfig(cruise_speed=v).validate()
+                mission_config(v).validate()
             except ValueError as exc:
                 raise ValueError(f"--cruise-speeds: {v:g} m/s: {exc}") from None
         if not 0.0 <= args.degraded_share <= 1.0:
