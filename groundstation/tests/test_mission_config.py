@@ -317,7 +317,7 @@ def test_the_cruise_flies_at_most_what_the_measured_frame_rate_allows():
 
 
 def test_a_cruise_the_tilt_cannot_fly_is_refused_by_name():
-    with pytest.raises(ValueError, match="max_tilt: 0.35 cannot fly cruise_speed 1 m/s"):
+    with pytest.raises(ValueError, match="cruise_speed: 1 m/s needs max_tilt 0.48 or more"):
         MissionConfig(cruise_speed=1.0).validate()
     assert MissionConfig(cruise_speed=2.0, max_tilt=1.0).validate().cruise_speed == 2.0
     with pytest.raises(ValueError, match="cruise_speed"):

@@ -194,8 +194,8 @@ class MissionConfig:
         check_range(self.avoid_speed, "avoid_speed", 0.05, 1.0)
         check_range(self.max_tilt, "max_tilt", 0.05, 1.0)
         if self.feed_forward * self.cruise_speed > self.max_tilt:
-            raise ValueError(f"max_tilt: {self.max_tilt:g} cannot fly cruise_speed {self.cruise_speed:g} m/s (its "
-                             f"feed-forward alone is {self.feed_forward * self.cruise_speed:.2f} of the stick)")
+            raise ValueError(f"cruise_speed: {self.cruise_speed:g} m/s needs max_tilt {self.feed_forward * self.cruise_speed:.2f} "
+                             f"or more (its feed-forward alone), max_tilt is {self.max_tilt:g}")
         check_range(self.min_confidence, "min_confidence", 0.0, 1.0)
         check_range(self.threshold_spacing_min_cm, "threshold_spacing_min_cm", 1, self.threshold_spacing_max_cm)
         check_range(self.min_distance_rate_hz, "min_distance_rate_hz", 1, 50)
