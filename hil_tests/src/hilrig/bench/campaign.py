@@ -705,7 +705,9 @@ def main(argv=None) -> int:
     faulted = []
     if args.faults:
         faulted = ["", "Fault campaign (each flight judged on safety only):", "", fault_table(results), "",
-                   f"{sum(fault_safe(r) for r in results)} of {len(results)} faulted flights safe."]
+                   f"{sum(fault_safe(r) for r in results)} of {len(results)} flights safe; "
+                   f"{sum('injected_at_s' in (r.get('fault') or {}) for r in results)} of them had their fault "
+                   "injected in flight (the others ended before its moment, or never entered its state)."]
     text = "\n".join([
         f"Flights: {len(results)} ({len(cases)} cases x {args.trials} trials x {len(speeds)} speeds), seed "
         f"{args.seed}, cruise {', '.join('%g' % v for v in speeds)} m/s, simulators at x{args.speed:g}, "
