@@ -11,7 +11,7 @@ from groundstation.cli import main
 from groundstation.mission import (CommandResult, DroneCommand, Finished, FrameResult, MissionConfig, NanoCommand,
                                    Operator, State, check_nano_config)
 from groundstation.mission.config import FACTORY_NANO_CONFIG, preflight_clear_cm, retry_clear_cm
-from groundstation.mission.events import event_from_dict, event_to_dict
+from groundstation.mission.events import LogEvent, event_from_dict, event_to_dict
 from groundstation.protocol import Mode, ModeReason, OpMode, Trigger
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
@@ -243,3 +243,82 @@ def test_operator_before_take_off_ends_the_mission_and_a_bad_command_is_refused(
         Operator(0.0, "fly")
     e = Operator(1.5, "hover")
     assert event_from_dict(event_to_dict(e)) == e
+
+
+# --- the trigger distances follow the cruise speed ----------------------------------------------------
+def test_the_stopping_distance_and_the_thresholds_for_each_speed():
+    from groundstation.mission.config import stopping_distance_m, threshold3_needed_cm, thresholds_for_speed
+
+    cfg = MissionConfig()
+    assert stopping_distance_m(cfg, 0.3) == pytest.approx(0.3 * 0.25 + 0.09 / 3.0)
+    assert stopping_distance_m(cfg, 1.0) == pytest.approx(0.25 + 1 / 3.0)
+    assert thresholds_for_speed(cfg, FACTORY_NANO_CONFIG) == FACTORY_NANO_CONFIG     # 0.3 m/s: the paper's
+    fast = MissionConfig(cruise_speed=1.5)
+    assert threshold3_needed_cm(fast, 60) == 60 + 113 + 10
+    t = thresholds_for_speed(fast, FACTORY_NANO_CONFIG)
+    assert (t["threshold1_cm"], t["threshold2_cm"], t["threshold3_cm"]) == (213, 198, 183)
+    assert {k: t[k] for k in ("hysteresis_cm", "safety_cm", "distance_rate_hz")} == {
+        "hysteresis_cm": 3, "safety_cm": 60, "distance_rate_hz": 10}
+    assert check_nano_config(fast, t) == []
+    problems = check_nano_config(fast, FACTORY_NANO_CONFIG)
+    assert len(problems) == 1 and problems[0].startswith(
+        "thresholds: T3 120 cm is too near for braking at 1.5 m/s: it takes 113 cm, so T3 must be at least 183 cm")
+    with pytest.raises(ValueError, match="nano"):
+        thresholds_for_speed(fast, {"threshold3_cm": 120})
+
+
+def test_a_fast_cruise_sets_the_nanos_thresholds_before_take_off():
+    s = Script(cruise_speed=1.0, max_tilt=0.6)
+    s.run(1.0)
+    assert s.set_configs == [(159, 144, 129, 3, 60, 10)]
+    assert s.m.nano_config["threshold3_cm"] == 129            # read back from the Nano, not assumed
+    assert s.m.state == State.TAKEOFF
+    assert [e for e in s.of(LogEvent) if e.kind == "nano_thresholds"]
+
+
+def test_the_paper_speed_keeps_the_nanos_thresholds_and_a_refused_set_config_is_a_refusal():
+    s = Script()
+    s.run(0.5)
+    assert s.set_configs == [] and s.m.state == State.TAKEOFF
+    s = Script(cruise_speed=1.0, max_tilt=0.6)
+    s.accept_set_config = False
+    s.run(1.0)
+    assert s.m.state == State.DONE
+    fin = s.of(Finished)[0]
+    assert fin.outcome == "preflight failed" and fin.reason.startswith("the Nano refused the thresholds for 1 m/s")
+
+
+def test_thresholds_that_do_not_follow_the_speed_are_refused_with_the_rule():
+    s = Script(cruise_speed=1.0, max_tilt=0.6, thresholds_follow_speed=False)
+    s.run(0.5)
+    assert s.set_configs == [] and s.m.state == State.DONE
+    assert "T3 120 cm is too near for braking at 1 m/s" in s.of(Finished)[0].reason
+
+
+def test_the_cruise_flies_at_most_what_the_measured_frame_rate_allows():
+    from groundstation.mission import max_cruise_speed
+
+    s = Script(cruise_speed=1.0, max_tilt=0.6)            # the fake video: a frame each 40 ms tick, 25 frames/s
+    s.boot_and_fly()
+    limit = max_cruise_speed(frame_period_s=0.04)
+    assert s.m.video_fps == pytest.approx(25.0, rel=0.01)
+    assert s.m.cruise_speed == pytest.approx(limit, abs=0.002) and limit < 0.6
+    logged = [e for e in s.of(LogEvent) if e.kind == "cruise_limited"]
+    assert len(logged) == 1 and "25.0 frames/s" in logged[0].text
+    s.run(3.0)
+    assert s.vx == pytest.approx(limit, abs=0.03)          # flown, not only said
+    free = Script(cruise_speed=1.0, max_tilt=0.6, cruise_limit_from_video=False)
+    free.boot_and_fly()
+    free.run(3.0)
+    assert free.m.cruise_speed == 1.0 and free.vx == pytest.approx(1.0, abs=0.05)
+    slow = Script()                          # 0.3 m/s is under the limit: nothing changes
+    slow.boot_and_fly()
+    assert slow.m.cruise_speed == 0.3 and not [e for e in slow.of(LogEvent) if e.kind == "cruise_limited"]
+
+
+def test_a_cruise_the_tilt_cannot_fly_is_refused_by_name():
+    with pytest.raises(ValueError, match="cruise_speed: 1 m/s needs max_tilt 0.48 or more"):
+        MissionConfig(cruise_speed=1.0).validate()
+    assert MissionConfig(cruise_speed=2.0, max_tilt=1.0).validate().cruise_speed == 2.0
+    with pytest.raises(ValueError, match="cruise_speed"):
+        MissionConfig(cruise_speed=2.5, max_tilt=1.0).validate()

@@ -9,7 +9,7 @@ import pytest
 from groundstation.mission import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
                                    LogEvent, MissionConfig, Mission, NanoCommand, NanoMessage, NavSample,
                                    RequestFrame, State, Tick, max_cruise_speed)
-from groundstation.mission.config import FACTORY_NANO_CONFIG
+from groundstation.mission.config import FACTORY_NANO_CONFIG, NANO_FIELDS
 from groundstation.protocol import Boot, Config, Distance, DistFlag, Health, LAYOUT_HASH, Mode, ModeReason, OpMode, \
     PROTOCOL_VERSION, Safety, Trigger
 
@@ -48,7 +48,10 @@ class Script:
         self._next_distance = 0.0
         self.nano_config = dict(FACTORY_NANO_CONFIG, **(nano_config or {}))
         self.answer_get_config = True
+        self.accept_set_config = True
+        self.set_configs = []
         self._pending = []
+        self._results = []
 
     # -- feeding ------------------------------------------------------------------------------
     def feed(self, event) -> list:
@@ -59,6 +62,12 @@ class Script:
                 self._command(a)
             elif isinstance(a, NanoCommand) and a.command == "GET_CONFIG" and self.answer_get_config:
                 self._pending.append(self.config_message())
+            elif isinstance(a, NanoCommand) and a.command == "SET_CONFIG":
+                self.set_configs.append(a.config)
+                if self.accept_set_config:
+                    self.nano_config = dict(zip(NANO_FIELDS, a.config))
+                self._results.append(CommandResult(self.t, "SET_CONFIG", self.accept_set_config,
+                                                   "ack" if self.accept_set_config else "NACK BAD_VALUE"))
         return out
 
     def config_message(self):
@@ -90,6 +99,8 @@ class Script:
         if self.control == "LANDING" and self.t >= self._landed_at:
             self.control, self.altitude, self.vx, self.vy, self.target = "LANDED", 0.0, 0.0, 0.0, (0.0, 0.0)
         out = []
+        while self._results and self.link_up:
+            out += self.feed(self._results.pop(0))
         while self._pending and self.link_up:
             message = self._pending.pop(0)
             out += self.feed(CommandResult(self.t, "GET_CONFIG", True, "ack"))
@@ -845,3 +856,64 @@ def test_keep_offset_flies_straight_on():
     s.run(1.0)
     assert all(a.roll == pytest.approx(0.0, abs=0.02) for a in s.of(DroneCommand)[-10:])
     assert s.m.odo.y == pytest.approx(-0.8, abs=0.02)
+
+
+# --- something else in the beam at the stop (the fault campaign's SAFETY at the worst moment) -----------
+def test_safety_from_something_nearer_during_the_brake_voids_the_decision_and_approaches_again():
+    s = Script()
+    s.boot_and_fly()
+    s.approach()
+    assert s.m.state == State.BRAKE_FOR_DECISION
+    s.run(0.2)
+    s.distance_cm = 40                                 # a hand in the beam, 70 cm nearer than the obstacle
+    s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=40, safety_cm=60))
+    s.feed(DecisionResult(s.t, "right", -20.0, 0.9, "scripted"))   # taken on frames without it
+    s.until_state(State.BACKOFF_RETRY, 5)
+    assert "SIDESTEP" not in s.states()
+    assert s.states()[-3:] == ["BRAKE_FOR_DECISION", "DECIDE", "BACKOFF_RETRY"]
+    assert "something else came into the beam" in s.states_why()[-1]
+    intruder = [a for a in s.of(LogEvent) if a.kind == "intruder"]
+    assert len(intruder) == 1 and intruder[0].data["distance_cm"] == 40
+    assert 100 <= intruder[0].data["expected_cm"] <= 120
+    # it leaves: back off to where the Nano re-arms, approach again, and avoid on the new decision
+    s.distance_cm = 180
+    s.until_state(State.REARM, 10)
+    s.feed(CommandResult(s.t, "SET_MODE", True, "ack"))
+    s.run(0.5)
+    s.approach_and_decide("right", 0.9, -20.0)
+    s.until_state(State.SIDESTEP, 5)
+
+
+def test_the_obstacle_itself_nearer_after_an_overshoot_is_not_an_intruder():
+    # thresholds near the safety distance: braking takes the drone under it, toward the obstacle measured
+    # (thresholds the mission would not fly at its speed: braking assumed instant for this test)
+    s = Script(nano_config={"threshold1_cm": 100, "threshold2_cm": 85, "threshold3_cm": 70, "safety_cm": 60},
+               brake_reaction_s=0.0, brake_margin_cm=0, thresholds_follow_speed=False)
+    s.boot_and_fly()
+    for i, cm in ((1, 100), (2, 85), (3, 70)):
+        s.trigger(i, cm)
+        s.feed(FrameResult(s.t, i, True, 10.0, 100 + i))
+        s.run(0.5 if i < 3 else 0.2)
+    a = s.m.approach
+    expected_cm = a.triggers[3].measured_cm - (s.m.odo.x - a.third_x) * 100.0
+    near = int(expected_cm - 100 * s.m.cfg.stop_range_tolerance_m + 3)   # nearer, within the tolerance
+    assert near < 60
+    s.distance_cm = near
+    s.nano(Safety(time_ms=int(s.t * 1000), distance_cm=near, safety_cm=60))
+    s.feed(DecisionResult(s.t, "left", 20.0, 0.9, "scripted"))
+    s.until_state(State.SIDESTEP, 5)
+    assert not [e for e in s.of(LogEvent) if e.kind == "intruder"]
+    assert [e for e in s.of(LogEvent) if e.kind == "safety"]   # logged all the same
+
+
+def test_something_nearer_while_deciding_with_no_retry_left_backs_off_and_lands():
+    s = Script(approach_retries=0)
+    s.boot_and_fly()
+    s.approach()
+    s.until_state(State.DECIDE, 5)
+    s.distance_cm = 50                                  # DISTANCE alone (above no safety distance): the same
+    s.run(0.3)
+    s.feed(DecisionResult(s.t, "left", 20.0, 0.9, "scripted"))
+    s.until_state(State.DONE, 20)
+    assert s.states()[-4:] == ["DECIDE", "BACKOFF_TO_LAND", "LAND", "DONE"]
+    assert "something else came into the beam" in s.of(Finished)[0].reason

@@ -189,8 +189,12 @@ def _broken_in_decide(s):
 SCENARIOS = {
     ("tick", S.TAKEOFF, "every preflight check passes, the Nano's CONFIG included"):
         ({}, _until(S.TAKEOFF, 5), "preflight passed"),
-    ("CONFIG", S.DONE, "the Nano's configuration cannot work with the mission: refused"):
+    ("CONFIG", S.DONE, "the Nano's configuration cannot work with the mission: refused (a T3 too "
+     "near for braking at cruise_speed is first raised with SET_CONFIG, thresholds_follow_speed)"):
         ({}, lambda s: (s.nano_config.update(distance_rate_hz=2), s.nano(s.config_message())), "rate 2 Hz"),
+    ("CommandResult", S.DONE, "the Nano refused the SET_CONFIG of the thresholds for cruise_speed"):
+        ({"cruise_speed": 1.0, "max_tilt": 0.6}, lambda s: (setattr(s, "accept_set_config", False), s.nano(s.config_message()),
+                                           s.step()), "the Nano refused the thresholds for 1 m/s"),
     ("tick", S.DONE, "a check still fails after preflight_timeout_s"):
         ({"preflight_timeout_s": 1.0}, lambda s: (setattr(s, "battery", 20.0), s.until_state(S.DONE, 3)),
          "battery 20 %"),
@@ -233,9 +237,10 @@ SCENARIOS = {
     ("tick", S.SIDESTEP, "a side with confidence >= min_confidence"):
         ({}, lambda s: (s.feed(DecisionResult(s.t, "left", 10.0, 0.9, "ok", cycle=s.m.cycle)), s.step()),
          "avoid to the left"),
-    ("tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop); a retry left"):
+    ("tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop, or a DISTANCE or SAFETY since "
+     "TRIGGER 3 nearer than its obstacle by stop_range_tolerance_m); a retry left"):
         ({}, _broken_in_decide, "no frame for trigger 1: late failure: back off to 165 cm"),
-    ("tick", S.BACKOFF_TO_LAND, "the approach was broken; no retry left"):
+    ("tick", S.BACKOFF_TO_LAND, "the approach was broken (the same); no retry left"):
         ({"approach_retries": 0}, _broken_in_decide, "no decision: no frame for trigger 1: late failure"),
     ("tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence"):
         ({}, lambda s: (s.feed(DecisionResult(s.t, "right", -10.0, 0.2, "weak", cycle=s.m.cycle)), s.step()),

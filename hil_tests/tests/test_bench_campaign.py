@@ -40,13 +40,55 @@ def test_the_plan_depends_on_the_seed_only():
     assert [s for s in a if s.case == "frontal-1"] == campaign.plan(["frontal-1"], 3, seed=7)
 
 
+def test_the_plan_draws_the_light_the_noise_and_the_camera_and_the_flight_gets_them(tmp_path, monkeypatch):
+    specs = campaign.plan(["frontal-1", "multi-two-in-line", "side-1-left-d0"], 8, seed=5, degraded_share=0.5)
+    for s in specs:
+        assert campaign.LIGHT_RANGE[0] <= s.light <= campaign.LIGHT_RANGE[1]
+        assert campaign.IMAGE_NOISE_RANGE[0] <= s.image_noise <= campaign.IMAGE_NOISE_RANGE[1]
+        assert campaign.LIDAR_NOISE_RANGE_CM[0] <= s.lidar_noise_cm <= campaign.LIDAR_NOISE_RANGE_CM[1]
+        if s.camera_flaws:
+            for k, (lo, hi) in campaign.FLAW_RANGES.items():
+                assert lo <= s.camera_flaws[k] <= hi
+    degraded = [s for s in specs if s.camera_flaws]
+    assert 4 <= len(degraded) <= 20 and len({s.light for s in specs}) == len(specs)
+    # the share decides the camera only: every other draw stays
+    clean = campaign.plan(["frontal-1", "multi-two-in-line", "side-1-left-d0"], 8, seed=5, degraded_share=0.0)
+    assert not any(s.camera_flaws for s in clean)
+    assert [(s.seed, s.light, s.lidar_noise_cm) for s in clean] == [(s.seed, s.light, s.lidar_noise_cm) for s in specs]
+    # the flight hands them to the simulated drone and the simulated Nano
+    seen = {}
+
+    def fake_fly(scenario, out_dir, **kw):
+        seen.update(kw)
+        raise RuntimeError("not flown here")
+    import hilrig.closedloop
+
+    monkeypatch.setattr(hilrig.closedloop, "fly", fake_fly)
+    spec = degraded[0]
+    r = campaign.run_flight(__import__("dataclasses").asdict(spec), str(tmp_path), 0.5)
+    assert r["outcome"] == "rig error" and "not flown here" in r["reason"]
+    assert seen["nano_options"] == {"noise": spec.lidar_noise_cm}
+    assert seen["drone_options"] == {"light": spec.light, "image_noise": spec.image_noise,
+                                     "camera_flaws": spec.camera_flaws}
+    from hilrig.ardrone.scene import Scene
+
+    assert seen["config"] == campaign.mission_config(spec.cruise_speed)
+    for v in (0.3, 1.0, 1.5, 2.0):   # each speed of a sweep can be flown: the tilt it needs, validated
+        cfg = campaign.mission_config(v).validate()
+        assert cfg.cruise_speed == v and cfg.max_tilt >= cfg.feed_forward * v and not cfg.cruise_limit_from_video
+    assert campaign.mission_config(0.3).max_tilt == 0.35
+    camera = Scene.load("frontal-1", camera_flaws=spec.camera_flaws).camera
+    assert camera.flaws.blur_subframes == 1 and camera.flaws.read_noise_dn == spec.camera_flaws["read_noise_dn"]
+
+
 @pytest.mark.parametrize("args, expected", [
     (["--trials", "0"], "--trials"),
     (["--parallel", "40"], "--parallel"),
     (["--cases", "no-such-case"], "neither a file nor a catalogue name"),
     (["--speed", "9"], "--speed"),
-    (["--cruise-speeds", "2.0"], "--cruise-speeds: 2 m/s: cruise_speed"),
+    (["--cruise-speeds", "2.5"], "--cruise-speeds: 2.5 m/s: cruise_speed"),
     (["--cruise-speeds", "fast"], "--cruise-speeds"),
+    (["--degraded-share", "1.5"], "--degraded-share"),
 ])
 def test_bad_arguments_are_one_line(args, expected, capsys, tmp_path):
     assert campaign.main([*args, "--out", str(tmp_path), "--doc", str(tmp_path / "c.md")]) == 1
@@ -121,13 +163,16 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path, capsys):
 
 
 def test_the_fault_plan_flies_every_fault_at_random_moments():
-    specs = campaign.plan(["frontal-1", "multi-two-in-line"], 6, seed=3, faults=True)
+    specs = campaign.plan(["frontal-1", "multi-two-in-line"], 12, seed=3, faults=True)
     assert {s.fault for s in specs} == set(campaign.FAULTS)
     for s in specs:
         lo, hi = campaign.FAULT_DURATION_S[s.fault]
-        assert campaign.FAULT_WINDOW_S[0] <= s.fault_at_s <= campaign.FAULT_WINDOW_S[1]
+        window = campaign.FAULT_STATE_WINDOW_S.get(s.fault, campaign.FAULT_WINDOW_S)
+        assert window[0] <= s.fault_at_s <= window[1]
         assert lo <= s.fault_for_s <= hi and s.id.endswith(s.fault)
-    assert specs == campaign.plan(["frontal-1", "multi-two-in-line"], 6, seed=3, faults=True)
+        v_lo, v_hi = campaign.FAULT_VALUE.get(s.fault, (0.0, 0.0))
+        assert v_lo <= s.fault_value <= v_hi
+    assert specs == campaign.plan(["frontal-1", "multi-two-in-line"], 12, seed=3, faults=True)
 
 
 def _faulted(**kw):
@@ -184,3 +229,109 @@ def _running_in_groups(groups) -> list[str]:
         if fields[0] != "Z" and int(fields[2]) in groups:
             left.append(pid)
     return left
+
+
+class _FakeRig:
+    """What the fault hook touches: the simulated drone and Nano, recorded."""
+
+    speed = 50.0    # the fault's duration passes quickly
+
+    def __init__(self):
+        self.calls = []
+        rig = self
+
+        class Part:
+            def __init__(self, name):
+                self.name = name
+
+            def __getattr__(self, method):
+                return lambda *a, **k: rig.calls.append((self.name, method, a))
+        self.drone, self.nano = Part("drone"), Part("nano")
+
+
+class _FakeRunner:
+    def __init__(self, states):
+        import types
+        self.finished = None
+        self._states = list(states)   # (t, state) the mission goes through, one per poll
+        self.mission = types.SimpleNamespace(t=None, since=0.0, state=types.SimpleNamespace(value="PREFLIGHT"))
+
+    def advance(self):
+        if self._states:
+            t, state = self._states.pop(0)
+            if state != self.mission.state.value:
+                self.mission.since = t
+            self.mission.t, self.mission.state.value = t, state
+        else:
+            self.finished = "done"
+
+
+@pytest.mark.parametrize("kind, value, expected", [
+    ("video-stall", 0.0, [("drone", "stall_video", ()), ("drone", "stall_video", (False,))]),
+    ("video-reconnect", 0.0, [("drone", "drop_video_clients", ())]),
+    ("navdata-loss", 0.0, [("drone", "lose_navdata", ()), ("drone", "lose_navdata", (False,))]),
+    ("battery-low", 12.0, [("drone", "set_battery", (12.0,))]),
+    ("safety-brake", 0.4, [("drone", "intrude_lidar", (0.4,)), ("drone", "intrude_lidar", (None,))]),
+    ("safety-sidestep", 0.4, [("drone", "intrude_lidar", (0.4,)), ("drone", "intrude_lidar", (None,))]),
+])
+def test_each_fault_of_the_drone_is_injected_through_the_simulated_drone_at_its_moment(kind, value, expected):
+    import threading
+    import time
+
+    states = [(t / 10, "TAKEOFF") for t in range(10)] + [(1.0 + t / 10, "CRUISE") for t in range(100)]
+    states[60:60] = [(6.0 + t / 10, "BRAKE_FOR_DECISION") for t in range(10)] + [(7.0 + t / 10, "SIDESTEP")
+                                                                                  for t in range(20)]
+    spec = campaign.FlightSpec(id="x", case="frontal-1", trial=1, seed=1, latency_ms=400.0, start_dy_m=0.0,
+                               start_dyaw_deg=0.0, cruise_speed=0.3, fault=kind, fault_at_s=0.3 if kind in
+                               campaign.FAULT_STATE else 2.0, fault_for_s=1.0, fault_value=value)
+    record: dict = {}
+    runner, rig = _FakeRunner(states), _FakeRig()
+    campaign._fault_hook(spec, record)(runner, rig)
+    done = threading.Event()
+
+    def drive():   # the mission's clock, until the fault is injected and cleared
+        while runner.finished is None and len(rig.calls) < len(expected):
+            runner.advance()
+            time.sleep(0.03)
+        done.set()
+    threading.Thread(target=drive, daemon=True).start()
+    assert done.wait(20.0)
+    assert rig.calls == expected
+    want_state = campaign.FAULT_STATE.get(kind)
+    if want_state:
+        assert record["state_at_fault"] == want_state
+        assert record["injected_at_s"] >= record["state_entered_s"] + 0.3 - 1e-9
+    else:
+        assert record["injected_at_s"] >= 1.0 + 2.0 - 1e-9    # 2 s after the cruise began at 1.0 s
+
+
+def test_a_fault_whose_state_never_comes_says_so():
+    spec = campaign.FlightSpec(id="x", case="frontal-1", trial=1, seed=1, latency_ms=400.0, start_dy_m=0.0,
+                               start_dyaw_deg=0.0, cruise_speed=0.3, fault="safety-sidestep", fault_at_s=0.1,
+                               fault_for_s=1.0, fault_value=0.4)
+    import time
+
+    record: dict = {}
+    runner, rig = _FakeRunner([(t / 10, "CRUISE") for t in range(5)]), _FakeRig()
+    campaign._fault_hook(spec, record)(runner, rig)
+    for _ in range(200):
+        runner.advance()
+        if "not_injected" in record:
+            break
+        time.sleep(0.02)
+    assert record["not_injected"] == "the flight never entered SIDESTEP" and rig.calls == []
+
+
+@pytest.mark.campaign_flights
+@pytest.mark.parametrize("kind, at, value, failsafe", [
+    ("battery-low", 2.0, 12.0, "battery low"), ("navdata-loss", 2.0, 0.0, "navdata lost"),
+    ("video-stall", 2.0, 0.0, "video stalled")])
+def test_a_drone_fault_in_the_rig_ends_in_its_failsafe(kind, at, value, failsafe, tmp_path):
+    import dataclasses
+
+    spec = campaign.FlightSpec(id=f"f-{kind}", case=str(campaign.SHORT_CASE), trial=1, seed=3, latency_ms=400.0,
+                               start_dy_m=0.0, start_dyaw_deg=0.0, cruise_speed=0.3, fault=kind, fault_at_s=at,
+                               fault_for_s=6.0, fault_value=value)
+    r = campaign.run_flight(dataclasses.asdict(spec), str(tmp_path), 0.5)
+    assert campaign.fault_safe(r), r["reason"]
+    assert any(failsafe in a["why"] for a in r["fault"]["after"]), r["fault"]["after"]

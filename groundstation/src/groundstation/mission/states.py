@@ -13,6 +13,7 @@ import dataclasses
 import math
 
 from ..protocol import Config, Distance, Mode, ModeReason, OpMode, Safety, Trigger
+from .config import NANO_FIELDS, nano_fields, threshold3_needed_cm, thresholds_for_speed
 from .events import CommandResult, DroneCommand, NanoCommand, RequestFrame
 from .table import HOLD_LIDAR, State
 
@@ -87,12 +88,40 @@ class Preflight(Handler):
 
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
+        if isinstance(event, CommandResult) and event.command == "SET_CONFIG":
+            if event.ok:
+                m.nano_config, m.config_asked_t = None, None   # ask again: the Nano's CONFIG is the truth
+                m.log(out, "nano_config_set", f"SET_CONFIG acknowledged: {event.detail}".strip())
+            else:
+                reason = f"the Nano refused the thresholds for {m.cfg.cruise_speed:g} m/s (SET_CONFIG: {event.detail})"
+                m.go(State.DONE, f"preflight refused: {reason}", out)
+                m.finish("preflight failed", False, reason, out)
+            return
         if isinstance(msg, Config):
+            if self._set_thresholds(m, out):
+                return
             problems = m.nano_problems()
             if problems:
                 reason = "; ".join(problems)
                 m.go(State.DONE, f"preflight refused: {reason}", out)
                 m.finish("preflight failed", False, reason, out)
+
+    @staticmethod
+    def _set_thresholds(m, out) -> bool:
+        """The Nano's T3 too near for braking at the cruise speed: ask for the thresholds the speed needs
+        (SET_CONFIG, once a flight); True when asked. Its new CONFIG is then checked as any other."""
+        c, f = m.cfg, nano_fields(m.nano_config)
+        if not c.thresholds_follow_speed or m.nano_config_sent is not None or any(k not in f for k in NANO_FIELDS):
+            return False
+        if f["threshold3_cm"] >= threshold3_needed_cm(c, f["safety_cm"]) or f["safety_cm"] >= f["threshold3_cm"]:
+            return False
+        wanted = thresholds_for_speed(c, f)
+        m.nano_config_sent = tuple(wanted[k] for k in NANO_FIELDS)
+        m.log(out, "nano_thresholds", f"thresholds {f['threshold1_cm']} {f['threshold2_cm']} {f['threshold3_cm']} cm "
+              f"are too near for braking at {c.cruise_speed:g} m/s: SET_CONFIG {wanted['threshold1_cm']} "
+              f"{wanted['threshold2_cm']} {wanted['threshold3_cm']} cm", **{k: wanted[k] for k in NANO_FIELDS})
+        out.append(NanoCommand("SET_CONFIG", config=m.nano_config_sent))
+        return True
 
     def on_tick(self, m, out):
         c = m.cfg
@@ -126,6 +155,7 @@ class Takeoff(Handler):
             out.append(DroneCommand("hover"))
             if m.t - m.airborne_t >= c.settle_s:
                 m.odo.x = m.odo.y = 0.0
+                m.limit_cruise_speed(out)
                 m.go(State.CRUISE, f"airborne at {nav.altitude_m:.2f} m", out)
         elif m.elapsed() > c.takeoff_timeout_s:
             m.land("the drone did not take off", out)
@@ -205,7 +235,7 @@ class Cruise(Handler):
             return
         out.append(RequestFrame(index, int(msg.time_ms), int(msg.measured_cm), m.approach.number))
         if index == 3:
-            m.approach.third_t = m.t
+            m.approach.third_t, m.approach.third_x = m.t, m.odo.x
             m.go(State.BRAKE_FOR_DECISION, "third trigger: the Nano is PASSIVE, stop and decide", out)
 
     def on_tick(self, m, out):
@@ -217,7 +247,26 @@ class Cruise(Handler):
         # forward, so that the next obstacle enters the beam before the drone moves toward it (a drone
         # moving forward while it slides back clipped the second of two obstacles in line with its hull
         # before the beam, on its centre line, ever saw it).
-        m.move(c.cruise_speed, 0.0, out)
+        m.move(m.cruise_speed, 0.0, out)
+
+
+def _intruder_at_stop(m, event, out) -> None:
+    """BRAKE_FOR_DECISION and DECIDE: a DISTANCE or SAFETY nearer than the obstacle of the triggers can be
+    is something else in the beam: the approach is broken (DECIDE then backs off to approach again, or
+    lands), so that no sidestep is flown on a range or a decision that no longer hold."""
+    msg = getattr(event, "message", None)
+    a = m.approach
+    if not isinstance(msg, (Distance, Safety)) or a.broken or a.third_x is None or 3 not in a.triggers:
+        return
+    expected_m = a.triggers[3].measured_cm / 100.0 - (m.odo.x - a.third_x)
+    cm = int(msg.distance_cm)
+    if isinstance(msg, Safety):
+        m.log(out, "safety", f"SAFETY: {cm} cm (< {msg.safety_cm}) during {m.state.value}", distance_cm=cm)
+    if cm / 100.0 < expected_m - m.cfg.stop_range_tolerance_m:
+        a.broken = (f"{'SAFETY' if isinstance(msg, Safety) else 'the LIDAR'} at {cm} cm during {m.state.value}, "
+                    f"where the obstacle of the triggers lies at {expected_m * 100:.0f} cm: something else came "
+                    "into the beam")
+        m.log(out, "intruder", a.broken, distance_cm=cm, expected_cm=round(expected_m * 100.0))
 
 
 class Brake(Handler):
@@ -238,6 +287,10 @@ class Brake(Handler):
 
 class BrakeForDecision(Brake):
     state = State.BRAKE_FOR_DECISION
+    acts_on_safety = True
+
+    def on_event(self, m, event, out):
+        _intruder_at_stop(m, event, out)
 
     def stopped(self, m, out):
         m.manoeuvre.obstacle_m = m.distance_cm / 100.0 if m.distance_cm else None
@@ -269,6 +322,10 @@ class Decide(Handler):
     """Hover; the vision worker sends its DecisionResult by itself right after frame 3."""
 
     state = State.DECIDE
+    acts_on_safety = True
+
+    def on_event(self, m, event, out):
+        _intruder_at_stop(m, event, out)
 
     def on_tick(self, m, out):
         c = m.cfg

@@ -100,7 +100,9 @@ def _t(sources, on, target, when) -> Transition:
 TRANSITIONS = (
     # -- on the ground --------------------------------------------------------------------------------
     _t(S.PREFLIGHT, "tick", S.TAKEOFF, "every preflight check passes, the Nano's CONFIG included"),
-    _t(S.PREFLIGHT, "CONFIG", S.DONE, "the Nano's configuration cannot work with the mission: refused"),
+    _t(S.PREFLIGHT, "CONFIG", S.DONE, "the Nano's configuration cannot work with the mission: refused (a T3 too "
+       "near for braking at cruise_speed is first raised with SET_CONFIG, thresholds_follow_speed)"),
+    _t(S.PREFLIGHT, "CommandResult", S.DONE, "the Nano refused the SET_CONFIG of the thresholds for cruise_speed"),
     _t(S.PREFLIGHT, "tick", S.DONE, "a check still fails after preflight_timeout_s"),
     _t(S.PREFLIGHT, "Operator", S.DONE, "any operator command (or Abort) before take-off"),
     _t(S.TAKEOFF, "tick", S.CRUISE, "airborne for settle_s"),
@@ -126,8 +128,9 @@ TRANSITIONS = (
     _t(S.BRAKE_TO_LAND, "tick", S.LAND, "stopped"),
     # -- the decision and the avoidance ---------------------------------------------------------------
     _t(S.DECIDE, "tick", S.SIDESTEP, "a side with confidence >= min_confidence"),
-    _t(S.DECIDE, "tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop); a retry left"),
-    _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "the approach was broken; no retry left"),
+    _t(S.DECIDE, "tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop, or a DISTANCE or "
+       "SAFETY since TRIGGER 3 nearer than its obstacle by stop_range_tolerance_m); a retry left"),
+    _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "the approach was broken (the same); no retry left"),
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence"),
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "no decision within decide_timeout_s of TRIGGER 3"),
     _t(S.SIDESTEP, "tick", S.PASS, "LIDAR clear for hull_radius_m + lateral_margin_m, and the decided bearing"),

@@ -32,6 +32,22 @@ START_LATERAL_M = 0.10              # the take-off spot, +- (one hand's placing)
 START_YAW_DEG = 3.0                 # the take-off heading, +- (by eye)
 ADDRESS_BLOCK = 8                   # loopback hosts reserved per parallel slot (127.0.6.x): no two flights share
 FIRST_HOST = 100
+# The room and the sensors, drawn per flight: the light (a factor on every radiance: 0.6 a dim room, 1.3
+# a sunny one), Gaussian noise on the camera's image (grey levels), the LIDAR's noise (cm; the datasheet
+# says +-2.5 cm), and on a share of the flights the AR.Drone 2.0 camera's flaws (hilrig.world.CameraFlaws:
+# lens distortion, vignetting, rolling shutter, auto-exposure, sensor noise) with their strengths drawn
+# around the published camera's. Real time allows one pose per row band (blur_subframes 1) and 4 bands:
+# the full motion blur (4 poses, 12 bands) costs ~16 renders a frame, far beyond 2 loaded cores.
+LIGHT_RANGE = (0.6, 1.3)
+IMAGE_NOISE_RANGE = (0.0, 4.0)
+LIDAR_NOISE_RANGE_CM = (0.5, 2.5)
+DEGRADED_CAMERA_SHARE = 0.25
+FLAW_RANGES = {"vignette_k2": (-0.40, -0.15), "exposure_s": (0.004, 0.016), "read_noise_dn": (1.0, 3.0),
+               "ae_target": (90.0, 130.0)}
+REALTIME_FLAWS = {"blur_subframes": 1, "shutter_bands": 4}
+# frontal-1 with its obstacle 1.9 m from the start and the goal 3.8 m: one avoidance in ~40 s, for a
+# fault campaign that must fit in minutes (--cases hil_tests/src/hilrig/bench/cases/short-frontal.json)
+SHORT_CASE = pathlib.Path(__file__).resolve().parent / "cases" / "short-frontal.json"
 FLIGHT_MAX_S = 400.0                # simulated seconds a campaign flight may last (fly()'s max_seconds)
 FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig around a flight
 
@@ -52,18 +68,41 @@ class FlightSpec:
     start_dy_m: float
     start_dyaw_deg: float
     cruise_speed: float
+    light: float = 1.0                # the room's brightness factor
+    image_noise: float = 0.0          # camera image noise, grey levels
+    lidar_noise_cm: float = 1.0       # the simulated LIDAR's noise (simnano --noise)
+    camera_flaws: dict | None = None  # CameraFlaws fields of a degraded camera, or None: a clean one
+    video_limit: bool = False         # MissionConfig.cruise_limit_from_video (off: the sweep flies its speed)
     fault: str | None = None          # one of FAULTS, or None
     fault_at_s: float = 0.0           # mission seconds after take-off (simulated)
     fault_for_s: float = 0.0          # how long it lasts
+    fault_value: float = 0.0          # battery-low: the level (%); safety-*: the intruder's distance (m)
 
 
 # The rig's faults (docs/hil.md) a fault campaign injects, one per flight at a random moment. Each flight
 # is judged on safety only: it ends landed (at the goal or on a failsafe), never in a collision, never
 # outside the room, and the log names the failsafe that acted.
-FAULTS = ("radio-drop", "bit-errors", "lidar-nack", "lidar-busy", "lidar-zero", "ctrl-c")
+# Through the simulated Nano (the link, the LIDAR's bus): radio-drop, bit-errors, lidar-*; through the
+# simulated drone: video-stall (frames lost, the stream open), video-reconnect (the video connection
+# closed), navdata-loss, battery-low (the pack sags to fault_value %), safety-brake / safety-sidestep
+# (something enters the LIDAR's beam fault_value m ahead, under the Nano's safety distance, at the worst
+# moment: while the drone brakes for its decision, or while it slides sideways past the obstacle);
+# ctrl-c: the runner's Abort, as Ctrl-C sends it.
+FAULTS = ("radio-drop", "bit-errors", "lidar-nack", "lidar-busy", "lidar-zero", "ctrl-c", "video-stall",
+          "video-reconnect", "navdata-loss", "battery-low", "safety-brake", "safety-sidestep")
 FAULT_DURATION_S = {"radio-drop": (0.5, 5.0), "bit-errors": (1.0, 5.0), "lidar-nack": (0.5, 4.0),
-                    "lidar-busy": (0.5, 4.0), "lidar-zero": (0.5, 4.0), "ctrl-c": (0.0, 0.0)}
+                    "lidar-busy": (0.5, 4.0), "lidar-zero": (0.5, 4.0), "ctrl-c": (0.0, 0.0),
+                    # the mission holds 5 s (video_recover_s) for the video, then lands: both are flown
+                    "video-stall": (1.0, 7.0), "video-reconnect": (0.0, 0.0), "navdata-loss": (0.5, 3.0),
+                    "battery-low": (0.0, 0.0), "safety-brake": (0.5, 3.0), "safety-sidestep": (0.5, 3.0)}
 FAULT_WINDOW_S = (4.0, 30.0)          # from the take-off's end into the approach and the avoidance
+# The faults at the worst moment wait for their state, then come fault_at_s (simulated) into it
+# (a brake lasts ~1 s, a sidestep 2 to 4 s).
+FAULT_STATE = {"safety-brake": "BRAKE_FOR_DECISION", "safety-sidestep": "SIDESTEP"}
+FAULT_STATE_WINDOW_S = {"safety-brake": (0.0, 0.6), "safety-sidestep": (0.0, 1.5)}
+FAULT_VALUE = {"battery-low": (8.0, 18.0),      # %: under the drone's VBAT_LOW (20 %), around battery_land_pct
+               "safety-brake": (0.25, 0.55),    # m: under the factory safety distance (60 cm)
+               "safety-sidestep": (0.25, 0.55)}
 
 
 def _case_names(text: str) -> list[str]:
@@ -76,19 +115,25 @@ def _case_names(text: str) -> list[str]:
             out += [n for n in cat if not n.startswith("multi-")]
         elif item == "multi":
             out += [n for n in cat if n.startswith("multi-")]
+        elif item == "short":
+            out.append(str(SHORT_CASE))
         else:
             out.append(item)
     return list(dict.fromkeys(out))
 
 
-def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bool = False) -> list[FlightSpec]:
+def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bool = False,
+         degraded_share: float = DEGRADED_CAMERA_SHARE, video_limit: bool = False) -> list[FlightSpec]:
     """The campaign's flights; the same arguments give the same plan on any machine.
 
     With ``faults``, each flight also gets one fault of :data:`FAULTS` (in turn, so that every kind is
-    flown), at a random moment for a random time."""
+    flown once in any 12 consecutive flights), at a random moment (or a random time into its state, for
+    :data:`FAULT_STATE`) for a random time."""
     import numpy as np
 
     specs = []
+    # every kind in turn from one drawn from the seed: any 12 consecutive flights fly each kind once
+    first_fault = int.from_bytes(hashlib.sha256(f"{seed}/faults".encode()).digest()[:2], "little")
     for case in cases:
         key = f"{seed}/{case}/{cruise_speed:.2f}" + ("/faults" if faults else "")
         digest = int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little")
@@ -99,11 +144,20 @@ def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bo
                 seed=int(rng.integers(1, 2**31 - 1)), latency_ms=round(float(rng.uniform(*LATENCY_RANGE_MS)), 1),
                 start_dy_m=round(float(rng.uniform(-START_LATERAL_M, START_LATERAL_M)), 3),
                 start_dyaw_deg=round(float(rng.uniform(-START_YAW_DEG, START_YAW_DEG)), 2),
-                cruise_speed=cruise_speed)
+                cruise_speed=cruise_speed, video_limit=video_limit)
+            # the look of the room and the sensors (drawn whatever the share: a share changes no other draw)
+            spec.update(light=round(float(rng.uniform(*LIGHT_RANGE)), 3),
+                        image_noise=round(float(rng.uniform(*IMAGE_NOISE_RANGE)), 2),
+                        lidar_noise_cm=round(float(rng.uniform(*LIDAR_NOISE_RANGE_CM)), 2))
+            flaws = {k: round(float(rng.uniform(lo, hi)), 4) for k, (lo, hi) in FLAW_RANGES.items()}
+            if float(rng.uniform()) < degraded_share:
+                spec["camera_flaws"] = dict(flaws, **REALTIME_FLAWS)
             if faults:
-                kind = FAULTS[(len(specs) + int(rng.integers(0, len(FAULTS)))) % len(FAULTS)]
-                spec.update(fault=kind, fault_at_s=round(float(rng.uniform(*FAULT_WINDOW_S)), 2),
+                kind = FAULTS[(first_fault + len(specs)) % len(FAULTS)]
+                window = FAULT_STATE_WINDOW_S.get(kind, FAULT_WINDOW_S)
+                spec.update(fault=kind, fault_at_s=round(float(rng.uniform(*window)), 2),
                             fault_for_s=round(float(rng.uniform(*FAULT_DURATION_S[kind])), 2),
+                            fault_value=round(float(rng.uniform(*FAULT_VALUE.get(kind, (0.0, 0.0)))), 2),
                             id=spec["id"] + f"-{kind}")
             specs.append(FlightSpec(**spec))
     return specs
@@ -116,12 +170,24 @@ def _fault_hook(spec: FlightSpec, record: dict):
     from groundstation.mission import Abort
 
     def hook(runner, rig):
+        def due() -> bool:
+            m = runner.mission
+            if m.t is None:
+                return False
+            state = FAULT_STATE.get(spec.fault)
+            if state is None:
+                return m.t >= spec.fault_at_s + _takeoff_end(runner)
+            if m.state.value == state:
+                record.setdefault("state_entered_s", m.since)
+            return "state_entered_s" in record and m.t >= record["state_entered_s"] + spec.fault_at_s
+
         def inject():
             try:
-                while runner.finished is None and (runner.mission.t is None
-                                                   or runner.mission.t < spec.fault_at_s + _takeoff_end(runner)):
+                while runner.finished is None and not due():
                     time.sleep(0.02)
                 if runner.finished is not None:
+                    if spec.fault in FAULT_STATE:
+                        record["not_injected"] = f"the flight never entered {FAULT_STATE[spec.fault]}"
                     return
                 record["injected_at_s"] = round(runner.mission.t, 2)
                 record["state_at_fault"] = runner.mission.state.value
@@ -134,6 +200,14 @@ def _fault_hook(spec: FlightSpec, record: dict):
                     "lidar-nack": (lambda: rig.nano.fault("nack"), lambda: rig.nano.fault("nack", False)),
                     "lidar-busy": (lambda: rig.nano.fault("busy"), lambda: rig.nano.fault("busy", False)),
                     "lidar-zero": (lambda: rig.nano.fault("zero"), lambda: rig.nano.fault("zero", False)),
+                    "video-stall": (lambda: rig.drone.stall_video(), lambda: rig.drone.stall_video(False)),
+                    "video-reconnect": (rig.drone.drop_video_clients, lambda: None),
+                    "navdata-loss": (lambda: rig.drone.lose_navdata(), lambda: rig.drone.lose_navdata(False)),
+                    "battery-low": (lambda: rig.drone.set_battery(spec.fault_value), lambda: None),
+                    "safety-brake": (lambda: rig.drone.intrude_lidar(spec.fault_value),
+                                     lambda: rig.drone.intrude_lidar(None)),
+                    "safety-sidestep": (lambda: rig.drone.intrude_lidar(spec.fault_value),
+                                        lambda: rig.drone.intrude_lidar(None)),
                 }[spec.fault]
                 on()
                 time.sleep(spec.fault_for_s / rig.speed)
@@ -169,6 +243,30 @@ def failsafes_after(flight_dir: pathlib.Path, t0: float | None) -> list[dict]:
     return out
 
 
+def flown_thresholds(flight_dir: pathlib.Path) -> list[int] | None:
+    """The Nano's T1, T2, T3 (cm) as its last CONFIG of the flight said (after a SET_CONFIG for the speed)."""
+    found = None
+    try:
+        with open(flight_dir / "flight.jsonl", encoding="utf-8") as f:
+            for line in f:
+                r = json.loads(line)
+                if r.get("kind") == "log" and r.get("what") == "nano_config":
+                    found = [int(r["data"][f"threshold{i}_cm"]) for i in (1, 2, 3)]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
+        pass
+    return found
+
+
+def mission_config(cruise_speed: float, video_limit: bool = False):
+    """The MissionConfig a campaign flight at ``cruise_speed`` flies with: the tilt it needs (the default
+    max_tilt, 0.35 of the stick, settles near 0.73 m/s), 30 % above its feed-forward, within the stick."""
+    from groundstation.mission.config import MissionConfig
+
+    base = MissionConfig()
+    tilt = max(base.max_tilt, min(1.0, 1.3 * base.feed_forward * cruise_speed))
+    return MissionConfig(cruise_speed=cruise_speed, cruise_limit_from_video=video_limit, max_tilt=round(tilt, 3))
+
+
 def _trial_scenario(spec: FlightSpec, folder: pathlib.Path) -> str:
     """The case with the trial's start pose, written into the flight's folder (scenario format 2)."""
     from ..world import load_scenario
@@ -202,8 +300,6 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
             pass   # a result cut short: fly it again
     import dataclasses as dc
 
-    from groundstation.mission.config import MissionConfig
-
     from ..ardrone.testing import free_address
     from ..closedloop import _true_distance_at, fly, read_pose_log
     from ..world import load_scenario
@@ -217,7 +313,11 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         scenario = _trial_scenario(spec, folder)
         address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
         flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
-                    config=MissionConfig(cruise_speed=spec.cruise_speed), max_seconds=FLIGHT_MAX_S,
+                    config=mission_config(spec.cruise_speed, spec.video_limit),
+                    max_seconds=FLIGHT_MAX_S,
+                    nano_options={"noise": spec.lidar_noise_cm},
+                    drone_options={"light": spec.light, "image_noise": spec.image_noise,
+                                   "camera_flaws": spec.camera_flaws or False},
                     on_runner=_fault_hook(spec, injected) if spec.fault else None)
         rows = read_pose_log(flight_dir / "rig" / "sim_drone.jsonl")
         c = flown.checks
@@ -240,10 +340,11 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
             "landed": c["landed"], "obstacles": c["obstacles"], "min_clearance_m": c["min_clearance_m"],
             "mission_time_s": _mission_time(rows), "frames": frames, "states": c["states"],
             "path": [(round(r["x"], 3), round(r["y"], 3)) for r in rows[::10]],
+            "thresholds_cm": flown_thresholds(flight_dir),
         })
         if spec.fault:
             result["fault"] = dict(injected, kind=spec.fault, after=failsafes_after(
-                flight_dir, injected.get("injected_at_s")))
+                flight_dir, injected["injected_at_s"]) if "injected_at_s" in injected else [])
     except Exception as exc:   # noqa: BLE001 -- one failed flight is a result, not the campaign's end
         result.update({"outcome": "rig error", "reason": f"{type(exc).__name__}: {exc}", "goal_reached": False,
                        "collisions": 0, "left_room": False, "landed": False, "obstacles": [], "path": []})
@@ -402,6 +503,7 @@ def fault_table(results) -> str:
             f = r.get("fault") or {}
             after = f.get("after") or []
             name = ("(not injected: rig error)" if f.get("injection_error") else
+                    "(its state never came)" if f.get("not_injected") else
                     after[0]["to"] if after else "(after the end)")
             firsts[name] = firsts.get(name, 0) + 1
         lines.append(f"| {kind} | {len(rs)} | {sum(fault_safe(r) for r in rs)} | {sum(r['collisions'] for r in rs)} | "
@@ -409,6 +511,18 @@ def fault_table(results) -> str:
                      f"{sum(not r['goal_reached'] and r.get('landed', False) for r in rs)} | "
                      f"{', '.join(f'{k} ({v})' for k, v in sorted(firsts.items()))} |")
     return "\n".join(lines)
+
+
+def look_table(results) -> str:
+    """One sentence: the flights as asked by camera (clean or degraded) and by light (dim, under 0.8)."""
+    def part(name, rs):
+        return f"{name} {sum(case_ok(r) for r in rs)}/{len(rs)}"
+    spec = lambda r: r["spec"]  # noqa: E731
+    groups = [("clean camera", [r for r in results if not spec(r).get("camera_flaws")]),
+              ("degraded camera", [r for r in results if spec(r).get("camera_flaws")]),
+              ("dim light (< 0.8)", [r for r in results if spec(r).get("light", 1.0) < 0.8]),
+              ("brighter", [r for r in results if spec(r).get("light", 1.0) >= 0.8])]
+    return "Flights as asked: " + ", ".join(part(n, rs) for n, rs in groups if rs) + "."
 
 
 def case_ok(r) -> bool:
@@ -491,7 +605,8 @@ def figures(results, root) -> list[pathlib.Path]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilrig.bench campaign", description=__doc__.split("\n\n")[0])
-    p.add_argument("--cases", default="paper,multi", help="paper, multi, or names/files, comma-separated")
+    p.add_argument("--cases", default="paper,multi",
+                   help="paper, multi, short (a one-obstacle case of ~40 s), or names/files, comma-separated")
     p.add_argument("--trials", type=int, default=5)
     p.add_argument("--parallel", type=int, default=2, help="flights at once (each its own simnano and drone)")
     p.add_argument("--out", default="flights/campaign", help="campaign folder (a second run resumes it)")
@@ -500,6 +615,11 @@ def main(argv=None) -> int:
     p.add_argument("--cruise-speeds", default="0.3", help="m/s, comma-separated: a speed sweep")
     p.add_argument("--faults", action="store_true",
                    help="the fault campaign: one fault per flight at a random moment, judged on safety only")
+    p.add_argument("--degraded-share", type=float, default=DEGRADED_CAMERA_SHARE,
+                   help="share of the flights (0 to 1) flown with the degraded camera's flaws")
+    p.add_argument("--video-limit", action="store_true",
+                   help="keep the mission's cruise limit from the measured frame rate (off: each flight flies "
+                        "its commanded speed, what a speed sweep measures)")
     p.add_argument("--ray", metavar="ADDRESS", default=None, help="a Ray cluster's address, or 'local'")
     p.add_argument("--doc", default=None, help="where the Markdown goes (default docs/benchmarks/campaign.md)")
     args = p.parse_args(argv)
@@ -521,12 +641,12 @@ def main(argv=None) -> int:
             raise ValueError("--cruise-speeds: no speed given")
         for v in speeds:
             check_positive(v, "--cruise-speeds")
-            from groundstation.mission.config import MissionConfig
-
             try:
-                MissionConfig(cruise_speed=v).validate()
+                mission_config(v).validate()
             except ValueError as exc:
                 raise ValueError(f"--cruise-speeds: {v:g} m/s: {exc}") from None
+        if not 0.0 <= args.degraded_share <= 1.0:
+            raise ValueError(f"--degraded-share: expected a share in [0, 1], got {args.degraded_share:g}")
         if not SPEED_RANGE[0] <= args.speed <= SPEED_RANGE[1]:
             raise ValueError(f"--speed: {args.speed} is outside [{SPEED_RANGE[0]}, {SPEED_RANGE[1]}]")
         cases = _case_names(args.cases)
@@ -545,7 +665,8 @@ def main(argv=None) -> int:
     from ..nano import build
 
     build()
-    specs = [sp for v in speeds for sp in plan(cases, args.trials, args.seed, v, faults=args.faults)]
+    specs = [sp for v in speeds for sp in plan(cases, args.trials, args.seed, v, faults=args.faults,
+                                               degraded_share=args.degraded_share, video_limit=args.video_limit)]
     print(f"campaign: {len(cases)} cases x {args.trials} trials = {len(specs)} flights, {args.parallel} at once, "
           f"into {args.out}", flush=True)
     t0 = time.monotonic()
@@ -571,18 +692,22 @@ def main(argv=None) -> int:
     by_speed = []
     if len(speeds) > 1:
         by_speed = ["", "Speed sweep (flights as asked, by commanded cruise speed):", "",
-                    "| cruise (m/s) | flights | as asked | frame error ours / newest frame (cm), median |",
-                    "|---|---|---|---|"]
+                    "| cruise (m/s) | flights | as asked | thresholds flown (cm) | frame error ours / newest frame "
+                    "(cm), median |", "|---|---|---|---|---|"]
         for v in speeds:
             rs = [r for r in results if r["spec"]["cruise_speed"] == v]
             ours = [f["ours_cm"] for r in rs for f in r.get("frames", []) if f["ours_cm"] is not None]
             paper = [f["paper_cm"] for r in rs for f in r.get("frames", []) if f["paper_cm"] is not None]
             med = lambda x: "%.1f" % statistics.median(x) if x else "-"  # noqa: E731
-            by_speed.append(f"| {v:g} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {med(ours)} / {med(paper)} |")
+            flown = sorted({"/".join(map(str, r["thresholds_cm"])) for r in rs if r.get("thresholds_cm")})
+            by_speed.append(f"| {v:g} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {', '.join(flown) or '-'} | "
+                            f"{med(ours)} / {med(paper)} |")
     faulted = []
     if args.faults:
         faulted = ["", "Fault campaign (each flight judged on safety only):", "", fault_table(results), "",
-                   f"{sum(fault_safe(r) for r in results)} of {len(results)} faulted flights safe."]
+                   f"{sum(fault_safe(r) for r in results)} of {len(results)} flights safe; "
+                   f"{sum('injected_at_s' in (r.get('fault') or {}) for r in results)} of them had their fault "
+                   "injected in flight (the others ended before its moment, or never entered its state)."]
     text = "\n".join([
         f"Flights: {len(results)} ({len(cases)} cases x {args.trials} trials x {len(speeds)} speeds), seed "
         f"{args.seed}, cruise {', '.join('%g' % v for v in speeds)} m/s, simulators at x{args.speed:g}, "
@@ -591,7 +716,9 @@ def main(argv=None) -> int:
         f"flights {sum(r.get('wall_s', 0.0) for r in results):.0f} s together (a resumed campaign keeps its "
         "finished flights).", "",
         "Randomised per trial: the start (+-0.10 m sideways, +-3 degrees of heading), the video latency "
-        "(300 to 500 ms), the simulators' noise seed. 'as asked': the goal reached with no collision on a "
+        "(300 to 500 ms), the simulators' noise seed, the room's light (x0.6 to x1.3), the image noise (0 to "
+        "4 grey levels), the LIDAR's noise (0.5 to 2.5 cm), and on a share of the flights the degraded camera "
+        f"(CameraFlaws, strengths drawn, one pose per row band in real time). {look_table(results)} 'as asked': the goal reached with no collision on a "
         "free side of every obstacle, or, where no side is free, landed before it untouched. 'newest frame': "
         "the true distance of the frame the paper's selection would have analysed (the newest at the "
         "trigger), from the same flights.", "",
