@@ -2,7 +2,12 @@
 simulated AR.Drone 2.0, the ground station through ``closedloop.fly``) while a stranger's radio
 writes to the same pty, at random moments, an unsigned SET_MODE PASSIVE, a SET_CONFIG signed with
 the wrong key, a replay of the newest signed frame it heard from the ground station and a replay of
-an older one (an old timestamp: a stranger without the key cannot sign a timestamp of its own)."""
+an older one (an old timestamp: a stranger without the key cannot sign a timestamp of its own).
+
+Seen on 2026-12-17 (loaded machine, speed 0.5): the flight reaches the goal on the right with the
+re-arm acknowledged; unsigned and wrongly signed frames are counted exactly; of 12 replays (7 of the
+newest frame heard, 5 of an older one) HEALTH counted 5 as replayed and 0 as old, none answered or
+obeyed: 7 replayed frames were refused without being counted -- the test fails on that."""
 
 from __future__ import annotations
 
@@ -19,7 +24,7 @@ from groundstation.signing import timestamp_now
 SCENARIO = "side-1-left-d0"   # frontal obstacle, side obstacle on its left: only the right is free
 MIN_GAP_S = 0.15              # of Nano time between stranger frames: above the 0.1 s gate after a refusal
 MAX_GAP_S = 0.6
-LISTEN_EVERY_S = 2.0          # wall seconds between reads of the UART log (it also holds the I2C log)
+LISTEN_EVERY_S = 1.0          # wall seconds between reads of the UART log (it also holds the I2C log)
 
 
 def heard_frames(data: bytes) -> list[bytes]:
@@ -87,7 +92,7 @@ class Stranger:
                     time.sleep(0.01)
                     continue
                 heard = self.listen()
-                kinds = ["rx_unsigned", "rx_bad_signature"] + (["replay", "rx_old"] if len(heard) >= 2 else [])
+                kinds = ["rx_unsigned", "rx_bad_signature"] + (["replay"] if heard else []) + (["rx_old"] if len(heard) >= 2 else [])
                 kind = self.rng.choice(kinds)
                 frame = self.frame(kind, k, heard)
                 if kind in ("rx_unsigned", "rx_bad_signature"):
@@ -129,8 +134,10 @@ def test_a_stranger_radio_cannot_disturb_a_closed_loop_flight(tmp_path):
     assert c["rearm_ack"]
     assert c["landed"] and c["past_obstacle"] and result.finished.success and result.ok, c
     assert c["final_true_position"]["x"] >= c["goal_x"] - 0.2
-    # every kind of stranger frame was sent, several times, through the approach and the re-arm
-    assert min(s.sent.values()) >= 3, s.sent
+    # every kind of stranger frame was sent through the approach and the re-arm (the ground station
+    # signs few commands -- its configuration, the re-arms -- so the replays come late and fewer)
+    assert s.sent["rx_unsigned"] >= 3 and s.sent["rx_bad_signature"] >= 3, s.sent
+    assert s.sent["replay"] >= 1 and s.sent["replay"] + s.sent["rx_old"] >= 2, s.sent
     with open(result.folder / "flight.jsonl", encoding="utf-8") as f:
         records = [json.loads(line) for line in f]
     health = [r["message"] for r in records if r.get("event") == "NanoMessage" and r["message"]["name"] == "HEALTH"]
