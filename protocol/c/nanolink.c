@@ -130,12 +130,13 @@ static void nl_deliver(nl_decoder_t *d, uint8_t frame_len, nl_frame_handler_t on
     f.payload = d->buf + NL_HEADER_LEN;
     f.frame = d->buf;
     if (d->have_last && f.seq == d->last_seq && crc == d->last_crc) {
-        d->duplicates++; /* the XBee or a retrying radio repeated the frame */
-        return;
-    }
-    /* A BOOT follows a reset of the sender, whose numbering restarts: not a loss. */
-    if (d->have_last && f.msgid != NL_MSG_BOOT)
+        d->duplicates++; /* the XBee or a retrying radio repeated the frame, or a stranger did */
+        if (!d->keep_duplicates)
+            return;
+    } else if (d->have_last && f.msgid != NL_MSG_BOOT) {
+        /* A BOOT follows a reset of the sender, whose numbering restarts: not a loss. */
         d->lost = (uint16_t)(d->lost + (uint8_t)(f.seq - d->last_seq - 1u));
+    }
     d->have_last = 1;
     d->last_seq = f.seq;
     d->last_crc = crc;

@@ -55,7 +55,8 @@ typedef struct {
    bytes). */
 const uint8_t *nl_frame_signature(const nl_frame_t *f);
 
-/* Called once per valid, non-duplicate frame. It must not feed the same decoder. */
+/* Called once per valid, non-duplicate frame (duplicates too with keep_duplicates). It must not
+   feed the same decoder. */
 typedef void (*nl_frame_handler_t)(void *ctx, const nl_frame_t *frame);
 
 /* Counters are since nl_decoder_init and wrap at 65535. Each rejected candidate (a byte 0xA5 that
@@ -67,13 +68,17 @@ typedef struct {
     uint8_t have_last;         /* a frame was accepted: last_seq/last_crc are meaningful */
     uint8_t last_seq;
     uint16_t last_crc;         /* with last_seq: recognises a duplicated frame */
+    uint8_t keep_duplicates;   /* set after nl_decoder_init: a duplicate is counted and delivered too
+                                  (the Nano's downlink: a copy of the last command is a replay, which
+                                  the signature check refuses and counts under its own counter) */
     uint16_t frames_ok;        /* valid frames delivered */
     uint16_t crc_errors;       /* complete candidates whose CRC is wrong */
     uint16_t bad_length;       /* LEN > NL_MAX_PAYLOAD, or LEN != the length of MSGID */
     uint16_t unknown_msgid;    /* MSGID is not a message of this version */
     uint16_t version_mismatch; /* VER != NL_PROTOCOL_VERSION (another version, or noise) */
     uint16_t lost;             /* frames missing according to SEQ gaps */
-    uint16_t duplicates;       /* valid frames equal to the previous one (same SEQ and CRC), dropped */
+    uint16_t duplicates;       /* valid frames equal to the previous one (same SEQ and CRC), dropped
+                                  (delivered with keep_duplicates) */
     uint16_t garbage_bytes;    /* bytes discarded outside valid frames */
 } nl_decoder_t;
 

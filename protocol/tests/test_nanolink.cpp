@@ -247,6 +247,26 @@ TEST(Decoder, NullHandlerStillCounts)
     EXPECT_EQ(d.frames_ok, 1);
 }
 
+TEST(Decoder, DuplicatesDroppedUnlessKept)
+{
+    nl_trigger_t t = {1000, 1, 150, 149};
+    uint8_t frame[NL_MAX_FRAME];
+    uint8_t n = nl_pack_trigger(frame, 3, &t);
+    for (uint8_t keep = 0; keep < 2; keep++) {
+        nl_decoder_t d;
+        nl_decoder_init(&d);
+        d.keep_duplicates = keep;
+        Collected got;
+        for (int copy = 0; copy < 3; copy++)
+            for (uint8_t i = 0; i < n; i++)
+                nl_decoder_feed(&d, frame[i], collect, &got);
+        EXPECT_EQ(d.duplicates, 2);
+        EXPECT_EQ(d.lost, 0) << "a copy is no SEQ gap";
+        EXPECT_EQ(got.messages.size(), keep ? 3u : 1u);
+        EXPECT_EQ(d.frames_ok, keep ? 3 : 1);
+    }
+}
+
 TEST(Decoder, LongRandomStreamOfFramesAndNoise)
 {
     // A host-side randomised run (the libFuzzer run is the deeper one): frames separated by noise

@@ -15,6 +15,10 @@ void link_init(link_t *l)
     for (uint8_t i = 0; i < LINK_TRIGGER_SLOTS; i++)
         l->trig[i].left = 0;
     nl_decoder_init(&l->rx);
+    /* A copy of the frame just before goes on to the signature check like any other frame: a
+     * copy of a signed command is a replay (rx_replayed), of an unsigned one unsigned again.
+     * Dropped here, a stranger's replay right after the same replay was refused uncounted. */
+    l->rx.keep_duplicates = 1;
 }
 
 uint8_t link_next_seq(link_t *l)

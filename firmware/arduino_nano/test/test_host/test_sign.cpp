@@ -308,6 +308,36 @@ TEST_F(SignTest, CommandsBackToBackAreNotThrottled)
     EXPECT_EQ(a.mode.mode, NL_OP_MODE_PASSIVE);
 }
 
+/* The whole-flight stranger test (hil_tests/tests/test_stranger_closedloop.py) sent 14 replays and
+ * HEALTH counted 10: the four that came right after the same replay were dropped by the decoder as
+ * radio duplicates (same SEQ and CRC as the frame before), refused without a count. Each copy is
+ * now refused under the counter its content earns. */
+TEST_F(SignTest, ACopyOfTheFrameJustBeforeIsCountedLikeAnyOther)
+{
+    boot();
+    auto good = frame_set_mode(1, NL_OP_MODE_PASSIVE);
+    ASSERT_EQ(send(good).size(), 1u);
+    EXPECT_TRUE(send(good).empty()) << "a replay right after the command itself";
+    EXPECT_TRUE(send(good).empty()) << "the same replay again";
+    auto uns = unsigned_set_mode(2, NL_OP_MODE_ACTIVE);
+    EXPECT_TRUE(send(uns).empty());
+    EXPECT_TRUE(send(uns).empty());
+    std::vector<uint8_t> other(32, 0x42);
+    auto bad = sign_frame(unsigned_set_mode(3, NL_OP_MODE_ACTIVE), 1, 0, other.data());
+    EXPECT_TRUE(send(bad).empty());
+    uart_inject(bad);
+    uart_inject(bad); /* at once: inside the gap the check of the copy before opened */
+    run(NL_SIGN_CHECK_GAP_MS);
+    EXPECT_EQ(a.mode.mode, NL_OP_MODE_PASSIVE) << "a copy was obeyed";
+    nl_health_t h = health();
+    EXPECT_EQ(h.rx_replayed, 2);
+    EXPECT_EQ(h.rx_unsigned, 2);
+    EXPECT_EQ(h.rx_bad_signature, 2);
+    EXPECT_EQ(h.rx_throttled, 1);
+    EXPECT_EQ(h.rx_rejected, 0);
+    EXPECT_EQ(answers(0).size(), 1u) << "only the command itself answered";
+}
+
 TEST_F(SignTest, GarbageBytesReachHealth)
 {
     boot();
