@@ -3,6 +3,7 @@
 
 #include "config.h"
 #include "nanolink.h"
+#include "uart.h"
 
 /* Bytes of downlink fed to the decoder per pass: more than arrive in a
  * pass at 57600 baud (5.8 bytes/ms), so the 64-byte RX ring never fills. */
@@ -96,7 +97,8 @@ static void app_send_health(app_t *a, uint32_t now_ms)
     h.rx_rejected = link_rx_rejected(&a->link);
     h.mode = a->mode.mode;
     h.flags = app_flags(a, now_ms);
-    h.rx_garbage = a->link.rx.garbage_bytes;
+    /* every downlink byte not in a delivered frame: outside frames, or lost to a full ring */
+    h.rx_garbage = (uint16_t)(a->link.rx.garbage_bytes + uart_rx_lost());
     h.rx_unsigned = a->sign.unsigned_frames;
     h.rx_bad_signature = a->sign.bad_signature;
     h.rx_replayed = a->sign.replayed;

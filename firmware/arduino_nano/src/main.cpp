@@ -1,9 +1,9 @@
 /*
  * main.cpp - Arduino glue of the Nano trigger unit: reset cause, watchdog,
- * Serial and Wire set-up, then app_step() forever. All logic is in app.c.
+ * UART and Wire set-up, then app_step() forever. All logic is in app.c.
  *
- * Nothing but protocol frames may go out on Serial (it is the XBee link):
- * no Serial.print anywhere in this firmware.
+ * Nothing but protocol frames may go out on the UART (it is the XBee link):
+ * no Serial anywhere in this firmware (uart_avr.c drives the USART).
  */
 #include <Arduino.h>
 #include <avr/pgmspace.h>
@@ -14,6 +14,7 @@
 #include "bus_wire.h"
 #include "config.h"
 #include "pins.h"
+#include "uart.h"
 
 /* Reset cause. avr-libc (<avr/wdt.h>) recommends reading and clearing
  * MCUSR and disabling the watchdog in .init3, before anything else runs:
@@ -57,7 +58,7 @@ static uint8_t led_on;
 
 void setup()
 {
-    Serial.begin(LINK_BAUD);
+    uart_init(LINK_BAUD);
     bus_begin();
     pinMode(PIN_STATUS_LED, OUTPUT);
     /* PAIR jumper (D4 = PD4): input with pull-up, registers rather than pinMode/digitalRead

@@ -15,6 +15,7 @@ FakeLidar fake_lidar;
 uint32_t fake_now_ms;
 std::vector<uint8_t> fake_uart_tx;
 std::deque<uint8_t> fake_uart_rx;
+uint16_t fake_uart_rx_lost;
 int fake_uart_room;
 uint8_t fake_nv[1024];
 bool fake_nv_broken;
@@ -41,6 +42,7 @@ void fakes_reset()
     fake_uart_tx.clear();
     fake_uart_rx.clear();
     fake_uart_room = -1;
+    fake_uart_rx_lost = 0;
     std::memset(fake_nv, 0xFF, sizeof fake_nv);
     fake_nv_broken = false;
     fake_provision_key(fake_key);
@@ -143,6 +145,11 @@ extern "C" uint8_t uart_tx_room(void)
 extern "C" void uart_tx_byte(uint8_t b)
 {
     fake_uart_tx.push_back(b);
+}
+
+extern "C" uint16_t uart_rx_lost(void)
+{
+    return fake_uart_rx_lost;
 }
 
 extern "C" int16_t uart_rx_byte(void)

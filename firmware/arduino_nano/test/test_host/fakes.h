@@ -56,6 +56,7 @@ extern uint32_t fake_now_ms;
 /* UART: everything written, and what the tests want received. */
 extern std::vector<uint8_t> fake_uart_tx;
 extern std::deque<uint8_t> fake_uart_rx;
+extern uint16_t fake_uart_rx_lost; /* what uart_rx_lost() says */
 extern int fake_uart_room;    /* bytes accepted per uart_tx_room() call; < 0: 255 */
 
 /* EEPROM (1 KB, erased = 0xFF). */

@@ -342,8 +342,9 @@ TEST_F(SignTest, GarbageBytesReachHealth)
 {
     boot();
     uart_inject({0x01, 0x02, 0x03, 0x04, 0x05});
+    fake_uart_rx_lost = 7; /* bytes the receive interrupt could not keep (uart_avr.c) */
     nl_health_t h = health();
-    EXPECT_EQ(h.rx_garbage, 5);
+    EXPECT_EQ(h.rx_garbage, 5 + 7);
 }
 
 TEST_F(SignTest, HighWaterMarkSurvivesAResetAndIsWrittenRarely)
