@@ -202,7 +202,7 @@ typedef struct {
     uint16_t rx_rejected; /* downlink frames rejected (CRC, length, version, unknown type) */
     uint8_t mode; /* NL_OP_MODE_* */
     uint8_t flags; /* NL_DIST_FLAG_*; sensor state as in DISTANCE */
-    uint16_t rx_garbage; /* downlink bytes outside valid frames (the decoder's garbage_bytes) */
+    uint16_t rx_garbage; /* downlink bytes in no delivered frame: the decoder's garbage_bytes plus the bytes the Nano's receive ring could not keep */
     uint16_t rx_unsigned; /* valid downlink commands refused because they carry no signature */
     uint16_t rx_bad_signature; /* signed downlink commands refused: wrong signature, or no key on the Nano */
     uint16_t rx_replayed; /* signed downlink commands refused: the same timestamp as the last accepted of their link (a replay) */

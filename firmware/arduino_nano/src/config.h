@@ -29,7 +29,7 @@
 /* Size of the frame-level transmit ring buffer, bytes. A power of two no
  * larger than 128 so that free-running uint8_t indices wrap by themselves
  * and the fill level (head - tail) fits a uint8_t. It sits in
- * front of HardwareSerial's own 64-byte buffer; frames that do not fit are
+ * front of the USART driver's 64-byte ring (uart_avr.c); frames that do not fit are
  * dropped whole (never truncated) and counted in HEALTH.tx_dropped. */
 #define LINK_TX_BUF_SIZE 128
 

@@ -3,7 +3,7 @@
  * the downlink decoder. Plain C over uart.h, host-tested.
  *
  * Both ends of the ring run in the main loop (the UART interrupts belong
- * to HardwareSerial, see uart_serial.cpp), so nothing here is volatile.
+ * to uart_avr.c), so nothing here is volatile.
  */
 #ifndef LINK_H
 #define LINK_H

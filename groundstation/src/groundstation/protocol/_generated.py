@@ -253,7 +253,7 @@ class Health:
     - ``rx_rejected`` (u16, 0..65535): downlink frames rejected (CRC, length, version, unknown type)
     - ``mode`` (u8, 0..255, OpMode)
     - ``flags`` (u8, 0..255, DistFlag): sensor state as in DISTANCE
-    - ``rx_garbage`` (u16, 0..65535): downlink bytes outside valid frames (the decoder's garbage_bytes)
+    - ``rx_garbage`` (u16, 0..65535): downlink bytes in no delivered frame: the decoder's garbage_bytes plus the bytes the Nano's receive ring could not keep
     - ``rx_unsigned`` (u16, 0..65535): valid downlink commands refused because they carry no signature
     - ``rx_bad_signature`` (u16, 0..65535): signed downlink commands refused: wrong signature, or no key on the Nano
     - ``rx_replayed`` (u16, 0..65535): signed downlink commands refused: the same timestamp as the last accepted of their link (a replay)
