@@ -106,12 +106,16 @@ def test_a_flood_is_throttled_and_the_triggers_still_come(nano_flight):
             flight.run(0.15)
     finally:
         os.close(radio)
-    flight.run(1.1)
+    fed = None
+    for _ in range(10):   # until the radio's backlog is all in and a HEALTH came after it
+        flight.run(1.1)
+        fed, before = flight.sim.stats()["link"]["down_fed"], fed
+        if fed == before:
+            break
     health = last_health(flight)
     assert health.rx_throttled > 5 * health.rx_bad_signature > 0
     # every byte the UART received is in a frame the Nano counted or in rx_garbage: the bytes its
     # receive ring could not keep while a mac check blocked the loop are counted too (uart_avr.c)
-    fed = flight.sim.stats()["link"]["down_fed"]
     assert 21 * (health.rx_bad_signature + health.rx_throttled) + health.rx_garbage == fed, (health, fed)
     assert_three_triggers(flight.messages(p.Trigger), profile)
     assert health.measure_rate_hz > 150, "the flood took the loop from the LIDAR"
