@@ -19,6 +19,7 @@ BENCHMARKS = {
     "crc": ("hilrig.bench.crc", "the Python CRC-16: binascii.crc_hqx against a table-driven loop"),
     "dashboard": ("hilrig.bench.dashboard", "the operator's dashboard open vs closed: vision and tick timing"),
     "campaign": ("hilrig.bench.campaign", "the paper's experiment: every case, N randomised trials, paths drawn"),
+    "stranger": ("hilrig.bench.stranger", "a stranger's flood on the firmware: every frame and byte counted"),
 }
 
 
