@@ -9,7 +9,7 @@
  * Here the interrupt counts every byte it cannot keep (a full ring, or a
  * hardware overrun), and HEALTH.rx_garbage reports them with the decoder's
  * stray bytes: every downlink byte is in a delivered frame or counted.
- * Also 0.6 KB of flash and 40 bytes of RAM less than HardwareSerial
+ * Also 500 bytes of flash and 40 bytes of RAM less than HardwareSerial
  * (no Print/Stream vtable).
  *
  * Rings with uint8_t indices: the receive head and the transmit tail are
@@ -25,6 +25,11 @@
 #define UART_TX_SIZE 64u
 #define UART_RX_MASK (UART_RX_SIZE - 1u)
 #define UART_TX_MASK (UART_TX_SIZE - 1u)
+
+/* The main loop publishes an index only after its buffer access: the compiler must not move the
+ * access past the index store (an interrupt could then read a byte not yet written, or overwrite
+ * one not yet read). The interrupts need none: the main loop cannot run inside them. */
+#define UART_BARRIER() __asm__ __volatile__("" ::: "memory")
 
 static uint8_t uart_rx_buf[UART_RX_SIZE];
 static volatile uint8_t uart_rx_head; /* written by the interrupt */
@@ -46,6 +51,7 @@ void uart_init(uint32_t baud)
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 }
 
+/* 49 instructions (avr-objdump), under 5 us at 16 MHz; a byte arrives every 174 us at 57600. */
 ISR(USART_RX_vect)
 {
     uint8_t overrun = UCSR0A & _BV(DOR0); /* a byte lost before this one: the interrupt came late */
@@ -82,6 +88,7 @@ uint8_t uart_tx_room(void)
 void uart_tx_byte(uint8_t b)
 {
     uart_tx_buf[uart_tx_head] = b;
+    UART_BARRIER();
     uart_tx_head = (uint8_t)((uart_tx_head + 1u) & UART_TX_MASK);
     UCSR0B |= _BV(UDRIE0); /* the interrupt turns itself off when the ring is empty */
 }
@@ -92,6 +99,7 @@ int16_t uart_rx_byte(void)
     if (t == uart_rx_head)
         return -1;
     uint8_t c = uart_rx_buf[t];
+    UART_BARRIER();
     uart_rx_tail = (uint8_t)((t + 1u) & UART_RX_MASK);
     return c;
 }
