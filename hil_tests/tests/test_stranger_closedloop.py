@@ -29,7 +29,8 @@ from groundstation import protocol as p
 from groundstation.signing import TICKS_PER_S, timestamp_now
 
 SCENARIO = "side-1-left-d0"   # frontal obstacle, side obstacle on its left: only the right is free
-MIN_GAP_S = 0.2               # of Nano time between stranger frames: twice the 0.1 s gate after a refusal
+MIN_GAP_S = 0.25              # of Nano time between stranger frames: the 0.1 s gate after a refusal, with
+                              # room for the lag of the time reports the stranger reads (0.05 s apart)
 MAX_GAP_S = 0.6
 LISTEN_EVERY_S = 1.0          # wall seconds between reads of the UART log (it also holds the I2C log)
 GATE_S = p.SIGN_CHECK_GAP_MS / 1000.0
