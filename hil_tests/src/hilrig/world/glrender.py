@@ -40,6 +40,10 @@ from .model import World
 from .textures import texture_levels
 
 SAMPLES = 4  # MSAA samples: llvmpipe's maximum; a rotated grid resolving edges into 5 levels
+# Measured on llvmpipe (docs/benchmarks/simdrone.md): 4 samples cost about twice the CPU of one
+# (the multisampled clear and resolve alone take as long as a one-sample frame's texturing); 2
+# samples cost as much as 4; an FXAA pass cost as much as MSAA and was further from MSAA's
+# silhouettes than no anti-aliasing at all, and so was a blur of the pixels on face boundaries.
 ANISOTROPY = 16.0
 NEAR_M = 0.02  # geometry nearer than this to the camera plane is clipped (the hull keeps boxes 0.1 m off)
 MAX_WORLDS = 32  # vertex buffers kept (the catalogue has 22 scenarios)
@@ -70,6 +74,8 @@ void main() {
 }
 """
 
+# BANDS: the frame is drawn band by band (rolling shutter); a single exposure of the whole view
+# compiles without the test (a fragment shader that may discard costs llvmpipe its early depth test)
 _COLOUR = """
 #version 330
 uniform sampler2D u_tex;
@@ -79,9 +85,11 @@ in vec2 v_uv;
 flat in float v_shade;
 out vec4 f_colour;
 void main() {
+#ifdef BANDS
     // the band's own rows exactly (llvmpipe's multisampled scissor lets samples of the next
     // row through, which additive blending would count twice)
     if (gl_FragCoord.y < u_rows.x || gl_FragCoord.y >= u_rows.y) discard;
+#endif
     f_colour = vec4(texture(u_tex, v_uv).rgb * (v_shade * u_gain), 1.0);
 }
 """
@@ -93,6 +101,11 @@ void main() {
     if (gl_FragCoord.y < u_rows.x || gl_FragCoord.y >= u_rows.y) discard;
 }
 """
+
+def _variant(source: str, *defines: str) -> str:
+    """A shader's source with ``#define`` lines after its ``#version`` line."""
+    version, rest = source.lstrip().split("\n", 1)
+    return "\n".join([version, *(f"#define {d}" for d in defines), rest])
 
 _TRUTH = """
 #version 330
@@ -208,18 +221,23 @@ class _Targets:
     """Framebuffers of one view size, colour format and sample count.
 
     The colour is 8-bit (the camera's own depth: the final image saturates at 255 anyway) for a
-    single exposure, 32-bit float when sub-frames are added up (motion blur)."""
+    single exposure, 32-bit float when sub-frames are added up (motion blur). ``frame`` is the
+    single-sample picture (the multisampled one resolved into it), read back."""
 
     def __init__(self, ctx, size, dtype: str, samples: int):
         self.size = size
         self.dtype = dtype
-        self.colour_ms = ctx.renderbuffer(size, 4, samples=samples, dtype=dtype)
-        self.depth_ms = ctx.depth_renderbuffer(size, samples=samples)
-        self.colour_fbo = ctx.framebuffer([self.colour_ms], self.depth_ms)
-        self.colour_fbo.depth_mask = False  # tests against the pre-pass's depth, never writes it
+        self.samples = samples
+        self.frame = ctx.renderbuffer(size, 4, dtype=dtype)
+        self.frame_fbo = ctx.framebuffer([self.frame])
+        if samples:
+            self.depth_ms = ctx.depth_renderbuffer(size, samples=samples)
+            self.colour_fbo = ctx.framebuffer([ctx.renderbuffer(size, 4, samples=samples, dtype=dtype)],
+                                              self.depth_ms)
+        else:
+            self.depth_ms = ctx.depth_renderbuffer(size)
+            self.colour_fbo = ctx.framebuffer([self.frame], self.depth_ms)
         self.depth_only_ms = ctx.framebuffer([], self.depth_ms)
-        self.resolved = ctx.renderbuffer(size, 4, dtype=dtype)
-        self.resolve_fbo = ctx.framebuffer([self.resolved])
         self.depth_t = ctx.renderbuffer(size, 1, dtype="f4")
         self.label_t = ctx.renderbuffer(size, 1, dtype="i4")
         self.truth_fbo = ctx.framebuffer([self.depth_t, self.label_t], ctx.depth_renderbuffer(size))
@@ -251,10 +269,13 @@ class GLServer:
             ) from None
         self._ctx = ctx
         self.info = {"renderer": ctx.info.get("GL_RENDERER", "?"), "version": ctx.version_code}
-        self._colour = ctx.program(vertex_shader=_VERTEX, fragment_shader=_COLOUR)
+        # per kind of pass: (whole view, band by band)
+        self._colour = (ctx.program(vertex_shader=_VERTEX, fragment_shader=_COLOUR),
+                        ctx.program(vertex_shader=_VERTEX, fragment_shader=_variant(_COLOUR, "BANDS")))
+        self._depth_only = (ctx.program(vertex_shader=_VERTEX, fragment_shader=_variant(_DEPTH_ONLY, "BANDS")),)
         self._truth = ctx.program(vertex_shader=_VERTEX, fragment_shader=_TRUTH)
-        self._depth_only = ctx.program(vertex_shader=_VERTEX, fragment_shader=_DEPTH_ONLY)
-        self._colour["u_tex"] = 0
+        for prog in self._colour:
+            prog["u_tex"] = 0
 
     # --- caches (GL thread) --------------------------------------------------------------------
     def _texture(self, key):
@@ -289,17 +310,17 @@ class GLServer:
             return entry
         verts, runs = world_vertices(world)
         vbo = self._ctx.buffer(verts.tobytes())
-        layout = (vbo, "3f 2f 1f 4x", "in_pos", "in_uv", "in_shade")
-        vao_c = self._ctx.vertex_array(self._colour, [layout])
+        vao_c = tuple(self._ctx.vertex_array(prog, [(vbo, "3f 2f 1f 4x", "in_pos", "in_uv", "in_shade")])
+                      for prog in self._colour)
         vao_t = self._ctx.vertex_array(self._truth, [(vbo, "3f 12x 1i", "in_pos", "in_label")])
-        vao_d = self._ctx.vertex_array(self._depth_only, [(vbo, "3f 16x", "in_pos")])
+        vao_d = self._ctx.vertex_array(self._depth_only[0], [(vbo, "3f 16x", "in_pos")])
         keys = world.atlas.keys
         textured_runs = [(keys[tex], first, count) for tex, first, count in runs]
         entry = (world, vbo, vao_c, vao_t, vao_d, textured_runs)
         self._worlds[id(world)] = entry
         while len(self._worlds) > MAX_WORLDS:
             _, old = self._worlds.popitem(last=False)
-            for obj in old[1:5]:
+            for obj in (old[1], *old[2], old[3], old[4]):
                 obj.release()
         return entry
 
@@ -328,56 +349,46 @@ class GLServer:
         _, _, vao_c, vao_t, vao_d, runs = self._mesh(world)
         size = (view.width, view.height)
         n_sub = len(bands[0][2])
+        whole = len(bands) == 1 and bands[0][0] <= 0 and bands[0][1] >= view.height
         dtype = "f1" if n_sub == 1 else "f4"
         tg = self._target(size, dtype, SAMPLES if msaa else 0)
         textures = [(self._texture(key), first, count) for key, first, count in runs]
         for tex, _, _ in textures:
             if tex.anisotropy != anisotropy:
                 tex.anisotropy = anisotropy
-        prog = self._colour
+        prog, vao = (self._colour[0], vao_c[0]) if whole else (self._colour[1], vao_c[1])
         ctx.disable(moderngl.CULL_FACE)
         ctx.enable(moderngl.DEPTH_TEST)
-        ctx.blend_func = moderngl.ONE, moderngl.ONE
-        ctx.blend_equation = moderngl.FUNC_ADD
         prog["u_gain"] = (1.0 if dtype == "f1" else 255.0) * light / n_sub
-        depth_prog = self._depth_only
         ctx.scissor = None
-        tg.colour_fbo.use()
-        tg.colour_fbo.clear(0.0, 0.0, 0.0, 0.0)  # colour only: this framebuffer never writes depth
-        for sub in range(n_sub):
-            # visibility first (a framebuffer of the depth alone), then one textured fragment per
-            # visible sample, added to the sub-frames before
+        if whole and n_sub == 1:
+            # One exposure of the whole view: the nearest fragment's colour simply replaces what
+            # was there (no pre-pass, no blending: each costs llvmpipe a pass over every sample);
+            # boxes are drawn first, so the early depth test skips the walls behind them.
             ctx.disable(moderngl.BLEND)
             ctx.depth_func = "<"
-            tg.depth_only_ms.use()
-            ctx.scissor = None
-            tg.depth_only_ms.clear(depth=1.0)
-            for row0, row1, clips, _, _, _ in bands:
-                ctx.scissor = _scissor(view, row0, row1)
-                depth_prog["u_rows"] = (row0, row1)
-                depth_prog["u_clip"].write(clips[sub].T.astype("f4").tobytes())
-                vao_d.render(moderngl.TRIANGLES)
-            ctx.enable(moderngl.BLEND)
-            ctx.depth_func = "<="
+            tg.colour_fbo.depth_mask = True
             tg.colour_fbo.use()
-            for row0, row1, clips, _, _, _ in bands:
-                ctx.scissor = _scissor(view, row0, row1)
-                prog["u_rows"] = (row0, row1)
-                prog["u_clip"].write(clips[sub].T.astype("f4").tobytes())
-                for tex, first, count in textures:
-                    tex.use(0)
-                    vao_c.render(moderngl.TRIANGLES, vertices=count, first=first)
+            tg.colour_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            prog["u_clip"].write(bands[0][2][0].T.astype("f4").tobytes())
+            for tex, first, count in textures:
+                tex.use(0)
+                vao.render(moderngl.TRIANGLES, vertices=count, first=first)
+        else:
+            self._accumulate(tg, view, bands, n_sub, prog, vao, vao_d, textures)
         ctx.depth_func = "<"
         ctx.scissor = None
         ctx.disable(moderngl.BLEND)
-        ctx.copy_framebuffer(tg.resolve_fbo, tg.colour_fbo)
+        if tg.samples:
+            ctx.copy_framebuffer(tg.frame_fbo, tg.colour_fbo)
+        out = tg.frame_fbo
         ctx.finish()
         t_drawn = time.perf_counter()
         if dtype == "f1":
-            colour = np.frombuffer(tg.resolve_fbo.read(components=3, dtype="f1"), np.uint8)
+            colour = np.frombuffer(out.read(components=3, dtype="f1"), np.uint8)
             colour = colour.reshape(view.height, view.width, 3)  # uint8: the caller converts if it must
         else:
-            colour = np.frombuffer(tg.resolve_fbo.read(components=4, dtype="f4"), np.float32)
+            colour = np.frombuffer(out.read(components=4, dtype="f4"), np.float32)
             colour = colour.reshape(view.height, view.width, 4)[..., :3]
         if not truth:
             self.last_timings = {"draw": t_drawn - t_start, "readback": time.perf_counter() - t_drawn}
@@ -397,6 +408,42 @@ class GLServer:
         labels = np.frombuffer(tg.truth_fbo.read(components=1, attachment=1, dtype="i4"), np.int32)
         self.last_timings = {"draw": t_drawn - t_start, "readback": time.perf_counter() - t_drawn}
         return (colour, depth.reshape(view.height, view.width), labels.reshape(view.height, view.width))
+
+    def _accumulate(self, tg, view, bands, n_sub, prog, vao, vao_d, textures) -> None:
+        """Sub-frames (motion blur) and rolling-shutter bands added up in ``tg.colour_fbo``: per
+        sub-frame, visibility first (a framebuffer of the depth alone), then one textured fragment
+        per visible sample, added to the sub-frames before."""
+        import moderngl
+
+        ctx = self._ctx
+        depth_prog = self._depth_only[0]
+        ctx.blend_func = moderngl.ONE, moderngl.ONE
+        ctx.blend_equation = moderngl.FUNC_ADD
+        tg.colour_fbo.depth_mask = False  # tests against the pre-pass's depth, never writes it
+        tg.colour_fbo.use()
+        tg.colour_fbo.clear(0.0, 0.0, 0.0, 0.0)  # colour only: this framebuffer never writes depth
+        for sub in range(n_sub):
+            ctx.disable(moderngl.BLEND)
+            ctx.depth_func = "<"
+            tg.depth_only_ms.use()
+            ctx.scissor = None
+            tg.depth_only_ms.clear(depth=1.0)
+            for row0, row1, clips, _, _, _ in bands:
+                ctx.scissor = _scissor(view, row0, row1)
+                depth_prog["u_rows"] = (row0, row1)
+                depth_prog["u_clip"].write(clips[sub].T.astype("f4").tobytes())
+                vao_d.render(moderngl.TRIANGLES)
+            ctx.enable(moderngl.BLEND)
+            ctx.depth_func = "<="
+            tg.colour_fbo.use()
+            for row0, row1, clips, _, _, _ in bands:
+                ctx.scissor = _scissor(view, row0, row1)
+                if "u_rows" in prog:
+                    prog["u_rows"] = (row0, row1)
+                prog["u_clip"].write(clips[sub].T.astype("f4").tobytes())
+                for tex, first, count in textures:
+                    tex.use(0)
+                    vao.render(moderngl.TRIANGLES, vertices=count, first=first)
 
 
 def _serve(conn, backend: str) -> None:
