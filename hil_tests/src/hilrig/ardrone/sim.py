@@ -8,8 +8,9 @@ latency has elapsed, and the pose log.
 
 Two clocks:
 - real time (``speed`` 1.0, or slower/faster): the loop runs on its own thread and the simulated time
-  follows the monotonic clock times ``speed``; the camera is rendered and encoded on a thread of its
-  own so that the loop stays on time; a capture that finds the renderer busy is skipped (counted in
+  follows the monotonic clock times ``speed``; the camera is rendered on a thread of its own and
+  encoded on another, so that the loop stays on time and frame N+1 renders (in the renderer
+  process) while frame N encodes here; a capture that finds the renderer busy is skipped (counted in
   ``stats()["frames_skipped"]``), so on a slow machine the video comes at a lower rate, never late;
 - lockstep (``lockstep=True``, for tests): nothing moves until :meth:`SimDrone.advance` is called;
   each step reads the sockets and renders inline, so a test's commands take effect at a known
@@ -238,6 +239,9 @@ class SimDrone:
         self._delay_line: collections.deque[VideoFrame] = collections.deque()
         self._delay_lock = threading.Lock()
         self._render_queue: queue.Queue = queue.Queue(maxsize=1)
+        # rendered pictures waiting for the encoder: one, so that frame N+1 renders (in the renderer
+        # process) while frame N encodes here
+        self._encode_queue: queue.Queue = queue.Queue(maxsize=1)
         self._video_clients: list[_VideoClient] = []
         self._clients_lock = threading.Lock()
         self.sent_frames: collections.deque[SentFrame] = collections.deque(maxlen=10000)
@@ -286,6 +290,7 @@ class SimDrone:
         if not cfg.lockstep:
             if self._encoder is not None:
                 self._spawn(self._render_loop, "ardrone-render")
+                self._spawn(self._encode_loop, "ardrone-encode")
             self._wall0 = time.monotonic()
             self._spawn(self._realtime_loop, "ardrone-sim")
         if cfg.lockstep:
@@ -660,26 +665,71 @@ class SimDrone:
             self.frames_skipped += 1
 
     def _render_loop(self) -> None:
+        """Real time: pictures of the captures, handed to the encoder thread."""
+        try:
+            while not self._stop.is_set():
+                job = self._render_queue.get()
+                if job is None:
+                    break
+                try:
+                    picture = (job[0], self._picture(job[1]))
+                except Exception as exc:  # noqa: BLE001 - any failure must stop the drone, with its reason
+                    self._fail(f"render thread: {type(exc).__name__}: {exc}")
+                    return
+                while not self._stop.is_set():
+                    try:
+                        self._encode_queue.put(picture, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+        finally:
+            try:
+                self._encode_queue.put(None, timeout=1.0)
+            except queue.Full:
+                pass
+
+    def _encode_loop(self) -> None:
         while not self._stop.is_set():
-            job = self._render_queue.get()
-            if job is None:
+            try:
+                picture = self._encode_queue.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if picture is None:
                 break
             try:
-                self._render(job)
+                self._encode(*picture)
             except Exception as exc:  # noqa: BLE001 - any failure must stop the drone, with its reason
-                # A drone that silently serves no video looks like a Wi-Fi fault to the ground station:
-                # stop everything, and say why.
-                self.failure = f"render thread: {type(exc).__name__}: {exc}"
-                self._event("failed", reason=self.failure)
-                self.stop()
+                self._fail(f"encode thread: {type(exc).__name__}: {exc}")
                 return
 
+    def _fail(self, reason: str) -> None:
+        # A drone that silently serves no video looks like a Wi-Fi fault to the ground station:
+        # stop everything, and say why.
+        self.failure = reason
+        self._event("failed", reason=self.failure)
+        self.stop()  # joins every thread but the calling one
+
     def _render(self, job) -> None:
+        """Lockstep: render and encode one capture inline."""
+        capture_t, s = job
+        self._encode(capture_t, self._picture(s))
+
+    def _picture(self, s: DroneState):
         from hilrig.world.glrender import renderer
 
-        capture_t, s = job
         t0 = time.perf_counter()
         image = self.scene.image(s)
+        elapsed = time.perf_counter() - t0
+        stages = self.stage_seconds
+        stages["render"] += elapsed
+        self.render_seconds += elapsed
+        if getattr(self.scene, "renderer", "gl") == "gl":
+            gl_times = renderer().last_timings
+            stages["gl_draw"] += gl_times.get("draw", 0.0)
+            stages["gl_readback"] += gl_times.get("readback", 0.0)
+        return image
+
+    def _encode(self, capture_t: float, image) -> None:
         t1 = time.perf_counter()
         encoded = self._encoder.encode(image)
         t2 = time.perf_counter()
@@ -687,15 +737,10 @@ class SimDrone:
         self._frame_number += 1
         data = self._framer.frame(encoded, number, capture_t)
         t3 = time.perf_counter()
-        self.render_seconds += t3 - t0
+        self.render_seconds += t3 - t1
         stages = self.stage_seconds
-        stages["render"] += t1 - t0
         stages["encode"] += t2 - t1
         stages["pave"] += t3 - t2
-        if getattr(self.scene, "renderer", "gl") == "gl":
-            gl_times = renderer().last_timings
-            stages["gl_draw"] += gl_times.get("draw", 0.0)
-            stages["gl_readback"] += gl_times.get("readback", 0.0)
         self.frames_rendered += 1
         if not self._dropper.keep(encoded.frame_type):
             return

@@ -508,6 +508,55 @@ def ray_distances(world: World, origins, directions) -> tuple[np.ndarray, np.nda
     return t, world.faces.label[face.astype(np.intp)]
 
 
+def _nan_min(a: float, b: float) -> float:
+    """min that skips a NaN, as numpy.fmin."""
+    return b if a != a else a if b != b else min(a, b)
+
+
+def _nan_max(a: float, b: float) -> float:
+    return b if a != a else a if b != b else max(a, b)
+
+
+def _inverse(d: float) -> float:
+    return 1.0 / d if d != 0.0 else math.copysign(math.inf, d)
+
+
+def _one_ray_distance(world: World, origin, direction) -> float:
+    """The distance (m) along one unit ray to the nearest surface: :func:`_cast`'s arithmetic on
+    Python floats. The simulated LIDAR asks this 200 times a simulated second; numpy's overhead
+    on a single ray made it a fifth of a core, held under the GIL the camera and the ground
+    station share."""
+    room = world.room
+    ox, oy, oz = (float(v) for v in origin)
+    lo, hi = room.lo, room.hi
+    if not (lo[0] < ox < hi[0] and lo[1] < oy < hi[1] and lo[2] < oz < hi[2]):
+        return 0.0
+    d = [float(v) for v in direction]
+    inv = [_inverse(v) for v in d]
+    o = (ox, oy, oz)
+    t = min(max((hi[a] - o[a]) * inv[a], (lo[a] - o[a]) * inv[a]) for a in range(3))
+    for box in world.boxes:
+        bx, by, bz = box.position
+        sx, sy, sz = box.size
+        rel = (ox - bx, oy - by, oz - (bz + sz / 2.0))
+        if box.yaw_deg % 360.0 == 0.0:
+            o_local, inv_local = rel, inv
+        else:
+            c, s = math.cos(math.radians(box.yaw_deg)), math.sin(math.radians(box.yaw_deg))
+            o_local = (c * rel[0] + s * rel[1], c * rel[1] - s * rel[0], rel[2])
+            inv_local = [_inverse(c * d[0] + s * d[1]), _inverse(c * d[1] - s * d[0]), inv[2]]
+        t_near, t_far = -math.inf, math.inf
+        for a, half in enumerate((sx / 2.0, sy / 2.0, sz / 2.0)):
+            t1 = (-half - o_local[a]) * inv_local[a]
+            t2 = (half - o_local[a]) * inv_local[a]
+            t_near = max(t_near, _nan_min(t1, t2))
+            t_far = min(t_far, _nan_max(t1, t2))
+        t_hit = max(t_near, 0.0)
+        if t_near <= t_far and t_far > 0 and t_hit < t:
+            t = t_hit
+    return t
+
+
 def beam_directions(pose: Pose, beam_deg: float, n_ring: int = 8) -> np.ndarray:
     """The axis of the LIDAR and, when ``beam_deg`` > 0, a ring of rays at half that angle."""
     rot = pose.rotation()
@@ -535,5 +584,5 @@ def lidar_distance(world: World, pose: Pose, *, beam_deg: float = 0.0) -> float:
         raise ValueError(f"pose: expected a Pose, got {type(pose).__name__}")
     if not isinstance(beam_deg, (int, float)) or not 0.0 <= beam_deg <= 10.0:
         raise ValueError(f"beam_deg: expected a number in [0, 10], got {beam_deg!r}")
-    t, _ = ray_distances(world, pose.position, beam_directions(pose, beam_deg))
-    return float(t.min())
+    origin = pose.position
+    return min(_one_ray_distance(world, origin, d / np.linalg.norm(d)) for d in beam_directions(pose, beam_deg))
