@@ -1,6 +1,6 @@
 """Benchmark of the simulated AR.Drone 2.0's camera: the OpenGL renderer against the former ray caster.
 
-``python -m hilrig.bench simdrone [--frames 40] [--seconds 6] [--flight SCENARIO | --no-flight]``
+``python -m hilrig.bench simdrone [--frames 40] [--seconds 6] [--flight SCENARIO | --no-flight] [--raycast-flight]``
 
 Measures, in one run on this machine, for the new renderer (``hilrig.world.render``, OpenGL) and
 the old one (``hilrig.world.raycast``, numpy):
@@ -13,8 +13,11 @@ the old one (``hilrig.world.raycast``, numpy):
 - a real-time run with a raw video client: frames rendered and skipped, the frame rate reached,
   where the time of a frame goes (render = GL draw + read-back + the optics in numpy, encode,
   PaVE) and the latency the client sees against the configured 400 ms;
-- a real-time closed-loop flight (speed 1.0: simnano, the simulated drone and the ground station's
-  runner with its vision) with each renderer: frames the ground station decoded per second of flight.
+- real-time closed-loop flights (speed 1.0: simnano, the simulated drone and the ground station's
+  runner with its vision, all on this machine), one per anti-aliasing option of the GL camera
+  (MSAA 4x, none): frames the ground station decoded per second of flight (the target: 29 of 30),
+  the frame-timing error of each trigger's frame (the target: within 33 ms), and the CPU each
+  process took per second of flight (``--raycast-flight`` adds a flight with the ray caster).
 """
 
 from __future__ import annotations
@@ -31,6 +34,73 @@ import time
 from hilrig.bench import record
 
 RENDERERS = ("gl", "raycast")
+# the closed-loop flights: (label, SimDrone options)
+FLIGHTS = (("gl, MSAA 4x", {"renderer": "gl", "msaa": True}), ("gl, no AA", {"renderer": "gl", "msaa": False}))
+RAYCAST_FLIGHT = ("raycast", {"renderer": "raycast"})
+TARGET_FPS, FRAME_PERIOD_MS = 29.0, 1000.0 / 30.0
+
+
+def _process_cpu() -> dict:
+    """CPU seconds (user + system) of this process and of each of its descendants, by pid:
+    (name, seconds); empty where /proc cannot be read (not Linux)."""
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    procs = {}
+    try:
+        names = os.listdir("/proc")
+    except OSError:
+        return {}
+    for entry in names:
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", encoding="ascii", errors="replace") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()
+        procs[int(entry)] = (int(fields[1]), stat[stat.index("(") + 1:stat.rindex(")")],
+                             (int(fields[11]) + int(fields[12])) / tick)
+    me = os.getpid()
+    if me not in procs:
+        return {}
+    out, todo = {me: procs[me][1:]}, [me]
+    while todo:
+        parent = todo.pop()
+        for pid, (ppid, name, cpu) in procs.items():
+            if ppid == parent and pid not in out:
+                out[pid] = (name, cpu)
+                todo.append(pid)
+    return out
+
+
+class _CpuWatch:
+    """Samples :func:`_process_cpu` every half second (children end before the flight returns)."""
+
+    def __init__(self):
+        self.start = _process_cpu()
+        self.last: dict = dict(self.start)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bench-cpu", daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.wait(0.5):
+            self.last.update(_process_cpu())
+
+    def stop(self) -> dict:
+        """{kind: CPU seconds} of the watch: "ground station + simulated drone" (this process),
+        "renderer process", "simnano"; others under "other"."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.last.update(_process_cpu())
+        me = os.getpid()
+        kinds: dict = {}
+        for pid, (name, cpu) in self.last.items():
+            used = cpu - self.start.get(pid, (name, 0.0))[1]
+            kind = ("ground station + simulated drone (one process)" if pid == me else
+                    "simnano" if "simnano" in name else "renderer process" if name.startswith("python") else "other")
+            kinds[kind] = kinds.get(kind, 0.0) + used
+        return kinds
 
 
 def _pct(values, q):
@@ -71,9 +141,9 @@ def per_frame(scenario: str, frames: int) -> list:
     def sim_gl(i):
         images.append(render(sc.world, step(i), scene.camera, anisotropy=scene.anisotropy, truth=False).image)
 
-    rows.append(("new: GL, as the simulated drone renders (trilinear, MSAA 4x, no depth/labels)",
+    rows.append(("new: GL, as the simulated drone renders (trilinear, MSAA 4x, no depth/labels), PSF blur included",
                  *_timed(sim_gl, frames, gl=True)))
-    rows.append(("new: GL, as the simulated drone with --no-msaa (one sample per pixel)",
+    rows.append(("new: GL, as the simulated drone with --no-msaa (one sample per pixel), PSF blur included",
                  *_timed(lambda i: render(sc.world, step(i), scene.camera, anisotropy=scene.anisotropy, msaa=False,
                                           truth=False), frames, gl=True)))
     rows.append(("old: numpy ray caster (hilrig.world.raycast)",
@@ -148,8 +218,9 @@ def realtime(scenario: str, seconds: float, renderer: str) -> dict:
     return {"stats": stats, "fps": stats["frames_rendered"] / sim_t, "latency": lat}
 
 
-def flight(scenario: str, renderer: str) -> dict:
-    """One real-time closed-loop flight; frames the ground station decoded per second of flight."""
+def flight(scenario: str, drone_options: dict) -> dict:
+    """One real-time closed-loop flight; frames the ground station decoded per second of flight,
+    each trigger's frame-timing error, and the CPU of each process per second of flight."""
     from hilrig.closedloop import fly
 
     seen = {}
@@ -159,16 +230,21 @@ def flight(scenario: str, renderer: str) -> dict:
         seen["t0"] = time.monotonic()
         seen["frames"] = runner.drone.video  # the ground station's ring of decoded frames
         seen["decoded0"] = seen["frames"].total
+        seen["cpu"] = _CpuWatch()
 
     with tempfile.TemporaryDirectory(prefix="bench-simdrone-") as tmp:
-        result = fly(scenario, os.path.join(tmp, "flight"), speed=1.0, max_seconds=150.0,
-                     drone_options={"renderer": renderer}, on_runner=hook)
+        try:
+            result = fly(scenario, os.path.join(tmp, "flight"), speed=1.0, max_seconds=150.0,
+                         drone_options=drone_options, on_runner=hook)
+        finally:
+            cpu = seen["cpu"].stop() if "cpu" in seen else {}
         wall = time.monotonic() - seen["t0"]
         decoded = seen["frames"].total - seen["decoded0"]
         sim_stats = seen["rig"].drone.stats()
     frames = result.checks.get("frames", [])
     return {"outcome": f"{result.checks.get('outcome')} ({result.checks.get('reason')})", "wall": wall,
-            "decoded": decoded, "fps": decoded / wall,
+            "decoded": decoded, "fps": decoded / wall, "cpu": {k: v / wall for k, v in cpu.items()},
+            "triggers": len(result.checks.get("triggers", [])),
             "rendered_fps": sim_stats["frames_rendered"] / max(1e-9, sim_stats["time_s"]),
             "skipped": sim_stats["frames_skipped"], "stages": sim_stats["stage_ms_mean"],
             "frame_errors_ms": [f.get("error_ms") for f in frames if f.get("error_ms") is not None]}
@@ -182,6 +258,8 @@ def main(argv=None) -> int:
     ap.add_argument("--flight", default="side-1-left-d60", metavar="SCENARIO",
                     help="scenario of the real-time closed-loop flights (default side-1-left-d60)")
     ap.add_argument("--no-flight", action="store_true", help="skip the closed-loop flights (about 2 minutes)")
+    ap.add_argument("--raycast-flight", action="store_true",
+                    help="also fly with the ray caster (it delivers a few frames a second: the flight fails)")
     args = ap.parse_args(argv)
     if args.frames < 2 or args.seconds <= 0:
         print("simdrone bench: --frames must be >= 2 and --seconds > 0", file=sys.stderr)
@@ -211,12 +289,12 @@ def main(argv=None) -> int:
     if not args.no_flight:
         from groundstation.errors import GroundStationError
 
-        for r in RENDERERS:
-            print(f"real-time closed-loop flight, {r} ...", flush=True)
+        for label, options in FLIGHTS + ((RAYCAST_FLIGHT,) if args.raycast_flight else ()):
+            print(f"real-time closed-loop flight, {label} ...", flush=True)
             try:
-                flights[r] = flight(args.flight, r)
+                flights[label] = flight(args.flight, options)
             except (GroundStationError, OSError, RuntimeError, ValueError) as exc:
-                print(f"simdrone bench: the {r} flight could not run: {exc}", file=sys.stderr)
+                print(f"simdrone bench: the {label} flight could not run: {exc}", file=sys.stderr)
                 return 1
 
     lines = [
@@ -249,17 +327,30 @@ def main(argv=None) -> int:
                      f"{run['fps']:.1f} | {sm['render']:.1f}{gl_part} | {sm['encode']:.1f} | {sm['pave']:.2f} | "
                      f"{statistics.median(lat):.0f} / {_pct(lat, 0.95):.0f} / {max(lat):.0f} |")
     if flights:
-        lines += ["", f"Real-time closed-loop flights ({args.flight}, speed 1.0, the ground station's vision running):",
-                  "", "| renderer | outcome | flight s | frames decoded by the ground station | "
-                  "delivered fps (of 30) | rendered fps | captures skipped | render / encode ms a frame | "
-                  "frame-timing error ms (max) |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for r, f in flights.items():
+        lines += ["", f"Real-time closed-loop flights ({args.flight}, speed 1.0, simnano + the simulated drone + "
+                  "the ground station with its vision on this machine), one per anti-aliasing option of the camera:",
+                  "", "| camera | outcome | flight s | frames decoded by the ground station | "
+                  "delivered fps (of 30) | >= 29 fps | rendered fps | captures skipped | render / encode ms a frame | "
+                  "frame-timing error per trigger, ms | all within 33 ms |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for label, f in flights.items():
             errs = f["frame_errors_ms"]
-            err = f"{max(abs(e) for e in errs):.0f}" if errs else "-"
-            lines.append(f"| {r} | {f['outcome']} | {f['wall']:.0f} | {f['decoded']} | {f['fps']:.1f} | "
+            within = "yes" if errs and len(errs) == f["triggers"] and all(abs(e) <= FRAME_PERIOD_MS for e in errs) \
+                else "no"
+            err = ", ".join(f"{e:+.0f}" for e in errs) or "-"
+            if len(errs) < f["triggers"]:
+                err += f" ({f['triggers'] - len(errs)} of {f['triggers']} triggers without a frame)"
+            lines.append(f"| {label} | {f['outcome']} | {f['wall']:.0f} | {f['decoded']} | {f['fps']:.1f} | "
+                         f"{'yes' if f['fps'] >= TARGET_FPS else 'no'} | "
                          f"{f['rendered_fps']:.1f} | {f['skipped']} | {f['stages']['render']:.1f} / "
-                         f"{f['stages']['encode']:.1f} | {err} |")
+                         f"{f['stages']['encode']:.1f} | {err} | {within} |")
+        kinds = sorted({k for f in flights.values() for k in f["cpu"]})
+        if kinds:
+            lines += ["", "CPU per second of flight (1.00 = one core of the " f"{os.cpu_count()}):", "",
+                      "| camera | " + " | ".join(kinds) + " | total |", "| --- |" + " --- |" * (len(kinds) + 1)]
+            for label, f in flights.items():
+                lines.append(f"| {label} | " + " | ".join(f"{f['cpu'].get(k, 0.0):.2f}" for k in kinds)
+                             + f" | {sum(f['cpu'].values()):.2f} |")
     lines += ["", "Timings depend on the machine's load: re-run on a quiet machine for the figures that count."]
     text = "\n".join(lines)
     print(text)
