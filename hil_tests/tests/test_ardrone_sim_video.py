@@ -219,3 +219,44 @@ def test_camera_flaws_reach_the_video(drone):
     a, b = clean.scene.image(state), flawed.scene.image(state)
     assert a.shape == b.shape == (360, 640, 3)
     assert abs(float(a[:20, :20].mean()) - float(b[:20, :20].mean())) > 1.0  # vignetting, distortion, noise
+
+
+def test_a_failing_encode_thread_stops_the_simulator_with_its_reason():
+    events = []
+    sim = SimDrone(address=free_address(), on_event=events.append, speed=1.0)
+
+    def broken(image):
+        raise RuntimeError("the encoder broke")
+
+    sim._encoder.encode = broken
+    sim.start()
+    try:
+        assert sim.wait(10.0), "the simulator kept running without video"
+        assert sim.failure == "encode thread: RuntimeError: the encoder broke"
+        assert any(e["event"] == "failed" and "the encoder broke" in e["reason"] for e in events)
+    finally:
+        sim.stop()
+
+
+def test_the_encoded_picture_keeps_the_rendered_grey_levels():
+    # the encoder's input converted by OpenCV (BT.601, limited range) decodes, through libswscale,
+    # to the picture it was given (libswscale's own conversion, both ways, darkened it by 1.9 levels;
+    # its decoding alone darkens by about 1)
+    import cv2
+    import numpy as np
+
+    from hilrig.ardrone.video import H264Encoder
+    from hilrig.world import load_scenario, render
+
+    sc = load_scenario("side-1-left-d60")
+    image = render(sc.world, sc.start, anisotropy=1.0, truth=False).image
+    encoder = H264Encoder()
+    payloads = [encoder.encode(image).payload for _ in range(2)]
+    encoder.close()
+    decoded = decode(payloads)[0].to_ndarray(format="bgr24")
+    assert decoded.shape == (368, 640, 3)
+    grey_in = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(float)
+    grey_out = cv2.cvtColor(decoded[:360], cv2.COLOR_BGR2GRAY).astype(float)
+    assert abs(grey_out.mean() - grey_in.mean()) < 1.5
+    assert np.abs(grey_out - grey_in).mean() < 4.0
+    assert np.abs(decoded[360:].astype(float) - decoded[359:360]).mean() < 4.0  # the padding repeats the last row

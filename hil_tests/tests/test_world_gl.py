@@ -213,3 +213,23 @@ def test_a_dead_renderer_process_is_one_error_then_replaced():
     assert "\n" not in str(exc.value)
     assert render(world, Pose(1.0, 0.0, 1.0)).image.shape == (360, 640, 3)
     assert glrender.renderer() is not gl
+
+
+def test_one_exposure_of_the_whole_view_draws_what_the_band_by_band_path_draws():
+    # the fast path (no depth pre-pass, no blending, no discard) against the rolling-shutter
+    # path with two bands of the same pose, both with 4x MSAA and without
+    from hilrig.world.flaws import SourceView
+    from hilrig.world.renderer import _bands
+
+    sc = load_scenario("side-1-left-d60")
+    camera = Camera(psf_sigma_px=0.0)
+    view = SourceView(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy)
+    ((_, _, clips, clip, axis, axes),) = _bands(sc.start, camera, view, None, sc.world.room.size)
+    halves = [(0, 180, clips, clip, axis, axes), (180, 360, clips, clip, axis, axes)]
+    gl = glrender.renderer()
+    for msaa in (True, False):
+        whole, depth, labels = gl.draw(sc.world, view, [(0, 360, clips, clip, axis, axes)], 1.0, msaa=msaa)
+        banded, depth_b, labels_b = gl.draw(sc.world, view, halves, 1.0, msaa=msaa)
+        differ = np.abs(whole.astype(int) - banded.astype(int)).max(axis=2) > 1
+        assert np.count_nonzero(differ) < 20, msaa
+        assert np.array_equal(labels, labels_b) and np.array_equal(depth, depth_b)

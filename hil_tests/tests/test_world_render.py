@@ -280,3 +280,20 @@ def test_bad_arguments_name_the_parameter():
         Surface.texture("no-such-picture")
     with pytest.raises(ValueError, match="beam_deg"):
         lidar_distance(world, Pose(1, 0, 1), beam_deg=-1)
+
+
+def test_lidar_on_floats_equals_the_ray_caster_on_rotated_boxes_and_odd_poses():
+    from hilrig.world import ray_distances
+    from hilrig.world.renderer import beam_directions
+
+    world = world_with(Box((3.0, 0.3, 0.0), (0.5, 1.0, 1.2), GREY, yaw_deg=30.0),
+                       Box((5.0, -0.5, 0.5), (0.4, 0.4, 2.0), GREY, yaw_deg=-75.0), front_box(6.0))
+    rng = np.random.default_rng(3)
+    poses = [Pose(3.0, 0.3, 0.5), Pose(-1.0, 0.0, 1.0), Pose(1.0, 0.0, 1.0, 0.0, 0.0, 0.0),
+             Pose(1.0, 0.0, 1.0, 90.0, 90.0, 0.0)]  # inside a box, outside the room, on an axis, straight up
+    poses += [Pose(rng.uniform(0.3, 9.7), rng.uniform(-4.5, 4.5), rng.uniform(0.1, 3.9), rng.uniform(-180, 180),
+                   rng.uniform(-30, 30), rng.uniform(-30, 30)) for _ in range(300)]
+    for pose in poses:
+        for beam in (0.0, 0.5):
+            t, _ = ray_distances(world, pose.position, beam_directions(pose, beam))
+            assert lidar_distance(world, pose, beam_deg=beam) == float(t.min()), (pose, beam)
