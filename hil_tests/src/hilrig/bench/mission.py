@@ -37,6 +37,8 @@ def main(argv=None) -> int:
                    help="comma-separated catalogue names or scenario files (default: %(default)s)")
     p.add_argument("--speed", type=float, default=1.0, help="simulation speed, x real time (default 1.0)")
     p.add_argument("--latency-ms", type=float, default=400.0, help="the simulated drone's video latency (default 400)")
+    p.add_argument("--no-msaa", action="store_true",
+                   help="the simulated camera without anti-aliasing (less than half its CPU on llvmpipe)")
     args = p.parse_args(argv)
     from groundstation.errors import GroundStationError
 
@@ -60,7 +62,8 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory(prefix="bench-mission-") as tmp:
             t0 = time.monotonic()
             try:
-                result = fly(name, tmp, speed=args.speed, latency_ms=args.latency_ms, max_seconds=150.0)
+                result = fly(name, tmp, speed=args.speed, latency_ms=args.latency_ms, max_seconds=150.0,
+                             drone_options={"msaa": not args.no_msaa})
             except (GroundStationError, ValueError, OSError) as exc:
                 print(f"mission bench: {name}: {exc}", file=sys.stderr)
                 return 1
@@ -116,7 +119,8 @@ def main(argv=None) -> int:
          f"within one frame period ({FRAME_PERIOD_MS:.0f} ms) for every trigger: "
          f"{'yes' if not unmatched and all(abs(e) <= FRAME_PERIOD_MS for e in timing) else 'no'}.")
         if timing else f"Frame timing: no trigger got a frame ({unmatched} triggers).",
-        f"Speed x{args.speed:g}, video latency {args.latency_ms:g} ms, cruise 0.30 m/s; "
+        f"Speed x{args.speed:g}, video latency {args.latency_ms:g} ms, camera "
+        f"{'without anti-aliasing' if args.no_msaa else 'with 4x MSAA'}, cruise 0.30 m/s; "
         f"total wall time {time.monotonic() - t_all:.0f} s.",
     ]
     text = "\n".join(lines + summary)

@@ -163,6 +163,7 @@ def cmd_timing(args) -> int:
     moving = Motion(vx=0.3, pitch_rate_deg_s=5.0)
     cases = (
         ("GL, simulated drone (trilinear, no truth)", lambda: render(world, pose, anisotropy=1.0, truth=False)),
+        ("GL, simulated drone --no-msaa", lambda: render(world, pose, anisotropy=1.0, msaa=False, truth=False)),
         ("GL, full (16x aniso, depth, labels)", lambda: render(world, pose)),
         ("GL, light 0.8 + noise 2.0", lambda: render(world, pose, light=0.8, noise_sigma=2.0, rng=rng)),
         ("GL, degraded camera, flying", lambda: render(world, pose, degraded, motion=moving, rng=rng)),

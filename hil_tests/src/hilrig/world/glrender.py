@@ -4,9 +4,12 @@ Every face of the room and of the boxes is a quad whose vertices carry their lev
 coordinates (the same ``au . p + bu`` maps as the ray caster's), their shade and their label, so
 the interpolated values are exact per pixel. Two passes per frame:
 
-- colour: a depth-only pre-pass, then the colour of the visible surface only (depth test
-  "equal or nearer", no depth writes: no texture is read for a hidden wall, and additive
-  accumulation counts each sub-frame's visible surface once); 4x multisampled (silhouettes and
+- colour: for one exposure of the whole view, the nearest fragment's colour (depth test, no
+  blending, no pre-pass, no band test: each costs llvmpipe a pass over every sample); with
+  motion blur's sub-frames or rolling-shutter bands, a depth-only pre-pass per sub-frame, then the
+  colour of the visible surface only (depth test "equal or nearer", no depth writes: no texture is
+  read for a hidden wall, and additive accumulation counts each sub-frame's visible surface once);
+  4x multisampled unless ``msaa=False`` (silhouettes and
   creases integrate the pixel's area); textures read trilinearly from their mip chains with 16x
   anisotropic filtering, tiled by mirroring (each texture is stored with its mirror images, 2 x 2
   pictures, and repeats); the sub-frame poses of motion blur add up in a float target, and
