@@ -38,6 +38,7 @@ RENDERERS = ("gl", "raycast")
 FLIGHTS = (("gl, MSAA 4x", {"renderer": "gl", "msaa": True}), ("gl, no AA", {"renderer": "gl", "msaa": False}))
 RAYCAST_FLIGHT = ("raycast", {"renderer": "raycast"})
 TARGET_FPS, FRAME_PERIOD_MS = 29.0, 1000.0 / 30.0
+DRONE_PROCESS = "ground station + simulated drone (one process)"
 
 
 def _process_cpu() -> dict:
@@ -97,7 +98,7 @@ class _CpuWatch:
         kinds: dict = {}
         for pid, (name, cpu) in self.last.items():
             used = cpu - self.start.get(pid, (name, 0.0))[1]
-            kind = ("ground station + simulated drone (one process)" if pid == me else
+            kind = (DRONE_PROCESS if pid == me else
                     "simnano" if "simnano" in name else "renderer process" if name.startswith("python") else "other")
             kinds[kind] = kinds.get(kind, 0.0) + used
         return kinds
@@ -208,14 +209,18 @@ def realtime(scenario: str, seconds: float, renderer: str) -> dict:
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
+    watch = _CpuWatch()
     time.sleep(seconds)
     stats = sim.stats()
+    cpu = watch.stop()
     sim_t = sim.t
     sim.stop()
     sock.close()
     reader.join(timeout=5)
     lat = [1000 * a for a in arrivals[3:]] or [float("nan")]
-    return {"stats": stats, "fps": stats["frames_rendered"] / sim_t, "latency": lat}
+    frames = max(1, stats["frames_rendered"])
+    return {"stats": stats, "fps": stats["frames_rendered"] / sim_t, "latency": lat,
+            "cpu_ms": {k: 1000.0 * v / frames for k, v in cpu.items()}}
 
 
 def flight(scenario: str, drone_options: dict) -> dict:
@@ -317,15 +322,16 @@ def main(argv=None) -> int:
               f"the GL camera, {steps['raycast']:.2f} with the ray caster (x{steps['gl'] / steps['raycast']:.1f}).",
               "", "| real-time run, one raw video client | frames rendered | captures skipped | fps reached (of 30) | "
               "render ms (GL draw + read-back) | encode ms | PaVE ms | "
-              "latency median / p95 / max ms (400 configured) |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "latency median / p95 / max ms (400 configured) | CPU ms a frame: drone process / renderer process |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r, run in runs.items():
         st, lat = run["stats"], run["latency"]
         sm = st["stage_ms_mean"]
         gl_part = f" ({sm['gl_draw']:.1f} + {sm['gl_readback']:.1f})" if r == "gl" else ""
         lines.append(f"| {r} ({args.seconds:g} s) | {st['frames_rendered']} | {st['frames_skipped']} | "
                      f"{run['fps']:.1f} | {sm['render']:.1f}{gl_part} | {sm['encode']:.1f} | {sm['pave']:.2f} | "
-                     f"{statistics.median(lat):.0f} / {_pct(lat, 0.95):.0f} / {max(lat):.0f} |")
+                     f"{statistics.median(lat):.0f} / {_pct(lat, 0.95):.0f} / {max(lat):.0f} | "
+                     f"{run['cpu_ms'].get(DRONE_PROCESS, 0.0):.1f} / {run['cpu_ms'].get('renderer process', 0.0):.1f} |")
     if flights:
         lines += ["", f"Real-time closed-loop flights ({args.flight}, speed 1.0, simnano + the simulated drone + "
                   "the ground station with its vision on this machine), one per anti-aliasing option of the camera:",
