@@ -247,7 +247,6 @@ class SimDrone:
         self.sent_frames: collections.deque[SentFrame] = collections.deque(maxlen=10000)
         self.frames_rendered = 0
         self.frames_skipped = 0
-        self.render_seconds = 0.0  # render + encode + PaVE of every frame
         self.stage_seconds = {"render": 0.0, "gl_draw": 0.0, "gl_readback": 0.0, "encode": 0.0, "pave": 0.0}
         self.failure: str | None = None  # why the simulator stopped itself (a failed render thread)
         self._rate_reported = False
@@ -382,6 +381,12 @@ class SimDrone:
         return False
 
     # --- read-outs --------------------------------------------------------------------------------
+    @property
+    def render_seconds(self) -> float:
+        """Render + encode + PaVE seconds of every frame (each stage is written by one thread only)."""
+        stages = self.stage_seconds
+        return stages["render"] + stages["encode"] + stages["pave"]
+
     @property
     def state(self) -> DroneState:
         with self._lock:
@@ -722,7 +727,6 @@ class SimDrone:
         elapsed = time.perf_counter() - t0
         stages = self.stage_seconds
         stages["render"] += elapsed
-        self.render_seconds += elapsed
         if getattr(self.scene, "renderer", "gl") == "gl":
             gl_times = renderer().last_timings
             stages["gl_draw"] += gl_times.get("draw", 0.0)
@@ -737,7 +741,6 @@ class SimDrone:
         self._frame_number += 1
         data = self._framer.frame(encoded, number, capture_t)
         t3 = time.perf_counter()
-        self.render_seconds += t3 - t1
         stages = self.stage_seconds
         stages["encode"] += t2 - t1
         stages["pave"] += t3 - t2
