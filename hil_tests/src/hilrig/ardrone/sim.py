@@ -689,9 +689,9 @@ class SimDrone:
                         continue
         finally:
             try:
-                self._encode_queue.put(None, timeout=1.0)
+                self._encode_queue.put_nowait(None)
             except queue.Full:
-                pass
+                pass  # the encoder sees the stop flag within 0.1 s anyway
 
     def _encode_loop(self) -> None:
         while not self._stop.is_set():
