@@ -31,6 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lidar-blind", type=float, metavar="CM",
                    help="make the LIDAR read invalid for 0.5 s once it first reads under CM on the approach "
                         "(e.g. 158: TRIGGER 1 comes late, the mission backs off and approaches again)")
+    p.add_argument("--no-msaa", action="store_true",
+                   help="the simulated camera without anti-aliasing: less than half its CPU on a machine "
+                        "without a GPU (docs/benchmarks/simdrone.md)")
     from groundstation.logsetup import add_verbosity_options
 
     add_verbosity_options(p)
@@ -161,7 +164,8 @@ def main(argv=None) -> int:
 
             hook = blind_lidar(args.lidar_blind)
         result = fly(args.scenario, out, latency_ms=args.latency_ms, speed=args.speed, on_log=Progress(),
-                     max_seconds=args.max_seconds, on_runner=hook, on_ready=ready)
+                     max_seconds=args.max_seconds, on_runner=hook, on_ready=ready,
+                     drone_options={"msaa": False} if args.no_msaa else None)
     except (GroundStationError, SimNanoError, ValueError, OSError) as exc:
         print(f"hilrig.demo: error: {exc}", file=sys.stderr)
         return 1
