@@ -43,10 +43,12 @@ from .model import World
 from .textures import texture_levels
 
 SAMPLES = 4  # MSAA samples: llvmpipe's maximum; a rotated grid resolving edges into 5 levels
-# Measured on llvmpipe (docs/benchmarks/simdrone.md): 4 samples cost about twice the CPU of one
-# (the multisampled clear and resolve alone take as long as a one-sample frame's texturing); 2
-# samples cost as much as 4; an FXAA pass cost as much as MSAA and was further from MSAA's
-# silhouettes than no anti-aliasing at all, and so was a blur of the pixels on face boundaries.
+# On llvmpipe 4 samples cost about twice the CPU of one (docs/benchmarks/simdrone.md; the
+# multisampled clear and resolve alone take as long as a one-sample frame's texturing). Measured
+# once by hand (Dec 17, in-process, median CPU of a frame): 2 samples cost as much as 4 (21.6 vs
+# 22.3 ms); an FXAA pass as much as MSAA (22.4 vs 21.4 ms, 6.6 without either), and it left
+# silhouettes further from MSAA's than no anti-aliasing at all (4.5 vs 3.8 grey levels mean on
+# silhouette pixels over the catalogue), and so did blurring the pixels on face boundaries.
 ANISOTROPY = 16.0
 NEAR_M = 0.02  # geometry nearer than this to the camera plane is clipped (the hull keeps boxes 0.1 m off)
 MAX_WORLDS = 32  # vertex buffers kept (the catalogue has 22 scenarios)
@@ -275,7 +277,7 @@ class GLServer:
         # per kind of pass: (whole view, band by band)
         self._colour = (ctx.program(vertex_shader=_VERTEX, fragment_shader=_COLOUR),
                         ctx.program(vertex_shader=_VERTEX, fragment_shader=_variant(_COLOUR, "BANDS")))
-        self._depth_only = (ctx.program(vertex_shader=_VERTEX, fragment_shader=_variant(_DEPTH_ONLY, "BANDS")),)
+        self._depth_only = ctx.program(vertex_shader=_VERTEX, fragment_shader=_DEPTH_ONLY)
         self._truth = ctx.program(vertex_shader=_VERTEX, fragment_shader=_TRUTH)
         for prog in self._colour:
             prog["u_tex"] = 0
@@ -316,7 +318,7 @@ class GLServer:
         vao_c = tuple(self._ctx.vertex_array(prog, [(vbo, "3f 2f 1f 4x", "in_pos", "in_uv", "in_shade")])
                       for prog in self._colour)
         vao_t = self._ctx.vertex_array(self._truth, [(vbo, "3f 12x 1i", "in_pos", "in_label")])
-        vao_d = self._ctx.vertex_array(self._depth_only[0], [(vbo, "3f 16x", "in_pos")])
+        vao_d = self._ctx.vertex_array(self._depth_only, [(vbo, "3f 16x", "in_pos")])
         keys = world.atlas.keys
         textured_runs = [(keys[tex], first, count) for tex, first, count in runs]
         entry = (world, vbo, vao_c, vao_t, vao_d, textured_runs)
@@ -419,7 +421,7 @@ class GLServer:
         import moderngl
 
         ctx = self._ctx
-        depth_prog = self._depth_only[0]
+        depth_prog = self._depth_only
         ctx.blend_func = moderngl.ONE, moderngl.ONE
         ctx.blend_equation = moderngl.FUNC_ADD
         tg.colour_fbo.depth_mask = False  # tests against the pre-pass's depth, never writes it
