@@ -110,11 +110,10 @@ MIRROR = {"left": "right", "right": "left", "none": "none"}
 
 
 @pytest.mark.parametrize("method, name", [(m, n) for m in ("free-space", "fused") for n in
-                                          ("side-1-left-d60", "side-4-right-d0", "side-3-left-d120", "frontal-2")
-                                          if not (m == "fused" and n == "frontal-2")])
+                                          ("side-1-left-d60", "side-4-right-d0", "side-3-left-d120", "frontal-2")])
 def test_mirrored_scene_gives_the_mirrored_decision(cat, method, name):
-    # Not yet for fused on frontal-2 (both sides free): the paper's side there is left on the
-    # scene and on its mirror (the paper method's tie-break asymmetry); see docs/vision.md.
+    # frontal-2 has both sides free: the fused method breaks the tie by the geometry (the drone's
+    # offset from the obstacle), which mirrors with the scene, not by the paper's point counts.
     # The frames flipped left to right are the mirrored scenario (its preferred and free sides
     # swapped): the decision must be the mirror image, side and sidestep.
     scenario = cat[name]

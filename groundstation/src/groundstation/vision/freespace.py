@@ -35,6 +35,8 @@ MAX_RELATIVE_SIGMA = 0.25
 # box's edge inside a band brings its share), and always with SURE_NEAR_POINTS of them.
 NEAR_SHARE = 0.2
 SURE_NEAR_POINTS = 6
+# How many depth sigmas nearer than the passage depth an obstacle point must be.
+OBSTACLE_SIGMAS = 1.0
 NEAR, FAR, UNKNOWN = 1, 0, -1
 STATUS_NAMES = {NEAR: "near", FAR: "far", UNKNOWN: "unknown"}
 
@@ -108,6 +110,11 @@ def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = A
         sz = np.asarray(depth_sigma_m, float)
         ok &= ~(np.where(np.isfinite(sz), sz, np.inf) > MAX_RELATIVE_SIGMA * np.maximum(zz, 1e-9)) | (zz >= pass_depth_m)
     obstacle = ok & (zz < pass_depth_m) & (np.abs(t[:, 1]) * zz <= altitude_m)
+    if depth_sigma_m is not None:
+        # An obstacle must be nearer than the passage depth by more than its own uncertainty: a
+        # far wall's point misjudged at 2.1 +- 0.25 m against a 2.2 m passage depth is no
+        # evidence that the side is blocked (it made a free side "near" and the drone hover).
+        obstacle &= zz + OBSTACLE_SIGMAS * np.where(np.isfinite(sz), sz, np.inf) < pass_depth_m
     free = ok & (zz >= pass_depth_m) & (np.abs(t[:, 1]) * pass_depth_m <= altitude_m)
     if expanding is not None:
         free &= np.asarray(expanding, bool)

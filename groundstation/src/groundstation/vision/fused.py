@@ -12,6 +12,13 @@ says that side is blocked:
   path chose the other side with a higher confidence than the paper's: then the other side;
 * paper "none": take the free-space side when it is confident enough, else hover.
 
+When both sides are free in the map the paper's choice is checked against the corridors: the side
+whose clearance is clearly larger (beyond the depth noise, ``safepath.CLEARANCE_MARGIN``) wins,
+and a paper side resting only on point counts or on an exact tie of its region ratios (bases
+"evidence", "ratio", "one-sided", "unseen": more texture on one side, or the fixed ``left <= right``
+order) yields to the geometry: the shorter sidestep, then the larger clearance. A scene and its
+mirror image then give mirrored decisions: what breaks a tie mirrors with the scene.
+
 The rule is its own mirror image: swapping "left" and "right" in every input swaps them in the
 output.
 """
@@ -22,7 +29,13 @@ import dataclasses
 
 from ..checks import check_choice, check_range
 
+from .safepath import CLEARANCE_MARGIN, SIDESTEP_MARGIN_M
+
 SIDE_STATUSES = ("free", "blocked", "unknown")
+# The paper's bases that rest on the scene's geometry (a section obstacle and the other free, or
+# one section's ratio crossing the reference first); the others count points or break an exact
+# tie by a fixed order.
+GEOMETRIC_BASES = ("opposite", "stepped")
 OTHER = {"left": "right", "right": "left"}
 # A free-space side is taken on its own (the paper gave "none") from this confidence on: the
 # free-space path's floor (0.4, one far band) scaled by the share of a full set of tracks.
@@ -51,7 +64,7 @@ class FusedChoice:
 
 
 def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, free_confidence: float,
-                   status: dict) -> FusedChoice:
+                   status: dict, *, paper_basis: str = "", corridors: dict | None = None) -> FusedChoice:
     """The paper method's side, checked against the free-space evidence of each side.
 
     Parameters
@@ -67,6 +80,13 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
     status : dict
         ``{"left": s, "right": s}`` with s one of "free" (a corridor there is free), "blocked"
         (every corridor in view crosses a near band) or "unknown".
+    paper_basis : str
+        What the paper's side rests on (``regions.SeparationResult.basis``: "opposite",
+        "stepped", "evidence", "ratio", "one-sided", "unseen"); "" when unknown.
+    corridors : dict, optional
+        ``{"left": (offset_m, clearance_m, extent_m), "right": (...)}``: each free side's
+        sidestep (m) and clearance (m) from the free-space path, and how far the frontal
+        obstacle's points reach on that side (m, or None); needed to compare two free sides.
 
     Returns
     -------
@@ -108,6 +128,12 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         return FusedChoice("none", "none", 0.0,
                            f"the paper's {paper_side} is blocked by near depth and the {other} is "
                            f"{status[other]}: hover")
+    if status[paper_side] == "free" and status[other] == "free" and corridors is not None:
+        better = _geometric_choice(corridors, paper_side, paper_basis)
+        if better is not None and better[0] == other:
+            fo = f if free_side == other else 0.0
+            return FusedChoice(other, "free-space", max(fo, 1.0 - CORRIDOR_CONFIDENCE_LOSS),
+                               f"both sides are free; the paper's {paper_side} yields: {better[1]}")
     if status[paper_side] == "free":
         fs = f if free_side == paper_side else 0.0
         return FusedChoice(paper_side, "paper", 1.0 - (1.0 - p) * (1.0 - fs),
@@ -119,3 +145,52 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
                            f"the {other} free with more confidence ({f:.2f})")
     return FusedChoice(paper_side, "paper", p,
                        f"the paper's {paper_side}; free space has no evidence against it")
+
+
+# A side taken over the paper's on geometry alone keeps at least this confidence (1 - loss).
+CORRIDOR_CONFIDENCE_LOSS = 0.5
+
+
+def _geometric_choice(corridors: dict, paper_side: str, paper_basis: str):
+    """(side, why) that the corridors of two free sides prefer over the paper's, or None."""
+    try:
+        (lo, lc, le), (ro, rc, re) = corridors["left"], corridors["right"]
+        lo, lc, ro, rc = abs(float(lo)), float(lc), abs(float(ro)), float(rc)
+        le = None if le is None else float(le)
+        re = None if re is None else float(re)
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"corridors: expected {{'left': (offset_m, clearance_m, extent_m), 'right': (...)}}, "
+                         f"got {corridors!r}") from None
+    diff = 1.0 / lc - 1.0 / rc
+    if abs(diff) > CLEARANCE_MARGIN:
+        side = "left" if diff < 0 else "right"
+        return side, f"the {side} has the larger clearance ({lc:.1f} m left, {rc:.1f} m right)"
+    if abs(lo - ro) > SIDESTEP_MARGIN_M:
+        side = "left" if lo < ro else "right"
+        return side, f"the {side} needs the shorter sidestep ({lo:.2f} m left, {ro:.2f} m right)"
+    # The band map puts the obstacle's edges on band borders (9 cm apart at 1.2 m): how far the
+    # frontal obstacle's points reach measures the drone's offset from its centre, which mirrors
+    # with the scene.
+    if le is not None and re is not None and abs(le - re) > EXTENT_MARGIN_M:
+        side = "left" if le < re else "right"
+        return side, (f"the {side} is the shorter way round the obstacle (its points reach {le:.2f} m left, "
+                      f"{re:.2f} m right)")
+    if paper_basis in GEOMETRIC_BASES:
+        return None
+    # The paper's side rests on point counts or a fixed order: the geometry breaks the tie.
+    why = f"the paper's basis ({paper_basis or 'unknown'}) is no geometric evidence"
+    if le is not None and re is not None and le != re:
+        side = "left" if le < re else "right"
+        return side, f"{why}; the obstacle reaches {le:.3f} m left, {re:.3f} m right: the {side}"
+    if lo != ro:
+        side = "left" if lo < ro else "right"
+        return side, f"{why}; the {side} needs the shorter sidestep ({lo:.2f} m left, {ro:.2f} m right)"
+    if lc != rc:
+        side = "left" if lc > rc else "right"
+        return side, f"{why}; the {side} has the larger clearance ({lc:.2f} m left, {rc:.2f} m right)"
+    return None
+
+
+# Two sidesteps differ when the obstacle's reach on the two sides differs by more than this (m):
+# a drone 3 cm or more off the obstacle's centre line takes the shorter way round.
+EXTENT_MARGIN_M = 0.03

@@ -20,9 +20,9 @@ from .decision import HFOV_DEG, Decision, bearing_deg
 from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
 from .fused import fuse_decisions
-from .safepath import DRONE_WIDTH_M, choose_path
+from .safepath import DRONE_WIDTH_M, choose_path, frontal_extent
 from .features import detect_features, resolve_detector
-from .tracking import apply_motion, corners, fit_motion, follow, match_gain
+from .tracking import apply_motion, bucket, corners, fit_motion, follow, match_gain, trackability
 from .matching import MIN_SCALE_RATIO, RATIO, chain, geometric_inliers, match_link, scale_consistent
 from .path import N_CLUSTERS, RANDOM_STATE, apply_hull_rule, densest_cluster
 from .regions import (FREE, LEFT, MIDDLE, MIDDLE_FRACTION, OBSTACLE, OBSTACLE_FRACTION, PAIRINGS, RIGHT,
@@ -142,9 +142,6 @@ class Analyzer:
         self.pass_length_m = check_range(pass_length_m, "pass_length_m", 0.0, 10.0)
         self.drone_width_m = check_range(drone_width_m, "drone_width_m", 0.05, 5.0)
         self._notes = [note] if note else []
-        # The fused method runs both methods on the same frames and combines their decisions.
-        self._parts = ({m: Analyzer(method=m, **options) for m in ("paper", "free-space")}
-                       if self.method == "fused" else {})
         self.reset()
 
     @staticmethod
@@ -162,8 +159,7 @@ class Analyzer:
         self._timings = {}
         self._lidar_cm = list(NOMINAL_LIDAR_CM)
         self._next = 1
-        for part in getattr(self, "_parts", {}).values():
-            part.reset()
+        self._flow_tracks = None
 
     # -- incremental part ------------------------------------------------------------------
     def add(self, frame, index: int, lidar_cm: float | None = None) -> None:
@@ -191,11 +187,6 @@ class Analyzer:
         check_choice(index, "index", (1, 2, 3))
         if lidar_cm is not None:
             check_range(lidar_cm, "lidar_cm", 10.0, 4000.0)
-        if self._parts:
-            for part in self._parts.values():
-                part.add(frame, index, lidar_cm)
-            self._next = index + 1
-            return
         if index == 1:
             self.reset()
         elif index != self._next:
@@ -214,8 +205,9 @@ class Analyzer:
                               f"{self._shape[1]}x{self._shape[0]}: the three frames must have the same size")
         if self.method == "baseline":
             gray = _baseline.preprocess(gray)
-        if self.method == "free-space":
-            # Frame 3 is followed by optical flow, not detected again (see ``tracking``).
+        if self.method in ("free-space", "fused"):
+            # Frame 3 is followed by optical flow, not detected again (see ``tracking``); the
+            # fused method's two branches share these tracks.
             self._gray[index] = gray
             if index < 3:
                 self._features[index] = detect_features(gray, self.detector, sensitive=True)
@@ -231,7 +223,7 @@ class Analyzer:
                                            min_scale_ratio=self.min_scale_ratio, seed=self.random_state,
                                            motion_prior=self.motion_prior)
             self._link12 = (i1, i2, stats)
-            if self.method == "free-space":
+            if self.method in ("free-space", "fused"):
                 self._pairs12 = self._corner_pairs(i1, i2)
             self._timings["match12"] = 1e3 * (time.perf_counter() - t1)
         self._next = index + 1
@@ -255,7 +247,7 @@ class Analyzer:
             decision.timings_ms["after_frame3"] = self._timings["features3"] + decision.timings_ms["decide"]
             decision.notes = self._notes + decision.notes
             return decision
-        if self._parts:
+        if self.method == "fused":
             return self._decide_fused()
         with single_threaded():
             if self.method == "paper":
@@ -264,22 +256,36 @@ class Analyzer:
 
     # -- the fused method ----------------------------------------------------------------
     def _decide_fused(self) -> Decision:
-        return fuse_analyses(self._parts["paper"].decide(), self._parts["free-space"].decide())
+        """Both branches on one set of tracks: the flow 2 -> 3 of the free-space method feeds the
+        paper's region classification too, so after frame 3 there is no keypoint detection and
+        no descriptor matching, and the flow runs once."""
+        t0 = time.perf_counter()
+        with single_threaded():
+            free = self._decide_free_space()
+            p1, p2, p3, details = self._flow_tracks
+            paper = self._decide_paper(tracks=(p1, p2, p3, {**details, "template": self.template.name}))
+        decision = fuse_analyses(paper, free, shared_tracks=True)
+        decision.timings_ms["after_frame3"] = self._timings["features3"] + 1e3 * (time.perf_counter() - t0)
+        return decision
 
     # -- the paper's method ----------------------------------------------------------------
-    def _decide_paper(self) -> Decision:
+    def _decide_paper(self, tracks=None) -> Decision:
+        """The paper's method; ``tracks`` (p1, p2, p3, details): classify these tracks instead of
+        matching frame 3's keypoints (the fused method's shared tracks)."""
         timings = dict(self._timings)
         h, w = self._shape
-        f1, f2, f3 = self._features[1], self._features[2], self._features[3]
+        f1, f2 = self._features[1], self._features[2]
+        f3 = self._features.get(3)
         t0 = time.perf_counter()
-        p1, p2, p3, details = self._tracks()
-        timings["match23"] = 1e3 * (time.perf_counter() - t0)
+        p1, p2, p3, details = self._tracks() if tracks is None else tracks
+        timings["match23"] = 0.0 if tracks is not None else 1e3 * (time.perf_counter() - t0)
         sections = assign_sections(p3[:, 0], w, middle_fraction=self.middle_fraction)
         if len(p3) < MIN_TRACKS:
             return self._paper_decision(
                 timings, details, p3, sections,
                 reason=f"only {len(p3)} points could be tracked across the three frames (keypoints "
-                       f"{len(f1)}/{len(f2)}/{len(f3)}; at least {MIN_TRACKS} needed): too little texture, "
+                       f"{len(f1)}/{len(f2)}{'' if f3 is None else f'/{len(f3)}'}; at least {MIN_TRACKS} "
+                       "needed): too little texture, "
                        "too much motion, or frames of different scenes")
         t0 = time.perf_counter()
         separations = self._separations(p1, p2, p3, sections, details)
@@ -417,7 +423,9 @@ class Analyzer:
         c2 = corners(self._gray[2], exclude=q2)
         m21 = fit_motion(q2, q1)
         c1, ok = follow(self._gray[2], match_gain(self._gray[1], self._gray[2]), c2, guess=apply_motion(m21, c2))
-        return np.r_[q1, c1[ok]], np.r_[q2, c2[ok]], len(q1)
+        a1, a2 = np.r_[q1, c1[ok]], np.r_[q2, c2[ok]]
+        keep = bucket(a2, self._shape, score=trackability(self._gray[2], a2))
+        return a1[keep], a2[keep], int((keep < len(q1)).sum())
 
     def _decide_free_space(self) -> Decision:
         f1, f2 = self._features[1], self._features[2]
@@ -436,6 +444,7 @@ class Analyzer:
         details = {"keypoints": [len(f1), len(f2)], "link12": vars(stats12),
                    "flow": {"sift_pairs": n_sift, "corner_pairs": int(len(q2) - n_sift), "followed_to_3": int(ok.sum())},
                    "tracks": int(ok.sum())}
+        self._flow_tracks = (p1_raw, p2_raw, raw3, dict(details))
         cam = get_camera(self.camera, w, h, self.hfov_deg)
         details["camera"] = cam.name
         sections = assign_sections(raw3[:, 0], w, middle_fraction=self.middle_fraction)
@@ -497,11 +506,12 @@ class Analyzer:
         timings["path"] = 1e3 * (time.perf_counter() - t0)
         details["free_space"] = space.as_dict()
         details["path"] = path.as_dict()
+        details["frontal_extent_m"] = frontal_extent(space, tan3, z, obstacle)
         conf = path.confidence * min(1.0, len(raw3) / FULL_EVIDENCE_TRACKS)
         return finish(path.side, path.reason, labels=labels, conf=conf, path=path, depth=depth)
 
 
-def fuse_analyses(paper: Decision, free: Decision) -> Decision:
+def fuse_analyses(paper: Decision, free: Decision, *, shared_tracks: bool = False) -> Decision:
     """The fused decision from the paper method's and the free-space method's decisions on the
     same three frames (see :func:`groundstation.vision.fused.fuse_decisions` for the rule).
 
@@ -509,6 +519,9 @@ def fuse_analyses(paper: Decision, free: Decision) -> Decision:
     ----------
     paper, free : Decision
         Decisions of ``method="paper"`` and ``method="free-space"``.
+    shared_tracks : bool
+        Both classified the same tracks (``Analyzer(method="fused")``): the decision time is the
+        free-space one plus the paper's classification, not the two methods' added.
 
     Returns
     -------
@@ -524,12 +537,21 @@ def fuse_analyses(paper: Decision, free: Decision) -> Decision:
         info = sides.get(side)
         status[side] = ("unknown" if info is None else "free" if info["free"] else
                         "blocked" if info.get("blocked") else "unknown")
-    choice = fuse_decisions(paper.side, min(1.0, paper.confidence), free.side, min(1.0, free.confidence), status)
+    corridors = None
+    if all(status[s] == "free" for s in ("left", "right")):
+        extent = free.details.get("frontal_extent_m") or {}
+        corridors = {s: (sides[s]["offset_m"], sides[s]["clearance_m"], extent.get(s)) for s in ("left", "right")}
+    choice = fuse_decisions(paper.side, min(1.0, paper.confidence), free.side, min(1.0, free.confidence), status,
+                            paper_basis=paper_basis(paper), corridors=corridors)
     base = free if choice.source == "free-space" else paper
     timings = {f"paper.{k}": v for k, v in paper.timings_ms.items()}
     timings.update({f"free_space.{k}": v for k, v in free.timings_ms.items()})
-    # The two methods run one after the other after frame 3: their latencies add.
-    timings["after_frame3"] = paper.timings_ms["after_frame3"] + free.timings_ms["after_frame3"]
+    if shared_tracks:
+        timings["after_frame3"] = free.timings_ms["after_frame3"] + sum(
+            paper.timings_ms.get(k, 0.0) for k in ("classify", "path"))
+    else:
+        # The two methods run one after the other after frame 3: their latencies add.
+        timings["after_frame3"] = paper.timings_ms["after_frame3"] + free.timings_ms["after_frame3"]
     offset = None
     if choice.source == "free-space":
         offset = free.lateral_offset_m
@@ -537,6 +559,7 @@ def fuse_analyses(paper: Decision, free: Decision) -> Decision:
         offset = sides[choice.side]["offset_m"]
     details = {"paper": paper.details, "free_space": free.details,
                "fusion": {"paper_side": paper.side, "paper_confidence": paper.confidence,
+                          "paper_basis": paper_basis(paper),
                           "free_space_side": free.side, "free_space_confidence": free.confidence,
                           "status": status, "source": choice.source},
                "paper_reason": paper.reason, "free_space_reason": free.reason}
@@ -550,6 +573,15 @@ def fuse_analyses(paper: Decision, free: Decision) -> Decision:
                     shape=paper.shape, lateral_offset_m=offset,
                     depth_m=free.depth_m if base is free else None,
                     depth_sigma_m=free.depth_sigma_m if base is free else None)
+
+
+def paper_basis(paper: Decision) -> str:
+    """What the paper method's side rests on: the basis of the separation whose side it took
+    ("opposite", "stepped", "evidence", "ratio", "one-sided", "unseen"; "" without a side)."""
+    seps = paper.details.get("separations") or {}
+    source = (paper.details.get("fusion") or {}).get("source")
+    chosen = seps.get("15cm" if source == "15cm" else "30cm") or {}
+    return chosen.get("basis") or ""
 
 
 def _median_ratio(section_ratios) -> float:

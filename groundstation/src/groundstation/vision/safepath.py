@@ -84,8 +84,9 @@ class SafePath:
                 "obstacles": self.obstacles}
 
 
-def blocking_intervals(space: FreeSpace, lidar_m: float) -> list:
-    """The lateral intervals (m, positive left) the flight cannot cross, with their kind and depth."""
+def frontal_bands(space: FreeSpace) -> set:
+    """The bands of the frontal obstacle: from the LIDAR's beam outwards up to the first band with
+    clear free evidence (:data:`FRONTAL_STOP_POINTS`)."""
     edges, status = space.edges, space.status
     n = len(status)
     centre = [b for b in range(n) if edges[b] >= 0.0 >= edges[b + 1]]
@@ -96,6 +97,51 @@ def blocking_intervals(space: FreeSpace, lidar_m: float) -> list:
             while 0 <= b < n and not (status[b] == FAR and space.n_far[b] >= FRONTAL_STOP_POINTS):
                 frontal.add(b)
                 b += step
+    return frontal
+
+
+def frontal_extent(space: FreeSpace, tangents, depth_m, obstacle) -> dict:
+    """How far the frontal obstacle's points reach to each side (m, lateral, both positive).
+
+    The band map places the obstacle's edges on band borders (a 0.075 tangent step, 9 cm at
+    1.2 m), so a drone a few centimetres off the box's centre sees the same sidesteps on both
+    sides; the points themselves measure the offset. Used only to break ties between two free
+    sides (``fused``), never to clear a corridor.
+
+    Parameters
+    ----------
+    space : FreeSpace
+    tangents : ndarray, shape (N, 2)
+    depth_m : ndarray, shape (N,)
+    obstacle : ndarray of bool, shape (N,)
+        The obstacle points (``freespace.point_roles``).
+
+    Returns
+    -------
+    dict
+        ``{"left": m or None, "right": m or None}``: None without obstacle points on that side.
+    """
+    t = np.asarray(tangents, float).reshape(-1, 2)
+    z = np.asarray(depth_m, float)
+    frontal = sorted(frontal_bands(space))
+    out = {"left": None, "right": None}
+    if not frontal or not len(t):
+        return out
+    u_hi, u_lo = space.edges[min(frontal)], space.edges[max(frontal) + 1]
+    on = np.asarray(obstacle, bool) & (t[:, 0] <= u_hi) & (t[:, 0] >= u_lo) & np.isfinite(z)
+    y = t[on, 0] * z[on]
+    if (y > 0).any():
+        out["left"] = float(y.max())
+    if (y < 0).any():
+        out["right"] = float(-y.min())
+    return out
+
+
+def blocking_intervals(space: FreeSpace, lidar_m: float) -> list:
+    """The lateral intervals (m, positive left) the flight cannot cross, with their kind and depth."""
+    edges, status = space.edges, space.status
+    n = len(status)
+    frontal = frontal_bands(space)
     out = [[-BEAM_HALF_WIDTH_M, BEAM_HALF_WIDTH_M, float(lidar_m), "lidar"]]
     d = space.pass_depth_m
     for b in range(n):

@@ -23,6 +23,15 @@ WINDOW_PX = 15
 PYRAMID_LEVELS = 3
 FB_MAX_PX = 0.7
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
+# OpenCV's Lucas-Kanade is not symmetric left to right: near a border the same point is followed
+# or lost depending on which side the border is (the window leaving the picture at a coarse
+# pyramid level is handled differently). On the catalogue's frontal-3 every one of the 39 pairs
+# within 40 px of the left edge was lost (their band went "unknown", the left side "not free")
+# while 36 of 36 survived in the mirrored frames: a left/right asymmetry of the whole decision.
+# Padding the frames does not cure it (replicated edges are stripes the flow slides along: the
+# right edge's points then diverge). So the points of the left half are followed in the frames
+# flipped left to right: every point is followed as a right-half point, and a
+# picture and its mirror image get mirrored tracks exactly.
 
 
 def match_gain(gray: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -56,30 +65,53 @@ def follow(pyr_a, pyr_b, points_a, guess=None, *, fb_max_px: float | None = FB_M
     points_b : ndarray, shape (N, 2), float64
     ok : ndarray of bool, shape (N,)
     """
-    pa = np.ascontiguousarray(np.asarray(points_a, np.float32).reshape(-1, 1, 2))
+    pa = np.asarray(points_a, np.float64).reshape(-1, 2)
     n = len(pa)
     if n == 0:
         return np.zeros((0, 2)), np.zeros(0, bool)
+    g = None if guess is None else np.asarray(guess, np.float64).reshape(-1, 2)
+    h, w = pyr_b.shape[:2]
+    q = np.zeros((n, 2))
+    ok = np.zeros(n, bool)
+    left = pa[:, 0] < (w - 1) / 2.0
+    for half, flip in ((~left, False), (left, True)):
+        if not half.any():
+            continue
+        a_pts, g_pts = pa[half].copy(), None if g is None else g[half].copy()
+        img_a, img_b = pyr_a, pyr_b
+        if flip:
+            img_a, img_b = cv2.flip(pyr_a, 1), cv2.flip(pyr_b, 1)
+            a_pts[:, 0] = (w - 1) - a_pts[:, 0]
+            if g_pts is not None:
+                g_pts[:, 0] = (w - 1) - g_pts[:, 0]
+        qb, okb = _follow_once(img_a, img_b, a_pts, g_pts, fb_max_px, levels)
+        if flip:
+            qb[:, 0] = (w - 1) - qb[:, 0]
+        q[half], ok[half] = qb, okb
+    ok &= (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
+    return q, ok
+
+
+def _follow_once(img_a, img_b, points_a, guess, fb_max_px, levels):
+    pa = np.ascontiguousarray(np.asarray(points_a, np.float32).reshape(-1, 1, 2))
     flags = 0
-    pb = None
+    pb = pb_guess = None
     if guess is not None:
         pb = np.ascontiguousarray(np.asarray(guess, np.float32).reshape(-1, 1, 2)).copy()
         pb_guess = pb.copy()
         flags = cv2.OPTFLOW_USE_INITIAL_FLOW
     opts = {"winSize": (WINDOW_PX, WINDOW_PX), "maxLevel": levels, "criteria": _CRITERIA}
-    pb, st, _ = cv2.calcOpticalFlowPyrLK(pyr_a, pyr_b, pa, pb, flags=flags, **opts)
+    pb, st, _ = cv2.calcOpticalFlowPyrLK(img_a, img_b, pa, pb, flags=flags, **opts)
     ok = st.ravel() == 1
     if fb_max_px is not None:
         # Back from where the forward pass ended, with the same prior displacement reversed, so
         # that both passes search alike.
         back_guess = pb - (pb_guess - pa) if guess is not None else pa.copy()
-        back, st2, _ = cv2.calcOpticalFlowPyrLK(pyr_b, pyr_a, pb, back_guess,
+        back, st2, _ = cv2.calcOpticalFlowPyrLK(img_b, img_a, pb, back_guess,
                                                 flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **opts)
         ok &= (st2.ravel() == 1) & (np.linalg.norm((back - pa).reshape(-1, 2), axis=1) <= fb_max_px)
-    h, w = pyr_b.shape[:2]
-    q = pb.reshape(-1, 2).astype(np.float64)
-    ok &= (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
-    return q, ok
+    return pb.reshape(-1, 2).astype(np.float64), ok
+
 
 # Corners of frame 2 followed to frames 1 and 3 besides the SIFT matches: on a blurred brick wall
 # SIFT finds almost nothing, Shi-Tomasi corners (the mortar's crossings) plenty.
@@ -117,3 +149,75 @@ def fit_motion(points_a, points_b):
 def apply_motion(m, points) -> np.ndarray:
     p = np.asarray(points, float).reshape(-1, 2)
     return p if m is None else p @ m[:, :2].T + m[:, 2]
+
+
+# The tracks followed into frame 3 are capped by spatial bucketing: at most BUCKET_POINTS per
+# BUCKET_PX square of frame 2. A well-textured frontal box alone gave 1500 tracks, most of them on
+# the box, and the flow and the neighbour search after frame 3 grow with the count (the decision
+# took 1.6x SIFT on that frame); the cap keeps every region's evidence (a far wall's sparse points
+# are all kept) while thinning the dense ones.
+BUCKET_PX = 32
+BUCKET_POINTS = 3
+# Points closer than this (pixels) are one point.
+DUPLICATE_PX = 1.5
+
+
+def trackability(gray: np.ndarray, points) -> np.ndarray:
+    """Shi-Tomasi score of each point: the smaller eigenvalue of the image's structure tensor
+    there (5 px blocks). What Lucas-Kanade needs: a large-scale SIFT blob's flat centre scores
+    low and is seldom followed, a corner scores high."""
+    p = np.asarray(points, float).reshape(-1, 2)
+    if not len(p):
+        return np.zeros(0)
+    eig = cv2.cornerMinEigenVal(gray, 5)
+    h, w = eig.shape
+    xi = np.clip(np.round(p[:, 0]).astype(int), 0, w - 1)
+    yi = np.clip(np.round(p[:, 1]).astype(int), 0, h - 1)
+    return eig[yi, xi].astype(np.float64)
+
+
+def bucket(points, shape, *, score=None, cell_px: int = BUCKET_PX, per_cell: int = BUCKET_POINTS) -> np.ndarray:
+    """Indices of the points kept by spatial bucketing, in their original order.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        Pixel positions.
+    shape : tuple of int
+        (H, W) of the frame.
+    score : array_like, shape (N,), optional
+        The points with the highest scores of a cell are kept (ties: the earlier); default the
+        first ones.
+    cell_px : int
+        Side of a square cell (pixels). The grid is centred on the frame, so that a picture
+        flipped left to right has the mirrored grid.
+    per_cell : int
+        Points kept per cell.
+
+    Returns
+    -------
+    ndarray of int, shape (M,)
+    """
+    p = np.asarray(points, float).reshape(-1, 2)
+    if len(p) == 0:
+        return np.zeros(0, np.intp)
+    # One point per position: SIFT gives a keypoint once per dominant orientation, and a corner
+    # may sit on a SIFT match; as two tracks they would count twice as evidence.
+    _, first = np.unique(np.round(p / DUPLICATE_PX).astype(np.int64), axis=0, return_index=True)
+    idx = np.sort(first)
+    p = p[idx]
+    h, w = shape[:2]
+    # Cells counted from the frame's centre outwards: x and (w - 1 - x) fall in mirrored cells.
+    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    col = np.floor((p[:, 0] - cx) / cell_px).astype(np.int64)
+    row = np.floor((p[:, 1] - cy) / cell_px).astype(np.int64)
+    cell = (row + 10_000) * 100_000 + (col + 10_000)
+    if score is None:
+        rank_in = np.arange(len(p))
+    else:
+        rank_in = np.argsort(np.argsort(-np.asarray(score, float)[idx], kind="stable"), kind="stable")
+    order = np.lexsort((rank_in, cell))
+    sorted_cells = cell[order]
+    first_of_cell = np.r_[0, np.flatnonzero(np.diff(sorted_cells)) + 1]
+    rank = np.arange(len(order)) - np.repeat(first_of_cell, np.diff(np.r_[first_of_cell, len(order)]))
+    return idx[np.sort(order[rank < per_cell])]

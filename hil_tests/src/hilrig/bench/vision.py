@@ -110,7 +110,6 @@ def rig_camera_model():
 def _approach_job(job):
     """One approach (scenario, trial, condition, texture set) analysed by every variant."""
     from groundstation.vision import OBSTACLE, analyze
-    from groundstation.vision.pipeline import fuse_analyses
     from hilrig.world import approach_frames, catalogue
 
     name, si, trial, condition, textures, labels_kwargs = job
@@ -131,15 +130,9 @@ def _approach_job(job):
     lidar = [100.0 * f.lidar_m for f in frames]
     out = {}
     decisions = {}
-    # The fused method is computed from the paper's and the free-space decisions of the same
-    # frames (what Analyzer(method="fused") does), not run a second time.
-    order = sorted(labels_kwargs, key=lambda lk: lk[1].get("method") == "fused")
-    for label, kwargs in order:
+    for label, kwargs in labels_kwargs:
         extra = {"lidar_cm": lidar, "camera": camera} if kwargs.get("method") in ("free-space", "fused") else {}
-        if kwargs.get("method") == "fused" and {"paper/sift", "free-space/sift"} <= set(decisions):
-            d = fuse_analyses(decisions["paper/sift"], decisions["free-space/sift"])
-        else:
-            d = analyze(*images, **kwargs, **extra)
+        d = analyze(*images, **kwargs, **extra)
         decisions[label] = d
         truth = truth_of(d.points, frames[2])
         pred = d.labels == OBSTACLE
@@ -147,7 +140,7 @@ def _approach_job(job):
                "fn": int((truth & ~pred).sum()), "mirrored": None, "depth_err": None}
         if d.depth_m is not None:
             res["depth_err"] = _depth_errors(d, frames[2])
-        if kwargs.get("method") == "free-space":
+        if kwargs.get("method") in ("free-space", "fused"):
             flipped = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], **kwargs, **extra)
             res["mirrored"] = flipped.side == MIRROR_OF[d.side]
             res["mirror_side"] = flipped.side
@@ -168,11 +161,13 @@ def _depth_errors(decision, frame):
 
 
 def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ablations=False, jobs=1,
-            progress=print):
+            progress=print, methods=None):
     from hilrig.world import catalogue
 
     cat = catalogue()
     vs = variants(ablations=ablations)
+    if methods:
+        vs = [(label, kw) for label, kw in vs if kw.get("method") in methods]
     work = [(name, si, t, c, tex, vs) for si, name in enumerate(cat) for c in conditions
             for tex in texture_sets for t in range(trials)]
     stats = {}
@@ -394,6 +389,8 @@ def main(argv=None) -> int:
                         help="the catalogue's textures and/or the held-out ones (default both)")
     parser.add_argument("--ablations", action="store_true",
                         help="also the paper's method with each detector and the published method's ablations")
+    parser.add_argument("--method", choices=("fused", "free-space", "paper", "baseline"), action="append",
+                        default=None, help="only the variants of these methods (repeatable; default all)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes for the quality part (default 1)")
     parser.add_argument("--no-record", action="store_true", help="print only, do not write docs/benchmarks/vision.md")
     args = parser.parse_args(argv)
@@ -424,7 +421,7 @@ def main(argv=None) -> int:
         print(f"quality: {args.trials} randomised approaches per scenario, {', '.join(conditions)}, "
               f"{', '.join(textures)} textures")
         stats = quality(args.trials, conditions=conditions, texture_sets=textures, ablations=args.ablations,
-                        jobs=args.jobs)
+                        jobs=args.jobs, methods=args.method)
         text = [f"{args.trials} randomised approaches per scenario (pose, light, noise: "
                 "`hilrig.world.DEFAULT_JITTER`), the same frames for every variant; \"degraded\" adds the real "
                 "camera's flaws (`approach_frames(..., degraded=True)`); the held-out textures swap every "
