@@ -108,6 +108,8 @@ goal_m = 5
     ("[camera]\nhfov_deg = 300\n", None, "c.toml: [camera] hfov_deg: 300.0 is outside [1.0, 179.0]"),
     ("[vision]\ndetector = 'nope'\n", None, "c.toml: [vision] detector: 'nope' is not one of sift, surf, orb, akaze"),
     ("[wheels]\nn = 4\n", None, "c.toml: unknown section [wheels]"),
+    ("[camera]\ncalibration = 'nowhere.json'\n", None,
+     "c.toml: [camera] calibration: nowhere.json: no such camera file"),
     ("[mission\n", None, "c.toml: not TOML: "),
     ("[profile.a.mission]\ngoal_m = 0.1\n", None, "c.toml [profile.a]: [mission] goal_m: 0.1 is outside"),
     ("[profile.a.mission]\ngoal_m = 5\n", "b", "c.toml: no [profile.b] (profiles: a)"),
@@ -146,3 +148,20 @@ def test_the_command_line_overrides_the_file_in_fly(tmp_path, capsys):
     assert "--min-confidence: 2.0 is outside [0.0, 1.0]" in capsys.readouterr().err
     assert main(["fly", "--config", str(path), "--set", "mission.max_tilt=3", "--yes"]) == 1
     assert "--set mission.max_tilt: 3.0 is outside" in capsys.readouterr().err
+
+
+def test_the_camera_calibration_file_of_the_configuration_reaches_the_analyzer(tmp_path):
+    from groundstation.settings import check_vision, load
+    from groundstation.vision import Analyzer, save_camera
+    from groundstation.vision.camera import ardrone2_camera
+
+    cam = tmp_path / "camera.json"
+    save_camera(ardrone2_camera(640, 360), cam)
+    path = write(tmp_path / "c.toml", f"[camera]\ncalibration = '{cam}'\n")
+    settings = load(path)
+    check_vision(settings)
+    options = settings.vision_options()
+    assert options["camera"] == str(cam)
+    a = Analyzer(**options)
+    assert a.camera.fx == pytest.approx(ardrone2_camera(640, 360).fx)
+    assert load(write(tmp_path / "d.toml", "")).vision_options()["camera"] == "pinhole"

@@ -96,7 +96,7 @@ def test_the_fused_method_tracks_once_and_detects_nothing_after_frame3(monkeypat
     calls = []
     real = pipeline.detect_features
     monkeypatch.setattr(pipeline, "detect_features", lambda *a, **k: calls.append(1) or real(*a, **k))
-    frames = [expanded(texture(360, 640), f)[0] for f in (1.0, 1.02, 1.04)]
+    frames = [expanded(texture(180, 320), f)[0] for f in (1.0, 1.02, 1.04)]
     a = Analyzer()
     a.add(frames[0], 1)
     a.add(frames[1], 2)
@@ -107,7 +107,7 @@ def test_the_fused_method_tracks_once_and_detects_nothing_after_frame3(monkeypat
     assert d.method == "fused"
     # Both branches classified the same tracks.
     assert d.details["paper"]["tracks"] == d.details["free_space"]["tracks"]
-    assert d.details["free_space"]["tracks"] <= BUCKET_POINTS * (640 // 32 + 2) * (360 // 32 + 2)
+    assert d.details["free_space"]["tracks"] <= BUCKET_POINTS * (320 // 32 + 2) * (180 // 32 + 2)
     assert d.timings_ms["after_frame3"] >= d.timings_ms["free_space.after_frame3"]
 
 
@@ -180,7 +180,7 @@ def test_a_symmetric_textured_scene_and_its_mirror():
     # the left is the shorter way round on the scene, the right on its mirror.
     from groundstation.vision.decision import focal_length_px
 
-    w, h = 640, 360
+    w, h = 320, 180
     far = texture(h, w, seed=5)
     f = focal_length_px(w)
     frames = []
@@ -188,10 +188,24 @@ def test_a_symmetric_textured_scene_and_its_mirror():
         img = far.copy()
         x0 = int(round((w - 1) / 2 + f * (-0.3 - 0.06) / z_near))
         x1 = int(round((w - 1) / 2 + f * (0.3 - 0.06) / z_near))
-        panel = cv2.resize(texture(90, 120, seed=9), (x1 - x0, int(f * 0.8 / z_near)))
+        panel = cv2.resize(texture(60, 80, seed=9), (x1 - x0, int(f * 0.8 / z_near)))
         y0 = (h - panel.shape[0]) // 2
         img[y0:y0 + panel.shape[0], x0:x1] = panel
         frames.append(img)
     d = analyze(*frames)
     m = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in frames])
     assert m.side == MIRROR[d.side]
+
+
+def test_the_lesser_of_two_obstacle_regions_needs_the_map_to_show_it_free():
+    # A wall with a gap narrower than the drone: the paper picks the lesser obstacle region.
+    for status, side in (({"left": "unknown", "right": "unknown"}, "none"),
+                         ({"left": "blocked", "right": "unknown"}, "none"),
+                         ({"left": "unknown", "right": "free"}, "right"),
+                         ({"left": "free", "right": "unknown"}, "left")):
+        c = fuse_decisions("left", 0.5, "none" if "free" not in status.values() else side, 0.6, status,
+                           paper_seen_free=False)
+        assert c.side == side, status
+        m = fuse_decisions("right", 0.5, "none" if "free" not in status.values() else MIRROR[side], 0.6,
+                           {"left": status["right"], "right": status["left"]}, paper_seen_free=False)
+        assert m.side == MIRROR[side]

@@ -390,7 +390,8 @@ class Checkout:
     # -- the camera file -------------------------------------------------------------------------
     def camera_file(self) -> Step:
         template = self.settings.get("camera", "template")
-        expected = "the template loads (a FILE.json from groundstation calibrate for this camera, or built in)"
+        expected = ("the template loads (a FILE.json from groundstation calibrate for this camera, or built in), "
+                    "and the lens calibration (a CAMERA.json from groundstation calibrate-camera, or built in)")
         try:
             from .vision import get_template
 
@@ -398,9 +399,16 @@ class Checkout:
         except (GroundStationError, ValueError, OSError) as exc:
             return Step("camera file", expected, f"{template}: {exc}", False)
         kind = "calibrated file" if str(template).lower().endswith(".json") else "built in, not calibrated"
+        calibration = self.settings.get("camera", "calibration")
+        try:
+            from .vision import get_camera
+
+            lens = get_camera(calibration, 640, 360, self.settings.get("camera", "hfov_deg"))
+        except (GroundStationError, ValueError, OSError) as exc:
+            return Step("camera file", expected, f"calibration {calibration}: {exc}", False)
         return Step("camera file", expected, f"{template} ({kind}: {t.name}), hfov "
-                                             f"{self.settings.get('camera', 'hfov_deg'):g} deg", True,
-                    {"template": str(template), "name": t.name})
+                                             f"{self.settings.get('camera', 'hfov_deg'):g} deg, lens {lens.name}", True,
+                    {"template": str(template), "name": t.name, "calibration": str(calibration), "lens": lens.name})
 
     def run(self, *, port: str = "", address: str = "") -> CheckoutReport:
         """Every step in order; a step that cannot run (the Nano gone, a refused command) is a FAIL with

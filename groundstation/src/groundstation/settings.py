@@ -59,6 +59,9 @@ class CameraSettings:
     hfov_deg: float = 62.0             # horizontal field of view, degrees (AR.Drone 2.0 front camera)
     # reference distance-ratio template: geometric, table3, or a FILE.json from `groundstation calibrate`
     template: str = "geometric"
+    # lens model keypoints are undistorted with: pinhole (ideal, of hfov_deg), ardrone2 (the published
+    # AR.Drone 2.0 calibration) or a CAMERA.json from `groundstation calibrate-camera`
+    calibration: str = "pinhole"
     video_latency_ms: float = 400.0    # capture to arrival of a frame, ms (measure it: docs/drone.md)
 
 
@@ -149,6 +152,8 @@ def _numpydoc_parameters(doc: str) -> dict[str, str]:
 
 
 CAMERA_IN_VISION = ("hfov_deg", "template")   # Analyzer parameters that belong to the camera
+# [camera] keys passed to the Analyzer under another name.
+CAMERA_TO_VISION = {"calibration": "camera"}
 
 
 def _vision_keys() -> list[Key]:
@@ -267,6 +272,7 @@ class Settings:
         """Keyword arguments for :class:`groundstation.vision.Analyzer` (camera keys included)."""
         options = dict(self.values["vision"])
         options.update({k: self.values["camera"][k] for k in CAMERA_IN_VISION})
+        options.update({v: self.values["camera"][k] for k, v in CAMERA_TO_VISION.items()})
         return options
 
     def origin_of(self, section: str, name: str) -> str:
@@ -389,7 +395,11 @@ def check_vision(settings: Settings) -> None:
     except (ValueError, GroundStationError) as exc:
         text = str(exc)
         name = text.split(":", 1)[0].strip()
-        section = "camera" if name in CAMERA_IN_VISION else "vision"
+        calibration = str(settings.values["camera"]["calibration"])
+        if name == calibration or name in CAMERA_TO_VISION.values():
+            # A camera file that cannot be loaded: named by the [camera] key that gave it.
+            name, text = "calibration", f"calibration: {text}"
+        section = "camera" if name in CAMERA_IN_VISION or name in CAMERA_TO_VISION else "vision"
         where = settings.origin_of(section, name) if name in settings.values[section] else str(settings.path)
         if where == "default":
             where = str(settings.path)

@@ -64,7 +64,8 @@ class FusedChoice:
 
 
 def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, free_confidence: float,
-                   status: dict, *, paper_basis: str = "", corridors: dict | None = None) -> FusedChoice:
+                   status: dict, *, paper_basis: str = "", corridors: dict | None = None,
+                   paper_seen_free: bool = True) -> FusedChoice:
     """The paper method's side, checked against the free-space evidence of each side.
 
     Parameters
@@ -83,6 +84,10 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
     paper_basis : str
         What the paper's side rests on (``regions.SeparationResult.basis``: "opposite",
         "stepped", "evidence", "ratio", "one-sided", "unseen"); "" when unknown.
+    paper_seen_free : bool
+        Whether the paper's own classification shows its side a free region (equation 6 at the
+        template's reference). False when it chose the lesser of two obstacle regions: then the
+        side is taken only when the free-space map shows it free.
     corridors : dict, optional
         ``{"left": (offset_m, clearance_m, extent_m), "right": (...)}``: each free side's
         sidestep (m) and clearance (m) from the free-space path, and how far the frontal
@@ -121,6 +126,16 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         why = "no side" if free_side == "none" else f"the {free_side} with too little confidence ({f:.2f})"
         return FusedChoice("none", "none", 0.0, f"the paper method gives no side and free space {why}: hover")
     other = OTHER[paper_side]
+    if not paper_seen_free and status[paper_side] != "free":
+        # Both sections obstacle regions: the paper picked the lesser evil; only the depth
+        # evidence can show a way (a wall of boxes with a gap narrower than the drone: hover).
+        if status[other] == "free":
+            return FusedChoice(other, "free-space", f,
+                               f"the paper's {paper_side} is an obstacle region too, not free in the free-space "
+                               f"map; free space shows the {other} free")
+        return FusedChoice("none", "none", 0.0,
+                           f"the paper's {paper_side} is the lesser of two obstacle regions and free space shows "
+                           f"no side free: hover")
     if status[paper_side] == "blocked":
         if status[other] == "free":
             return FusedChoice(other, "free-space", f,

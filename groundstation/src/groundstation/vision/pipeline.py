@@ -542,7 +542,8 @@ def fuse_analyses(paper: Decision, free: Decision, *, shared_tracks: bool = Fals
         extent = free.details.get("frontal_extent_m") or {}
         corridors = {s: (sides[s]["offset_m"], sides[s]["clearance_m"], extent.get(s)) for s in ("left", "right")}
     choice = fuse_decisions(paper.side, min(1.0, paper.confidence), free.side, min(1.0, free.confidence), status,
-                            paper_basis=paper_basis(paper), corridors=corridors)
+                            paper_basis=paper_basis(paper), corridors=corridors,
+                            paper_seen_free=paper_seen_free(paper))
     base = free if choice.source == "free-space" else paper
     timings = {f"paper.{k}": v for k, v in paper.timings_ms.items()}
     timings.update({f"free_space.{k}": v for k, v in free.timings_ms.items()})
@@ -582,6 +583,16 @@ def paper_basis(paper: Decision) -> str:
     source = (paper.details.get("fusion") or {}).get("source")
     chosen = seps.get("15cm" if source == "15cm" else "30cm") or {}
     return chosen.get("basis") or ""
+
+
+def paper_seen_free(paper: Decision) -> bool:
+    """Whether the paper method's chosen side was a free region (equation 6) at the template's
+    reference in a separation that chose it; False when it only was the lesser obstacle region."""
+    if paper.side not in ("left", "right"):
+        return False
+    seps = paper.details.get("separations") or {}
+    return any(r.get("side") == paper.side and (r.get("initial_classes") or {}).get(paper.side) == "free"
+               for r in seps.values()) or not seps
 
 
 def _median_ratio(section_ratios) -> float:

@@ -361,13 +361,20 @@ def speed(repeats: int, progress=print):
                 ref.append(1e3 * t_ref)
                 paired.append(t_ours / t_ref)
         mo, mr, mp = statistics.median(ours), statistics.median(ref), statistics.median(paired)
-        rows.append((name, mo, mr, mp, d.details.get("tracks", 0), d.timings_ms))
+        tracks = d.details.get("tracks", d.details.get("free_space", {}).get("tracks", 0))
+        rows.append((name, mo, mr, mp, tracks, d.timings_ms))
         progress(f"  {name}: decision {mo:.1f} ms, SIFT alone {mr:.1f} ms, x{mp:.2f}")
     lines = ["| scenario | decision after frame 3 (ms) | SIFT detectAndCompute alone (ms) | ratio (median of pairs) | tracks | "
-             "match 2->3 | classify | path |", "|---|---|---|---|---|---|---|---|"]
+             "flow 2->3 | depth + free space | classify (paper) | paths |", "|---|---|---|---|---|---|---|---|---|"]
+
+    def stage(tm, *keys):
+        return sum(tm.get(k, 0.0) for k in keys)
+
     for name, mo, mr, ratio, tracks, tm in rows:
-        lines.append(f"| {name} | {mo:.1f} | {mr:.1f} | {ratio:.2f} | {tracks} | {tm.get('match23', 0):.1f} | "
-                     f"{tm.get('classify', 0):.1f} | {tm.get('path', 0):.1f} |")
+        lines.append(f"| {name} | {mo:.1f} | {mr:.1f} | {ratio:.2f} | {tracks} | "
+                     f"{stage(tm, 'match23', 'free_space.match23'):.1f} | "
+                     f"{stage(tm, 'depth', 'free_space', 'free_space.depth', 'free_space.free_space'):.1f} | "
+                     f"{stage(tm, 'classify', 'paper.classify'):.1f} | {stage(tm, 'path', 'paper.path', 'free_space.path'):.1f} |")
     ratios = [r[3] for r in rows]
     summary = (f"Median ratio {statistics.median(ratios):.2f}, worst {max(ratios):.2f} over {len(rows)} scenarios "
                f"(target <= 1.3); {repeats} back-to-back pairs each, median of the pair ratios; the stage "
