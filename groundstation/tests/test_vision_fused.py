@@ -42,16 +42,17 @@ def test_paper_side_free_keeps_it_and_the_confidences_combine():
     assert (c.side, c.source, c.confidence) == ("left", "paper", 0.5)
 
 
-def test_paper_side_unknown_in_the_map_keeps_it():
+def test_paper_side_unknown_in_the_map():
+    # The other side free in the map: the other side (a texture-less side obstacle shows nothing).
     c = fuse_decisions("right", 0.7, "left", 0.6, st("free", "unknown"))
-    assert (c.side, c.source, c.confidence) == ("right", "paper", 0.7)
-    c = fuse_decisions("right", 0.7, "none", 0.0, st("unknown", "unknown"))
-    assert (c.side, c.source, c.confidence) == ("right", "paper", 0.7)
-
-
-def test_paper_side_unknown_and_the_other_free_with_more_confidence_takes_the_other():
+    assert (c.side, c.source, c.confidence) == ("left", "free-space", 0.6)
     c = fuse_decisions("right", 0.25, "left", 0.9, st("free", "unknown"))
     assert (c.side, c.source, c.confidence) == ("left", "free-space", 0.9)
+    # The other blocked: hover. Neither known: the paper's side, its confidence capped.
+    c = fuse_decisions("right", 0.7, "none", 0.0, st("blocked", "unknown"))
+    assert (c.side, c.source) == ("none", "none") and "hover" in c.reason
+    c = fuse_decisions("right", 0.7, "none", 0.0, st("unknown", "unknown"))
+    assert (c.side, c.source, c.confidence) == ("right", "paper", 0.5)
 
 
 def test_paper_none_takes_a_confident_free_space_side():

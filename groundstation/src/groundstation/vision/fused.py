@@ -153,15 +153,22 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         fs = f if free_side == paper_side else 0.0
         return FusedChoice(paper_side, "paper", 1.0 - (1.0 - p) * (1.0 - fs),
                            f"the paper's {paper_side}, free in the free-space map too")
-    if free_side == other and f > p:
-        # No evidence for the paper's side, more confident evidence for the other: the other.
-        return FusedChoice(other, "free-space", f,
+    # The paper's side is unknown in the map: no corridor there shows free space (featureless bands
+    # where the background should show: a texture-less side obstacle is seen as nothing at all,
+    # and the paper's section then holds only the far points around it).
+    if status[other] == "free":
+        return FusedChoice(other, "free-space", f if free_side == other else 1.0 - CORRIDOR_CONFIDENCE_LOSS,
                            f"the paper's {paper_side} ({p:.2f}) is unknown in the free-space map, which shows "
-                           f"the {other} free with more confidence ({f:.2f})")
-    return FusedChoice(paper_side, "paper", p,
-                       f"the paper's {paper_side}; free space has no evidence against it")
+                           f"the {other} free")
+    if status[other] == "blocked":
+        return FusedChoice("none", "none", 0.0,
+                           f"the paper's {paper_side} is unknown in the free-space map and the {other} blocked: hover")
+    return FusedChoice(paper_side, "paper", min(p, UNKNOWN_SIDES_CONFIDENCE),
+                       f"the paper's {paper_side}; free space knows neither side")
 
 
+# Both sides unknown in the map: the paper's side alone, with at most this confidence.
+UNKNOWN_SIDES_CONFIDENCE = 0.5
 # A side taken over the paper's on geometry alone keeps at least this confidence (1 - loss).
 CORRIDOR_CONFIDENCE_LOSS = 0.5
 

@@ -587,12 +587,14 @@ def paper_basis(paper: Decision) -> str:
 
 def paper_seen_free(paper: Decision) -> bool:
     """Whether the paper method's chosen side was a free region (equation 6) at the template's
-    reference in a separation that chose it; False when it only was the lesser obstacle region."""
+    reference in every separation that chose it; False when it only was the lesser obstacle region."""
     if paper.side not in ("left", "right"):
         return False
     seps = paper.details.get("separations") or {}
-    return any(r.get("side") == paper.side and (r.get("initial_classes") or {}).get(paper.side) == "free"
-               for r in seps.values()) or not seps
+    chose = [r for r in seps.values() if r.get("side") == paper.side]
+    # Every separation that chose the side must have seen it free (conservative: a 15 cm result
+    # that agrees does not clear a side the 30 cm one found an obstacle region).
+    return all((r.get("initial_classes") or {}).get(paper.side) == "free" for r in chose) if chose else not seps
 
 
 def _median_ratio(section_ratios) -> float:

@@ -180,12 +180,18 @@ def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ab
             st = stats.setdefault((condition, textures, label), {
                 "n": 0, "safe": 0, "unsafe": 0, "none": 0, "pref_d0": [0, 0], "pref_far": [0, 0],
                 "frontal_safe": [0, 0], "tp": 0, "fp": 0, "fn": 0, "mirrored": [0, 0], "depth_err": [],
-                "per": {}, "unsafe_cases": []})
+                "per": {}, "unsafe_cases": [], "hover_cases": [], "not_preferred_cases": [], "unmirrored_cases": []})
             side = r["side"]
             st["n"] += 1
             safe = side in sc.free_sides
             st["safe"] += safe
             st["none"] += side == "none"
+            if side == "none":
+                st["hover_cases"].append(f"{name} #{trial}")
+            if sc.preferred_side is not None and side != "none" and side != sc.preferred_side and safe:
+                st["not_preferred_cases"].append(f"{name} #{trial}: {side}")
+            if r["mirrored"] is False:
+                st["unmirrored_cases"].append(f"{name} #{trial}: {side}, mirrored frames {r.get('mirror_side')}")
             if side != "none" and not safe:
                 st["unsafe"] += 1
                 st["unsafe_cases"].append(f"{name} #{trial}: {side}")
@@ -446,10 +452,17 @@ def main(argv=None) -> int:
                 print(table)
                 text.append(f"### {c.capitalize()} frames, {tex} textures\n\n{table}")
                 fs = stats.get((c, tex, "fused/sift (default)"))
-                if fs and fs["unsafe_cases"]:
-                    text.append("Blocked side chosen by the fused method (the default): " + "; ".join(fs["unsafe_cases"]) + ".")
+                for key, what in (("unsafe_cases", "Blocked side chosen"), ("hover_cases", "Hover"),
+                                  ("not_preferred_cases", "Safe but not the preferred side"),
+                                  ("unmirrored_cases", "Mirrored frames not mirrored")):
+                    if fs and fs[key]:
+                        line = f"{what} (fused, the default): " + "; ".join(fs[key]) + "."
+                        print(line)
+                        text.append(line)
         for c in conditions:
-            text.append(per_scenario_table(stats, (c, "catalogue", "fused/sift (default)")))
+            for tex in textures:
+                if (c, tex, "fused/sift (default)") in stats:
+                    text.append(per_scenario_table(stats, (c, tex, "fused/sift (default)")))
         parts.append("## Decision quality over the catalogue\n\n" + "\n\n".join(text))
     if "table3" not in args.skip:
         print("table 3: textured board at known distances")
