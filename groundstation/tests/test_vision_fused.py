@@ -53,6 +53,11 @@ def test_paper_side_unknown_in_the_map():
     assert (c.side, c.source) == ("none", "none") and "hover" in c.reason
     c = fuse_decisions("right", 0.7, "none", 0.0, st("unknown", "unknown"))
     assert (c.side, c.source, c.confidence) == ("right", "paper", 0.5)
+    # ... unless the map sees no free space at all on that half of the picture.
+    c = fuse_decisions("right", 0.7, "none", 0.0, st("unknown", "unknown"), far_evidence={"left": 9, "right": 0})
+    assert c.side == "none" and "hover" in c.reason
+    c = fuse_decisions("right", 0.7, "none", 0.0, st("unknown", "unknown"), far_evidence={"left": 0, "right": 4})
+    assert c.side == "right"
 
 
 def test_paper_none_takes_a_confident_free_space_side():

@@ -65,7 +65,7 @@ class FusedChoice:
 
 def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, free_confidence: float,
                    status: dict, *, paper_basis: str = "", corridors: dict | None = None,
-                   paper_seen_free: bool = True) -> FusedChoice:
+                   paper_seen_free: bool = True, far_evidence: dict | None = None) -> FusedChoice:
     """The paper method's side, checked against the free-space evidence of each side.
 
     Parameters
@@ -88,6 +88,11 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         Whether the paper's own classification shows its side a free region (equation 6 at the
         template's reference). False when it chose the lesser of two obstacle regions: then the
         side is taken only when the free-space map shows it free.
+    far_evidence : dict, optional
+        ``{"left": n, "right": n}``: free-evidence points of the map's far bands on each half of
+        the picture. When neither side is known, the paper's side is taken only with some (a
+        picture with no free evidence at the flight's height shows nothing the paper's section
+        could be free by, there: the far points above and below a texture-less side obstacle).
     corridors : dict, optional
         ``{"left": (offset_m, clearance_m, extent_m), "right": (...)}``: each free side's
         sidestep (m) and clearance (m) from the free-space path, and how far the frontal
@@ -163,6 +168,10 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
     if status[other] == "blocked":
         return FusedChoice("none", "none", 0.0,
                            f"the paper's {paper_side} is unknown in the free-space map and the {other} blocked: hover")
+    if far_evidence is not None and not far_evidence.get(paper_side):
+        return FusedChoice("none", "none", 0.0,
+                           f"the paper's {paper_side}: free space knows neither side and sees no free space on the "
+                           f"{paper_side} at the flight's height: hover")
     return FusedChoice(paper_side, "paper", min(p, UNKNOWN_SIDES_CONFIDENCE),
                        f"the paper's {paper_side}; free space knows neither side")
 

@@ -543,7 +543,7 @@ def fuse_analyses(paper: Decision, free: Decision, *, shared_tracks: bool = Fals
         corridors = {s: (sides[s]["offset_m"], sides[s]["clearance_m"], extent.get(s)) for s in ("left", "right")}
     choice = fuse_decisions(paper.side, min(1.0, paper.confidence), free.side, min(1.0, free.confidence), status,
                             paper_basis=paper_basis(paper), corridors=corridors,
-                            paper_seen_free=paper_seen_free(paper))
+                            paper_seen_free=paper_seen_free(paper), far_evidence=far_evidence(free))
     base = free if choice.source == "free-space" else paper
     timings = {f"paper.{k}": v for k, v in paper.timings_ms.items()}
     timings.update({f"free_space.{k}": v for k, v in free.timings_ms.items()})
@@ -583,6 +583,22 @@ def paper_basis(paper: Decision) -> str:
     source = (paper.details.get("fusion") or {}).get("source")
     chosen = seps.get("15cm" if source == "15cm" else "30cm") or {}
     return chosen.get("basis") or ""
+
+
+def far_evidence(free: Decision):
+    """Free-evidence points of the far bands on the left and right halves of the free-space map,
+    or None without a map."""
+    fs = free.details.get("free_space")
+    if not isinstance(fs, dict) or "edges_tan" not in fs:
+        return None
+    edges = fs["edges_tan"]
+    out = {"left": 0, "right": 0}
+    for b, (status, n) in enumerate(zip(fs["status"], fs["free_points"])):
+        if status == "far":
+            centre = 0.5 * (edges[b] + edges[b + 1])
+            if centre != 0.0:
+                out["left" if centre > 0 else "right"] += int(n)
+    return out
 
 
 def paper_seen_free(paper: Decision) -> bool:
