@@ -12,6 +12,13 @@ says that side is blocked:
   path chose the other side with a higher confidence than the paper's: then the other side;
 * paper "none": take the free-space side when it is confident enough, else hover.
 
+When both sides are free in the map the paper's choice is checked against the corridors: the side
+whose clearance is clearly larger (beyond the depth noise, ``safepath.CLEARANCE_MARGIN``) wins,
+and a paper side resting only on point counts or on an exact tie of its region ratios (bases
+"evidence", "ratio", "one-sided", "unseen": more texture on one side, or the fixed ``left <= right``
+order) yields to the geometry: the shorter sidestep, then the larger clearance. A scene and its
+mirror image then give mirrored decisions: what breaks a tie mirrors with the scene.
+
 The rule is its own mirror image: swapping "left" and "right" in every input swaps them in the
 output.
 """
@@ -22,7 +29,13 @@ import dataclasses
 
 from ..checks import check_choice, check_range
 
+from .safepath import CLEARANCE_MARGIN, SIDESTEP_MARGIN_M
+
 SIDE_STATUSES = ("free", "blocked", "unknown")
+# The paper's bases that rest on the scene's geometry (a section obstacle and the other free, or
+# one section's ratio crossing the reference first); the others count points or break an exact
+# tie by a fixed order.
+GEOMETRIC_BASES = ("opposite", "stepped")
 OTHER = {"left": "right", "right": "left"}
 # A free-space side is taken on its own (the paper gave "none") from this confidence on: the
 # free-space path's floor (0.4, one far band) scaled by the share of a full set of tracks.
@@ -51,7 +64,8 @@ class FusedChoice:
 
 
 def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, free_confidence: float,
-                   status: dict) -> FusedChoice:
+                   status: dict, *, paper_basis: str = "", corridors: dict | None = None,
+                   paper_seen_free: bool = True, far_evidence: dict | None = None) -> FusedChoice:
     """The paper method's side, checked against the free-space evidence of each side.
 
     Parameters
@@ -67,6 +81,22 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
     status : dict
         ``{"left": s, "right": s}`` with s one of "free" (a corridor there is free), "blocked"
         (every corridor in view crosses a near band) or "unknown".
+    paper_basis : str
+        What the paper's side rests on (``regions.SeparationResult.basis``: "opposite",
+        "stepped", "evidence", "ratio", "one-sided", "unseen"); "" when unknown.
+    paper_seen_free : bool
+        Whether the paper's own classification shows its side a free region (equation 6 at the
+        template's reference). False when it chose the lesser of two obstacle regions: then the
+        side is taken only when the free-space map shows it free.
+    far_evidence : dict, optional
+        ``{"left": n, "right": n}``: free-evidence points of the map's far bands on each half of
+        the picture. When neither side is known, the paper's side is taken only with some (a
+        picture with no free evidence at the flight's height shows nothing the paper's section
+        could be free by, there: the far points above and below a texture-less side obstacle).
+    corridors : dict, optional
+        ``{"left": (offset_m, clearance_m, extent_m), "right": (...)}``: each free side's
+        sidestep (m) and clearance (m) from the free-space path, and how far the frontal
+        obstacle's points reach on that side (m, or None); needed to compare two free sides.
 
     Returns
     -------
@@ -101,6 +131,16 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         why = "no side" if free_side == "none" else f"the {free_side} with too little confidence ({f:.2f})"
         return FusedChoice("none", "none", 0.0, f"the paper method gives no side and free space {why}: hover")
     other = OTHER[paper_side]
+    if not paper_seen_free and status[paper_side] != "free":
+        # Both sections obstacle regions: the paper picked the lesser evil; only the depth
+        # evidence can show a way (a wall of boxes with a gap narrower than the drone: hover).
+        if status[other] == "free":
+            return FusedChoice(other, "free-space", f,
+                               f"the paper's {paper_side} is an obstacle region too, not free in the free-space "
+                               f"map; free space shows the {other} free")
+        return FusedChoice("none", "none", 0.0,
+                           f"the paper's {paper_side} is the lesser of two obstacle regions and free space shows "
+                           f"no side free: hover")
     if status[paper_side] == "blocked":
         if status[other] == "free":
             return FusedChoice(other, "free-space", f,
@@ -108,14 +148,80 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         return FusedChoice("none", "none", 0.0,
                            f"the paper's {paper_side} is blocked by near depth and the {other} is "
                            f"{status[other]}: hover")
+    if status[paper_side] == "free" and status[other] == "free" and corridors is not None:
+        better = _geometric_choice(corridors, paper_side, paper_basis)
+        if better is not None and better[0] == other:
+            fo = f if free_side == other else 0.0
+            return FusedChoice(other, "free-space", max(fo, 1.0 - CORRIDOR_CONFIDENCE_LOSS),
+                               f"both sides are free; the paper's {paper_side} yields: {better[1]}")
     if status[paper_side] == "free":
         fs = f if free_side == paper_side else 0.0
         return FusedChoice(paper_side, "paper", 1.0 - (1.0 - p) * (1.0 - fs),
                            f"the paper's {paper_side}, free in the free-space map too")
-    if free_side == other and f > p:
-        # No evidence for the paper's side, more confident evidence for the other: the other.
-        return FusedChoice(other, "free-space", f,
+    # The paper's side is unknown in the map: no corridor there shows free space (featureless bands
+    # where the background should show: a texture-less side obstacle is seen as nothing at all,
+    # and the paper's section then holds only the far points around it).
+    if status[other] == "free":
+        return FusedChoice(other, "free-space", f if free_side == other else 1.0 - CORRIDOR_CONFIDENCE_LOSS,
                            f"the paper's {paper_side} ({p:.2f}) is unknown in the free-space map, which shows "
-                           f"the {other} free with more confidence ({f:.2f})")
-    return FusedChoice(paper_side, "paper", p,
-                       f"the paper's {paper_side}; free space has no evidence against it")
+                           f"the {other} free")
+    if status[other] == "blocked":
+        return FusedChoice("none", "none", 0.0,
+                           f"the paper's {paper_side} is unknown in the free-space map and the {other} blocked: hover")
+    if far_evidence is not None and not far_evidence.get(paper_side):
+        return FusedChoice("none", "none", 0.0,
+                           f"the paper's {paper_side}: free space knows neither side and sees no free space on the "
+                           f"{paper_side} at the flight's height: hover")
+    return FusedChoice(paper_side, "paper", min(p, UNKNOWN_SIDES_CONFIDENCE),
+                       f"the paper's {paper_side}; free space knows neither side")
+
+
+# Both sides unknown in the map: the paper's side alone, with at most this confidence.
+UNKNOWN_SIDES_CONFIDENCE = 0.5
+# A side taken over the paper's on geometry alone keeps at least this confidence (1 - loss).
+CORRIDOR_CONFIDENCE_LOSS = 0.5
+
+
+def _geometric_choice(corridors: dict, paper_side: str, paper_basis: str):
+    """(side, why) that the corridors of two free sides prefer over the paper's, or None."""
+    try:
+        (lo, lc, le), (ro, rc, re) = corridors["left"], corridors["right"]
+        lo, lc, ro, rc = abs(float(lo)), float(lc), abs(float(ro)), float(rc)
+        le = None if le is None else float(le)
+        re = None if re is None else float(re)
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"corridors: expected {{'left': (offset_m, clearance_m, extent_m), 'right': (...)}}, "
+                         f"got {corridors!r}") from None
+    diff = 1.0 / lc - 1.0 / rc
+    if abs(diff) > CLEARANCE_MARGIN:
+        side = "left" if diff < 0 else "right"
+        return side, f"the {side} has the larger clearance ({lc:.1f} m left, {rc:.1f} m right)"
+    if abs(lo - ro) > SIDESTEP_MARGIN_M:
+        side = "left" if lo < ro else "right"
+        return side, f"the {side} needs the shorter sidestep ({lo:.2f} m left, {ro:.2f} m right)"
+    # The band map puts the obstacle's edges on band borders (9 cm apart at 1.2 m): how far the
+    # frontal obstacle's points reach measures the drone's offset from its centre, which mirrors
+    # with the scene.
+    if le is not None and re is not None and abs(le - re) > EXTENT_MARGIN_M:
+        side = "left" if le < re else "right"
+        return side, (f"the {side} is the shorter way round the obstacle (its points reach {le:.2f} m left, "
+                      f"{re:.2f} m right)")
+    if paper_basis in GEOMETRIC_BASES:
+        return None
+    # The paper's side rests on point counts or a fixed order: the geometry breaks the tie.
+    why = f"the paper's basis ({paper_basis or 'unknown'}) is no geometric evidence"
+    if le is not None and re is not None and le != re:
+        side = "left" if le < re else "right"
+        return side, f"{why}; the obstacle reaches {le:.3f} m left, {re:.3f} m right: the {side}"
+    if lo != ro:
+        side = "left" if lo < ro else "right"
+        return side, f"{why}; the {side} needs the shorter sidestep ({lo:.2f} m left, {ro:.2f} m right)"
+    if lc != rc:
+        side = "left" if lc > rc else "right"
+        return side, f"{why}; the {side} has the larger clearance ({lc:.2f} m left, {rc:.2f} m right)"
+    return None
+
+
+# Two sidesteps differ when the obstacle's reach on the two sides differs by more than this (m):
+# a drone 3 cm or more off the obstacle's centre line takes the shorter way round.
+EXTENT_MARGIN_M = 0.03

@@ -110,7 +110,6 @@ def rig_camera_model():
 def _approach_job(job):
     """One approach (scenario, trial, condition, texture set) analysed by every variant."""
     from groundstation.vision import OBSTACLE, analyze
-    from groundstation.vision.pipeline import fuse_analyses
     from hilrig.world import approach_frames, catalogue
 
     name, si, trial, condition, textures, labels_kwargs = job
@@ -131,15 +130,9 @@ def _approach_job(job):
     lidar = [100.0 * f.lidar_m for f in frames]
     out = {}
     decisions = {}
-    # The fused method is computed from the paper's and the free-space decisions of the same
-    # frames (what Analyzer(method="fused") does), not run a second time.
-    order = sorted(labels_kwargs, key=lambda lk: lk[1].get("method") == "fused")
-    for label, kwargs in order:
+    for label, kwargs in labels_kwargs:
         extra = {"lidar_cm": lidar, "camera": camera} if kwargs.get("method") in ("free-space", "fused") else {}
-        if kwargs.get("method") == "fused" and {"paper/sift", "free-space/sift"} <= set(decisions):
-            d = fuse_analyses(decisions["paper/sift"], decisions["free-space/sift"])
-        else:
-            d = analyze(*images, **kwargs, **extra)
+        d = analyze(*images, **kwargs, **extra)
         decisions[label] = d
         truth = truth_of(d.points, frames[2])
         pred = d.labels == OBSTACLE
@@ -147,7 +140,7 @@ def _approach_job(job):
                "fn": int((truth & ~pred).sum()), "mirrored": None, "depth_err": None}
         if d.depth_m is not None:
             res["depth_err"] = _depth_errors(d, frames[2])
-        if kwargs.get("method") == "free-space":
+        if kwargs.get("method") in ("free-space", "fused"):
             flipped = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], **kwargs, **extra)
             res["mirrored"] = flipped.side == MIRROR_OF[d.side]
             res["mirror_side"] = flipped.side
@@ -168,11 +161,13 @@ def _depth_errors(decision, frame):
 
 
 def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ablations=False, jobs=1,
-            progress=print):
+            progress=print, methods=None):
     from hilrig.world import catalogue
 
     cat = catalogue()
     vs = variants(ablations=ablations)
+    if methods:
+        vs = [(label, kw) for label, kw in vs if kw.get("method") in methods]
     work = [(name, si, t, c, tex, vs) for si, name in enumerate(cat) for c in conditions
             for tex in texture_sets for t in range(trials)]
     stats = {}
@@ -185,12 +180,18 @@ def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ab
             st = stats.setdefault((condition, textures, label), {
                 "n": 0, "safe": 0, "unsafe": 0, "none": 0, "pref_d0": [0, 0], "pref_far": [0, 0],
                 "frontal_safe": [0, 0], "tp": 0, "fp": 0, "fn": 0, "mirrored": [0, 0], "depth_err": [],
-                "per": {}, "unsafe_cases": []})
+                "per": {}, "unsafe_cases": [], "hover_cases": [], "not_preferred_cases": [], "unmirrored_cases": []})
             side = r["side"]
             st["n"] += 1
             safe = side in sc.free_sides
             st["safe"] += safe
             st["none"] += side == "none"
+            if side == "none":
+                st["hover_cases"].append(f"{name} #{trial}")
+            if sc.preferred_side is not None and side != "none" and side != sc.preferred_side and safe:
+                st["not_preferred_cases"].append(f"{name} #{trial}: {side}")
+            if r["mirrored"] is False:
+                st["unmirrored_cases"].append(f"{name} #{trial}: {side}, mirrored frames {r.get('mirror_side')}")
             if side != "none" and not safe:
                 st["unsafe"] += 1
                 st["unsafe_cases"].append(f"{name} #{trial}: {side}")
@@ -366,13 +367,20 @@ def speed(repeats: int, progress=print):
                 ref.append(1e3 * t_ref)
                 paired.append(t_ours / t_ref)
         mo, mr, mp = statistics.median(ours), statistics.median(ref), statistics.median(paired)
-        rows.append((name, mo, mr, mp, d.details.get("tracks", 0), d.timings_ms))
+        tracks = d.details.get("tracks", d.details.get("free_space", {}).get("tracks", 0))
+        rows.append((name, mo, mr, mp, tracks, d.timings_ms))
         progress(f"  {name}: decision {mo:.1f} ms, SIFT alone {mr:.1f} ms, x{mp:.2f}")
     lines = ["| scenario | decision after frame 3 (ms) | SIFT detectAndCompute alone (ms) | ratio (median of pairs) | tracks | "
-             "match 2->3 | classify | path |", "|---|---|---|---|---|---|---|---|"]
+             "flow 2->3 | depth + free space | classify (paper) | paths |", "|---|---|---|---|---|---|---|---|---|"]
+
+    def stage(tm, *keys):
+        return sum(tm.get(k, 0.0) for k in keys)
+
     for name, mo, mr, ratio, tracks, tm in rows:
-        lines.append(f"| {name} | {mo:.1f} | {mr:.1f} | {ratio:.2f} | {tracks} | {tm.get('match23', 0):.1f} | "
-                     f"{tm.get('classify', 0):.1f} | {tm.get('path', 0):.1f} |")
+        lines.append(f"| {name} | {mo:.1f} | {mr:.1f} | {ratio:.2f} | {tracks} | "
+                     f"{stage(tm, 'match23', 'free_space.match23'):.1f} | "
+                     f"{stage(tm, 'depth', 'free_space', 'free_space.depth', 'free_space.free_space'):.1f} | "
+                     f"{stage(tm, 'classify', 'paper.classify'):.1f} | {stage(tm, 'path', 'paper.path', 'free_space.path'):.1f} |")
     ratios = [r[3] for r in rows]
     summary = (f"Median ratio {statistics.median(ratios):.2f}, worst {max(ratios):.2f} over {len(rows)} scenarios "
                f"(target <= 1.3); {repeats} back-to-back pairs each, median of the pair ratios; the stage "
@@ -394,6 +402,8 @@ def main(argv=None) -> int:
                         help="the catalogue's textures and/or the held-out ones (default both)")
     parser.add_argument("--ablations", action="store_true",
                         help="also the paper's method with each detector and the published method's ablations")
+    parser.add_argument("--method", choices=("fused", "free-space", "paper", "baseline"), action="append",
+                        default=None, help="only the variants of these methods (repeatable; default all)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes for the quality part (default 1)")
     parser.add_argument("--no-record", action="store_true", help="print only, do not write docs/benchmarks/vision.md")
     args = parser.parse_args(argv)
@@ -424,7 +434,7 @@ def main(argv=None) -> int:
         print(f"quality: {args.trials} randomised approaches per scenario, {', '.join(conditions)}, "
               f"{', '.join(textures)} textures")
         stats = quality(args.trials, conditions=conditions, texture_sets=textures, ablations=args.ablations,
-                        jobs=args.jobs)
+                        jobs=args.jobs, methods=args.method)
         text = [f"{args.trials} randomised approaches per scenario (pose, light, noise: "
                 "`hilrig.world.DEFAULT_JITTER`), the same frames for every variant; \"degraded\" adds the real "
                 "camera's flaws (`approach_frames(..., degraded=True)`); the held-out textures swap every "
@@ -442,10 +452,17 @@ def main(argv=None) -> int:
                 print(table)
                 text.append(f"### {c.capitalize()} frames, {tex} textures\n\n{table}")
                 fs = stats.get((c, tex, "fused/sift (default)"))
-                if fs and fs["unsafe_cases"]:
-                    text.append("Blocked side chosen by the fused method (the default): " + "; ".join(fs["unsafe_cases"]) + ".")
+                for key, what in (("unsafe_cases", "Blocked side chosen"), ("hover_cases", "Hover"),
+                                  ("not_preferred_cases", "Safe but not the preferred side"),
+                                  ("unmirrored_cases", "Mirrored frames not mirrored")):
+                    if fs and fs[key]:
+                        line = f"{what} (fused, the default): " + "; ".join(fs[key]) + "."
+                        print(line)
+                        text.append(line)
         for c in conditions:
-            text.append(per_scenario_table(stats, (c, "catalogue", "fused/sift (default)")))
+            for tex in textures:
+                if (c, tex, "fused/sift (default)") in stats:
+                    text.append(per_scenario_table(stats, (c, tex, "fused/sift (default)")))
         parts.append("## Decision quality over the catalogue\n\n" + "\n\n".join(text))
     if "table3" not in args.skip:
         print("table 3: textured board at known distances")
