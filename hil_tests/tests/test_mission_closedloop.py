@@ -37,9 +37,9 @@ def rig_flight(tmp_path_factory):
 
     build()
     folder = tmp_path_factory.mktemp("flight")
-    # Half speed: the simulated camera then renders about twice as many frames per simulated second
-    # on this loaded machine, so the frame of each trigger is taken nearer its distance.
-    return fly(SCENARIO, folder, speed=0.5, max_seconds=150.0)
+    # Real time (speed 1.0, the default): the GL camera delivers ~30 fps to the ground station in flight
+    # (docs/benchmarks/simdrone.md), so each trigger's frame is within a frame period of its distance.
+    return fly(SCENARIO, folder, max_seconds=150.0)
 
 
 def test_closed_loop_flight_avoids_on_the_free_side_and_reaches_the_goal(rig_flight):

@@ -20,7 +20,7 @@ def flight(tmp_path_factory):
     from hilrig.nano import build
 
     build()
-    return fly(SCENARIO, tmp_path_factory.mktemp("two-in-line"), speed=0.5, max_seconds=300.0)
+    return fly(SCENARIO, tmp_path_factory.mktemp("two-in-line"), max_seconds=300.0)
 
 
 def test_two_obstacles_in_line_are_both_avoided_and_the_goal_is_reached(flight):

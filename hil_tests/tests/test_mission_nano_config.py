@@ -44,7 +44,7 @@ def high_flight(tmp_path_factory):
         assert cli.main(["config", nano.sim.port, "--thresholds", "200", "185", "170"]) == 0
     finally:
         nano.close()
-    return fly(SCENARIO, work / "flight", speed=0.5, max_seconds=200.0, nano_options={"eeprom": eeprom},
+    return fly(SCENARIO, work / "flight", max_seconds=200.0, nano_options={"eeprom": eeprom},
                on_runner=blind_lidar(208.0))
 
 
@@ -87,7 +87,7 @@ def test_a_nano_at_150_148_120_is_refused_before_take_off(tmp_path):
         nano.run(0.2)
     finally:
         nano.close()
-    result = fly(SCENARIO, tmp_path / "flight", speed=0.5, max_seconds=60.0, nano_options={"eeprom": eeprom})
+    result = fly(SCENARIO, tmp_path / "flight", max_seconds=60.0, nano_options={"eeprom": eeprom})
     assert result.finished.outcome == "preflight failed" and not result.finished.success
     assert result.finished.reason.startswith("thresholds 150 148 120 cm: T1-T2 is 2 cm and T2-T3 is 28 cm apart")
     assert "\n" not in result.finished.reason

@@ -197,7 +197,7 @@ def test_a_stranger_radio_cannot_disturb_a_closed_loop_flight(tmp_path):
         strangers.append(s)
         s.thread.start()
 
-    result = fly(SCENARIO, tmp_path / "flight", speed=0.5, max_seconds=150.0,
+    result = fly(SCENARIO, tmp_path / "flight", max_seconds=150.0,
                  nano_options={"uart_log": str(uart_log)}, on_runner=attack)
     s, = strangers
     s.thread.join(5.0)

@@ -20,7 +20,7 @@ import pytest
 
 CHROMIUM = "/usr/bin/chromium"
 SCENARIO = "side-1-left-d0"
-SPEED = 0.25
+SPEED = 1.0    # real time, like the other rig flights of make test
 WAIT_MS = 90_000
 
 
