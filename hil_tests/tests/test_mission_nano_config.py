@@ -44,7 +44,9 @@ def high_flight(tmp_path_factory):
         assert cli.main(["config", nano.sim.port, "--thresholds", "200", "185", "170"]) == 0
     finally:
         nano.close()
-    return fly(SCENARIO, work / "flight", max_seconds=200.0, nano_options={"eeprom": eeprom},
+    # Half speed: the hook blinds the LIDAR from a thread polling in wall time, 8 cm (0.27 s at 0.3 m/s)
+    # before T1; in real time a busy ground-station process can miss that window (seen once in a full run).
+    return fly(SCENARIO, work / "flight", speed=0.5, max_seconds=200.0, nano_options={"eeprom": eeprom},
                on_runner=blind_lidar(208.0))
 
 
