@@ -668,6 +668,34 @@ def test_blocked_lane_while_passing_sidesteps_more():
     assert s.m.odo.y < y_pass - (s.m.cfg.hull_radius_m + s.m.cfg.lateral_margin_m) + 0.05
 
 
+def test_an_obstacle_that_blocks_the_lane_while_passing_is_passed_too():
+    # side-1-left-d120 in the campaign: round the frontal box, the side box 1.2 m behind it blocks the
+    # lane; after the second sidestep, PASS must go past that box, not end where the first one ended
+    # (the return to the line then clipped the side box's back corner).
+    s = Script()
+    s.boot_and_fly()
+    s.approach_and_decide("left", 0.9, 10.0)
+    s.until_state(State.SIDESTEP, 5)
+    s.distance_cm = 480
+    s.until_state(State.PASS, 10)
+    first_target = s.m.manoeuvre.pass_target_x
+    first_front = first_target - (s.m.cfg.obstacle_depth_m + s.m.cfg.hull_radius_m + s.m.cfg.lateral_margin_m)
+    while s.m.odo.x < first_front and s.m.state == State.PASS:   # beside the first box
+        s.run(0.1)
+    x_seen, cm = s.m.odo.x, 80
+    s.distance_cm = cm
+    s.run(0.2)
+    assert s.m.state == State.SIDESTEP
+    s.distance_cm = 480
+    s.until_state(State.PASS, 10)
+    c = s.m.cfg
+    second_front = x_seen + c.lidar_offset_m + cm / 100.0
+    assert s.m.manoeuvre.pass_target_x >= second_front + c.obstacle_depth_m + c.hull_radius_m - 0.05
+    assert s.m.manoeuvre.pass_target_x > first_target
+    s.until_state(State.RETURN_TO_LINE, 30)
+    assert s.m.odo.x >= second_front + c.obstacle_depth_m + c.hull_radius_m - 0.05   # past it before turning
+
+
 def test_no_clear_lane_within_the_limit_lands():
     s = Script()
     s.boot_and_fly()

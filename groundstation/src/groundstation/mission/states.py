@@ -31,6 +31,7 @@ class Manoeuvre:
     min_offset: float = 0.0          # sideways at least this far (the decided bearing at the obstacle)
     clear_from_y: float | None = None   # y where the LIDAR first read clear in this sidestep
     pass_target_x: float | None = None  # PASS ends here
+    blocked_front_x: float | None = None  # m, the front of what blocked the lane while passing (None: nothing)
     lane_y: float | None = None      # y of the lane PASS flew (known free ahead): BACK_TO_LANE's target
     backoff_from_x: float = 0.0      # x where the back-off began
     safety_count: int = 0            # SAFETY episodes while avoiding
@@ -409,6 +410,10 @@ class Pass(Handler):
     def enter(self, m, out):
         c = m.cfg
         front = m.manoeuvre.stop_x + c.lidar_offset_m + (m.manoeuvre.obstacle_m or c.default_obstacle_m)
+        # A second obstacle that blocked the lane while passing (SIDESTEP again, then here) must be passed
+        # too: its front is where the LIDAR saw it, its depth is unknown like the first one's.
+        if m.manoeuvre.blocked_front_x is not None:
+            front = max(front, m.manoeuvre.blocked_front_x)
         m.manoeuvre.pass_target_x = front + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
         target = m.manoeuvre.pass_target_x
         m.log(out, "pass", f"forward past the obstacle to x = {target:.2f} m", target_x=target)
@@ -420,6 +425,9 @@ class Pass(Handler):
         elif (isinstance(msg, Distance) and m.distance_cm / 100.0 < m.cfg.pass_stop_m
               and not beyond_goal(m, m.distance_cm / 100.0)):
             m.log(out, "blocked", f"{m.distance_cm} cm ahead while passing: sidestep more", distance_cm=m.distance_cm)
+            front = m.odo.x + m.cfg.lidar_offset_m + m.distance_cm / 100.0
+            if m.manoeuvre.blocked_front_x is None or front > m.manoeuvre.blocked_front_x:
+                m.manoeuvre.blocked_front_x = front
             m.manoeuvre.clear_from_y = None
             m.go(State.SIDESTEP, f"lane ahead blocked at {m.distance_cm} cm", out)
 
