@@ -696,6 +696,23 @@ def test_an_obstacle_that_blocks_the_lane_while_passing_is_passed_too():
     assert s.m.odo.x >= second_front + c.obstacle_depth_m + c.hull_radius_m - 0.05   # past it before turning
 
 
+@pytest.mark.parametrize("speed", [0.3, 2.0])
+def test_the_goal_brake_starts_so_that_the_drone_stops_on_the_goal_line(speed):
+    # at 2.0 m/s braking only once on the line slid 0.75 m past it into the room's front wall
+    from groundstation.mission.config import stopping_distance_m
+    s = Script(cruise_speed=speed, max_tilt=1.0, cruise_limit_from_video=False)
+    s.boot_and_fly()
+    s.until_state(State.BRAKE_FOR_GOAL, 60)
+    c = s.m.cfg
+    braked_at, v = s.m.odo.x, s.m.odo.vx
+    early = max(0.0, stopping_distance_m(c, v) - c.goal_overrun_m)
+    assert braked_at == pytest.approx(c.goal_m - early, abs=0.05 * max(v, 1.0))   # one tick's flight
+    s.until_state(State.DONE, 30)
+    assert s.of(Finished)[0].reason == "goal reached"
+    if early == 0.0:   # the paper's speed: the brake on the line, as before (the script's drone stops fast)
+        assert c.goal_m <= s.m.odo.x <= c.goal_m + c.goal_overrun_m
+
+
 def test_no_clear_lane_within_the_limit_lands():
     s = Script()
     s.boot_and_fly()

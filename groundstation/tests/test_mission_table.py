@@ -204,7 +204,7 @@ SCENARIOS = {
     ("tick", S.LAND, "not airborne after takeoff_timeout_s"):
         ({"takeoff_timeout_s": 0.5}, lambda s: (setattr(s, "_airborne_at", 1e9), s.until_state(S.LAND, 2)),
          "the drone did not take off"),
-    ("tick", S.BRAKE_FOR_GOAL, "goal_m flown"):
+    ("tick", S.BRAKE_FOR_GOAL, "the goal line within the stopping distance"):
         ({}, lambda s: (setattr(s.m.odo, "x", 6.05), s.step()), "goal reached (6."),
     ("TRIGGER", S.BRAKE_FOR_DECISION, "TRIGGER 3 of a clean approach (the Nano is PASSIVE)"):
         ({}, _approach, "third trigger"),
@@ -254,7 +254,7 @@ SCENARIOS = {
     ("SAFETY", S.BACKOFF_SIDESTEP, "at most safety_limit SAFETY episodes"): ({}, _safety, "SAFETY at 55 cm"),
     ("SAFETY", S.BACKOFF_TO_LAND, "more than safety_limit SAFETY episodes"):
         ({"safety_limit": 0}, _safety, "SAFETY at 55 cm"),
-    ("tick", S.BRAKE_FOR_GOAL, "goal_m flown: the goal is reached wherever the drone is laterally"):
+    ("tick", S.BRAKE_FOR_GOAL, "the goal line within the stopping distance: the goal is reached wherever the drone is laterally"):
         ({}, lambda s: (setattr(s.m.odo, "x", 6.05), s.step()), "goal reached while passing"),
     ("tick", S.REARM, "past the obstacle's assumed depth, on the take-off line (or keep_offset)"):
         ({"return_to_line": False}, _until(S.REARM, 30), "past the obstacle"),

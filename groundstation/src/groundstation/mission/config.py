@@ -58,6 +58,10 @@ class MissionConfig:
     """
 
     goal_m: float = 8.0                 # distance to fly along the start heading before landing
+    # How far past the goal line the drone may come to a stop: the brake for the goal starts when the
+    # stopping distance from the forward speed, less this, reaches the line (at 0.3 m/s on the line, as the
+    # paper; at 2 m/s 1.6 m before it: braking on the line slid 0.75 m past it into the front wall).
+    goal_overrun_m: float = 0.2
     cruise_speed: float = 0.30          # below max_cruise_speed() with a margin for gusts and load
     avoid_speed: float = 0.25           # sideways and past the obstacle: slower, the LIDAR only sees ahead
     backoff_speed: float = 0.20         # backwards, blind (the LIDAR looks ahead): slower still, on known-free path
@@ -188,6 +192,7 @@ class MissionConfig:
             if isinstance(v, float) and (not math.isfinite(v) or v < 0):
                 raise ValueError(f"{f.name}: {v!r} must be a finite number >= 0")
         check_range(self.goal_m, "goal_m", 0.5, 1000.0)
+        check_range(self.goal_overrun_m, "goal_overrun_m", 0.0, 2.0)
         # the AR.Drone 2.0 settles near 2.1 m/s at full stick: a faster cruise cannot be flown (the limit
         # that matters in flight is the video's, cruise_limit_from_video, measured, not fixed here)
         check_range(self.cruise_speed, "cruise_speed", 0.05, 2.0)

@@ -13,7 +13,7 @@ import dataclasses
 import math
 
 from ..protocol import Config, Distance, Mode, ModeReason, OpMode, Safety, Trigger
-from .config import NANO_FIELDS, nano_fields, threshold3_needed_cm, thresholds_for_speed
+from .config import NANO_FIELDS, nano_fields, stopping_distance_m, threshold3_needed_cm, thresholds_for_speed
 from .events import CommandResult, DroneCommand, NanoCommand, RequestFrame
 from .table import HOLD_LIDAR, State
 
@@ -44,6 +44,15 @@ def beyond_goal(m, distance_m: float) -> bool:
     margin): not an obstacle to avoid, the flight ends before it wherever the drone is laterally."""
     c = m.cfg
     return m.odo.x + c.lidar_offset_m + distance_m > c.goal_m + c.hull_radius_m + c.lateral_margin_m
+
+
+def at_goal(m) -> bool:
+    """Whether to brake for the goal now: braking from its forward speed, the drone stops at most
+    ``goal_overrun_m`` past the goal line (on the line at the paper's speed; at 2 m/s braking only on the
+    line slid 0.75 m past it into the front wall)."""
+    c = m.cfg
+    early = max(0.0, stopping_distance_m(c, max(0.0, m.odo.vx)) - c.goal_overrun_m)
+    return m.odo.x >= c.goal_m - early
 
 
 def _floor(c) -> float:
@@ -241,8 +250,9 @@ class Cruise(Handler):
 
     def on_tick(self, m, out):
         c = m.cfg
-        if m.odo.x >= c.goal_m:
-            m.go(State.BRAKE_FOR_GOAL, f"goal reached ({m.odo.x:.2f} m from the take-off point)", out)
+        if at_goal(m):
+            m.go(State.BRAKE_FOR_GOAL, f"goal reached ({m.odo.x:.2f} m from the take-off point, braking from "
+                 f"{m.odo.vx:.2f} m/s to stop on the goal line)", out)
             return
         # Straight ahead only: the way back to the take-off line is RETURN_TO_LINE's, sideways and not
         # forward, so that the next obstacle enters the beam before the drone moves toward it (a drone
@@ -433,7 +443,7 @@ class Pass(Handler):
 
     def on_tick(self, m, out):
         c = m.cfg
-        if m.odo.x >= c.goal_m:
+        if at_goal(m):
             m.go(State.BRAKE_FOR_GOAL, f"goal reached while passing ({m.odo.x:.2f} m from the take-off point, "
                  f"{m.odo.y - m.line_y:+.2f} m beside the line)", out)
             return

@@ -108,7 +108,7 @@ TRANSITIONS = (
     _t(S.TAKEOFF, "tick", S.CRUISE, "airborne for settle_s"),
     _t(S.TAKEOFF, "tick", S.LAND, "not airborne after takeoff_timeout_s"),
     # -- the approach ---------------------------------------------------------------------------------
-    _t(S.CRUISE, "tick", S.BRAKE_FOR_GOAL, "goal_m flown"),
+    _t(S.CRUISE, "tick", S.BRAKE_FOR_GOAL, "the goal line within the stopping distance"),
     _t(S.CRUISE, "TRIGGER", S.BRAKE_FOR_DECISION, "TRIGGER 3 of a clean approach (the Nano is PASSIVE)"),
     _t(S.CRUISE, "TRIGGER", S.BRAKE_FOR_RETRY,
        "a TRIGGER skipped, or two measured outside spacing_min_m..spacing_max_m"),
@@ -137,7 +137,7 @@ TRANSITIONS = (
     _t(S.SIDESTEP, "tick", S.LAND, "farther than max_sidestep_m"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_SIDESTEP, "at most safety_limit SAFETY episodes"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_TO_LAND, "more than safety_limit SAFETY episodes"),
-    _t(S.PASS, "tick", S.BRAKE_FOR_GOAL, "goal_m flown: the goal is reached wherever the drone is laterally"),
+    _t(S.PASS, "tick", S.BRAKE_FOR_GOAL, "the goal line within the stopping distance: the goal is reached wherever the drone is laterally"),
     _t(S.PASS, "tick", S.REARM, "past the obstacle's assumed depth, on the take-off line (or keep_offset)"),
     _t(S.PASS, "tick", S.RETURN_TO_LINE, "past the obstacle's assumed depth, off the take-off line"),
     _t(S.RETURN_TO_LINE, "tick", S.REARM,
