@@ -132,3 +132,37 @@ def test_frame_buffer_wait_for():
         buffer.append(Frame(k, 0, 0))
     assert len(buffer) == 3 and buffer.total == 5 and buffer.latest().timestamp_ms == 4
     assert buffer.wait_total(5, 0.01)
+
+
+@dataclass
+class Decoded:
+    timestamp_ms: int
+    arrival: float
+    decoded_at: float
+
+
+def test_newest_takes_the_frame_decoded_last_before_the_trigger_arrived():
+    """The paper's selection: whatever frame was newest when the TRIGGER reached the laptop, a whole
+    latency older than the trigger, against the matched frame a few ms from it."""
+    latency = 0.4
+    selector = FrameSelector(latency)
+    frames = []
+    for k in range(60):          # captured at 10.0 + k / 30 s, arriving 0.4 s later, decoded 8 ms after that
+        capture = 10.0 + k / 30
+        f = Decoded(5000 + round(k * 1000 / 30), capture + latency, capture + latency + 0.008)
+        selector.observe(f.timestamp_ms, f.arrival)
+        frames.append(f)
+    trigger = 11.0               # the LIDAR crossed its threshold; the TRIGGER arrives 30 ms later
+    match = selector.newest(frames, trigger + 0.03, trigger)
+    # decoded by 11.03: captured at or before 11.03 - 0.408 = 10.622, i.e. frame 18 (10.6 s)
+    assert match.frame is frames[18] and match.candidates == 19
+    assert match.error_s == pytest.approx(10.6 - trigger, abs=0.002)   # ~0.4 s early: the whole latency
+    assert abs(selector.select(frames, trigger).error_s) <= PERIOD / 2   # the matched frame, for contrast
+    # a frame that arrived but was not decoded yet is not the newest; without trigger_time the arrival is
+    # the reference; nothing decoded yet: no frame
+    assert selector.newest(frames, frames[5].decoded_at - 0.001).frame is frames[4]
+    assert selector.newest(frames, 11.03).error_s == pytest.approx(10.6 - 11.03, abs=0.002)
+    assert selector.newest(frames, 1.0) is None and selector.newest([], 11.0) is None
+    # before the drone's clock is known the choice is the same; only its error is unknown
+    blind = FrameSelector(latency).newest(frames, trigger + 0.03, trigger)
+    assert blind.frame is frames[18] and blind.capture_time is None and blind.error_s == 0.0

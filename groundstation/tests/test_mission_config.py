@@ -322,3 +322,14 @@ def test_a_cruise_the_tilt_cannot_fly_is_refused_by_name():
     assert MissionConfig(cruise_speed=2.0, max_tilt=1.0).validate().cruise_speed == 2.0
     with pytest.raises(ValueError, match="cruise_speed"):
         MissionConfig(cruise_speed=2.5, max_tilt=1.0).validate()
+
+
+def test_the_frame_selection_is_matched_by_default_newest_on_request_and_nothing_else():
+    assert MissionConfig().frame_selection == "matched"
+    assert MissionConfig(frame_selection="newest").validate().frame_selection == "newest"
+    with pytest.raises(ValueError, match="frame_selection: 'latest' is not one of matched, newest"):
+        MissionConfig(frame_selection="latest").validate()
+    # a logged configuration keeps it; a number there is named
+    assert MissionConfig.from_dict({"frame_selection": "newest"}).frame_selection == "newest"
+    with pytest.raises(ValueError, match="frame_selection: 1 is not a str"):
+        MissionConfig.from_dict({"frame_selection": 1})

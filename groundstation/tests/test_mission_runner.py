@@ -249,8 +249,59 @@ def test_a_trigger_carries_its_local_time_into_the_frame_request(tmp_path):
     jobs = []
     while not runner._vision_jobs.empty():
         jobs.append(runner._vision_jobs.get_nowait())
-    assert jobs == [FrameJob(RequestFrame(1, 4242, 150, 1), 49.99)]
+    assert jobs == [FrameJob(RequestFrame(1, 4242, 150, 1), 49.99, 50.0)]
     runner.log.close()
+
+
+class _DecodedFrame(_ImageFrame):
+    def __init__(self, n, ts, arrival):
+        super().__init__(n, ts, arrival)
+        self.decoded_at = arrival + 0.005
+
+
+def _frames_job(runner, job):
+    runner._vision_jobs.put(job)
+    runner._vision_jobs.put(None)
+    runner._vision_worker()
+    return runner._results.get_nowait()
+
+
+@pytest.mark.parametrize("selection, frame_number, error_ms", [("matched", 10, 0.0), ("newest", 18, 400.0)])
+def test_the_frame_selection_of_the_config_chooses_the_trigger_frame(tmp_path, selection, frame_number, error_ms):
+    """matched: the frame captured at the trigger; newest (the paper's): the frame decoded last when the
+    TRIGGER arrived, a whole latency (0.4 s here) older than the trigger."""
+    from groundstation.mission.config import MissionConfig
+
+    t0 = 100.0
+    frames = [_DecodedFrame(n, n * 50, t0 + n * 0.05) for n in range(40)]   # 20 fps, latency 0 for the selector
+    drone = _FakeDrone(frames)
+    drone.selector.latency = 0.0
+    runner = Runner(_FakeLink(), drone, _Analyzer(), tmp_path / "f",
+                    config=MissionConfig(frame_selection=selection))
+    runner.clock.start()
+    # the trigger at frame 10's capture; its message arrived 0.4 s later: frame 18 is the newest decoded
+    result = _frames_job(runner, FrameJob(RequestFrame(1, 0, 150, 1), t0 + 10 * 0.05, t0 + 18 * 0.05 + 0.006))
+    assert result.ok and result.frame_number == frame_number
+    assert result.error_ms == pytest.approx(error_ms, abs=1.0)
+    runner.log.close()
+
+
+def test_the_newest_frame_needs_no_nano_clock_but_a_fresh_video(tmp_path):
+    from groundstation.mission.config import MissionConfig
+
+    t0 = 100.0
+    frames = [_DecodedFrame(n, n * 50, t0 + n * 0.05) for n in range(10)]
+    cfg = MissionConfig(frame_selection="newest")
+    results = []
+    for name, arrival in (("fresh", t0 + 0.3), ("stalled", t0 + 3.0), ("early", t0 - 1.0)):
+        runner = Runner(_FakeLink(), _FakeDrone(frames), _Analyzer(), tmp_path / name, config=cfg)
+        runner.clock.start()
+        results.append(_frames_job(runner, FrameJob(RequestFrame(1, 0, 150, 1), None, arrival)))
+        runner.log.close()
+    fresh, stalled, early = results
+    assert fresh.ok and fresh.frame_number == 5
+    assert not stalled.ok and "video stalled" in stalled.reason
+    assert not early.ok and "no video frame had been decoded" in early.reason
 
 
 def test_the_link_counters_and_the_attitude_are_logged_about_once_a_second(tmp_path):

@@ -13,7 +13,9 @@ as in NTP): jitter only ever adds delay, so the minimum is a stable estimate whi
 times are not. Subtracting the latency (measured once per set-up, e.g. with ``hilrig.bench video``
 against the simulated drone, or filming a clock) gives each frame's capture time on the laptop clock,
 and the frame whose capture time is nearest the trigger is chosen. Taking the newest frame instead,
-as the first paper did, is wrong by the whole latency: about 400 ms, 12 frames at 30 fps.
+as the first paper did, is wrong by the whole latency: about 400 ms, 12 frames at 30 fps. That
+selection stays available (:meth:`FrameSelector.newest`, ``MissionConfig.frame_selection =
+"newest"``) so that the two can be flown side by side.
 """
 
 from __future__ import annotations
@@ -145,6 +147,43 @@ class FrameSelector:
         if best is None:
             return None
         return FrameMatch(frame=best[0], capture_time=best[1], error_s=best[1] - trigger_time, candidates=count)
+
+    def newest(self, frames, arrival_time: float, trigger_time: float | None = None) -> FrameMatch | None:
+        """The paper's selection: the newest frame decoded when the trigger arrived on the laptop.
+
+        Parameters
+        ----------
+        frames : sequence
+            Buffered frames, oldest first, with ``timestamp_ms`` and ``decoded_at`` (or ``arrival``),
+            laptop seconds.
+        arrival_time : float
+            Laptop time at which the TRIGGER message arrived (``time.monotonic``).
+        trigger_time : float, optional
+            The trigger's own time on the laptop clock, for the match's ``error_s`` (by default the
+            arrival time: the paper knew no other).
+
+        Returns
+        -------
+        FrameMatch or None
+            None when no frame had been decoded by ``arrival_time``. ``capture_time`` is None (and
+            ``error_s`` 0) while the drone's clock is unknown: the choice does not need it.
+        """
+        arrival_time = float(arrival_time)
+        reference = arrival_time if trigger_time is None else float(trigger_time)
+        chosen = None
+        count = 0
+        for frame in frames:
+            ready = getattr(frame, "decoded_at", None)
+            if ready is None:
+                ready = frame.arrival
+            if ready <= arrival_time:
+                count += 1
+                chosen = frame   # oldest first: the last one ready is the newest
+        if chosen is None:
+            return None
+        capture = self.capture_time(chosen.timestamp_ms)
+        return FrameMatch(frame=chosen, capture_time=capture,
+                          error_s=0.0 if capture is None else capture - reference, candidates=count)
 
     def is_final(self, frames, trigger_time: float) -> bool:
         """True when a frame captured at or after ``trigger_time`` is present: later ones are farther."""

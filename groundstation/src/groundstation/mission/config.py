@@ -12,6 +12,7 @@ import math
 from ..checks import check_range
 
 TRIGGER_SPACING_M = 0.15  # 150, 135, 120 cm (paper, section 3.1)
+FRAME_SELECTIONS = ("matched", "newest")   # MissionConfig.frame_selection: ours, the paper's
 
 
 def max_cruise_speed(*, spacing_m: float = TRIGGER_SPACING_M, frame_period_s: float = 1 / 15,
@@ -164,6 +165,12 @@ class MissionConfig:
     # flies at most that speed (logged); off: at cruise_speed whatever the video (a speed sweep that
     # measures beyond the limit).
     cruise_limit_from_video: bool = True
+    # Which video frame each TRIGGER analyses. "matched": the frame captured nearest the trigger's
+    # time (groundstation.drone.framesync: the Nano's clock, the drone's, the measured latency).
+    # "newest": the newest frame decoded when the TRIGGER arrives on the laptop, what the paper did:
+    # ~400 ms older than the trigger, so the frames show the scene farther away than their LIDAR
+    # distance says; kept to fly the paper's method beside ours (the campaign's --selection paper).
+    frame_selection: str = "matched"
     # Only to replay logs written before the ground station read the Nano's CONFIG: assume the
     # firmware's factory configuration. Never set for a flight (the preflight would trust a guess).
     assume_factory_nano_config: bool = False
@@ -201,6 +208,9 @@ class MissionConfig:
         check_range(self.min_distance_rate_hz, "min_distance_rate_hz", 1, 50)
         check_range(self.brake_decel_m_s2, "brake_decel_m_s2", 0.1, 20.0)
         check_range(self.trigger3_min_cm, "trigger3_min_cm", 20, 3000)
+        if self.frame_selection not in FRAME_SELECTIONS:
+            raise ValueError(f"frame_selection: {self.frame_selection!r} is not one of "
+                             f"{', '.join(FRAME_SELECTIONS)}")
         return self
 
     def as_dict(self) -> dict:
@@ -219,7 +229,7 @@ class MissionConfig:
             v, kind = data[f.name], type(f.default)
             number = isinstance(v, (int, float)) and not isinstance(v, bool)
             if kind is bool and not isinstance(v, bool) or kind is int and not (number and float(v).is_integer()) \
-                    or kind is float and not number:
+                    or kind is float and not number or kind is str and not isinstance(v, str):
                 raise ValueError(f"{f.name}: {v!r} is not a {kind.__name__}")
             kw[f.name] = v
         return cls(**kw).validate()

@@ -85,10 +85,12 @@ def nav_sample(nav, t: float) -> NavSample | None:
 @dataclasses.dataclass(frozen=True)
 class FrameJob:
     """A ``RequestFrame`` for the vision worker, with its TRIGGER's local capture time
-    (``time.monotonic``; None when the Nano's clock was unknown)."""
+    (``time.monotonic``; None when the Nano's clock was unknown) and the laptop time the TRIGGER
+    arrived (what ``MissionConfig.frame_selection = "newest"`` chooses by; None if unknown)."""
 
     request: RequestFrame
     local_time: float | None
+    arrival_time: float | None = None
 
 
 class Runner:
@@ -335,8 +337,7 @@ class Runner:
                 pass   # a navdata packet without its demo option
 
     def _remember_trigger(self, item) -> None:
-        local = item.local_time
-        self._trigger_local[item.message.time_ms] = local
+        self._trigger_local[item.message.time_ms] = (item.local_time, item.arrival)
         while len(self._trigger_local) > 16:
             self._trigger_local.pop(next(iter(self._trigger_local)))
 
@@ -360,7 +361,8 @@ class Runner:
         elif isinstance(action, NanoCommand):
             threading.Thread(target=self._nano_command, args=(action,), name="mission-nano", daemon=True).start()
         elif isinstance(action, RequestFrame):
-            self._vision_jobs.put(FrameJob(action, self._trigger_local.get(action.time_ms)))
+            local, arrival = self._trigger_local.get(action.time_ms, (None, None))
+            self._vision_jobs.put(FrameJob(action, local, arrival))
         elif isinstance(action, Finished):
             self.finished = action
             self.log.write("summary", t, outcome=action.outcome, success=action.success, reason=action.reason)
@@ -471,12 +473,15 @@ class Runner:
         request = job.request
         clock = self.clock
         try:
-            if job.local_time is None:
-                raise LinkError(f"TRIGGER {request.index}: the Nano's clock is unknown, no frame can be matched")
-            latency = self.drone.selector.latency
-            match = match_frame(self.drone.video, self.drone.selector, job.local_time,
-                                timeout=latency + clock.local_seconds(FRAME_WAIT_S),
-                                max_error=clock.local_seconds(FRAME_MAX_ERROR_S))
+            if self.config.frame_selection == "newest":
+                match = self._newest_frame(job)
+            else:
+                if job.local_time is None:
+                    raise LinkError(f"TRIGGER {request.index}: the Nano's clock is unknown, no frame can be matched")
+                latency = self.drone.selector.latency
+                match = match_frame(self.drone.video, self.drone.selector, job.local_time,
+                                    timeout=latency + clock.local_seconds(FRAME_WAIT_S),
+                                    max_error=clock.local_seconds(FRAME_MAX_ERROR_S))
             frame = match.frame
             image = frame.image
             if request.index == 1:
@@ -498,6 +503,21 @@ class Runner:
             _log.warning("runner: no frame for TRIGGER %d: %s", request.index, exc)
             self._results.put(FrameResult(self.now(), request.index, False, reason=str(exc)))
             return False
+
+    def _newest_frame(self, job: FrameJob):
+        """The paper's selection: the newest frame decoded when the TRIGGER arrived (no clock needed);
+        ``VideoError`` when none had been, or when that one is older than ``video_stall_s``."""
+        index = job.request.index
+        if job.arrival_time is None:
+            raise LinkError(f"TRIGGER {index}: its arrival time is unknown, the newest frame cannot be chosen")
+        match = self.drone.selector.newest(self.drone.video.snapshot(), job.arrival_time, job.local_time)
+        if match is None:
+            raise VideoError(f"TRIGGER {index}: no video frame had been decoded when it arrived")
+        age = job.arrival_time - match.frame.arrival
+        if age > self.clock.local_seconds(self.config.video_stall_s):
+            raise VideoError(f"TRIGGER {index}: the newest video frame had arrived {age:.1f} s before it "
+                             "(video stalled)")
+        return match
 
     def _decide(self, cycle: int) -> None:
         started = time.monotonic()
