@@ -88,6 +88,7 @@ def test_the_plan_draws_the_light_the_noise_and_the_camera_and_the_flight_gets_t
     (["--speed", "9"], "--speed"),
     (["--cruise-speeds", "2.5"], "--cruise-speeds: 2.5 m/s: cruise_speed"),
     (["--cruise-speeds", "fast"], "--cruise-speeds"),
+    (["--selection", "ours,latest"], "--selection: expected ours, paper or ours,paper"),
     (["--degraded-share", "1.5"], "--degraded-share"),
 ])
 def test_bad_arguments_are_one_line(args, expected, capsys, tmp_path):
@@ -335,3 +336,129 @@ def test_a_drone_fault_in_the_rig_ends_in_its_failsafe(kind, at, value, failsafe
     r = campaign.run_flight(dataclasses.asdict(spec), str(tmp_path), 0.5)
     assert campaign.fault_safe(r), r["reason"]
     assert any(failsafe in a["why"] for a in r["fault"]["after"]), r["fault"]["after"]
+
+
+def test_the_papers_selection_flies_the_same_trials_with_the_newest_frame(tmp_path, monkeypatch):
+    ours = campaign.plan(["frontal-1", "side-1-left-d0"], 3, seed=4, cruise_speed=1.0)
+    paper = campaign.plan(["frontal-1", "side-1-left-d0"], 3, seed=4, cruise_speed=1.0, selection="paper")
+    assert [s.id for s in ours][0] == "frontal-1-v1.00-t01"            # ours: the ids of before (resume)
+    assert [s.id for s in paper][0] == "frontal-1-v1.00-paper-t01"
+    assert {s.selection for s in ours} == {"ours"} and {s.selection for s in paper} == {"paper"}
+    strip = lambda s: {k: v for k, v in __import__("dataclasses").asdict(s).items() if k not in ("id", "selection")}  # noqa: E731
+    assert [strip(s) for s in ours] == [strip(s) for s in paper]       # the same draws: a paired comparison
+    with pytest.raises(ValueError, match="selection"):
+        campaign.plan(["frontal-1"], 1, seed=4, selection="latest")
+    assert campaign.mission_config(1.0, selection="paper").frame_selection == "newest"
+    assert campaign.mission_config(1.0).frame_selection == "matched"
+    seen = {}
+
+    def fake_fly(scenario, out_dir, **kw):
+        seen.update(kw)
+        raise RuntimeError("not flown here")
+    import hilrig.closedloop
+
+    monkeypatch.setattr(hilrig.closedloop, "fly", fake_fly)
+    campaign.run_flight(__import__("dataclasses").asdict(paper[0]), str(tmp_path), 0.5)
+    assert seen["config"].frame_selection == "newest" and seen["config"].cruise_speed == 1.0
+    assert campaign._case_names("sweep") == list(campaign.SWEEP_CASES)
+
+
+def _swept(selection, speed, ok, n=5):
+    out = []
+    for k in range(n):
+        good = k < ok
+        out.append({"spec": {"selection": selection, "cruise_speed": speed, "case": "frontal-1"},
+                    "outcome": "goal reached" if good else "landed", "goal_reached": good, "collisions": 0,
+                    "left_room": False, "landed": True, "obstacles": [{"side_free": True}],
+                    "peak_speed_m_s": speed * 0.9, "safety_events": 0 if good else 1,
+                    "brakes": [{"speed_m_s": speed * 0.9, "brake_m": speed * 0.5, "stop_m": 0.8}],
+                    "frames": [{"ours_cm": 2.0 if selection == "ours" else 40.0 * speed, "paper_cm": 40.0,
+                                "error_ms": 10.0}], "thresholds_cm": [158, 143, 128]})
+    return out
+
+
+def test_the_sweep_reports_the_share_per_selection_and_speed_and_the_highest_speed(tmp_path):
+    results = (_swept("ours", 0.3, 5) + _swept("ours", 1.0, 5) + _swept("ours", 1.5, 4) + _swept("ours", 2.0, 5)
+               + _swept("paper", 0.3, 5) + _swept("paper", 1.0, 2) + _swept("paper", 1.5, 5) + _swept("paper", 2.0, 0))
+    # 95 % of 5 flights is all 5; a lucky point past a failed one does not count
+    assert campaign.highest_speed(results, "ours") == 1.0 and campaign.highest_speed(results, "paper") == 0.3
+    assert campaign.highest_speed(_swept("paper", 0.3, 4), "paper") is None
+    line = campaign.sweep_line(results)
+    assert line == "highest speed with >= 95 % success: 1 m/s (ours), 0.3 m/s (paper's)"
+    assert campaign.sweep_line(_swept("ours", 0.3, 5)).endswith("0.3 m/s (ours), not flown (paper's)")
+    table = campaign.sweep_table(results)
+    rows = [r for r in table.splitlines()[2:]]
+    assert [r.split(" | ")[0:2] for r in rows] == [["| ours", "0.3"], ["| ours", "1"], ["| ours", "1.5"],
+                                                   ["| ours", "2"], ["| paper", "0.3"], ["| paper", "1"],
+                                                   ["| paper", "1.5"], ["| paper", "2"]]
+    assert "| ours | 1.5 | 5 | 4 | 80 % | 0 | 1 | 1.35 | 1.35 | 0.75 | 0.80 | 158/143/128 | 2.0 / 2.0 | 10 |" in table
+    assert "| paper | 1 | 5 | 2 | 40 % |" in table
+    png = campaign.sweep_figure(results, tmp_path / "sweep" / "speed-sweep.png")
+    assert png.stat().st_size > 5000
+
+
+def test_braking_and_the_peak_speed_come_from_the_true_pose_log():
+    rows = [{"t": k * 0.1, "x": 1.0 + 0.1 * k, "z": 1.0, "vx": 1.0, "lidar_m": 3.0 - 0.1 * k} for k in range(10)]
+    rows += [{"t": 1.0 + k * 0.1, "x": rows[-1]["x"] + 0.05 * k, "z": 1.0, "vx": 1.0 - 0.25 * k,
+              "lidar_m": rows[-1]["lidar_m"] - 0.05 * k} for k in range(1, 6)]
+    assert campaign.peak_speed(rows) == 1.0
+    [b] = campaign.brakes(rows, [0.5])
+    # TRIGGER 3 at 0.5 s (x 1.5, 1 m/s); forward speed under 0.05 m/s at 1.4 s (x 2.1), the LIDAR at 1.9 m
+    assert b == {"t3_s": 0.5, "speed_m_s": 1.0, "brake_m": 0.6, "stop_m": 1.9}
+    assert campaign.brakes(rows, [9.0]) == []
+
+
+def test_sigterm_stops_the_flights_under_way_like_ctrl_c(tmp_path):
+    """SIGTERM to the campaign (a job scheduler's stop, ``timeout``, ``kill``) kills each flight's process
+    group (the flight, simnano, the simulated drone) before it exits, as Ctrl-C does."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "c"
+    log = tmp_path / "campaign.log"
+    with open(log, "w") as f:   # a file, not a pipe nobody reads: the flight's chatter cannot block it
+        proc = subprocess.Popen([sys.executable, "-m", "hilrig.bench", "campaign", "--cases", "short", "--trials",
+                                 "1", "--parallel", "1", "--out", str(out), "--doc", str(tmp_path / "c.md")],
+                                stdout=f, stderr=subprocess.STDOUT, text=True)
+    groups, deadline = set(), time.monotonic() + 120.0
+    try:
+        # under way: the flight process (in a group of its own) has started its simulated Nano
+        while time.monotonic() < deadline and proc.poll() is None:
+            groups = {g for g in _groups_of_children(proc.pid) if g != os.getpgid(proc.pid)}
+            if groups and list(out.glob("flights/*/flight/rig/nano")) and _running_in_groups(groups)[1:]:
+                break
+            time.sleep(0.2)
+        assert groups and proc.poll() is None, f"the flight never got under way: {log.read_text()[-2000:]}"
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    for _ in range(50):
+        if not _running_in_groups(groups):
+            break
+        time.sleep(0.1)
+    left = _running_in_groups(groups)
+    for g in groups if left else ():
+        os.killpg(g, signal.SIGKILL)   # not left behind by the test either
+    assert not left, "processes of the flight outlived the campaign"
+    err = log.read_text()
+    assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "SIGTERM" in err and "resume" in err and "Traceback" not in err
+
+
+def _groups_of_children(pid) -> set[int]:
+    import os
+
+    out = set()
+    for p in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            fields = pathlib.Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.add(int(fields[2]))
+    return out

@@ -2,15 +2,22 @@
 N randomised trials each, flown in the rig (the real firmware on simnano, the simulated AR.Drone 2.0,
 the ground station's mission), flights in parallel; per case the outcome and a figure of every path.
 
-    .venv/bin/python -m hilrig.bench campaign [--cases paper,multi | a,b,...] [--trials 5] [--parallel 2]
-        [--out flights/campaign] [--seed 1] [--speed 0.5] [--cruise-speed 0.3] [--ray ADDRESS]
-        [--doc docs/benchmarks/campaign.md]
+    .venv/bin/python -m hilrig.bench campaign [--cases paper,multi | sweep | a,b,...] [--trials 5] [--parallel 2]
+        [--out flights/campaign] [--seed 1] [--speed 0.5] [--cruise-speeds 0.3,1.0,...] [--selection ours,paper]
+        [--faults] [--ray ADDRESS] [--doc docs/benchmarks/campaign.md]
 
 Each flight is planned from ``--seed`` alone (start offset and heading, video latency 300 to 500 ms,
 the simulators' noise seed), flies into OUT/flights/ID/ and writes ``result.json`` there last: a
 campaign run again with the same OUT skips the flights that have one (it resumes after an
-interruption). ``--ray ADDRESS`` sends the flights to a Ray cluster (``local`` starts one here);
-the plan, and so each flight's inputs, are the same as locally.
+interruption; Ctrl-C and SIGTERM stop every flight under way with all it started). ``--ray ADDRESS``
+sends the flights to a Ray cluster (``local`` starts one here); the plan, and so each flight's inputs,
+are the same as locally.
+
+A speed sweep (``--cruise-speeds`` with several speeds, ``--selection ours,paper``) flies every case at
+each commanded speed with our frame selection (the frame captured at the trigger) and with the paper's
+(the newest frame when the TRIGGER arrives), the same drawn trials for both; the document gets the
+share of flights as asked per selection and speed, a plot of it, and the highest speed up to which
+at least 95 % succeed.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ import json
 import multiprocessing
 import os
 import pathlib
+import shutil
 import signal
 import statistics
 import sys
@@ -52,6 +60,15 @@ FLIGHT_MAX_S = 400.0                # simulated seconds a campaign flight may la
 FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig around a flight
 
 
+# The frame selections a campaign flies (--selection): ours, the frame captured nearest the trigger's
+# time; the paper's, the newest frame decoded when the TRIGGER arrives (MissionConfig.frame_selection).
+SELECTIONS = {"ours": "matched", "paper": "newest"}
+SWEEP_SUCCESS = 0.95                  # the share of flights as asked that counts as flying at that speed
+# --cases sweep: a representative subset of the catalogue for a speed sweep (one frontal, one side
+# case with one side free, one with both free and a preferred one, one of two obstacles in line)
+SWEEP_CASES = ("frontal-1", "side-1-left-d0", "side-1-left-d120", "multi-two-in-line")
+
+
 class CampaignError(Exception):
     """The campaign cannot run (its cluster cannot be reached): one line for the user."""
 
@@ -73,6 +90,7 @@ class FlightSpec:
     lidar_noise_cm: float = 1.0       # the simulated LIDAR's noise (simnano --noise)
     camera_flaws: dict | None = None  # CameraFlaws fields of a degraded camera, or None: a clean one
     video_limit: bool = False         # MissionConfig.cruise_limit_from_video (off: the sweep flies its speed)
+    selection: str = "ours"           # the frame selection, one of SELECTIONS
     fault: str | None = None          # one of FAULTS, or None
     fault_at_s: float = 0.0           # mission seconds after take-off (simulated)
     fault_for_s: float = 0.0          # how long it lasts
@@ -117,19 +135,27 @@ def _case_names(text: str) -> list[str]:
             out += [n for n in cat if n.startswith("multi-")]
         elif item == "short":
             out.append(str(SHORT_CASE))
+        elif item == "sweep":
+            out += list(SWEEP_CASES)
         else:
             out.append(item)
     return list(dict.fromkeys(out))
 
 
 def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bool = False,
-         degraded_share: float = DEGRADED_CAMERA_SHARE, video_limit: bool = False) -> list[FlightSpec]:
+         degraded_share: float = DEGRADED_CAMERA_SHARE, video_limit: bool = False,
+         selection: str = "ours") -> list[FlightSpec]:
     """The campaign's flights; the same arguments give the same plan on any machine.
 
     With ``faults``, each flight also gets one fault of :data:`FAULTS` (in turn, so that every kind is
     flown once in any 12 consecutive flights), at a random moment (or a random time into its state, for
-    :data:`FAULT_STATE`) for a random time."""
+    :data:`FAULT_STATE`) for a random time. ``selection`` (a key of :data:`SELECTIONS`) changes no draw:
+    the paper's selection flies the very trials ours flies (its ids end in ``-paper-tNN``)."""
     import numpy as np
+
+    if selection not in SELECTIONS:
+        raise ValueError(f"selection: {selection!r} is not one of {', '.join(SELECTIONS)}")
+    tag = "" if selection == "ours" else f"-{selection}"
 
     specs = []
     # every kind in turn from one drawn from the seed: any 12 consecutive flights fly each kind once
@@ -140,11 +166,11 @@ def plan(cases, trials: int, seed: int, cruise_speed: float = 0.3, *, faults: bo
         rng = np.random.default_rng(digest)
         for trial in range(1, trials + 1):
             spec = dict(
-                id=f"{pathlib.Path(case).stem}-v{cruise_speed:.2f}-t{trial:02d}", case=case, trial=trial,
+                id=f"{pathlib.Path(case).stem}-v{cruise_speed:.2f}{tag}-t{trial:02d}", case=case, trial=trial,
                 seed=int(rng.integers(1, 2**31 - 1)), latency_ms=round(float(rng.uniform(*LATENCY_RANGE_MS)), 1),
                 start_dy_m=round(float(rng.uniform(-START_LATERAL_M, START_LATERAL_M)), 3),
                 start_dyaw_deg=round(float(rng.uniform(-START_YAW_DEG, START_YAW_DEG)), 2),
-                cruise_speed=cruise_speed, video_limit=video_limit)
+                cruise_speed=cruise_speed, video_limit=video_limit, selection=selection)
             # the look of the room and the sensors (drawn whatever the share: a share changes no other draw)
             spec.update(light=round(float(rng.uniform(*LIGHT_RANGE)), 3),
                         image_noise=round(float(rng.uniform(*IMAGE_NOISE_RANGE)), 2),
@@ -257,14 +283,16 @@ def flown_thresholds(flight_dir: pathlib.Path) -> list[int] | None:
     return found
 
 
-def mission_config(cruise_speed: float, video_limit: bool = False):
+def mission_config(cruise_speed: float, video_limit: bool = False, selection: str = "ours"):
     """The MissionConfig a campaign flight at ``cruise_speed`` flies with: the tilt it needs (the default
-    max_tilt, 0.35 of the stick, settles near 0.73 m/s), 30 % above its feed-forward, within the stick."""
+    max_tilt, 0.35 of the stick, settles near 0.73 m/s), 30 % above its feed-forward, within the stick;
+    the frame selection of ``selection`` (a key of :data:`SELECTIONS`)."""
     from groundstation.mission.config import MissionConfig
 
     base = MissionConfig()
     tilt = max(base.max_tilt, min(1.0, 1.3 * base.feed_forward * cruise_speed))
-    return MissionConfig(cruise_speed=cruise_speed, cruise_limit_from_video=video_limit, max_tilt=round(tilt, 3))
+    return MissionConfig(cruise_speed=cruise_speed, cruise_limit_from_video=video_limit, max_tilt=round(tilt, 3),
+                         frame_selection=SELECTIONS[selection])
 
 
 def _trial_scenario(spec: FlightSpec, folder: pathlib.Path) -> str:
@@ -281,6 +309,42 @@ def _trial_scenario(spec: FlightSpec, folder: pathlib.Path) -> str:
     path = folder / "scenario.json"
     path.write_text(dumps(obj) + "\n")
     return str(path)
+
+
+def peak_speed(rows) -> float | None:
+    """The highest forward speed (m/s, the simulated drone's true body-frame vx) of the flight."""
+    speeds = [r["vx"] for r in rows if r.get("vx") is not None and r.get("z", 0.0) > 0.1]
+    return round(max(speeds), 3) if speeds else None
+
+
+def brakes(rows, t3_times) -> list[dict]:
+    """For each decided approach (its TRIGGER 3 at ``t3_times``, simulated seconds): the true speed at
+    TRIGGER 3, the distance flown from there until the drone stopped (forward speed under 0.05 m/s) and
+    the LIDAR's true distance then (``stop_m``; the Nano's safety distance is 0.60 m)."""
+    out = []
+    for t3 in t3_times:
+        after = [r for r in rows if r["t"] >= t3 and r.get("vx") is not None]
+        if not after:
+            continue
+        stop = next((r for r in after if r["vx"] < 0.05), None)
+        if stop is None:
+            continue
+        out.append({"t3_s": round(t3, 2), "speed_m_s": round(after[0]["vx"], 3),
+                    "brake_m": round(stop["x"] - after[0]["x"], 3), "stop_m": round(stop["lidar_m"], 3)})
+    return out
+
+
+def count_logged(flight_dir: pathlib.Path, what: str) -> int:
+    """How many log records of kind ``what`` (e.g. the Nano's SAFETY) the flight log holds."""
+    n = 0
+    try:
+        with open(flight_dir / "flight.jsonl", encoding="utf-8") as f:
+            for line in f:
+                r = json.loads(line)
+                n += r.get("kind") == "log" and r.get("what") == what
+    except (OSError, json.JSONDecodeError):
+        pass
+    return n
 
 
 def _mission_time(rows) -> float | None:
@@ -313,7 +377,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         scenario = _trial_scenario(spec, folder)
         address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
         flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
-                    config=mission_config(spec.cruise_speed, spec.video_limit),
+                    config=mission_config(spec.cruise_speed, spec.video_limit, spec.selection),
                     max_seconds=FLIGHT_MAX_S,
                     nano_options={"noise": spec.lidar_noise_cm},
                     drone_options={"light": spec.light, "image_noise": spec.image_noise,
@@ -323,13 +387,18 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         c = flown.checks
         sc = load_scenario(spec.case)
         frames = []
+        thresholds = flown_thresholds(flight_dir) or [150, 135, 120]   # what the Nano flew (SET_CONFIG)
         decided = {f["cycle"] for f in c["frames"] if f["index"] == 3}
+        t3_times = []
         for f, rec in zip(c["frames"], flown.summary.get("frames", [])):
             if f["cycle"] not in decided:
                 continue
-            threshold = (150, 135, 120)[f["index"] - 1]
+            threshold = thresholds[f["index"] - 1]
             trigger_s = (rec["timestamp_ms"] - rec["error_ms"]) / 1000.0
+            if f["index"] == 3:
+                t3_times.append(trigger_s)
             paper = _true_distance_at(rows, trigger_s - spec.latency_ms / 1000.0)
+            # ours_cm: the frame this flight analysed (whatever its selection); paper_cm: the newest frame's
             frames.append({"error_ms": f["error_ms"], "ours_cm": None if f["true_cm_at_capture"] is None
                            else round(abs(f["true_cm_at_capture"] - threshold), 1),
                            "paper_cm": None if paper is None else round(abs(paper - threshold), 1)})
@@ -341,6 +410,8 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
             "mission_time_s": _mission_time(rows), "frames": frames, "states": c["states"],
             "path": [(round(r["x"], 3), round(r["y"], 3)) for r in rows[::10]],
             "thresholds_cm": flown_thresholds(flight_dir),
+            "peak_speed_m_s": peak_speed(rows), "brakes": brakes(rows, t3_times),
+            "safety_events": count_logged(flight_dir, "safety"),
         })
         if spec.fault:
             result["fault"] = dict(injected, kind=spec.fault, after=failsafes_after(
@@ -376,27 +447,39 @@ def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str |
         limit = flight_wall_limit_s(speed)
         running = {}
         free_slots = list(range(parallel))
-        while pending or running:
-            while pending and free_slots:
-                i, spec = pending.pop(0)
-                slot = free_slots.pop(0)
-                ref = remote.remote(dataclasses.asdict(spec), str(root.resolve()), speed, slot)
-                running[ref] = (i, slot, dataclasses.asdict(spec), time.monotonic())
-            ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
-            now = time.monotonic()
-            late = [ref for ref, (_, _, _, t) in running.items() if ref not in ready and now - t > limit]
-            for ref in ready + late:
-                i, slot, sd, started = running.pop(ref)
-                free_slots.append(slot)
-                if ref in late:
-                    ray.cancel(ref, force=True)
-                    results[i] = _stopped_result(sd, root / "flights" / sd["id"], f"the flight did not end "
-                                                 f"within {limit:.0f} s of wall time and was stopped", now - started)
-                else:
-                    results[i] = ray.get(ref)
-                progress(_line(len(results), len(specs), results[i]))
+        try:
+            _run_ray(ray, remote, pending, running, free_slots, results, root, speed, limit, progress, len(specs))
+        finally:
+            for ref in running:   # Ctrl-C, SIGTERM: the task gets KeyboardInterrupt, its rig stops
+                try:
+                    ray.cancel(ref)
+                except Exception:   # noqa: BLE001 -- a cluster already gone has nothing left to stop
+                    pass
         return [results[i] for i in range(len(specs))]
     return _run_local(pending, results, root, speed, parallel, progress, len(specs))
+
+
+def _run_ray(ray, remote, pending, running, free_slots, results, root, speed, limit, progress, total) -> None:
+    """The flights on a Ray cluster, at most ``len(free_slots)`` at once; ``running`` holds those under way."""
+    while pending or running:
+        while pending and free_slots:
+            i, spec = pending.pop(0)
+            slot = free_slots.pop(0)
+            ref = remote.remote(dataclasses.asdict(spec), str(root.resolve()), speed, slot)
+            running[ref] = (i, slot, dataclasses.asdict(spec), time.monotonic())
+        ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
+        now = time.monotonic()
+        late = [ref for ref, (_, _, _, t) in running.items() if ref not in ready and now - t > limit]
+        for ref in ready + late:
+            i, slot, sd, started = running.pop(ref)
+            free_slots.append(slot)
+            if ref in late:
+                ray.cancel(ref, force=True)
+                results[i] = _stopped_result(sd, root / "flights" / sd["id"], f"the flight did not end "
+                                             f"within {limit:.0f} s of wall time and was stopped", now - started)
+            else:
+                results[i] = ray.get(ref)
+            progress(_line(len(results), total, results[i]))
 
 
 def flight_wall_limit_s(speed: float) -> float:
@@ -404,8 +487,12 @@ def flight_wall_limit_s(speed: float) -> float:
     return FLIGHT_MAX_S / speed + FLIGHT_SETUP_S
 
 
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
 def _flight_process(spec: dict, root: str, speed: float, slot: int) -> None:
     os.setpgrp()   # its own process group: a stuck flight is stopped together with the simulators it started
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)   # blocked by the parent while it started us
     run_flight(spec, root, speed, slot)
 
 
@@ -423,6 +510,8 @@ def _kill_group(proc) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
+    if proc.is_alive():
+        proc.kill()   # stopped before its setpgrp(): no group of its own yet, nothing started either
     proc.join(5.0)
 
 
@@ -442,8 +531,13 @@ def _run_local(pending, results, root, speed, parallel, progress, total) -> list
                 sd = dataclasses.asdict(spec)
                 proc = ctx.Process(target=_flight_process, args=(sd, str(root), speed, slot),
                                    name=f"flight-{spec.id}", daemon=False)
-                proc.start()
-                running[proc] = (i, slot, sd, time.monotonic())
+                # Ctrl-C or SIGTERM waits until the flight is in ``running``, where ``finally`` stops it
+                signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+                try:
+                    proc.start()
+                    running[proc] = (i, slot, sd, time.monotonic())
+                finally:
+                    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
             time.sleep(0.2)
             for proc in list(running):
                 i, slot, sd, started = running[proc]
@@ -558,6 +652,103 @@ def table(results) -> str:
     return "\n".join(lines)
 
 
+def _med(values, fmt="%.1f") -> str:
+    return fmt % statistics.median(values) if values else "-"
+
+
+def sweep_points(results) -> dict:
+    """The speed sweep's points: ``{(selection, commanded speed): [results]}``, in the order flown."""
+    points: dict = {}
+    for r in results:
+        key = (r["spec"].get("selection", "ours"), r["spec"]["cruise_speed"])
+        points.setdefault(key, []).append(r)
+    return points
+
+
+def highest_speed(results, selection: str, share: float = SWEEP_SUCCESS) -> float | None:
+    """The highest commanded speed up to which every speed flown with ``selection`` had at least ``share``
+    of its flights as asked (a slower speed that failed ends the count: a lucky point beyond it is not a
+    speed the method flies); None when the slowest one already failed or none was flown."""
+    points = sweep_points(results)
+    best = None
+    for v in sorted(v for sel, v in points if sel == selection):
+        rs = points[(selection, v)]
+        if sum(case_ok(r) for r in rs) < share * len(rs):
+            break
+        best = v
+    return best
+
+
+def sweep_table(results) -> str:
+    """Per selection and commanded speed: the flights as asked (the share the sweep judges), their goal,
+    collisions, the speed the drone reached, the braking from TRIGGER 3, the trigger frames' distance errors."""
+    lines = ["| selection | cruise (m/s) | flights | as asked | share | collisions | SAFETY | peak speed (m/s), "
+             "median | speed at T3 (m/s) | brake from T3 (m), max | stopped at (m), min | thresholds (cm) | "
+             "frame distance error (cm), median / max | match error (ms), median |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (sel, v), rs in sorted(sweep_points(results).items(), key=lambda kv: (list(SELECTIONS).index(kv[0][0])
+                                                                               if kv[0][0] in SELECTIONS else 9,
+                                                                               kv[0][1])):
+        ok = sum(case_ok(r) for r in rs)
+        peak = [r["peak_speed_m_s"] for r in rs if r.get("peak_speed_m_s") is not None]
+        br = [b for r in rs for b in r.get("brakes", [])]
+        frame_cm = [f["ours_cm"] for r in rs for f in r.get("frames", []) if f["ours_cm"] is not None]
+        errs = [abs(f["error_ms"]) for r in rs for f in r.get("frames", [])]
+        flown = sorted({"/".join(map(str, r["thresholds_cm"])) for r in rs if r.get("thresholds_cm")})
+        lines.append(
+            f"| {sel} | {v:g} | {len(rs)} | {ok} | {100.0 * ok / len(rs):.0f} % | "
+            f"{sum(r['collisions'] for r in rs)} | {sum(r.get('safety_events', 0) for r in rs)} | {_med(peak, '%.2f')} | "
+            f"{_med([b['speed_m_s'] for b in br], '%.2f')} | "
+            f"{'%.2f' % max(b['brake_m'] for b in br) if br else '-'} | "
+            f"{'%.2f' % min(b['stop_m'] for b in br) if br else '-'} | {', '.join(flown) or '-'} | "
+            f"{_med(frame_cm)} / {'%.1f' % max(frame_cm) if frame_cm else '-'} | {_med(errs, '%.0f')} |")
+    return "\n".join(lines)
+
+
+def sweep_line(results) -> str:
+    """The sentence the issue asks for: the highest speed with >= 95 % success, ours and the paper's."""
+    def said(sel):
+        if not any(key[0] == sel for key in sweep_points(results)):
+            return "not flown"
+        v = highest_speed(results, sel)
+        return "none of the speeds flown" if v is None else f"{v:g} m/s"
+    return (f"highest speed with >= {100 * SWEEP_SUCCESS:.0f} % success: {said('ours')} (ours), "
+            f"{said('paper')} (paper's)")
+
+
+def sweep_figure(results, path) -> pathlib.Path:
+    """The sweep's plot: the share of flights as asked against the commanded speed, one line per selection."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    points = sweep_points(results)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    names = {"ours": "ours (frame matched to the trigger)", "paper": "paper's (newest frame at the TRIGGER)"}
+    for sel, colour, dy in (("ours", "tab:blue", 6), ("paper", "tab:orange", -12)):
+        vs = sorted(v for s_, v in points if s_ == sel)
+        if not vs:
+            continue
+        shares = [100.0 * sum(case_ok(r) for r in points[(sel, v)]) / len(points[(sel, v)]) for v in vs]
+        ax.plot(vs, shares, "o-", color=colour, label=names[sel])
+        for v, y in zip(vs, shares):
+            ax.annotate(f"{sum(case_ok(r) for r in points[(sel, v)])}/{len(points[(sel, v)])}", (v, y),
+                        textcoords="offset points", xytext=(0, dy), ha="center", fontsize=7, color=colour)
+    ax.axhline(100 * SWEEP_SUCCESS, color="grey", ls="--", lw=1, label=f"{100 * SWEEP_SUCCESS:.0f} %")
+    ax.set_xlabel("commanded cruise speed (m/s)")
+    ax.set_ylabel("flights as asked (%)")
+    ax.set_ylim(-5, 110)
+    ax.set_title(sweep_line(results), fontsize=9)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.grid(alpha=0.3)
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
 def figures(results, root) -> list[pathlib.Path]:
     """One picture per case: the room from above, its boxes, every trial's true path (Figures 14 to 17)."""
     import matplotlib
@@ -603,6 +794,13 @@ def figures(results, root) -> list[pathlib.Path]:
     return paths
 
 
+def _terminate(signum, frame):
+    """SIGTERM's handler while flights are under way: ended like Ctrl-C (every flight's group stopped)."""
+    exc = KeyboardInterrupt(f"signal {signum}")
+    exc.signum = signum
+    raise exc
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m hilrig.bench campaign", description=__doc__.split("\n\n")[0])
     p.add_argument("--cases", default="paper,multi",
@@ -613,6 +811,9 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--speed", type=float, default=0.5, help="simulated seconds per wall second")
     p.add_argument("--cruise-speeds", default="0.3", help="m/s, comma-separated: a speed sweep")
+    p.add_argument("--selection", default="ours",
+                   help="frame selections, comma-separated: ours (the frame captured at the trigger), paper (the "
+                        "newest frame when the TRIGGER arrives); a speed sweep flies both: ours,paper")
     p.add_argument("--faults", action="store_true",
                    help="the fault campaign: one fault per flight at a random moment, judged on safety only")
     p.add_argument("--degraded-share", type=float, default=DEGRADED_CAMERA_SHARE,
@@ -645,6 +846,10 @@ def main(argv=None) -> int:
                 mission_config(v).validate()
             except ValueError as exc:
                 raise ValueError(f"--cruise-speeds: {v:g} m/s: {exc}") from None
+        selections = list(dict.fromkeys(v.strip() for v in args.selection.split(",") if v.strip()))
+        bad = [v for v in selections if v not in SELECTIONS]
+        if bad or not selections:
+            raise ValueError(f"--selection: expected ours, paper or ours,paper, got {args.selection!r}")
         if not 0.0 <= args.degraded_share <= 1.0:
             raise ValueError(f"--degraded-share: expected a share in [0, 1], got {args.degraded_share:g}")
         if not SPEED_RANGE[0] <= args.speed <= SPEED_RANGE[1]:
@@ -665,24 +870,29 @@ def main(argv=None) -> int:
     from ..nano import build
 
     build()
-    specs = [sp for v in speeds for sp in plan(cases, args.trials, args.seed, v, faults=args.faults,
-                                               degraded_share=args.degraded_share, video_limit=args.video_limit)]
-    print(f"campaign: {len(cases)} cases x {args.trials} trials = {len(specs)} flights, {args.parallel} at once, "
-          f"into {args.out}", flush=True)
+    specs = [sp for v in speeds for sel in selections
+             for sp in plan(cases, args.trials, args.seed, v, faults=args.faults, degraded_share=args.degraded_share,
+                            video_limit=args.video_limit, selection=sel)]
+    dims = f"{len(cases)} cases x {args.trials} trials" + (f" x {len(speeds)} speeds" if len(speeds) > 1 else "") \
+        + (f" x {len(selections)} selections" if len(selections) > 1 else "")
+    print(f"campaign: {dims} = {len(specs)} flights, {args.parallel} at once, into {args.out}", flush=True)
     t0 = time.monotonic()
+    previous = signal.signal(signal.SIGTERM, _terminate)   # SIGTERM stops the flights like Ctrl-C
     try:
         results = run_campaign(specs, args.out, speed=args.speed, parallel=args.parallel, ray_address=args.ray,
                                progress=lambda line: print(line, flush=True))
-    except KeyboardInterrupt:
-        print("campaign: interrupted; run the same command again to resume", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"campaign: {signal.Signals(signum).name}: every flight under way stopped; run the same command "
+              "again to resume", file=sys.stderr)
+        return 128 + signum
     except (CampaignError, OSError) as exc:
         print(f"campaign: {exc}", file=sys.stderr)
         return 1
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     pics = figures(results, args.out)
     # the figures go beside the document too, so that it shows them wherever OUT was
-    import shutil
-
     doc = pathlib.Path(args.doc) if args.doc else bench.DOCS / "campaign.md"
     fig_dir = doc.parent / doc.stem
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -690,18 +900,18 @@ def main(argv=None) -> int:
         shutil.copyfile(q, fig_dir / q.name)
     flights_ok = sum(case_ok(r) for r in results)
     by_speed = []
-    if len(speeds) > 1:
-        by_speed = ["", "Speed sweep (flights as asked, by commanded cruise speed):", "",
-                    "| cruise (m/s) | flights | as asked | thresholds flown (cm) | frame error ours / newest frame "
-                    "(cm), median |", "|---|---|---|---|---|"]
-        for v in speeds:
-            rs = [r for r in results if r["spec"]["cruise_speed"] == v]
-            ours = [f["ours_cm"] for r in rs for f in r.get("frames", []) if f["ours_cm"] is not None]
-            paper = [f["paper_cm"] for r in rs for f in r.get("frames", []) if f["paper_cm"] is not None]
-            med = lambda x: "%.1f" % statistics.median(x) if x else "-"  # noqa: E731
-            flown = sorted({"/".join(map(str, r["thresholds_cm"])) for r in rs if r.get("thresholds_cm")})
-            by_speed.append(f"| {v:g} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {', '.join(flown) or '-'} | "
-                            f"{med(ours)} / {med(paper)} |")
+    if len(speeds) > 1 or len(selections) > 1:
+        sweep_png = sweep_figure(results, pathlib.Path(args.out) / "figures" / "speed-sweep.png")
+        shutil.copyfile(sweep_png, fig_dir / sweep_png.name)
+        by_speed = ["", f"Speed sweep ({', '.join(selections)}; cases {', '.join(pathlib.Path(c).stem for c in cases)};"
+                    f" {args.trials} trials per case at each speed): 'as asked' as above, per frame selection and "
+                    "commanded cruise speed. Peak speed: the drone's highest true forward speed; speed at T3 and "
+                    "the brake: from TRIGGER 3 until the forward speed fell under 0.05 m/s, and the LIDAR's true "
+                    "distance then (the Nano's safety distance is 0.60 m); frame distance error: the true distance of "
+                    "each trigger frame analysed minus its threshold.", "", sweep_table(results), "",
+                    f"**{sweep_line(results)}** (up to that speed every speed flown had >= "
+                    f"{100 * SWEEP_SUCCESS:.0f} % of its flights as asked; with fewer than 20 flights a point, that "
+                    "is all of them).", "", f"![speed sweep]({doc.stem}/{sweep_png.name})"]
     faulted = []
     if args.faults:
         faulted = ["", "Fault campaign (each flight judged on safety only):", "", fault_table(results), "",
@@ -709,7 +919,7 @@ def main(argv=None) -> int:
                    f"{sum('injected_at_s' in (r.get('fault') or {}) for r in results)} of them had their fault "
                    "injected in flight (the others ended before its moment, or never entered its state)."]
     text = "\n".join([
-        f"Flights: {len(results)} ({len(cases)} cases x {args.trials} trials x {len(speeds)} speeds), seed "
+        f"Flights: {len(results)} ({dims}), seed "
         f"{args.seed}, cruise {', '.join('%g' % v for v in speeds)} m/s, simulators at x{args.speed:g}, "
         f"{args.parallel} in parallel"
         f"{' on Ray ' + args.ray if args.ray else ''}; this run {time.monotonic() - t0:.0f} s of wall time, the "
