@@ -462,3 +462,22 @@ def _groups_of_children(pid) -> set[int]:
         if int(fields[1]) == pid:
             out.add(int(fields[2]))
     return out
+
+
+def test_an_address_taken_by_another_rig_meanwhile_is_tried_again(tmp_path, monkeypatch):
+    import dataclasses
+
+    import hilrig.closedloop
+
+    calls = []
+
+    def fake_fly(scenario, out_dir, **kw):
+        calls.append(kw["address"])
+        if len(calls) == 1:
+            raise OSError(f"cannot listen on {kw['address']}:5556/udp (AT): Address already in use")
+        raise RuntimeError("not flown here")
+
+    monkeypatch.setattr(hilrig.closedloop, "fly", fake_fly)
+    [spec] = campaign.plan(["frontal-1"], 1, seed=2)
+    r = campaign.run_flight(dataclasses.asdict(spec), str(tmp_path), 0.5)
+    assert len(calls) == 2 and "not flown here" in r["reason"]

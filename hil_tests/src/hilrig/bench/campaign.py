@@ -40,6 +40,9 @@ START_LATERAL_M = 0.10              # the take-off spot, +- (one hand's placing)
 START_YAW_DEG = 3.0                 # the take-off heading, +- (by eye)
 ADDRESS_BLOCK = 8                   # loopback hosts reserved per parallel slot (127.0.6.x): no two flights share
 FIRST_HOST = 100
+# Another rig (a second campaign, a test) can take the address free_address found before the simulated drone
+# binds it: the flight then starts again on the next free one, at most this many times.
+ADDRESS_TRIES = 3
 # The room and the sensors, drawn per flight: the light (a factor on every radiance: 0.6 a dim room, 1.3
 # a sunny one), Gaussian noise on the camera's image (grey levels), the LIDAR's noise (cm; the datasheet
 # says +-2.5 cm), and on a share of the flights the AR.Drone 2.0 camera's flaws (hilrig.world.CameraFlaws:
@@ -64,9 +67,13 @@ FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig aro
 # time; the paper's, the newest frame decoded when the TRIGGER arrives (MissionConfig.frame_selection).
 SELECTIONS = {"ours": "matched", "paper": "newest"}
 SWEEP_SUCCESS = 0.95                  # the share of flights as asked that counts as flying at that speed
-# --cases sweep: a representative subset of the catalogue for a speed sweep (one frontal, one side
-# case with one side free, one with both free and a preferred one, one of two obstacles in line)
-SWEEP_CASES = ("frontal-1", "side-1-left-d0", "side-1-left-d120", "multi-two-in-line")
+# --cases sweep: a representative subset for a speed sweep: one frontal case, one side case with one side
+# free, one with both free and a preferred one, and two obstacles in line. The catalogue's
+# multi-two-in-line has its first obstacle 2 m from the start: the preflight refuses from 1.25 m/s on
+# (T1 + 10 cm must be clear at take-off, and T1 grows with the braking distance), a limit of that room,
+# not of the method; sweep-two-in-line is the same pair 4 m from the start and 9 m apart.
+SWEEP_MULTI_CASE = pathlib.Path(__file__).resolve().parent / "cases" / "sweep-two-in-line.json"
+SWEEP_CASES = ("frontal-1", "side-1-left-d0", "side-1-left-d120", str(SWEEP_MULTI_CASE))
 
 
 class CampaignError(Exception):
@@ -375,14 +382,22 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
     injected: dict = {}
     try:
         scenario = _trial_scenario(spec, folder)
-        address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
-        flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed, address=address,
-                    config=mission_config(spec.cruise_speed, spec.video_limit, spec.selection),
-                    max_seconds=FLIGHT_MAX_S,
-                    nano_options={"noise": spec.lidar_noise_cm},
-                    drone_options={"light": spec.light, "image_noise": spec.image_noise,
-                                   "camera_flaws": spec.camera_flaws or False},
-                    on_runner=_fault_hook(spec, injected) if spec.fault else None)
+        for attempt in range(1, ADDRESS_TRIES + 1):
+            address = free_address(first=FIRST_HOST + ADDRESS_BLOCK * slot)
+            try:
+                flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed,
+                            address=address, config=mission_config(spec.cruise_speed, spec.video_limit, spec.selection),
+                            max_seconds=FLIGHT_MAX_S,
+                            nano_options={"noise": spec.lidar_noise_cm},
+                            drone_options={"light": spec.light, "image_noise": spec.image_noise,
+                                           "camera_flaws": spec.camera_flaws or False},
+                            on_runner=_fault_hook(spec, injected) if spec.fault else None)
+                break
+            except Exception as exc:   # noqa: BLE001 -- only a lost race for the address is tried again
+                if "Address already in use" not in str(exc) or attempt == ADDRESS_TRIES:
+                    raise
+                shutil.rmtree(flight_dir, ignore_errors=True)   # the rig had not started: nothing flown
+                time.sleep(0.5 * attempt)
         rows = read_pose_log(flight_dir / "rig" / "sim_drone.jsonl")
         c = flown.checks
         sc = load_scenario(spec.case)
