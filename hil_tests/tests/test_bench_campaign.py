@@ -373,7 +373,7 @@ def _swept(selection, speed, ok, n=5):
                     "peak_speed_m_s": speed * 0.9, "safety_events": 0 if good else 1,
                     "brakes": [{"speed_m_s": speed * 0.9, "brake_m": speed * 0.5, "stop_m": 0.8}],
                     "frames": [{"ours_cm": 2.0 if selection == "ours" else 40.0 * speed, "paper_cm": 40.0,
-                                "error_ms": 10.0}], "thresholds_cm": [158, 143, 128]})
+                                "error_ms": 10.0, "seen_minus_measured_cm": 3.0}], "thresholds_cm": [158, 143, 128]})
     return out
 
 
@@ -391,21 +391,33 @@ def test_the_sweep_reports_the_share_per_selection_and_speed_and_the_highest_spe
     assert [r.split(" | ")[0:2] for r in rows] == [["| ours", "0.3"], ["| ours", "1"], ["| ours", "1.5"],
                                                    ["| ours", "2"], ["| paper", "0.3"], ["| paper", "1"],
                                                    ["| paper", "1.5"], ["| paper", "2"]]
-    assert "| ours | 1.5 | 5 | 4 | 80 % | 0 | 1 | 1.35 | 1.35 | 0.75 | 0.80 | 158/143/128 | 2.0 / 2.0 | 10 |" in table
+    assert "| ours | 1.5 | 5 | 4 | 80 % | 0 | 1 | 1.35 | 1.35 | 0.75 | 0.80 | 158/143/128 | 2.0 / 2.0 | +3.0 | 10 |" in table
     assert "| paper | 1 | 5 | 2 | 40 % |" in table
     png = campaign.sweep_figure(results, tmp_path / "sweep" / "speed-sweep.png")
     assert png.stat().st_size > 5000
 
 
-def test_braking_and_the_peak_speed_come_from_the_true_pose_log():
+def test_braking_and_the_peak_speed_come_from_the_true_poses(tmp_path):
     rows = [{"t": k * 0.1, "x": 1.0 + 0.1 * k, "z": 1.0, "vx": 1.0, "lidar_m": 3.0 - 0.1 * k} for k in range(10)]
-    rows += [{"t": 1.0 + k * 0.1, "x": rows[-1]["x"] + 0.05 * k, "z": 1.0, "vx": 1.0 - 0.25 * k,
-              "lidar_m": rows[-1]["lidar_m"] - 0.05 * k} for k in range(1, 6)]
     assert campaign.peak_speed(rows) == 1.0
-    [b] = campaign.brakes(rows, [0.5])
-    # TRIGGER 3 at 0.5 s (x 1.5, 1 m/s); forward speed under 0.05 m/s at 1.4 s (x 2.1), the LIDAR at 1.9 m
-    assert b == {"t3_s": 0.5, "speed_m_s": 1.0, "brake_m": 0.6, "stop_m": 1.9}
-    assert campaign.brakes(rows, [9.0]) == []
+    # the flight log: true poses each 0.05 s, 1 m/s until TRIGGER 3 at 0.5 s, then slowing to a stop at 1.0 s
+    lines, x = [], 0.0
+    for k in range(40):
+        t = k * 0.05
+        v = 1.0 if t <= 0.5 else max(0.0, 1.0 - 2.0 * (t - 0.5))
+        lines.append({"t": t, "kind": "truth", "pose": {"x": round(x, 4), "y": 0.0, "z": 1.0,
+                                                         "lidar_m": round(3.0 - x, 4)}})
+        x += v * 0.05
+        if k == 10:
+            lines.append({"t": t, "kind": "log", "what": "trigger", "data": {"index": 3, "measured_cm": 252}})
+            lines.append({"t": t, "kind": "log", "what": "state", "data": {"to": "BRAKE_FOR_DECISION"}})
+    (tmp_path / "flight.jsonl").write_text("\n".join(__import__("json").dumps(r) for r in lines) + "\n")
+    [b] = campaign.brakes(tmp_path)
+    assert b["t3_s"] == 0.5 and b["speed_m_s"] == pytest.approx(1.0, abs=0.01) and b["measured_cm"] == 252
+    assert b["lidar_at_t3_m"] == pytest.approx(2.5, abs=0.01)
+    # v**2 / (2 a) = 0.25 m, less the last 5 mm the stop test allows
+    assert b["brake_m"] == pytest.approx(0.25, abs=0.03) and b["stop_m"] == pytest.approx(2.25, abs=0.03)
+    assert campaign.brakes(tmp_path / "nothing-here") == []
 
 
 def test_sigterm_stops_the_flights_under_way_like_ctrl_c(tmp_path):

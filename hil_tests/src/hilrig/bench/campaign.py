@@ -324,20 +324,46 @@ def peak_speed(rows) -> float | None:
     return round(max(speeds), 3) if speeds else None
 
 
-def brakes(rows, t3_times) -> list[dict]:
-    """For each decided approach (its TRIGGER 3 at ``t3_times``, simulated seconds): the true speed at
-    TRIGGER 3, the distance flown from there until the drone stopped (forward speed under 0.05 m/s) and
-    the LIDAR's true distance then (``stop_m``; the Nano's safety distance is 0.60 m)."""
+def brakes(flight_dir: pathlib.Path) -> list[dict]:
+    """Each brake for a decision, from the flight log's true poses (mission time): when the mission began
+    braking (TRIGGER 3 received), the true speed (m/s) and the LIDAR's true distance (m) then beside the
+    TRIGGER's measured one (cm: the older the reading, the larger the gap), the distance flown until the
+    drone stopped (forward motion under 5 mm in 0.1 s) and the LIDAR's true distance then (``stop_m``;
+    the Nano's safety distance is 0.60 m)."""
+    truth, starts, measured = [], [], None
+    try:
+        with open(flight_dir / "flight.jsonl", encoding="utf-8") as f:
+            for line in f:
+                r = json.loads(line)
+                if r.get("kind") == "truth" and r.get("pose") and r.get("t") is not None:
+                    truth.append((r["t"], r["pose"]["x"], r["pose"].get("lidar_m")))
+                elif r.get("kind") == "log" and r.get("what") == "trigger":
+                    measured = r["data"].get("measured_cm")
+                elif r.get("kind") == "log" and r.get("what") == "state" and r["data"].get("to") == "BRAKE_FOR_DECISION":
+                    starts.append((r["t"], measured))
+    except (OSError, json.JSONDecodeError, KeyError, TypeError):
+        return []
     out = []
-    for t3 in t3_times:
-        after = [r for r in rows if r["t"] >= t3 and r.get("vx") is not None]
-        if not after:
+    for t0, cm in starts:
+        i = next((k for k, row in enumerate(truth) if row[0] >= t0), None)
+        if i is None:
             continue
-        stop = next((r for r in after if r["vx"] < 0.05), None)
+        before = next((row for row in reversed(truth[:i]) if row[0] <= t0 - 0.1), truth[0])
+        t, x, lidar = truth[i]
+        speed = (x - before[1]) / (t - before[0]) if t > before[0] else 0.0
+        stop = None
+        for k in range(i, len(truth)):
+            later = next((row for row in truth[k:] if row[0] >= truth[k][0] + 0.1), None)
+            if later is None:
+                break
+            if later[1] - truth[k][1] < 0.005:
+                stop = truth[k]
+                break
         if stop is None:
             continue
-        out.append({"t3_s": round(t3, 2), "speed_m_s": round(after[0]["vx"], 3),
-                    "brake_m": round(stop["x"] - after[0]["x"], 3), "stop_m": round(stop["lidar_m"], 3)})
+        out.append({"t3_s": round(t, 2), "speed_m_s": round(speed, 3),
+                    "lidar_at_t3_m": None if lidar is None else round(lidar, 3), "measured_cm": cm,
+                    "brake_m": round(stop[1] - x, 3), "stop_m": None if stop[2] is None else round(stop[2], 3)})
     return out
 
 
@@ -404,19 +430,21 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         frames = []
         thresholds = flown_thresholds(flight_dir) or [150, 135, 120]   # what the Nano flew (SET_CONFIG)
         decided = {f["cycle"] for f in c["frames"] if f["index"] == 3}
-        t3_times = []
         for f, rec in zip(c["frames"], flown.summary.get("frames", [])):
             if f["cycle"] not in decided:
                 continue
             threshold = thresholds[f["index"] - 1]
             trigger_s = (rec["timestamp_ms"] - rec["error_ms"]) / 1000.0
-            if f["index"] == 3:
-                t3_times.append(trigger_s)
             paper = _true_distance_at(rows, trigger_s - spec.latency_ms / 1000.0)
-            # ours_cm: the frame this flight analysed (whatever its selection); paper_cm: the newest frame's
-            frames.append({"error_ms": f["error_ms"], "ours_cm": None if f["true_cm_at_capture"] is None
-                           else round(abs(f["true_cm_at_capture"] - threshold), 1),
-                           "paper_cm": None if paper is None else round(abs(paper - threshold), 1)})
+            # ours_cm: the frame this flight analysed (whatever its selection); paper_cm: the newest frame's;
+            # seen_minus_measured_cm: how much farther the analysed frame shows the obstacle than the LIDAR
+            # distance the vision is given with it (the selection's timing and the Nano's filter lag together)
+            seen = f["true_cm_at_capture"]
+            frames.append({"index": f["index"], "error_ms": f["error_ms"],
+                           "ours_cm": None if seen is None else round(abs(seen - threshold), 1),
+                           "paper_cm": None if paper is None else round(abs(paper - threshold), 1),
+                           "seen_minus_measured_cm": None if seen is None or f.get("measured_cm") is None
+                           else round(seen - f["measured_cm"], 1)})
         refuse = all(not o.free_sides for o in sc.obstacles[:1])   # no way past: the flight must stop before it
         result.update({
             "outcome": c["outcome"], "reason": c["reason"], "goal_reached": c["outcome"] == "goal reached",
@@ -425,7 +453,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
             "mission_time_s": _mission_time(rows), "frames": frames, "states": c["states"],
             "path": [(round(r["x"], 3), round(r["y"], 3)) for r in rows[::10]],
             "thresholds_cm": flown_thresholds(flight_dir),
-            "peak_speed_m_s": peak_speed(rows), "brakes": brakes(rows, t3_times),
+            "peak_speed_m_s": peak_speed(rows), "brakes": brakes(flight_dir),
             "safety_events": count_logged(flight_dir, "safety"),
         })
         if spec.fault:
@@ -699,8 +727,9 @@ def sweep_table(results) -> str:
     collisions, the speed the drone reached, the braking from TRIGGER 3, the trigger frames' distance errors."""
     lines = ["| selection | cruise (m/s) | flights | as asked | share | collisions | SAFETY | peak speed (m/s), "
              "median | speed at T3 (m/s) | brake from T3 (m), max | stopped at (m), min | thresholds (cm) | "
-             "frame distance error (cm), median / max | match error (ms), median |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "frame distance error (cm), median / max | frame minus its LIDAR reading (cm), median | "
+             "match error (ms), median |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (sel, v), rs in sorted(sweep_points(results).items(), key=lambda kv: (list(SELECTIONS).index(kv[0][0])
                                                                                if kv[0][0] in SELECTIONS else 9,
                                                                                kv[0][1])):
@@ -709,6 +738,8 @@ def sweep_table(results) -> str:
         br = [b for r in rs for b in r.get("brakes", [])]
         frame_cm = [f["ours_cm"] for r in rs for f in r.get("frames", []) if f["ours_cm"] is not None]
         errs = [abs(f["error_ms"]) for r in rs for f in r.get("frames", [])]
+        seen = [f["seen_minus_measured_cm"] for r in rs for f in r.get("frames", [])
+                if f.get("seen_minus_measured_cm") is not None]
         flown = sorted({"/".join(map(str, r["thresholds_cm"])) for r in rs if r.get("thresholds_cm")})
         lines.append(
             f"| {sel} | {v:g} | {len(rs)} | {ok} | {100.0 * ok / len(rs):.0f} % | "
@@ -716,7 +747,8 @@ def sweep_table(results) -> str:
             f"{_med([b['speed_m_s'] for b in br], '%.2f')} | "
             f"{'%.2f' % max(b['brake_m'] for b in br) if br else '-'} | "
             f"{'%.2f' % min(b['stop_m'] for b in br) if br else '-'} | {', '.join(flown) or '-'} | "
-            f"{_med(frame_cm)} / {'%.1f' % max(frame_cm) if frame_cm else '-'} | {_med(errs, '%.0f')} |")
+            f"{_med(frame_cm)} / {'%.1f' % max(frame_cm) if frame_cm else '-'} | {_med(seen, '%+.1f')} | "
+            f"{_med(errs, '%.0f')} |")
     return "\n".join(lines)
 
 
@@ -922,8 +954,11 @@ def main(argv=None) -> int:
                     f" {args.trials} trials per case at each speed): 'as asked' as above, per frame selection and "
                     "commanded cruise speed. Peak speed: the drone's highest true forward speed; speed at T3 and "
                     "the brake: from TRIGGER 3 until the forward speed fell under 0.05 m/s, and the LIDAR's true "
-                    "distance then (the Nano's safety distance is 0.60 m); frame distance error: the true distance of "
-                    "each trigger frame analysed minus its threshold.", "", sweep_table(results), "",
+                    "distance then (the Nano's safety distance is 0.60 m); SAFETY: the Nano's SAFETY messages logged; "
+                    "frame distance error: the true distance of each trigger frame analysed against its threshold; "
+                    "frame minus its LIDAR reading: how much farther the frame shows the obstacle than the distance "
+                    "the vision is given with it (the selection's timing plus the lag of the Nano's reading); match "
+                    "error: the ground station's estimate of the frame's capture time against the trigger's.", "", sweep_table(results), "",
                     f"**{sweep_line(results)}** (up to that speed every speed flown had >= "
                     f"{100 * SWEEP_SUCCESS:.0f} % of its flights as asked; with fewer than 20 flights a point, that "
                     "is all of them).", "", f"![speed sweep]({doc.stem}/{sweep_png.name})"]
