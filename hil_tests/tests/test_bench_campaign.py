@@ -391,8 +391,15 @@ def test_the_sweep_reports_the_share_per_selection_and_speed_and_the_highest_spe
     assert [r.split(" | ")[0:2] for r in rows] == [["| ours", "0.3"], ["| ours", "1"], ["| ours", "1.5"],
                                                    ["| ours", "2"], ["| paper", "0.3"], ["| paper", "1"],
                                                    ["| paper", "1.5"], ["| paper", "2"]]
-    assert "| ours | 1.5 | 5 | 4 | 80 % | 0 | 1 | 1.35 | 1.35 | 0.75 | 0.80 | 158/143/128 | 2.0 / 2.0 | +3.0 | 10 |" in table
-    assert "| paper | 1 | 5 | 2 | 40 % |" in table
+    assert "| ours | 1.5 | 5 | 0 | 4 | 80 % | 0 | 1 | 1.35 | 1.35 | 0.75 | 0.80 | 158/143/128 | 2.0 / 2.0 | +3.0 | 10 |" in table
+    assert "| paper | 1 | 5 | 0 | 2 | 40 % |" in table
+    # a rig error judges no method: counted apart, out of the share
+    broken = _swept("ours", 0.3, 5) + [dict(_swept("ours", 0.3, 0, n=1)[0], outcome="rig error")]
+    assert "| ours | 0.3 | 5 | 1 | 5 | 100 % |" in campaign.sweep_table(broken)
+    assert campaign.highest_speed(broken, "ours") == 0.3
+    only_broken = _swept("ours", 0.3, 5) + [dict(r, outcome="rig error") for r in _swept("ours", 1.0, 0, n=2)]
+    assert campaign.highest_speed(only_broken, "ours") == 0.3 and "| ours | 1 | 0 | 2 | 0 | - |" in \
+        campaign.sweep_table(only_broken)
     png = campaign.sweep_figure(results, tmp_path / "sweep" / "speed-sweep.png")
     assert png.stat().st_size > 5000
 

@@ -708,15 +708,21 @@ def sweep_points(results) -> dict:
     return points
 
 
+def _flown(rs) -> list[dict]:
+    """The flights that flew: a rig error (the rig could not start or was stopped) judges no method."""
+    return [r for r in rs if r["outcome"] != "rig error"]
+
+
 def highest_speed(results, selection: str, share: float = SWEEP_SUCCESS) -> float | None:
     """The highest commanded speed up to which every speed flown with ``selection`` had at least ``share``
     of its flights as asked (a slower speed that failed ends the count: a lucky point beyond it is not a
-    speed the method flies); None when the slowest one already failed or none was flown."""
+    speed the method flies; so does one with only rig errors, unknown); None when the slowest one already
+    failed or none was flown."""
     points = sweep_points(results)
     best = None
     for v in sorted(v for sel, v in points if sel == selection):
-        rs = points[(selection, v)]
-        if sum(case_ok(r) for r in rs) < share * len(rs):
+        rs = _flown(points[(selection, v)])
+        if not rs or sum(case_ok(r) for r in rs) < share * len(rs):
             break
         best = v
     return best
@@ -725,14 +731,15 @@ def highest_speed(results, selection: str, share: float = SWEEP_SUCCESS) -> floa
 def sweep_table(results) -> str:
     """Per selection and commanded speed: the flights as asked (the share the sweep judges), their goal,
     collisions, the speed the drone reached, the braking from TRIGGER 3, the trigger frames' distance errors."""
-    lines = ["| selection | cruise (m/s) | flights | as asked | share | collisions | SAFETY | peak speed (m/s), "
+    lines = ["| selection | cruise (m/s) | flights | rig errors | as asked | share | collisions | SAFETY | peak speed (m/s), "
              "median | speed at T3 (m/s) | brake from T3 (m), max | stopped at (m), min | thresholds (cm) | "
              "frame distance error (cm), median / max | frame minus its LIDAR reading (cm), median | "
              "match error (ms), median |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for (sel, v), rs in sorted(sweep_points(results).items(), key=lambda kv: (list(SELECTIONS).index(kv[0][0])
-                                                                               if kv[0][0] in SELECTIONS else 9,
-                                                                               kv[0][1])):
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (sel, v), all_rs in sorted(sweep_points(results).items(),
+                                   key=lambda kv: (list(SELECTIONS).index(kv[0][0]) if kv[0][0] in SELECTIONS
+                                                   else 9, kv[0][1])):
+        rs = _flown(all_rs)
         ok = sum(case_ok(r) for r in rs)
         peak = [r["peak_speed_m_s"] for r in rs if r.get("peak_speed_m_s") is not None]
         br = [b for r in rs for b in r.get("brakes", [])]
@@ -742,7 +749,8 @@ def sweep_table(results) -> str:
                 if f.get("seen_minus_measured_cm") is not None]
         flown = sorted({"/".join(map(str, r["thresholds_cm"])) for r in rs if r.get("thresholds_cm")})
         lines.append(
-            f"| {sel} | {v:g} | {len(rs)} | {ok} | {100.0 * ok / len(rs):.0f} % | "
+            f"| {sel} | {v:g} | {len(rs)} | {len(all_rs) - len(rs)} | {ok} | "
+            f"{'%.0f %%' % (100.0 * ok / len(rs)) if rs else '-'} | "
             f"{sum(r['collisions'] for r in rs)} | {sum(r.get('safety_events', 0) for r in rs)} | {_med(peak, '%.2f')} | "
             f"{_med([b['speed_m_s'] for b in br], '%.2f')} | "
             f"{'%.2f' % max(b['brake_m'] for b in br) if br else '-'} | "
@@ -774,13 +782,14 @@ def sweep_figure(results, path) -> pathlib.Path:
     fig, ax = plt.subplots(figsize=(7, 4))
     names = {"ours": "ours (frame matched to the trigger)", "paper": "paper's (newest frame at the TRIGGER)"}
     for sel, colour, dy in (("ours", "tab:blue", 6), ("paper", "tab:orange", -12)):
-        vs = sorted(v for s_, v in points if s_ == sel)
+        vs = sorted(v for s_, v in points if s_ == sel and _flown(points[(s_, v)]))
         if not vs:
             continue
-        shares = [100.0 * sum(case_ok(r) for r in points[(sel, v)]) / len(points[(sel, v)]) for v in vs]
+        flown = {v: _flown(points[(sel, v)]) for v in vs}
+        shares = [100.0 * sum(case_ok(r) for r in flown[v]) / len(flown[v]) for v in vs]
         ax.plot(vs, shares, "o-", color=colour, label=names[sel])
         for v, y in zip(vs, shares):
-            ax.annotate(f"{sum(case_ok(r) for r in points[(sel, v)])}/{len(points[(sel, v)])}", (v, y),
+            ax.annotate(f"{sum(case_ok(r) for r in flown[v])}/{len(flown[v])}", (v, y),
                         textcoords="offset points", xytext=(0, dy), ha="center", fontsize=7, color=colour)
     ax.axhline(100 * SWEEP_SUCCESS, color="grey", ls="--", lw=1, label=f"{100 * SWEEP_SUCCESS:.0f} %")
     ax.set_xlabel("commanded cruise speed (m/s)")
@@ -952,7 +961,8 @@ def main(argv=None) -> int:
         shutil.copyfile(sweep_png, fig_dir / sweep_png.name)
         by_speed = ["", f"Speed sweep ({', '.join(selections)}; cases {', '.join(pathlib.Path(c).stem for c in cases)};"
                     f" {args.trials} trials per case at each speed): 'as asked' as above, per frame selection and "
-                    "commanded cruise speed. Peak speed: the drone's highest true forward speed; speed at T3 and "
+                    "commanded cruise speed, over the flights that flew (rig errors: the rig could not start or "
+                    "was stopped; counted apart). Peak speed: the drone's highest true forward speed; speed at T3 and "
                     "the brake: from TRIGGER 3 until the forward speed fell under 0.05 m/s, and the LIDAR's true "
                     "distance then (the Nano's safety distance is 0.60 m); SAFETY: the Nano's SAFETY messages logged; "
                     "frame distance error: the true distance of each trigger frame analysed against its threshold; "
