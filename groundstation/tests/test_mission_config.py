@@ -314,6 +314,12 @@ def test_the_cruise_flies_at_most_what_the_measured_frame_rate_allows():
     slow = Script()                          # 0.3 m/s is under the limit: nothing changes
     slow.boot_and_fly()
     assert slow.m.cruise_speed == 0.3 and not [e for e in slow.of(LogEvent) if e.kind == "cruise_limited"]
+    # the paper's newest frame is the video's latency old: the limit is the paper's ~0.09 m/s
+    paper = Script(frame_selection="newest")
+    paper.boot_and_fly()
+    assert paper.m.cruise_speed == pytest.approx(max_cruise_speed(frame_period_s=0.04, timing_uncertainty_s=0.4),
+                                                 abs=0.002)
+    assert 0.08 < paper.m.cruise_speed < 0.1
 
 
 def test_a_cruise_the_tilt_cannot_fly_is_refused_by_name():

@@ -171,6 +171,10 @@ class MissionConfig:
     # ~400 ms older than the trigger, so the frames show the scene farther away than their LIDAR
     # distance says; kept to fly the paper's method beside ours (the campaign's --selection paper).
     frame_selection: str = "matched"
+    # With "newest" the frame is as old as the video's latency, not within a frame of the trigger: the
+    # cruise limit from the video (cruise_limit_from_video) then takes this much timing uncertainty,
+    # seconds: the AR.Drone 2.0's ~400 ms, which gives the paper's ~0.09 m/s.
+    newest_frame_age_s: float = 0.4
     # Only to replay logs written before the ground station read the Nano's CONFIG: assume the
     # firmware's factory configuration. Never set for a flight (the preflight would trust a guess).
     assume_factory_nano_config: bool = False

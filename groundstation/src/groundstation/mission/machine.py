@@ -160,12 +160,15 @@ class Mission:
         c = self.cfg
         if not c.cruise_limit_from_video or not self.video_fps or self.video_fps <= 0:
             return
-        limit = max_cruise_speed(frame_period_s=min(5.0, 1.0 / self.video_fps))
+        newest = c.frame_selection == "newest"   # the paper's frames are the video's latency old
+        late = {"timing_uncertainty_s": min(5.0, c.newest_frame_age_s)} if newest else {}
+        limit = max_cruise_speed(frame_period_s=min(5.0, 1.0 / self.video_fps), **late)
         if c.cruise_speed > limit:
             self.cruise_speed = round(limit, 3)
             self.log(out, "cruise_limited", f"cruise {c.cruise_speed:g} m/s is above the {limit:.2f} m/s the video "
                      f"allows at {self.video_fps:.1f} frames/s (each trigger's frame within a quarter of the "
-                     f"spacing): cruising at {self.cruise_speed:g} m/s", fps=round(self.video_fps, 2),
+                     f"spacing{', the newest frame ~%g s old' % c.newest_frame_age_s if newest else ''}): "
+                     f"cruising at {self.cruise_speed:g} m/s", fps=round(self.video_fps, 2),
                      limit=round(limit, 3))
 
     # -- what the handlers use -------------------------------------------------------------------
