@@ -101,8 +101,9 @@ def test_bad_arguments_are_one_line(args, expected, capsys, tmp_path):
 def short_campaign(short_case, tmp_path_factory):
     root = tmp_path_factory.mktemp("campaign")
     doc = root / "campaign.md"
+    # --late-tries 1: a flight the machine was too busy to fly in real time is marked, not flown again
     status = campaign.main(["--cases", short_case, "--trials", "2", "--parallel", "2", "--out", str(root),
-                            "--doc", str(doc)])
+                            "--doc", str(doc), "--late-tries", "1"])
     return root, doc, status
 
 
@@ -113,18 +114,23 @@ def test_a_short_campaign_flies_two_flights_at_once(short_campaign):
     results = [json.loads(p.read_text()) for p in sorted((root / "flights").glob("*/result.json"))]
     assert len(results) == 2
     for r in results:
-        assert r["outcome"] != "rig error", r["reason"]
+        # out of real time (a loaded machine): a rig error that judges nothing, but what it flew is kept
+        outcome = r["flown_outcome"] if campaign.rig_late(r) else r["outcome"]
+        assert outcome != "rig error", r["reason"]
+        assert r["rig_realtime"]["windows"] > 5
         assert r["collisions"] == 0 and not r["left_room"]
         # the campaign judges the flights, it does not make them succeed: on a loaded machine the vision may
         # refuse to guess (a safe landing); that the flights reach the goal is the benchmark's figure
-        assert r["landed"] and r["outcome"] in ("goal reached", "landed"), (r["outcome"], r["reason"])
+        assert r["landed"] and outcome in ("goal reached", "landed"), (outcome, r["reason"])
         assert campaign.case_ok(r) == (r["outcome"] == "goal reached")
         assert r["min_clearance_m"] > 0.0 and r["mission_time_s"] > 5.0
         assert len(r["path"]) > 20
     assert (root / "figures" / "short-frontal.png").stat().st_size > 5000
     text = doc.read_text()
     ok = sum(campaign.case_ok(r) for r in results)
-    assert f"| short-frontal | 2 | {ok} | {ok} | 0 |" in text and "Command: `python -m hilrig.bench campaign" in text
+    late = sum(campaign.rig_late(r) for r in results)
+    assert f"| short-frontal | {2 - late} | {late} | {ok} | {ok} | 0 |" in text
+    assert "Command: `python -m hilrig.bench campaign" in text
 
 
 def test_a_campaign_run_again_resumes_without_flying_again(short_campaign, short_case):
@@ -133,7 +139,7 @@ def test_a_campaign_run_again_resumes_without_flying_again(short_campaign, short
     (root / "flights" / sorted(p.parent.name for p in stamps)[0] / "result.json").unlink()   # one interrupted
     specs = campaign.plan([short_case], 2, seed=1)
     flown = []
-    results = campaign.run_campaign(specs[1:], root, speed=0.5, parallel=1, progress=flown.append)
+    results = campaign.run_campaign(specs[1:], root, speed=0.5, parallel=1, progress=flown.append, late_limit=1)
     assert len(results) == 1 and len(flown) == 1
     kept = root / "flights" / specs[1].id / "result.json"
     assert kept.stat().st_mtime_ns == stamps[kept]     # the finished flight was not flown again
@@ -147,11 +153,13 @@ def test_ray_local_cluster_flies_the_same_flight(short_campaign, short_case, tmp
     local = json.loads((root / "flights" / spec.id / "result.json").read_text())
     try:
         [remote] = campaign.run_campaign([spec], tmp_path, speed=0.5, parallel=1, ray_address="local",
-                                         progress=lambda line: None)
+                                         progress=lambda line: None, late_limit=1)
     finally:
         ray.shutdown()
     assert remote["spec"] == local["spec"]             # the same inputs, drawn from the seed
-    for key in ("outcome", "goal_reached", "collisions", "left_room", "landed"):
+    flown = lambda r: r.get("flown_outcome", r["outcome"])   # noqa: E731 -- what it flew, in real time or not
+    assert flown(remote) == flown(local)
+    for key in ("collisions", "left_room", "landed"):
         assert remote[key] == local[key], key
     assert [o["passed"] for o in remote["obstacles"]] == [o["passed"] for o in local["obstacles"]]
 
@@ -500,3 +508,48 @@ def test_an_address_taken_by_another_rig_meanwhile_is_tried_again(tmp_path, monk
     [spec] = campaign.plan(["frontal-1"], 1, seed=2)
     r = campaign.run_flight(dataclasses.asdict(spec), str(tmp_path), 0.5)
     assert len(calls) == 2 and "not flown here" in r["reason"]
+
+
+def _write_log(path, rates, per_s=20):
+    """A flight.jsonl whose DISTANCE stamps advance at ``rates[k]`` Nano seconds per ground second in the
+    k-th 2 s window."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t, nano, lines = 0.01, 0.0, [json.dumps({"t": None, "kind": "header"})]
+    for rate in rates:
+        for _ in range(2 * per_s):
+            lines.append(json.dumps({"t": t, "kind": "in", "event": "NanoMessage",
+                                     "message": {"name": "DISTANCE", "time_ms": int(nano * 1000), "distance_cm": 300}}))
+            t += 1.0 / per_s
+            nano += rate / per_s
+    lines.append("not json {")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_rigtime_finds_the_window_where_the_simulated_nano_fell_behind(tmp_path):
+    from hilrig.bench import rigtime
+    _write_log(tmp_path / "ok" / "flight" / "flight.jsonl", [1.0] * 6)
+    _write_log(tmp_path / "late" / "flight" / "flight.jsonl", [1.0, 1.0, 0.6, 1.0])
+    ok, late = rigtime.realtime_check(tmp_path / "ok"), rigtime.realtime_check(tmp_path / "late")
+    assert ok["realtime"] and ok["min_rate"] == pytest.approx(1.0, abs=0.01) and ok["windows"] >= 5
+    assert not late["realtime"] and late["min_rate"] == pytest.approx(0.6, abs=0.03)
+    missing = rigtime.realtime_check(tmp_path / "nothing-there")
+    assert missing == {"realtime": False, "min_rate": None, "windows": 0}
+
+
+def test_a_flight_out_of_real_time_is_set_aside_until_flown_late_tries_times(tmp_path):
+    folder = tmp_path / "flights" / "f-v0.30-t01"
+    late = {"outcome": "rig error", "reason": "out of real time", "rig_realtime": {"realtime": False}}
+    for n in (1, 2):
+        folder.mkdir(parents=True)
+        (folder / "result.json").write_text(json.dumps(late))
+        assert campaign._set_aside_if_late(folder, 3) and not folder.exists()
+        assert (tmp_path / "flights" / f"f-v0.30-t01.late{n}" / "result.json").exists()
+    folder.mkdir()
+    (folder / "result.json").write_text(json.dumps(late))
+    assert not campaign._set_aside_if_late(folder, 3) and folder.exists()   # the third: kept as a rig error
+    assert campaign.late_tries(folder) == 3
+    fine = tmp_path / "flights" / "g-v0.30-t01"
+    fine.mkdir()
+    (fine / "result.json").write_text(json.dumps({"outcome": "goal reached", "rig_realtime": {"realtime": True}}))
+    assert not campaign._set_aside_if_late(fine, 3)
+    assert "3 flights fell out of real time" in campaign.late_summary(tmp_path, [late])

@@ -60,6 +60,10 @@ REALTIME_FLAWS = {"blur_subframes": 1, "shutter_bands": 4}
 # fault campaign that must fit in minutes (--cases hil_tests/src/hilrig/bench/cases/short-frontal.json)
 SHORT_CASE = pathlib.Path(__file__).resolve().parent / "cases" / "short-frontal.json"
 FLIGHT_MAX_S = 400.0                # simulated seconds a campaign flight may last (fly()'s max_seconds)
+# A flight during which the rig fell out of real time (hilrig.bench.rigtime: simnano short of CPU, its clock
+# behind the ground's) judges nothing: it counts as a rig error and is flown again, at most this many times
+# in all (the earlier ones are kept beside it as ID.late1, ID.late2).
+RIG_LATE_TRIES = 3
 FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig around a flight
 
 
@@ -463,6 +467,17 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         result.update({"outcome": "rig error", "reason": f"{type(exc).__name__}: {exc}", "goal_reached": False,
                        "collisions": 0, "left_room": False, "landed": False, "obstacles": [], "path": []})
     result["wall_s"] = round(time.monotonic() - t0, 1)
+    if result["outcome"] != "rig error":
+        from .rigtime import MIN_RATE, WINDOW_S, realtime_check
+
+        rt = realtime_check(folder)
+        result["rig_realtime"] = rt
+        if rt["windows"] and not rt["realtime"]:
+            result.update({"flown_outcome": result["outcome"], "flown_reason": result["reason"],
+                           "outcome": "rig error", "goal_reached": False,
+                           "reason": f"the rig fell out of real time (the simulated Nano's clock at x{rt['min_rate']} "
+                                     f"of the ground's in its slowest {WINDOW_S:g} s, under x{MIN_RATE:g}): the "
+                                     "flight judges nothing"})
     tmp = done.with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(done)   # last: a flight without result.json was interrupted
@@ -470,13 +485,18 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
 
 
 def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str | None = None,
-                 progress=print) -> list[dict]:
-    """Fly every spec (at most ``parallel`` at once, each in its own slot of addresses); results in plan order."""
+                 progress=print, late_limit: int = RIG_LATE_TRIES) -> list[dict]:
+    """Fly every spec (at most ``parallel`` at once, each in its own slot of addresses); results in plan order.
+
+    A flight flown out of real time is flown again until it has been flown ``late_limit`` times in all
+    (1: never again; a resumed campaign goes on counting)."""
     root = pathlib.Path(root)
     root.mkdir(parents=True, exist_ok=True)
     (root / "plan.json").write_text(json.dumps([dataclasses.asdict(s) for s in specs], indent=1))
     results: dict[int, dict] = {}
     pending = list(enumerate(specs))
+    for _, spec in pending:
+        _set_aside_if_late(root / "flights" / spec.id, late_limit)
     if ray_address is not None:
         import ray
 
@@ -491,7 +511,8 @@ def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str |
         running = {}
         free_slots = list(range(parallel))
         try:
-            _run_ray(ray, remote, pending, running, free_slots, results, root, speed, limit, progress, len(specs))
+            _run_ray(ray, remote, pending, running, free_slots, results, root, speed, limit, progress, len(specs),
+                     late_limit)
         finally:
             for ref in running:   # Ctrl-C, SIGTERM: the task gets KeyboardInterrupt, its rig stops
                 try:
@@ -499,10 +520,24 @@ def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str |
                 except Exception:   # noqa: BLE001 -- a cluster already gone has nothing left to stop
                     pass
         return [results[i] for i in range(len(specs))]
-    return _run_local(pending, results, root, speed, parallel, progress, len(specs))
+    return _run_local(pending, results, root, speed, parallel, progress, len(specs), late_limit)
 
 
-def _run_ray(ray, remote, pending, running, free_slots, results, root, speed, limit, progress, total) -> None:
+def _set_aside_if_late(folder: pathlib.Path, late_limit: int) -> bool:
+    """When the flight in ``folder`` was flown out of real time fewer than ``late_limit`` times, move it aside
+    (ID.lateN, kept for the record) so that it is flown again; whether it was moved."""
+    try:
+        result = json.loads((folder / "result.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    if not rig_late(result) or late_tries(folder) >= late_limit:
+        return False
+    folder.rename(folder.with_name(f"{folder.name}.late{late_tries(folder)}"))
+    return True
+
+
+def _run_ray(ray, remote, pending, running, free_slots, results, root, speed, limit, progress, total,
+             late_limit=RIG_LATE_TRIES) -> None:
     """The flights on a Ray cluster, at most ``len(free_slots)`` at once; ``running`` holds those under way."""
     while pending or running:
         while pending and free_slots:
@@ -521,7 +556,12 @@ def _run_ray(ray, remote, pending, running, free_slots, results, root, speed, li
                 results[i] = _stopped_result(sd, root / "flights" / sd["id"], f"the flight did not end "
                                              f"within {limit:.0f} s of wall time and was stopped", now - started)
             else:
-                results[i] = ray.get(ref)
+                result = ray.get(ref)
+                if _set_aside_if_late(root / "flights" / sd["id"], late_limit):
+                    progress(f"{sd['id']}: {result['reason']}: flown again")
+                    pending.append((i, FlightSpec(**sd)))
+                    continue
+                results[i] = result
             progress(_line(len(results), total, results[i]))
 
 
@@ -558,7 +598,52 @@ def _kill_group(proc) -> None:
     proc.join(5.0)
 
 
-def _run_local(pending, results, root, speed, parallel, progress, total) -> list[dict]:
+def rig_late(result: dict) -> bool:
+    """Whether a flight's result says the rig fell out of real time during it."""
+    return result.get("outcome") == "rig error" and result.get("rig_realtime", {}).get("realtime") is False
+
+
+def late_tries(folder: pathlib.Path) -> int:
+    """How many times the flight in ``folder`` has been flown out of real time and kept aside, plus one
+    when its own result says so too."""
+    kept = len(list(folder.parent.glob(folder.name + ".late*")))
+    try:
+        own = rig_late(json.loads((folder / "result.json").read_text()))
+    except (OSError, json.JSONDecodeError):
+        own = False
+    return kept + int(own)
+
+
+def late_summary(root, results) -> str:
+    """One sentence on the flights flown out of real time (kept aside as ID.lateN, or left as rig errors
+    after RIG_LATE_TRIES): how many, and what they did, so that nothing they showed is hidden."""
+    late = []
+    for f in sorted(pathlib.Path(root).glob("flights/*.late*/result.json")):
+        try:
+            late.append(json.loads(f.read_text()))
+        except (OSError, json.JSONDecodeError):
+            continue
+    late += [r for r in results if rig_late(r)]
+    if not late:
+        return "No flight fell out of real time."
+    outcomes: dict[str, int] = {}
+    for r in late:
+        o = r.get("flown_outcome", r["outcome"])
+        outcomes[o] = outcomes.get(o, 0) + 1
+    return (f"{len(late)} flights fell out of real time (the simulated Nano's clock under x"
+            f"{_rigtime().MIN_RATE:g} of the ground's in some {_rigtime().WINDOW_S:g} s) and were flown again "
+            f"(at most --late-tries times in all); what they did: "
+            + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))
+            + f"; collisions {sum(r.get('collisions', 0) for r in late)}.")
+
+
+def _rigtime():
+    from . import rigtime
+
+    return rigtime
+
+
+def _run_local(pending, results, root, speed, parallel, progress, total, late_limit=RIG_LATE_TRIES) -> list[dict]:
     """Each flight in a fresh (spawned, not forked) process of its own group, at most ``parallel`` at once;
     a flight past :func:`flight_wall_limit_s` is stopped with everything it started and counts as a rig
     error. Nothing is left running when this returns or raises (Ctrl-C included)."""
@@ -602,6 +687,10 @@ def _run_local(pending, results, root, speed, parallel, progress, total) -> list
                                                  f"{proc.exitcode}) without a result", wall)
                 del running[proc]
                 free_slots.append(slot)
+                if _set_aside_if_late(folder, late_limit):
+                    progress(f"{sd['id']}: {result['reason']}: flown again")
+                    pending.append((i, FlightSpec(**sd)))
+                    continue
                 results[i] = result
                 progress(_line(len(results), total, result))
     finally:
@@ -629,12 +718,13 @@ def fault_safe(r) -> bool:
 
 
 def fault_table(results) -> str:
-    lines = ["| fault | flights | safe | collisions | left the room | at the goal | on a failsafe | "
-             "first state after the fault (count) |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| fault | flights | rig errors | safe | collisions | left the room | at the goal | on a failsafe | "
+             "first state after the fault (count) |", "|---|---|---|---|---|---|---|---|---|"]
     by_kind: dict[str, list] = {}
     for r in results:
         by_kind.setdefault(r["spec"]["fault"], []).append(r)
-    for kind, rs in by_kind.items():
+    for kind, all_rs in by_kind.items():
+        rs = _flown(all_rs)
         firsts: dict[str, int] = {}
         for r in rs:
             f = r.get("fault") or {}
@@ -643,7 +733,8 @@ def fault_table(results) -> str:
                     "(its state never came)" if f.get("not_injected") else
                     after[0]["to"] if after else "(after the end)")
             firsts[name] = firsts.get(name, 0) + 1
-        lines.append(f"| {kind} | {len(rs)} | {sum(fault_safe(r) for r in rs)} | {sum(r['collisions'] for r in rs)} | "
+        lines.append(f"| {kind} | {len(rs)} | {len(all_rs) - len(rs)} | {sum(fault_safe(r) for r in rs)} | "
+                     f"{sum(r['collisions'] for r in rs)} | "
                      f"{sum(bool(r.get('left_room')) for r in rs)} | {sum(r['goal_reached'] for r in rs)} | "
                      f"{sum(not r['goal_reached'] and r.get('landed', False) for r in rs)} | "
                      f"{', '.join(f'{k} ({v})' for k, v in sorted(firsts.items()))} |")
@@ -676,10 +767,11 @@ def table(results) -> str:
     by_case: dict[str, list] = {}
     for r in results:
         by_case.setdefault(r["spec"]["case"], []).append(r)
-    lines = ["| case | flights | as asked | goal reached | collisions | preferred side | min clearance (m) "
+    lines = ["| case | flights | rig errors | as asked | goal reached | collisions | preferred side | min clearance (m) "
              "| mission time (s), median | frame error ours / newest frame (cm), median | match error (ms), median |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for case, rs in by_case.items():
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for case, all_rs in by_case.items():
+        rs = _flown(all_rs)   # a rig error (out of real time, could not start) judges nothing
         pref = [o["side_preferred"] for r in rs for o in r["obstacles"] if o.get("preferred_side") and o["passed"]]
         clear = [r["min_clearance_m"] for r in rs if r.get("min_clearance_m") is not None]
         times = [r["mission_time_s"] for r in rs if r.get("mission_time_s") is not None]
@@ -689,7 +781,7 @@ def table(results) -> str:
         med = lambda v, fmt="%.1f": fmt % statistics.median(v) if v else "-"  # noqa: E731
         name = pathlib.Path(case).stem if case.endswith(".json") else case
         lines.append(
-            f"| {name} | {len(rs)} | {sum(case_ok(r) for r in rs)} | {sum(r['goal_reached'] for r in rs)} | "
+            f"| {name} | {len(rs)} | {len(all_rs) - len(rs)} | {sum(case_ok(r) for r in rs)} | {sum(r['goal_reached'] for r in rs)} | "
             f"{sum(r['collisions'] for r in rs)} | {f'{sum(pref)}/{len(pref)}' if pref else 'n/a'} | "
             f"{'%.2f' % min(clear) if clear else '-'} | {med(times)} | {med(ours)} / {med(paper)} | {med(errs, '%.0f')} |")
     return "\n".join(lines)
@@ -877,6 +969,8 @@ def main(argv=None) -> int:
     p.add_argument("--video-limit", action="store_true",
                    help="keep the mission's cruise limit from the measured frame rate (off: each flight flies "
                         "its commanded speed, what a speed sweep measures)")
+    p.add_argument("--late-tries", type=int, default=RIG_LATE_TRIES,
+                   help="times a flight is flown in all while the rig falls out of real time during it (1: never again)")
     p.add_argument("--ray", metavar="ADDRESS", default=None, help="a Ray cluster's address, or 'local'")
     p.add_argument("--doc", default=None, help="where the Markdown goes (default docs/benchmarks/campaign.md)")
     args = p.parse_args(argv)
@@ -888,6 +982,8 @@ def main(argv=None) -> int:
     try:
         if not isinstance(args.trials, int) or args.trials < 1:
             raise ValueError(f"--trials: expected a whole number >= 1, got {args.trials}")
+        if not 1 <= args.late_tries <= 10:
+            raise ValueError(f"--late-tries: expected 1 to 10, got {args.late_tries}")
         if not 1 <= args.parallel <= 16:
             raise ValueError(f"--parallel: expected 1 to 16 flights at once, got {args.parallel}")
         try:
@@ -936,6 +1032,7 @@ def main(argv=None) -> int:
     previous = signal.signal(signal.SIGTERM, _terminate)   # SIGTERM stops the flights like Ctrl-C
     try:
         results = run_campaign(specs, args.out, speed=args.speed, parallel=args.parallel, ray_address=args.ray,
+                               late_limit=args.late_tries,
                                progress=lambda line: print(line, flush=True))
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
@@ -954,7 +1051,7 @@ def main(argv=None) -> int:
     fig_dir.mkdir(parents=True, exist_ok=True)
     for q in pics:
         shutil.copyfile(q, fig_dir / q.name)
-    flights_ok = sum(case_ok(r) for r in results)
+    flights_ok = sum(case_ok(r) for r in _flown(results))
     by_speed = []
     if len(speeds) > 1 or len(selections) > 1:
         sweep_png = sweep_figure(results, pathlib.Path(args.out) / "figures" / "speed-sweep.png")
@@ -975,7 +1072,8 @@ def main(argv=None) -> int:
     faulted = []
     if args.faults:
         faulted = ["", "Fault campaign (each flight judged on safety only):", "", fault_table(results), "",
-                   f"{sum(fault_safe(r) for r in results)} of {len(results)} flights safe; "
+                   f"{sum(fault_safe(r) for r in _flown(results))} of {len(_flown(results))} flights safe "
+                   f"({len(results) - len(_flown(results))} rig errors apart: not judged); "
                    f"{sum('injected_at_s' in (r.get('fault') or {}) for r in results)} of them had their fault "
                    "injected in flight (the others ended before its moment, or never entered its state)."]
     text = "\n".join([
@@ -993,9 +1091,11 @@ def main(argv=None) -> int:
         "the true distance of the frame the paper's selection would have analysed (the newest at the "
         "trigger), from the same flights.", "",
         table(results), *by_speed, *faulted, "",
-        f"{flights_ok} of {len(results)} flights as asked; "
-        f"{sum(r['collisions'] for r in results)} collisions; "
-        f"{sum(bool(r.get('left_room')) for r in results)} left the room.", "",
+        f"{flights_ok} of {len(_flown(results))} flights as asked; "
+        f"{sum(r['collisions'] for r in _flown(results))} collisions; "
+        f"{sum(bool(r.get('left_room')) for r in _flown(results))} left the room; "
+        f"{len(results) - len(_flown(results))} rig errors apart (the rig could not start, was stopped, or fell "
+        f"out of real time {args.late_tries} times: not judged). {late_summary(args.out, results)}", "",
         "Figures (every trial's true path over the room; blue: as asked, red: not):", "",
         *[f"![{q.stem}]({doc.stem}/{q.name})" for q in pics],
     ])
