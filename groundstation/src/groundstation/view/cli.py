@@ -52,8 +52,25 @@ def view_wanted(args, *, default: bool = True) -> bool:
 
 
 def start_server(args, view: FlightView, *, player=None, out=sys.stdout) -> ViewServer:
-    """Start the dashboard for ``view`` as the arguments say and print its URL."""
-    from .server import ViewServer, is_loopback, new_token
+    """Start the dashboard for ``view`` (on a thread of this process: a replay) as the arguments
+    say and print its URL."""
+    from .server import ViewServer
+
+    return _start(args, lambda host, port, token: ViewServer(view, host=host, port=port, token=token,
+                                                             player=player).start(), out=out)
+
+
+def start_process(args, runner, folder, *, out=sys.stdout) -> ViewProcess:
+    """Start the live dashboard of ``runner``'s flight in a process of its own as the arguments say
+    and print its URL."""
+    from .process import ViewProcess
+
+    return _start(args, lambda host, port, token: ViewProcess(runner, folder, host=host, port=port,
+                                                              token=token).start(), out=out)
+
+
+def _start(args, make, *, out):
+    from .server import is_loopback, new_token
 
     address = args.view_address
     token = None if is_loopback(address) else new_token()
@@ -64,7 +81,7 @@ def start_server(args, view: FlightView, *, player=None, out=sys.stdout) -> View
     error = None
     for port in ports:
         try:
-            server = ViewServer(view, host=address, port=port, token=token, player=player).start()
+            server = make(address, port, token)
             break
         except GroundStationError as exc:
             error = exc
@@ -78,20 +95,18 @@ def start_server(args, view: FlightView, *, player=None, out=sys.stdout) -> View
 
 
 def open_flight_view(args, runner, folder, *, out=sys.stdout):
-    """Start the live dashboard of ``runner``'s flight (None with --no-view); stop it with ``stop()``."""
+    """Start the live dashboard of ``runner``'s flight (None with --no-view), in a process of its own
+    (:class:`~groundstation.view.process.ViewProcess`); stop it with ``stop()``."""
     if not view_wanted(args):
         return None
-    from .wiring import attach
-    from .model import FlightView
-
-    return start_server(args, attach(FlightView(folder=folder), runner), out=out)
+    return start_process(args, runner, folder, out=out)
 
 
 @contextlib.contextmanager
 def flight_view(args, runner, folder, *, out=sys.stdout):
     """Serve the live dashboard of ``runner``'s flight while the block runs (nothing with --no-view).
 
-    Yields the :class:`ViewServer` or None."""
+    Yields the :class:`~groundstation.view.process.ViewProcess` or None."""
     server = open_flight_view(args, runner, folder, out=out)
     try:
         yield server

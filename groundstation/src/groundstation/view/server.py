@@ -12,10 +12,11 @@ flight per browser. A slow browser misses frames; nothing queues up for it, and 
 are skipped while its socket's buffer is full. A page whose tab is hidden says so
 (``{"type": "video", "on": false}``) and gets no video until it is shown again.
 
-What the page costs the flight is kept small (docs/benchmarks/dashboard.md): the video goes at most
-10 frames a second at 320 pixels wide (what an operator needs to see where the drone goes; the
-decoder's picture is taken as it is, never decoded again), the server's thread runs at a lower CPU
-priority than the flight's, and while the flight's vision works on a trigger's frame (from the
+What the page costs the flight is kept small (docs/benchmarks/dashboard.md): for a live flight
+this server runs in a process of its own (:class:`~groundstation.view.process.ViewProcess`; on a
+thread of the flight's process its work held the interpreter's lock the runner needed), the video
+goes at the drone's rate to a browser that keeps up, 320 pixels wide (what an operator needs to see
+where the drone goes; the decoder's picture is taken as it is, never decoded again), and while the flight's vision works on a trigger's frame (from the
 TRIGGER until its frame is analysed, and for frame 3 until the decision) the server sends
 nothing: no video, no state, no pictures, and the page shows "vision at work" -- the video's
 latency and the analysis of held video at each trigger, so that the frame's arrival and the
@@ -54,7 +55,7 @@ from .cli import DEFAULT_PORT
 log = logging.getLogger(__name__)
 
 STATE_PERIOD_S = 0.1           # 10 state updates a second (the rate; most of a browser's cost is painting them)
-VIDEO_FPS = 10.0               # at most this many video frames a second to a browser (the drone sends 15 or 30)
+VIDEO_FPS = 60.0               # a cap only: the AR.Drone sends 15 or 30 a second, all go to a browser that keeps up
 VIDEO_WIDTH = 320              # video frames are scaled down to this width (pixels) before JPEG encoding
 QUIET_POLL_S = 0.05            # while the vision works, the pumps look this often whether it is done
 SERVER_NICE = 5                # the server's thread is this much nicer than the flight's (Linux: per thread)
@@ -164,6 +165,7 @@ class ViewServer:
         self._jpeg = (0, None)     # (frame seq, bytes)
         self._next_frame_at = 0.0  # monotonic time before which no new frame is encoded
         self._quiet = False        # the vision is at work: the pumps hold
+        self.on_quiet = None       # on_quiet(working), on the server's thread, when that changes
         self._pictures: dict = {}  # (slot, version) -> bytes
         self._index = None
 
@@ -501,6 +503,8 @@ class ViewServer:
                 if working == self._quiet:
                     continue
                 self._quiet = working
+                if self.on_quiet is not None:
+                    self.on_quiet(working)
                 if working:
                     started = time.monotonic()
                     self.counters["quiet_windows"] += 1
