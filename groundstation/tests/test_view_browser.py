@@ -544,8 +544,9 @@ def test_while_the_vision_works_the_server_sends_nothing_and_a_hidden_page_gets_
         finally:
             stop.set()
             feeder.join(2)
-    # 50 frames a second come in; at most 10 a second go out, scaled to 320 pixels wide
-    assert 5 <= len(before["frames"]) <= 12 and before["states"] >= 5
+    # 50 frames a second come in; a browser that keeps up gets them at that rate (the cap is 60 a
+    # second), each scaled to 320 pixels wide; more than the 10 a second of an earlier version
+    assert len(before["frames"]) > 12 and before["states"] >= 5
     # the first state whole, then only what changed (the flight's description never does here)
     assert before["parts"][0][0] is False and {"flight", "lidar", "nav", "top"} <= before["parts"][0][1]
     assert all(delta and "flight" not in parts and "t" in parts for delta, parts in before["parts"][1:])

@@ -152,9 +152,10 @@ class VisionMeter:
 
 def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None, shots=None,
              stop_after: float | None = None) -> dict:
-    """One flight with the dashboard served; ``browser``: a Playwright browser to show it in;
+    """One flight with the dashboard served as ``groundstation fly`` serves it (its own process,
+    :class:`groundstation.view.ViewProcess`); ``browser``: a Playwright browser to show it in;
     ``stop_after``: mission seconds after the decision when the flight is told to land."""
-    from groundstation.view import FlightView, ViewServer, attach
+    from groundstation.view import ViewProcess
 
     from ..closedloop import fly
 
@@ -163,10 +164,10 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
 
     def on_runner(runner, rig):
         box["meter"] = VisionMeter(runner.analyzer)
-        view = attach(FlightView(folder=folder), runner)
-        box["server"] = ViewServer(view, port=0).start()
-        box["meter"].probe = lambda: box["server"]._quiet   # noqa: SLF001 - was the page held?
+        box["server"] = ViewProcess(runner, folder, port=0).start()
+        box["meter"].probe = lambda: box["server"].quiet    # was the page held?
         box["runner"] = runner
+        box["runner_tid"] = threading.get_native_id()      # fly() runs the runner on this thread
         started.set()
 
     def flight():
@@ -183,7 +184,7 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
     started.wait(120)
     page = None
     drawn = busy = 0
-    server_cpu = None
+    server_cpu = side_cpu = sched0 = sched1 = None
     try:
         if browser is not None and "server" in box:
             page = browser.new_page(viewport=VIEWPORT)
@@ -195,6 +196,9 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
             runner = box.get("runner")
             if runner is None:
                 continue
+            sched = _task_sched(box["runner_tid"]) if runner.finished is None else None
+            if sched is not None:
+                sched0, sched1 = sched0 or sched, sched
             if stop_after is not None and stop_at is None and box["meter"].decisions:
                 stop_at = runner.now() + stop_after
             if stop_at is not None and runner.now() >= stop_at:
@@ -214,7 +218,9 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
         if page is not None:
             page.close()
         if "server" in box:
-            server_cpu = _thread_cpu_s(box["server"])
+            server_cpu = _process_cpu_s(box["server"].pid)
+            side_cpu = sum(_task_sched(t.native_id)[0] for t in box["server"]._threads  # noqa: SLF001
+                           if t.native_id is not None and _task_sched(t.native_id)) / 1e9
             box["server"].stop()
     if "error" in box:
         raise box["error"]
@@ -224,8 +230,48 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
     counters = dict(box["server"].counters)
     return {"ok": bool(box["meter"].decisions), "outcome": result.checks.get("outcome"),
             "wall_s": time.monotonic() - t0, "cpu_s": _cpu_s() - cpu0, "after_frame3_ms": _after_frame3_ms(folder),
-            "vision": box["meter"].decisions, "reference": reference, "periods_ms": periods, "frames_drawn": drawn, "busy_seen": busy,
-            "server": counters, "server_cpu_s": server_cpu, "browser_cpu_s": _children_cpu_s() - chrome0}
+            "vision": box["meter"].decisions, "reference": reference, "periods_ms": periods, "frames_drawn": drawn,
+            "busy_seen": busy, "server": counters, "server_cpu_s": server_cpu, "side_cpu_s": side_cpu,
+            "published": box["server"].published, "video": _video_rates(folder, speed),
+            "runner_wait_ms": ((sched1[1] - sched0[1]) / 1e6 / (sched1[2] - sched0[2])
+                               if sched0 is not None and sched1[2] > sched0[2] else None),
+            "browser_cpu_s": _children_cpu_s() - chrome0}
+
+
+def _video_rates(folder: pathlib.Path, speed: float):
+    """``(frames the drone sent, wall seconds)`` over the flight, from its Tick records."""
+    first = last = None
+    with open(folder / "flight.jsonl", encoding="utf-8") as f:
+        for line in f:
+            if '"Tick"' in line:
+                rec = json.loads(line)
+                if rec.get("event") == "Tick" and isinstance(rec.get("video_frames"), int):
+                    first = first or (rec["t"], rec["video_frames"])
+                    last = (rec["t"], rec["video_frames"])
+    if first is None or last[0] <= first[0]:
+        return None
+    return last[1] - first[1], (last[0] - first[0]) / speed
+
+
+def _task_sched(tid):
+    """``(ns on a CPU, ns waiting for one, times it ran)`` of thread ``tid`` of this process, or None."""
+    try:
+        with open(f"/proc/self/task/{tid}/schedstat", encoding="ascii") as f:
+            return tuple(int(v) for v in f.read().split()[:3])
+    except (OSError, ValueError):
+        return None
+
+
+def _process_cpu_s(pid):
+    """CPU seconds used so far by process ``pid`` (all its threads), or None."""
+    if pid is None:
+        return None
+    try:
+        with open(f"/proc/{pid}/stat", encoding="utf-8", errors="replace") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / CLK_TCK
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def reference_decision(folder: pathlib.Path, repeats: int = 2):
@@ -256,17 +302,6 @@ def reference_decision(folder: pathlib.Path, repeats: int = 2):
         if best is None or d["cpu_ms"] < best["cpu_ms"]:
             best = d
     return best
-
-
-def _thread_cpu_s(server):
-    th = getattr(server, "_thread", None)
-    if th is None or th.native_id is None:
-        return None
-    try:
-        with open(f"/proc/self/task/{th.native_id}/schedstat", encoding="ascii") as f:
-            return int(f.read().split()[0]) / 1e9
-    except (OSError, ValueError):
-        return None
 
 
 def _past_decision(runner) -> bool:
@@ -398,6 +433,10 @@ def main(argv=None) -> int:
                 "states": sum(r["server"]["states_sent"] for r in rs),
                 "quiet_s": sum(r["server"].get("quiet_s", 0.0) for r in rs),
                 "server_cpu": [r["server_cpu_s"] / r["wall_s"] * 100 if r["server_cpu_s"] is not None else None for r in rs],
+                "side_cpu": [r["side_cpu_s"] / r["wall_s"] * 100 if r["side_cpu_s"] is not None else None for r in rs],
+                "runner_wait": [r["runner_wait_ms"] for r in rs],
+                "drone_fps": [r["video"][0] / r["video"][1] if r["video"] else None for r in rs],
+                "sent_fps": [r["server"]["frames_sent"] / r["video"][1] if r["video"] else None for r in rs],
                 "browser_cpu": [r["browser_cpu_s"] / r["wall_s"] * 100 for r in rs],
                 "encode_ms": (1000.0 * sum(r["server"]["encode_s"] for r in rs) /
                               max(1, sum(r["server"]["frames_encoded"] for r in rs)))}
@@ -413,9 +452,11 @@ def main(argv=None) -> int:
 
     lines = [
         "| dashboard | flights (decided) | decision after frame 3, wall (ms) | its CPU time (ms) | waiting for a CPU (ms) "
-        "| tick period (ms) | tick jitter sd (ms) | tick p99 (ms) | frames sent / drawn | states sent | server thread CPU (% of a core) "
+        "| tick period (ms) | tick jitter sd (ms) | tick p99 (ms) | runner's wait for a CPU per wake-up (ms) "
+        "| frames sent / drawn | video: the drone's / sent (frames/s) | states sent "
+        "| server process CPU (% of a core) | its threads in the flight's process (% of a core) "
         "| browser CPU (% of a core) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     ratio_lines = [
         "| dashboard | decision wall / the same frames again | decision CPU / the same frames again "
@@ -425,8 +466,10 @@ def main(argv=None) -> int:
     for name, a in (("closed (served, no browser)", c), ("open (headless chromium)", o)):
         lines.append(f"| {name} | {a['n']} ({a['decided']}) | {_spread(a['wall'], '.0f')} | {_spread(a['cpu'], '.0f')} "
                      f"| {_spread(a['queue'], '.0f')} | {_spread(a['period'], '.2f')} | {_spread(a['sd'], '.2f')} "
-                     f"| {_spread(a['p99'], '.1f')} | {a['sent']} / {a['drawn']} | {a['states']} "
-                     f"| {_spread(a['server_cpu'], '.1f')} | {_spread(a['browser_cpu'], '.1f')} |")
+                     f"| {_spread(a['p99'], '.1f')} | {_spread(a['runner_wait'], '.2f')} | {a['sent']} / {a['drawn']} "
+                     f"| {_spread(a['drone_fps'], '.1f')} / {_spread(a['sent_fps'], '.1f')} | {a['states']} "
+                     f"| {_spread(a['server_cpu'], '.1f')} | {_spread(a['side_cpu'], '.2f')} "
+                     f"| {_spread(a['browser_cpu'], '.1f')} |")
         ratio_lines.append(f"| {name} | {_spread(a['wall_ratio'], '.2f')} | {_spread(a['cpu_ratio'], '.2f')} "
                            f"| {a['held']} of {a['n']} |")
     d_wall, d_cpu, d_sd, d_p99 = diff("wall"), diff("cpu"), diff("sd"), diff("p99")
@@ -438,19 +481,23 @@ def main(argv=None) -> int:
         "",
         f"Open vs closed (medians): decision after frame 3 {f(d_wall, '+.1f')} % wall, {f(d_cpu, '+.1f')} % CPU time; "
         f"against the same frames analysed again {f(d_rwall, '+.1f')} % wall, {f(d_rcpu, '+.1f')} % CPU; "
-        f"tick jitter (sd) {f(d_sd, '+.1f')} %, tick p99 {f(d_p99, '+.1f')} %. Under the issue's 5 %: decision wall "
+        f"tick jitter (sd) {f(d_sd, '+.1f')} %, tick p99 {f(d_p99, '+.1f')} %, the runner's wait for a CPU {f(diff('runner_wait'), '+.1f')} %. Under the issue's 5 %: decision wall "
         f"{'yes' if under['wall'] else 'NO'}, decision CPU {'yes' if under['cpu'] else 'NO'}, decision CPU on like "
         f"work (ratio) {'yes' if under['rcpu'] else 'NO'}, tick jitter {'yes' if under['sd'] else 'NO'}.",
-        f"Video: {o['sent']} frames sent at most 10 a second, 320 px wide, {f(o['encode_ms'], '.2f')} ms to scale and encode "
-        f"one; the server held video and state for {o['quiet_s']:.1f} s in all (open flights) while the vision worked.",
+        f"Video: {o['sent']} frames sent, each as soon as the browser had drawn the one before (up to the drone's "
+        f"rate), 320 px wide, {f(o['encode_ms'], '.2f')} ms to scale and encode one (in the server's process); the server held video and state for {o['quiet_s']:.1f} s in all (open flights) while the vision worked.",
         "",
         f"Scenario {args.scenario}, speed x{args.speed:g}, {args.pairs} pair(s) of flights (closed/open, the order "
         f"alternating), each landed {f(stop_after, 'g')} mission s after its decision; {elapsed:.0f} s in all. "
         "Figures: median over the flights (range). Decision: one per flight, the span of the vision's `after_frame3` "
         "(frame 3's features and the decision); CPU time of the vision's thread and of the process's non-Python "
         "threads (OpenCV's, BLAS's) over that span, and the run-queue wait of the vision's thread "
-        "(/proc/self/task/*/schedstat). Ticks: the runner's Tick times from the flight log, in wall ms. The simulated "
-        "drone runs in this process too (as in every rig flight), in both conditions alike.",
+        "(/proc/self/task/*/schedstat). Ticks: the runner's Tick times from the flight log, in wall ms; the runner's "
+        "wait for a CPU: its thread's run-queue time per time it ran (schedstat). The dashboard is served as "
+        "`groundstation fly` serves it: its own process (groundstation.view.ViewProcess, nice 10), fed from the flight "
+        "folder and with frames copied into shared memory on its request by a thread of the flight's process (its "
+        "CPU: the threads column). The simulated drone runs in the flight's process (as in every rig flight), in "
+        "both conditions alike.",
         "Wall-time figures need a quiet machine: the lead re-runs this command before quoting them.",
     ]
     text = "\n".join(lines)
