@@ -151,10 +151,11 @@ class VisionMeter:
 
 
 def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None, shots=None,
-             stop_after: float | None = None) -> dict:
+             stop_after: float | None = None, in_thread: bool = False) -> dict:
     """One flight with the dashboard served as ``groundstation fly`` serves it (its own process,
     :class:`groundstation.view.ViewProcess`); ``browser``: a Playwright browser to show it in;
-    ``stop_after``: mission seconds after the decision when the flight is told to land."""
+    ``stop_after``: mission seconds after the decision when the flight is told to land; ``in_thread``:
+    the server on a thread of the flight's process instead (:class:`_ThreadServer`)."""
     from groundstation.view import ViewProcess
 
     from ..closedloop import fly
@@ -164,7 +165,7 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
 
     def on_runner(runner, rig):
         box["meter"] = VisionMeter(runner.analyzer)
-        box["server"] = ViewProcess(runner, folder, port=0).start()
+        box["server"] = (_ThreadServer(runner, folder) if in_thread else ViewProcess(runner, folder, port=0)).start()
         box["meter"].probe = lambda: box["server"].quiet    # was the page held?
         box["runner"] = runner
         box["runner_tid"] = threading.get_native_id()      # fly() runs the runner on this thread
@@ -236,6 +237,29 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
             "runner_wait_ms": ((sched1[1] - sched0[1]) / 1e6 / (sched1[2] - sched0[2])
                                if sched0 is not None and sched1[2] > sched0[2] else None),
             "browser_cpu_s": _children_cpu_s() - chrome0}
+
+
+class _ThreadServer:
+    """The dashboard served from a thread of the flight's process (``ViewServer`` on ``attach``-ed
+    view), with :class:`~groundstation.view.ViewProcess`'s attributes that the benchmark reads."""
+
+    def __init__(self, runner, folder):
+        from groundstation.view import FlightView, ViewServer, attach
+
+        self.server = ViewServer(attach(FlightView(folder=folder), runner), port=0)
+        self.pid, self.published, self._threads = None, 0, []
+
+    def start(self):
+        self.server.start()
+        self._threads = [self.server._thread]  # noqa: SLF001 - its CPU: the threads column
+        return self
+
+    url = property(lambda self: self.server.url)
+    quiet = property(lambda self: self.server._quiet)  # noqa: SLF001
+    counters = property(lambda self: self.server.counters)
+
+    def stop(self):
+        self.server.stop()
 
 
 def _video_rates(folder: pathlib.Path, speed: float):
@@ -358,6 +382,9 @@ def main(argv=None) -> int:
     p.add_argument("--stop-after", type=float, default=3.0, metavar="S",
                    help="land S mission seconds after the decision; 0: fly to the goal (default %(default)s)")
     p.add_argument("--screenshots", metavar="DIR", help="also write docs/operator.md's pictures into DIR")
+    p.add_argument("--with-thread", action="store_true",
+                   help="a third flight in each group: the page open with the server on a thread of the flight's "
+                        "process (how it was served before; what the own process is measured against)")
     args = p.parse_args(argv)
     prog = "python -m hilrig.bench dashboard: error:"
     if args.pairs < 1:
@@ -383,17 +410,21 @@ def main(argv=None) -> int:
     if shots is not None:
         shots.mkdir(parents=True, exist_ok=True)
     stop_after = args.stop_after or None
-    runs = {"closed": [], "open": []}
+    conditions = ["closed", "open"] + (["thread"] if args.with_thread else [])
+    runs = {cond: [] for cond in conditions}
     t_start = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="bench-dashboard-") as tmp, sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM)
         try:
             for i in range(args.pairs):
-                for cond in (("closed", "open") if i % 2 == 0 else ("open", "closed")):
+                # the order changes from group to group (closed-open, open-closed, ...; with the thread:
+                # rotated), so that a load drifting during the run falls on every condition alike
+                order = conditions[i % len(conditions):] + conditions[:i % len(conditions)]
+                for cond in (order if args.with_thread else (conditions if i % 2 == 0 else conditions[::-1])):
                     folder = pathlib.Path(tmp) / f"{cond}{i}"
                     want_shot = shots if (cond == "open" and not runs["open"]) else None
-                    r = fly_once(args.scenario, folder, speed=args.speed, browser=browser if cond == "open" else None,
-                                 shots=want_shot, stop_after=stop_after)
+                    r = fly_once(args.scenario, folder, speed=args.speed, browser=None if cond == "closed" else browser,
+                                 shots=want_shot, stop_after=stop_after, in_thread=cond == "thread")
                     runs[cond].append(r)
                     mean, sd, p99 = _stats(r["periods_ms"])
                     v = r["vision"][0] if r["vision"] else {}
@@ -442,9 +473,10 @@ def main(argv=None) -> int:
                               max(1, sum(r["server"]["frames_encoded"] for r in rs)))}
 
     c, o = agg("closed"), agg("open")
+    th = agg("thread") if args.with_thread else None
 
-    def diff(key):
-        a, b = _median(c[key]), _median(o[key])
+    def diff(key, other=None):
+        a, b = _median(c[key]), _median((other or o)[key])
         return None if a in (None, 0) or b is None else 100.0 * (b - a) / a
 
     def f(v, fmt=".1f"):
@@ -463,7 +495,10 @@ def main(argv=None) -> int:
         "| page held from frame 3 to the decision (flights) |",
         "| --- | --- | --- | --- |",
     ]
-    for name, a in (("closed (served, no browser)", c), ("open (headless chromium)", o)):
+    rows = [("closed (served, no browser)", c), ("open (headless chromium)", o)]
+    if th is not None:
+        rows.append(("open, server on a thread of the flight's process", th))
+    for name, a in rows:
         lines.append(f"| {name} | {a['n']} ({a['decided']}) | {_spread(a['wall'], '.0f')} | {_spread(a['cpu'], '.0f')} "
                      f"| {_spread(a['queue'], '.0f')} | {_spread(a['period'], '.2f')} | {_spread(a['sd'], '.2f')} "
                      f"| {_spread(a['p99'], '.1f')} | {_spread(a['runner_wait'], '.2f')} | {a['sent']} / {a['drawn']} "
@@ -484,6 +519,11 @@ def main(argv=None) -> int:
         f"tick jitter (sd) {f(d_sd, '+.1f')} %, tick p99 {f(d_p99, '+.1f')} %, the runner's wait for a CPU {f(diff('runner_wait'), '+.1f')} %. Under the issue's 5 %: decision wall "
         f"{'yes' if under['wall'] else 'NO'}, decision CPU {'yes' if under['cpu'] else 'NO'}, decision CPU on like "
         f"work (ratio) {'yes' if under['rcpu'] else 'NO'}, tick jitter {'yes' if under['sd'] else 'NO'}.",
+        *([] if th is None else [
+            f"Open with the server on a thread of the flight's process vs closed (medians): decision after frame 3 "
+            f"{f(diff('wall', th), '+.1f')} % wall, {f(diff('cpu', th), '+.1f')} % CPU; tick jitter (sd) "
+            f"{f(diff('sd', th), '+.1f')} %, tick p99 {f(diff('p99', th), '+.1f')} %, the runner's wait for a CPU "
+            f"{f(diff('runner_wait', th), '+.1f')} %."]),
         f"Video: {o['sent']} frames sent, each as soon as the browser had drawn the one before (up to the drone's "
         f"rate), 320 px wide, {f(o['encode_ms'], '.2f')} ms to scale and encode one (in the server's process); the server held video and state for {o['quiet_s']:.1f} s in all (open flights) while the vision worked.",
         "",

@@ -79,13 +79,32 @@ document.addEventListener("visibilitychange", () => send({ type: "video", on: !d
 const video = $("video");
 const videoCtx = video.getContext("2d");
 
+// A frame is decoded as it comes and drawn at the next animation frame, at its own size (the canvas
+// takes the frame's pixels; the style sheet shows it 640 wide): scaling it up on every draw cost the
+// browser a quarter more (docs/benchmarks/dashboard.md). The acknowledgement goes once it is drawn,
+// so that the server sends the next one only then: a slow browser gets fewer frames, never a queue.
+let videoBitmap = null;
 function drawFrame(blob) {
   createImageBitmap(blob).then((bmp) => {
-    videoCtx.drawImage(bmp, 0, 0, video.width, video.height);
-    bmp.close();
-    dashboard.frames += 1;
-    video.dataset.frames = String(dashboard.frames);
-  }).catch(() => {}).finally(() => send({ type: "ack" }));
+    if (videoBitmap) videoBitmap.close();
+    videoBitmap = bmp;
+    requestAnimationFrame(paintVideo);
+  }).catch(() => send({ type: "ack" }));
+}
+
+function paintVideo() {
+  const bmp = videoBitmap;
+  if (!bmp) return;
+  videoBitmap = null;
+  if (video.width !== bmp.width || video.height !== bmp.height) {
+    video.width = bmp.width;
+    video.height = bmp.height;
+  }
+  videoCtx.drawImage(bmp, 0, 0);
+  bmp.close();
+  dashboard.frames += 1;
+  video.dataset.frames = String(dashboard.frames);
+  send({ type: "ack" });
 }
 
 // -- state ---------------------------------------------------------------------------------------
