@@ -76,8 +76,8 @@ def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
 
     order, recorded = [], {}
 
-    def fake_flight(scenario, folder, *, speed, browser=None, shots=None, stop_after=None):
-        cond = "open" if browser is not None else "closed"
+    def fake_flight(scenario, folder, *, speed, browser=None, shots=None, stop_after=None, in_thread=False):
+        cond = "thread" if in_thread else "open" if browser is not None else "closed"
         order.append(cond)
         n = len(order)
         cpu = 150.0 if cond == "closed" else 153.0
@@ -88,7 +88,8 @@ def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
                 "frames_drawn": 10 if cond == "open" else 0, "busy_seen": 1,
                 "server": {"frames_sent": 10 if cond == "open" else 0, "frames_encoded": 10, "encode_s": 0.02,
                            "states_sent": 5, "quiet_s": 1.0},
-                "server_cpu_s": 0.4, "browser_cpu_s": 4.0 if cond == "open" else 0.0}
+                "server_cpu_s": 0.4, "side_cpu_s": 0.01, "published": 10, "video": (600, 40.0),
+                "runner_wait_ms": 0.2, "browser_cpu_s": 4.0 if cond == "open" else 0.0}
 
     monkeypatch.setattr(dashboard, "fly_once", fake_flight)
     monkeypatch.setattr(hilrig.bench, "record", lambda name, command, text: recorded.update(text=text))
@@ -97,3 +98,8 @@ def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
     text = recorded["text"]
     assert "decision CPU yes" in text and "+2.0 % CPU time" in text
     assert "| closed (served, no browser) | 2 (2) |" in text and "2 of 2" in text
+    assert "| 15.0 (15.0-15.0) / 0.2 (0.2-0.2) |" in text and "| 15.0 (15.0-15.0) / 0.0 (0.0-0.0) |" in text    # frames a second: the drone's / sent
+    order.clear()
+    assert dashboard.main(["--pairs", "2", "--with-thread"]) == 0
+    assert order == ["closed", "open", "thread", "open", "thread", "closed"]   # rotated from group to group
+    assert "server on a thread of the flight's process vs closed" in recorded["text"]
