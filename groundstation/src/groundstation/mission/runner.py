@@ -33,6 +33,7 @@ import threading
 import time
 
 from ..clock import FlightClock
+from ..sched import ask_short_slice
 from ..errors import GroundStationError, LinkError, VideoError
 from ..protocol import GetConfig, OpMode, SetConfig, SetMode, Trigger
 from . import pictures
@@ -216,7 +217,10 @@ class Runner:
         overtime = False
         late_ticks, worst_late = 0, 0.0
         ticks = 0
-        _log.info("runner: mission started at %g Hz, flight folder %s", 1.0 / self.period, self.out)
+        # woken on time on a busy laptop (a browser on the dashboard, the vision): docs/benchmarks/dashboard.md
+        prompt = ask_short_slice()
+        _log.info("runner: mission started at %g Hz, flight folder %s%s", 1.0 / self.period, self.out,
+                  "" if prompt else " (the system keeps its own time slice for the control loop)")
         next_tick = time.monotonic()
         try:
             while self.finished is None:

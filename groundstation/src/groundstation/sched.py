@@ -1,0 +1,49 @@
+"""Ask the operating system to wake a latency-sensitive thread promptly (the runner's control loop).
+
+On a laptop whose cores are all busy (a browser showing the dashboard, the vision, and in the rig the
+simulators), a thread that sleeps between ticks waits for a core each time it wakes; that wait is
+the tick jitter measured in docs/benchmarks/dashboard.md. Linux's EEVDF scheduler (6.6 on, custom
+slices from 6.12) lets any thread ask for a shorter time slice without privileges: a waking thread
+with a shorter slice gets an earlier deadline and preempts the thread on the core instead of waiting
+for its slice to end. The runner uses about a millisecond of CPU per 40 ms tick, far below its fair
+share, so asking costs the other threads nothing measurable. Elsewhere (another system, an older
+kernel that refuses it) nothing changes and the caller is told so.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import platform
+import struct
+import sys
+
+from .checks import check_range
+
+SHORT_SLICE_S = 0.0002   # 0.2 ms (Linux allows 0.1-100 ms; its default is 0.7 ms x (1 + log2 cores))
+_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "arm64": 274}
+# struct sched_attr: size, policy, flags, nice, priority, runtime (the slice for SCHED_OTHER), deadline, period,
+# util_min, util_max
+_SCHED_ATTR = struct.Struct("<IIQiIQQQII")
+_SCHED_OTHER = 0
+
+
+def ask_short_slice(seconds: float = SHORT_SLICE_S) -> bool:
+    """Ask for a time slice of ``seconds`` (0.0001-0.1) for the calling thread; True when granted.
+
+    Its nice value and scheduling policy stay as they are (SCHED_OTHER only: a thread under another
+    policy is left alone)."""
+    seconds = float(check_range(seconds, "seconds", 0.0001, 0.1))
+    number = _SCHED_SETATTR.get(platform.machine())
+    if not sys.platform.startswith("linux") or number is None:
+        return False
+    try:
+        if os.sched_getscheduler(0) != _SCHED_OTHER:
+            return False
+        libc = ctypes.CDLL(None, use_errno=True)
+        attr = ctypes.create_string_buffer(_SCHED_ATTR.pack(
+            _SCHED_ATTR.size, _SCHED_OTHER, 0, os.getpriority(os.PRIO_PROCESS, 0), 0, int(seconds * 1e9), 0, 0, 0, 0),
+            _SCHED_ATTR.size)
+        return libc.syscall(number, 0, attr, 0) == 0
+    except (OSError, AttributeError):
+        return False

@@ -1,0 +1,42 @@
+"""groundstation.sched: the runner's short time slice."""
+
+from __future__ import annotations
+
+import ctypes
+import platform
+import struct
+import threading
+
+import pytest
+
+from groundstation.sched import SHORT_SLICE_S, ask_short_slice
+
+
+def _slice_ns() -> int:
+    """The calling thread's slice as the kernel reports it (sched_getattr)."""
+    buf = ctypes.create_string_buffer(56)
+    number = {"x86_64": 315, "aarch64": 275}[platform.machine()]
+    assert ctypes.CDLL(None, use_errno=True).syscall(number, 0, buf, 56, 0) == 0
+    return struct.unpack("<IIQiIQQQII", buf.raw)[5]
+
+
+def test_the_calling_thread_gets_the_slice_it_asked_for_and_no_other_thread_does():
+    out = {}
+
+    def asker():
+        out["granted"] = ask_short_slice(0.0005)
+        out["slice"] = _slice_ns()
+
+    th = threading.Thread(target=asker)
+    before = _slice_ns()
+    th.start()
+    th.join()
+    if out["granted"]:
+        assert out["slice"] == 500_000
+    assert _slice_ns() == before     # this thread is left as it was
+
+
+def test_a_slice_out_of_range_is_refused_naming_it():
+    with pytest.raises(ValueError, match="seconds"):
+        ask_short_slice(0.5)
+    assert 0.0001 <= SHORT_SLICE_S <= 0.1
