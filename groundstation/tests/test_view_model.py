@@ -349,3 +349,35 @@ def test_the_vision_at_work_from_a_trigger_until_its_frame_or_the_decision(monke
     replay = FlightView(mode="replay")
     replay.record(nano(5.9, index=1, **trigger))
     assert not replay.vision_working()                   # a replay has no vision at work
+
+
+def test_late_ticks_are_counted_live_only_and_back_the_video_off_until_they_stop(monkeypatch):
+    from groundstation.view import server as server_mod
+
+    def ticks(view, periods):
+        t = 0.0
+        for p in periods:
+            t += p
+            view.record({"t": t, "kind": "in", "event": "Tick", "video_frames": 1, "video_age": 0.0})
+
+    live, replay = FlightView(), FlightView(mode="replay")
+    for v in (live, replay):
+        ticks(v, [0.04] * 20 + [0.07, 0.04, 0.041, 0.059])
+    assert live.late_ticks == 1 and replay.late_ticks == 0     # 0.07 s is late, 0.059 s is not (1.5 x 0.04)
+
+    clock = [100.0]
+    monkeypatch.setattr(server_mod.time, "monotonic", lambda: clock[0])
+    server = ViewServer(live, port=0)
+    server._pace_video()
+    assert server._video_interval == pytest.approx(server_mod.VIDEO_DRONE_INTERVAL_S * server_mod.VIDEO_BACKOFF)
+    for _ in range(20):                                          # more late ticks: down to the slowest
+        live.late_ticks += 1
+        server._pace_video()
+    assert server._video_interval == server_mod.VIDEO_SLOWEST_S and server.counters["video_backoffs"] == 21
+    clock[0] += 0.5
+    server._pace_video()
+    assert server._video_interval == server_mod.VIDEO_SLOWEST_S  # calm for less than VIDEO_CALM_S: unchanged
+    for _ in range(200):                                         # calm: back to the drone's rate
+        clock[0] += 0.1
+        server._pace_video()
+    assert server._video_interval == 0.0 and server.counters["video_interval_s"] == 0.0

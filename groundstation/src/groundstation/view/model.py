@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import collections
 import math
+import statistics
 import pathlib
 import threading
 import time
@@ -42,6 +43,10 @@ COMMANDS = ("hover", "land", "emergency")
 # progress (a frame analysed: on a loaded laptop the three frames queue up), should the record
 # never come.
 VISION_QUIET_MAX_S = 5.0
+# The runner's control loop is late when a tick period is this many times the usual one (the median
+# of the last TICK_PERIODS): the laptop is short of CPU, and the server sends less video meanwhile.
+LATE_TICK_FACTOR = 1.5
+TICK_PERIODS = 50
 
 # Log lines ("log" records) worth showing the operator, as on the console.
 EVENT_KINDS = ("state", "trigger", "trigger_ignored", "frame", "frame_missing", "decision", "clear", "blocked",
@@ -144,6 +149,9 @@ class FlightView:
             self._frame = None                          # (seq, image, capture_time, arrival)
             self._frame_seq = 0
             self._vision_work = {}
+            self._tick_periods = collections.deque(maxlen=TICK_PERIODS)
+            self._last_tick_t = None
+            self.late_ticks = 0                         # ticks LATE_TICK_FACTOR late so far (live flights)
             self.version += 1
 
     # -- feeding (flight threads) ----------------------------------------------------------------------
@@ -250,6 +258,7 @@ class FlightView:
             self.nav["t"] = t
             self.odo.update(t, float(rec["vx"]), float(rec["vy"]), float(rec["psi_deg"]))
         elif name == "Tick":
+            self._tick_timing(t)
             self.odo.advance(t)
             _append_point(self.est_path, (self.odo.x, self.odo.y))
             self.video["frames"] = rec.get("video_frames")
@@ -261,6 +270,15 @@ class FlightView:
                     counts.popleft()
         elif name == "Operator":
             self.operator.append((t, rec.get("command")))
+
+    def _tick_timing(self, t) -> None:
+        last, self._last_tick_t = self._last_tick_t, t
+        if last is None or self.mode != "live" or t is None or t <= last:
+            return
+        periods = self._tick_periods
+        if len(periods) >= 10 and t - last > LATE_TICK_FACTOR * statistics.median(periods):
+            self.late_ticks += 1
+        periods.append(t - last)
 
     def _nano(self, t, m: dict) -> None:
         name = m.get("name")

@@ -16,7 +16,8 @@ What the page costs the flight is kept small (docs/benchmarks/dashboard.md): for
 this server runs in a process of its own (:class:`~groundstation.view.process.ViewProcess`; on a
 thread of the flight's process its work held the interpreter's lock the runner needed), the video
 goes at the drone's rate to a browser that keeps up, 320 pixels wide (what an operator needs to see
-where the drone goes; the decoder's picture is taken as it is, never decoded again), and while the flight's vision works on a trigger's frame (from the
+where the drone goes; the decoder's picture is taken as it is, never decoded again), fewer frames
+while the flight's control loop comes late (a laptop short of CPU: ``VIDEO_BACKOFF``), and while the flight's vision works on a trigger's frame (from the
 TRIGGER until its frame is analysed, and for frame 3 until the decision) the server sends
 nothing: no video, no state, no pictures, and the page shows "vision at work" -- the video's
 latency and the analysis of held video at each trigger, so that the frame's arrival and the
@@ -57,6 +58,16 @@ log = logging.getLogger(__name__)
 STATE_PERIOD_S = 0.1           # 10 state updates a second (the issue's rate; most of a browser's cost is painting them)
 VIDEO_FPS = 60.0               # a cap only: the AR.Drone sends 15 or 30 a second, all go to a browser that keeps up
 VIDEO_WIDTH = 320              # video frames are scaled down to this width (pixels) before JPEG encoding
+# While the flight's control loop comes late (FlightView.late_ticks: the laptop is short of CPU), the
+# video backs off: each state period with new late ticks makes the interval between frames
+# VIDEO_BACKOFF times longer (from the drone's 30 a second down to one every VIDEO_SLOWEST_S), each
+# calm one VIDEO_RECOVERY times shorter again, back to the drone's rate: a laptop that keeps up
+# gets every frame, a busy one fewer, never at the cost of the flight.
+VIDEO_DRONE_INTERVAL_S = 1.0 / 30.0
+VIDEO_BACKOFF = 1.5
+VIDEO_RECOVERY = 1.05
+VIDEO_SLOWEST_S = 0.25
+VIDEO_CALM_S = 1.0             # no late tick for this long (wall s) before the video speeds up again
 QUIET_POLL_S = 0.05            # while the vision works, the pumps look this often whether it is done
 SERVER_NICE = 5                # the server's thread is this much nicer than the flight's (Linux: per thread)
 POLL_PERIOD_S = 1.0            # link counters, full navdata
@@ -153,7 +164,8 @@ class ViewServer:
         self.video_width = int(check_range(video_width, "video_width", 80, 1920))
         self.counters = {"connections": 0, "refused": 0, "bad_messages": 0, "frames_sent": 0, "frames_skipped": 0,
                          "frames_encoded": 0, "encode_s": 0.0, "states_sent": 0, "states_skipped": 0,
-                         "commands": 0, "errors": 0, "quiet_s": 0.0, "quiet_windows": 0}
+                         "commands": 0, "errors": 0, "quiet_s": 0.0, "quiet_windows": 0,
+                         "video_backoffs": 0, "video_interval_s": 0.0}
         self.clients: set[_Client] = set()
         self._loop = None
         self._thread = None
@@ -164,6 +176,9 @@ class ViewServer:
         self._stopping = None
         self._jpeg = (0, None)     # (frame seq, bytes)
         self._next_frame_at = 0.0  # monotonic time before which no new frame is encoded
+        self._video_interval = 0.0  # > 0 while the video backs off for a busy laptop (s between frames)
+        self._late_seen = 0         # the view's late_ticks at the last look
+        self._late_at = 0.0         # monotonic time of the last backoff
         self._quiet = False        # the vision is at work: the pumps hold
         self.on_quiet = None       # on_quiet(working), on the server's thread, when that changes
         self._pictures: dict = {}  # (slot, version) -> bytes
@@ -469,6 +484,7 @@ class ViewServer:
             try:
                 if self.player is not None:
                     self.player.advance()
+                self._pace_video()
                 if not self.clients or self._quiet:
                     continue
                 now = time.monotonic()
@@ -491,6 +507,21 @@ class ViewServer:
                 raise
             except Exception:  # noqa: BLE001 - a bad record must not stop the page's updates
                 self.counters["errors"] += 1
+
+    def _pace_video(self) -> None:
+        """Back the video off while the flight's ticks come late; speed it up again once they do not."""
+        late = getattr(self.view, "late_ticks", 0)
+        now = time.monotonic()
+        if late > self._late_seen:
+            self._video_interval = min(VIDEO_SLOWEST_S, max(self._video_interval, VIDEO_DRONE_INTERVAL_S) * VIDEO_BACKOFF)
+            self._late_at = now
+            self.counters["video_backoffs"] += 1
+        elif self._video_interval and now - self._late_at >= VIDEO_CALM_S:
+            self._video_interval /= VIDEO_RECOVERY
+            if self._video_interval <= VIDEO_DRONE_INTERVAL_S:
+                self._video_interval = 0.0
+        self._late_seen = late
+        self.counters["video_interval_s"] = round(self._video_interval, 4)
 
     # -- the flight's vision first --------------------------------------------------------------------
     async def _quiet_watch(self) -> None:
@@ -588,7 +619,7 @@ class ViewServer:
                         continue
                     self._jpeg = (seq, data)
                 data = self._jpeg[1]
-                self._next_frame_at = time.monotonic() + self.video_period
+                self._next_frame_at = time.monotonic() + max(self.video_period, self._video_interval)
                 for c in ready:
                     c.awaiting_ack, c.frame_seq = True, seq
                     self.counters["frames_sent"] += 1

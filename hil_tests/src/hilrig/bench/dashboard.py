@@ -463,6 +463,7 @@ def main(argv=None) -> int:
                 "sent": sum(r["server"]["frames_sent"] for r in rs), "drawn": sum(r["frames_drawn"] for r in rs),
                 "states": sum(r["server"]["states_sent"] for r in rs),
                 "quiet_s": sum(r["server"].get("quiet_s", 0.0) for r in rs),
+                "backoffs": sum(r["server"].get("video_backoffs", 0) for r in rs),
                 "server_cpu": [r["server_cpu_s"] / r["wall_s"] * 100 if r["server_cpu_s"] is not None else None for r in rs],
                 "side_cpu": [r["side_cpu_s"] / r["wall_s"] * 100 if r["side_cpu_s"] is not None else None for r in rs],
                 "runner_wait": [r["runner_wait_ms"] for r in rs],
@@ -525,7 +526,9 @@ def main(argv=None) -> int:
             f"{f(diff('sd', th), '+.1f')} %, tick p99 {f(diff('p99', th), '+.1f')} %, the runner's wait for a CPU "
             f"{f(diff('runner_wait', th), '+.1f')} %."]),
         f"Video: {o['sent']} frames sent, each as soon as the browser had drawn the one before (up to the drone's "
-        f"rate), 320 px wide, {f(o['encode_ms'], '.2f')} ms to scale and encode one (in the server's process); the server held video and state for {o['quiet_s']:.1f} s in all (open flights) while the vision worked.",
+        f"rate, fewer while the flight's ticks came late: {o['backoffs']} backoffs), 320 px wide, "
+        f"{f(o['encode_ms'], '.2f')} ms to scale and encode one (in the server's process); the server held video "
+        f"and state for {o['quiet_s']:.1f} s in all (open flights) while the vision worked.",
         "",
         f"Scenario {args.scenario}, speed x{args.speed:g}, {args.pairs} pair(s) of flights (closed/open, the order "
         f"alternating), each landed {f(stop_after, 'g')} mission s after its decision; {elapsed:.0f} s in all. "
