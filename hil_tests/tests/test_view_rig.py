@@ -1,6 +1,7 @@
 """The operator's dashboard on the rig's real closed loop (the firmware on simnano, the simulated
-AR.Drone 2.0, the ground station's runner built by ``groundstation.app.build_flight``), in Debian's
-chromium driven by Playwright: one short flight shared by the tests, in order -- the page follows the
+AR.Drone 2.0, the ground station's runner built by ``groundstation.app.build_flight``; the dashboard
+in its own process, as ``groundstation fly`` serves it), in Debian's chromium driven by Playwright:
+one short flight shared by the tests, in order -- the page follows the
 flight as it happens (while a slow browser, a browser that leaves and bad WebSocket messages try to
 disturb it), then HOVER and LAND on the page act on the simulated drone.
 """
@@ -26,15 +27,14 @@ WAIT_MS = 90_000
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory, simnano_build):
-    from groundstation.view import FlightView, ViewServer, attach
+    from groundstation.view import ViewProcess
     from hilrig.closedloop import fly
 
     folder = tmp_path_factory.mktemp("view") / "flight"
     box, ready = {}, threading.Event()
 
     def on_runner(runner, rig):
-        box["view"] = attach(FlightView(folder=folder), runner)
-        box["server"] = ViewServer(box["view"], port=0).start()
+        box["server"] = ViewProcess(runner, folder, port=0).start()   # as groundstation fly serves it
         box["runner"], box["rig"], box["folder"] = runner, rig, folder
         ready.set()
 
@@ -153,7 +153,10 @@ def test_the_page_follows_the_flight_as_it_happens(flight, page, browser):
     assert video["frames"] > 10 and video["latency_s"] is not None and video["latency_s"] > 0.2   # 400 ms simulated
     # what tried to disturb it: one frame for the browser that never acknowledged, the garbage refused
     assert out.get("slow_frames") == 1
-    assert server.counters["bad_messages"] >= 4 and server.counters["errors"] == 0
+    deadline = time.monotonic() + 5      # the dashboard's process reports its counters about once a second
+    while server.counters.get("bad_messages", 0) < 4 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert server.counters["bad_messages"] >= 4 and server.counters["errors"] == 0 and server.alive
     assert runner.subscriber_errors == 0
     assert runner.mission.state.value not in ("HOVER", "EMERGENCY")   # nothing the disturbers sent was acted on
 

@@ -91,7 +91,7 @@ class ViewProcess:
         self.folder = os.fspath(folder)
         self.host, self.port, self.token = host, int(port), token
         self.nice = int(check_range(nice, "nice", 0, 19))
-        self.counters: dict = {}     # the child's, as it stopped (ViewServer.counters and the view's)
+        self.counters: dict = {}     # the child's (ViewServer.counters, the view's as view_*): about 1 s old, final after stop
         self.published = 0           # frames copied for the child
         self.publish_s = 0.0         # this process's time spent getting and copying them
         self.commands = 0
@@ -266,7 +266,8 @@ class ViewProcess:
                     self.quiet = bool(msg["quiet"])
                 elif "counters" in msg and isinstance(msg["counters"], dict):
                     self.counters = msg["counters"]
-                    self._stopped_reply.set()
+                    if msg.get("final"):
+                        self._stopped_reply.set()
         except (OSError, ValueError):
             pass    # the child is gone: the flight goes on without its page
         finally:

@@ -5,8 +5,8 @@ It lowers its own priority first (every thread it starts inherits it), reads its
 (one JSON line) from the control socket, serves a :class:`~groundstation.view.model.FlightView`
 with :class:`~groundstation.view.server.ViewServer`, and feeds the view from the flight folder's
 ``flight.jsonl`` (read as it grows) and from the frames the flight's process copies into the shared
-memory when asked. It ends when told to, or when the flight's process goes away (the control socket
-closes), and sends its counters back first.
+memory when asked. Its counters go back about once a second. It ends when told to, or when the
+flight's process goes away (the control socket closes), and sends its counters back a last time.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import threading
 import time
 
 TAIL_PERIOD_S = 0.05     # flight.jsonl is looked at this often (the page updates 10 times a second)
+REPORT_PERIOD_S = 1.0    # the counters go back to the flight's process this often (ViewProcess.counters)
 
 
 def main(argv=None) -> int:
@@ -131,8 +132,11 @@ def _serve(config, control, reader, frames, memory) -> int:
                 if listener is not None:
                     listener()    # wakes the server's video pump at once
 
-    threads = [threading.Thread(target=_tail, args=(folder / "flight.jsonl", view, stopping), name="view-tail",
-                                daemon=True),
+    def report() -> None:
+        send({"counters": _counters(server, view)})
+
+    threads = [threading.Thread(target=_tail, args=(folder / "flight.jsonl", view, stopping, report),
+                                name="view-tail", daemon=True),
                threading.Thread(target=frames_replies, name="view-frame-replies", daemon=True)]
     for th in threads:
         th.start()
@@ -149,9 +153,7 @@ def _serve(config, control, reader, frames, memory) -> int:
     finally:
         stopping.set()
         server.stop()
-        counters = {k: v for k, v in server.counters.items() if isinstance(v, (int, float)) and math.isfinite(v)}
-        counters.update({f"view_{k}": v for k, v in view.counters.items()})
-        send({"counters": counters})
+        send({"counters": _counters(server, view), "final": True})
         try:
             frames.shutdown(socket.SHUT_RDWR)
         except OSError:
@@ -162,12 +164,23 @@ def _serve(config, control, reader, frames, memory) -> int:
     return 0
 
 
-def _tail(path: pathlib.Path, view, stopping: threading.Event) -> None:
-    """Feed ``view`` every record of ``path`` as it is written (whole lines only)."""
+def _counters(server, view) -> dict:
+    counters = {k: v for k, v in server.counters.items() if isinstance(v, (int, float)) and math.isfinite(v)}
+    counters.update({f"view_{k}": v for k, v in view.counters.items()})
+    return counters
+
+
+def _tail(path: pathlib.Path, view, stopping: threading.Event, report=None) -> None:
+    """Feed ``view`` every record of ``path`` as it is written (whole lines only); ``report()``
+    about every ``REPORT_PERIOD_S``."""
     f = None
     rest = b""
+    next_report = time.monotonic() + REPORT_PERIOD_S
     try:
         while not stopping.wait(TAIL_PERIOD_S):
+            if report is not None and time.monotonic() >= next_report:
+                next_report += REPORT_PERIOD_S
+                report()
             if f is None:
                 try:
                     f = open(path, "rb")
