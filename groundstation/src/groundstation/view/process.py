@@ -95,6 +95,7 @@ class ViewProcess:
         self.published = 0           # frames copied for the child
         self.publish_s = 0.0         # this process's time spent getting and copying them
         self.commands = 0
+        self.frame_errors = 0
         self.quiet = False           # the child holds the page while the vision works
         self._proc = None
         self._control = self._frames = None
@@ -178,6 +179,9 @@ class ViewProcess:
         if reply is None or "error" in reply:
             self._reader = reader
             self._kill()
+            if reply is None and self._proc.returncode is not None and time.monotonic() < deadline:
+                raise GroundStationError(f"the dashboard's process ended as it started (exit status "
+                                         f"{self._proc.returncode}; its message above)")
             if reply is None:
                 raise GroundStationError(f"the dashboard's process did not start within {timeout:g} s")
             raise GroundStationError(str(reply["error"]))
@@ -316,7 +320,13 @@ class ViewProcess:
                     return
                 if REQUEST not in data:
                     continue
-                got, last = self._next_frame(last)
+                try:
+                    got, last = self._next_frame(last)
+                except Exception as exc:  # noqa: BLE001 - a frame that cannot be had is a frame not shown
+                    got = False
+                    self.frame_errors += 1
+                    if self.frame_errors in (1, 100):
+                        log.warning("view: a video frame for the dashboard failed: %s: %s", type(exc).__name__, exc)
                 self._frames.sendall(READY if got else NONE)
         except OSError:
             return
