@@ -103,3 +103,19 @@ def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
     assert dashboard.main(["--pairs", "2", "--with-thread"]) == 0
     assert order == ["closed", "open", "thread", "open", "thread", "closed"]   # rotated from group to group
     assert "server on a thread of the flight's process vs closed" in recorded["text"]
+
+
+def test_a_flight_that_never_got_going_is_reported_not_a_traceback(monkeypatch, capsys):
+    import hilrig.bench
+
+    def fake_flight(scenario, folder, *, speed, browser=None, shots=None, stop_after=None, in_thread=False):
+        return {"ok": False, "outcome": "preflight failed", "wall_s": 5.0, "cpu_s": 1.0, "after_frame3_ms": [],
+                "vision": [], "reference": None, "periods_ms": [], "frames_drawn": 0, "busy_seen": 0, "server": {},
+                "server_cpu_s": None, "side_cpu_s": None, "published": 0, "video": None, "runner_wait_ms": None,
+                "browser_cpu_s": 0.0}
+
+    monkeypatch.setattr(dashboard, "fly_once", fake_flight)
+    monkeypatch.setattr(hilrig.bench, "record", lambda name, command, text: None)
+    assert dashboard.main(["--pairs", "1"]) == 1           # not decided: the run says so in its status
+    out = capsys.readouterr().out
+    assert "preflight failed" in out and "| closed (served, no browser) | 1 (0) |" in out

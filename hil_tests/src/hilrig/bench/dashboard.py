@@ -426,7 +426,8 @@ def main(argv=None) -> int:
                     r = fly_once(args.scenario, folder, speed=args.speed, browser=None if cond == "closed" else browser,
                                  shots=want_shot, stop_after=stop_after, in_thread=cond == "thread")
                     runs[cond].append(r)
-                    mean, sd, p99 = _stats(r["periods_ms"])
+                    # a flight that never got going (the rig late on a loaded machine) has no ticks
+                    mean, sd, p99 = (float("nan") if v is None else v for v in _stats(r["periods_ms"]))
                     v = r["vision"][0] if r["vision"] else {}
                     ref = r["reference"] or {}
                     print(f"{cond:6s} flight {len(runs[cond])}: {r['outcome']}; decision after frame 3 "
@@ -435,7 +436,7 @@ def main(argv=None) -> int:
                           f"{ref.get('wall_ms', float('nan')):.0f} ms wall, {ref.get('cpu_ms', float('nan')):.0f} ms "
                           f"CPU); {v.get('thread_ms', float('nan')):.0f} ms CPU on the vision's own thread; page "
                           f"held at frame 3 / at the decision: {v.get('probe')}; tick period {mean:.2f} ms, "
-                          f"sd {sd:.2f} ms, p99 {p99:.2f} ms; frames sent {r['server']['frames_sent']}, drawn "
+                          f"sd {sd:.2f} ms, p99 {p99:.2f} ms; frames sent {r['server'].get('frames_sent', 0)}, drawn "
                           f"{r['frames_drawn']}; server {r['server_cpu_s'] or 0:.1f} s CPU, browser "
                           f"{r['browser_cpu_s']:.1f} s CPU; process {r['cpu_s']:.1f} s CPU in {r['wall_s']:.0f} s",
                           flush=True)
@@ -460,18 +461,18 @@ def main(argv=None) -> int:
                 "wall_ratio": ratio("wall_ms"), "cpu_ratio": ratio("cpu_ms"),
                 "held": sum(1 for v in first if v.get("probe") == (True, True)),
                 "period": [_stats(r["periods_ms"])[0] for r in rs],
-                "sent": sum(r["server"]["frames_sent"] for r in rs), "drawn": sum(r["frames_drawn"] for r in rs),
-                "states": sum(r["server"]["states_sent"] for r in rs),
+                "sent": sum(r["server"].get("frames_sent", 0) for r in rs), "drawn": sum(r["frames_drawn"] for r in rs),
+                "states": sum(r["server"].get("states_sent", 0) for r in rs),
                 "quiet_s": sum(r["server"].get("quiet_s", 0.0) for r in rs),
                 "backoffs": sum(r["server"].get("video_backoffs", 0) for r in rs),
                 "server_cpu": [r["server_cpu_s"] / r["wall_s"] * 100 if r["server_cpu_s"] is not None else None for r in rs],
                 "side_cpu": [r["side_cpu_s"] / r["wall_s"] * 100 if r["side_cpu_s"] is not None else None for r in rs],
                 "runner_wait": [r["runner_wait_ms"] for r in rs],
                 "drone_fps": [r["video"][0] / r["video"][1] if r["video"] else None for r in rs],
-                "sent_fps": [r["server"]["frames_sent"] / r["video"][1] if r["video"] else None for r in rs],
+                "sent_fps": [r["server"].get("frames_sent", 0) / r["video"][1] if r["video"] else None for r in rs],
                 "browser_cpu": [r["browser_cpu_s"] / r["wall_s"] * 100 for r in rs],
-                "encode_ms": (1000.0 * sum(r["server"]["encode_s"] for r in rs) /
-                              max(1, sum(r["server"]["frames_encoded"] for r in rs)))}
+                "encode_ms": (1000.0 * sum(r["server"].get("encode_s", 0) for r in rs) /
+                              max(1, sum(r["server"].get("frames_encoded", 0) for r in rs)))}
 
     c, o = agg("closed"), agg("open")
     th = agg("thread") if args.with_thread else None
