@@ -104,11 +104,38 @@ def test_a_busy_port_and_bad_arguments_are_one_clear_error(tmp_path):
     with ViewProcess(flight, flight.folder, port=0) as first:
         with pytest.raises(GroundStationError, match="in use"):
             ViewProcess(flight, flight.folder, port=first.port).start()
-        with pytest.raises(urllib.error.HTTPError):     # the first one still serves: a bad command is refused
+        with pytest.raises(urllib.error.HTTPError) as bad:   # the first one still serves: a bad command is refused
             urllib.request.urlopen(urllib.request.Request(first.url + "api/command", data=b'{"command": "fly"}',
                                                           method="POST"), timeout=10)
+        bad.value.close()
+        assert bad.value.code == 400
     flight.log.close()
     with pytest.raises(ValueError, match="token"):
         ViewProcess(flight, flight.folder, host="0.0.0.0")
     with pytest.raises(ValueError, match="runner"):
         ViewProcess(object(), flight.folder)
+
+
+def test_the_command_lines_live_dashboard_is_its_own_process_with_the_token_off_loopback(tmp_path):
+    import argparse
+    import io
+
+    from groundstation.view.cli import add_view_arguments, flight_view
+
+    parser = argparse.ArgumentParser()
+    add_view_arguments(parser)
+    args = parser.parse_args(["--view", "0", "--view-address", "0.0.0.0"])
+    flight = FakeFlight(tmp_path / "flight")
+    out = io.StringIO()
+    with flight_view(args, flight, flight.folder, out=out) as server:
+        assert isinstance(server, ViewProcess) and server.alive and server.token
+        assert f"?token={server.token}" in out.getvalue()
+        with pytest.raises(urllib.error.HTTPError) as refused:      # without the token: refused
+            urllib.request.urlopen(f"http://127.0.0.1:{server.port}/api/state", timeout=10)
+        refused.value.close()
+        assert refused.value.code == 403
+        with urllib.request.urlopen(f"http://127.0.0.1:{server.port}/api/state?token={server.token}",
+                                    timeout=10) as reply:
+            assert json.load(reply)["mode"] == "live"
+    assert not server.alive
+    flight.log.close()

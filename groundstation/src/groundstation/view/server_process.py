@@ -1,8 +1,8 @@
 """The dashboard's own process, started by :class:`~groundstation.view.process.ViewProcess`:
 ``python -m groundstation.view.server_process CONTROL_FD FRAMES_FD MEMORY_FD``.
 
-It lowers its own priority first (every thread it starts inherits it), reads its configuration
-(one JSON line) from the control socket, serves a :class:`~groundstation.view.model.FlightView`
+It reads its configuration (one JSON line) from the control socket, imports what it needs, then
+lowers its own priority (before it starts any thread: they all inherit it), serves a :class:`~groundstation.view.model.FlightView`
 with :class:`~groundstation.view.server.ViewServer`, and feeds the view from the flight folder's
 ``flight.jsonl`` (read as it grows) and from the frames the flight's process copies into the shared
 memory when asked. Its counters go back about once a second. It ends when told to, or when the
@@ -41,9 +41,11 @@ def main(argv=None) -> int:
         config = json.loads(reader.readline() or "null")
         if not isinstance(config, dict):
             return 2
-        _lower_priority(int(config.get("nice", 10)))
         logging.basicConfig(level=logging.WARNING, format="dashboard process: %(levelname)s: %(message)s")
+        from . import server  # noqa: F401 - aiohttp and OpenCV imported at the flight's priority: a quick start
         from .process import SHARED_BYTES
+
+        _lower_priority(int(config.get("nice", 10)))   # before any thread starts: they all inherit it
 
         memory = mmap.mmap(memory_fd, SHARED_BYTES)
         os.close(memory_fd)
