@@ -157,11 +157,11 @@ class ViewProcess:
         config = {"folder": self.folder, "host": self.host, "port": self.port, "token": self.token,
                   "nice": self.nice, "video_latency_s": latency if isinstance(latency, (int, float)) else 0.0,
                   "rate": rate if isinstance(rate, (int, float)) and rate > 0 else 1.0}
-        self._send(config)
         reader = control.makefile("r", encoding="utf-8")
         deadline = time.monotonic() + timeout
         reply = None
         try:
+            self._send(config)
             while reply is None:
                 left = deadline - time.monotonic()
                 if left <= 0:
