@@ -4,7 +4,13 @@ served but no browser on it ("closed") and with a headless chromium showing it t
 tick jitter, what the server sent and what the server and the browser cost.
 
     .venv/bin/python -m hilrig.bench dashboard [--scenario side-1-left-d0] [--speed 1.0] [--pairs 4]
-                                               [--stop-after 3] [--screenshots docs]
+                                               [--stop-after 3] [--screenshots docs] [--with-thread]
+
+The dashboard is served as ``groundstation fly`` serves it: in a process of its own
+(``groundstation.view.ViewProcess``). ``--with-thread`` adds a third flight to each group, the page
+open with the server on a thread of the flight's process (as it was before): what the own process is
+measured against. Beside the tick jitter, the runner's run-queue wait per wake-up tells the
+scheduler's part of it from the rest (the interpreter's lock, the tick's own work).
 
 Flights come in pairs, closed and open, the order alternating from pair to pair (closed-open,
 open-closed, ...) so that a load that drifts during the run falls on both alike; figures are the
