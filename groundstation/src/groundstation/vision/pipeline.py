@@ -16,6 +16,7 @@ from . import baseline as _baseline
 from ._checks import as_gray
 from ._threads import single_threaded
 from .camera import CameraModel, get_camera, load_camera
+from .symmetric import combine, mirror_camera, mirror_decision
 from .decision import HFOV_DEG, Decision, bearing_deg
 from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
@@ -103,6 +104,10 @@ class Analyzer:
         How far past the frontal obstacle's face the passage must be free (m).
     drone_width_m : float
         The drone's width (m; 0.52 with the indoor hull).
+    symmetric : bool, optional
+        Analyse the mirror image of the frames too and combine the two analyses so that mirrored
+        frames give exactly the mirrored decision (see ``symmetric``); default True for the fused
+        method, False otherwise (the faithful methods stay as published).
 
     Examples
     --------
@@ -118,9 +123,15 @@ class Analyzer:
                  n_clusters: int = N_CLUSTERS, random_state: int = RANDOM_STATE,
                  min_scale_ratio: float = MIN_SCALE_RATIO, ratio: float = RATIO,
                  pairing: str = "local", tie_break: str = "evidence", motion_prior: bool = True,
-                 camera=None, pass_length_m: float = PASS_LENGTH_M, drone_width_m: float = DRONE_WIDTH_M):
-        options = {k: v for k, v in locals().items() if k not in ("self", "method")}
+                 camera=None, pass_length_m: float = PASS_LENGTH_M, drone_width_m: float = DRONE_WIDTH_M,
+                 symmetric: bool | None = None):
+        options = {k: v for k, v in locals().items() if k not in ("self", "method", "symmetric")}
         self.method = check_choice(method, "method", METHODS)
+        if symmetric is None:
+            symmetric = self.method == "fused"
+        self.symmetric = check_choice(symmetric, "symmetric", (True, False))
+        if self.symmetric and self.method == "baseline":
+            raise ValueError("symmetric: the baseline method has no mirrored analysis; use symmetric=False")
         self.detector, note = resolve_detector(detector)
         self.requested_detector = detector
         self.template = get_template(template)
@@ -142,6 +153,9 @@ class Analyzer:
         self.pass_length_m = check_range(pass_length_m, "pass_length_m", 0.0, 10.0)
         self.drone_width_m = check_range(drone_width_m, "drone_width_m", 0.05, 5.0)
         self._notes = [note] if note else []
+        # The same analysis of the mirrored frames (``symmetric``): its camera is the mirror image
+        # of this one, set once the frame size is known.
+        self._mirror = Analyzer(method=self.method, symmetric=False, **options) if self.symmetric else None
         self.reset()
 
     @staticmethod
@@ -160,6 +174,8 @@ class Analyzer:
         self._lidar_cm = list(NOMINAL_LIDAR_CM)
         self._next = 1
         self._flow_tracks = None
+        if getattr(self, "_mirror", None) is not None:
+            self._mirror.reset()
 
     # -- incremental part ------------------------------------------------------------------
     def add(self, frame, index: int, lidar_cm: float | None = None) -> None:
@@ -217,6 +233,13 @@ class Analyzer:
         self._timings[f"features{index}"] = 1e3 * (t1 - t0)
         if index == 1:
             _warm_up()
+        if self._mirror is not None:
+            if index == 1:
+                h, w = gray.shape
+                self._mirror.camera = mirror_camera(get_camera(self.camera, w, h, self.hfov_deg))
+            self._mirror.add(np.ascontiguousarray(gray[:, ::-1]), index, lidar_cm)
+            t1 = time.perf_counter()
+            self._timings[f"features{index}"] = 1e3 * (t1 - t0)
         if index == 2 and self.method != "baseline":
             with single_threaded():
                 i1, i2, stats = match_link(self._features[1], self._features[2], ratio=self.ratio,
@@ -228,8 +251,15 @@ class Analyzer:
             self._timings["match12"] = 1e3 * (time.perf_counter() - t1)
         self._next = index + 1
 
-    def decide(self) -> Decision:
+    def decide(self, *, offset_from_line_m: float | None = None) -> Decision:
         """The decision, once frame 3 has been added.
+
+        Parameters
+        ----------
+        offset_from_line_m : float, optional
+            The drone's lateral offset from its flight line (m, positive LEFT), from the
+            mission's odometry; a symmetric analyser breaks a near-tie between the frames' and
+            the mirror's sides with it (see ``symmetric.combine``). Ignored otherwise.
 
         Returns
         -------
@@ -238,6 +268,19 @@ class Analyzer:
         """
         if self._next != 4:
             raise ValueError(f"index: frame {self._next} has not been added yet; decide() needs all three")
+        if self._mirror is not None:
+            t0 = time.perf_counter()
+            own = self._decide_one()
+            mirrored = mirror_decision(self._mirror.decide())
+            decision = combine(own, mirrored, offset_from_line_m=offset_from_line_m)
+            timings = dict(own.timings_ms)
+            timings["after_frame3"] = self._timings["features3"] + 1e3 * (time.perf_counter() - t0)
+            timings["after_frame3_one_view"] = own.timings_ms.get("after_frame3", 0.0)
+            decision.timings_ms = timings
+            return decision
+        return self._decide_one()
+
+    def _decide_one(self) -> Decision:
         if self.method == "baseline":
             t0 = time.perf_counter()
             with single_threaded():

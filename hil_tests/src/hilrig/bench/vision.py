@@ -141,7 +141,13 @@ def _approach_job(job):
         if d.depth_m is not None:
             res["depth_err"] = _depth_errors(d, frames[2])
         if kwargs.get("method") in ("free-space", "fused"):
-            flipped = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], **kwargs, **extra)
+            # Flipped frames are the pictures of the mirror-image camera: its lens model mirrors too.
+            mirrored_extra = dict(extra)
+            if extra.get("camera") is not None:
+                from groundstation.vision.symmetric import mirror_camera
+
+                mirrored_extra["camera"] = mirror_camera(extra["camera"])
+            flipped = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], **kwargs, **mirrored_extra)
             res["mirrored"] = flipped.side == MIRROR_OF[d.side]
             res["mirror_side"] = flipped.side
         out[label] = res
@@ -161,15 +167,19 @@ def _depth_errors(decision, frame):
 
 
 def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ablations=False, jobs=1,
-            progress=print, methods=None):
+            progress=print, methods=None, scenarios=None, trial_ids=None):
     from hilrig.world import catalogue
 
     cat = catalogue()
+    unknown = sorted(set(scenarios or ()) - set(cat))
+    if unknown:
+        raise ValueError(f"scenarios: unknown scenario(s) {', '.join(unknown)} (catalogue: {', '.join(cat)})")
     vs = variants(ablations=ablations)
     if methods:
         vs = [(label, kw) for label, kw in vs if kw.get("method") in methods]
     work = [(name, si, t, c, tex, vs) for si, name in enumerate(cat) for c in conditions
-            for tex in texture_sets for t in range(trials)]
+            for tex in texture_sets for t in (trial_ids if trial_ids else range(trials))
+            if not scenarios or name in scenarios]
     stats = {}
     t_start = time.monotonic()
 
@@ -404,6 +414,10 @@ def main(argv=None) -> int:
                         help="also the paper's method with each detector and the published method's ablations")
     parser.add_argument("--method", choices=("fused", "free-space", "paper", "baseline"), action="append",
                         default=None, help="only the variants of these methods (repeatable; default all)")
+    parser.add_argument("--scenario", action="append", default=None,
+                        help="only this catalogue scenario (repeatable; default all): to iterate on failing cases")
+    parser.add_argument("--trial", type=int, action="append", default=None,
+                        help="only this trial index (repeatable; default 0 to --trials - 1), same seeds as a full run")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes for the quality part (default 1)")
     parser.add_argument("--no-record", action="store_true", help="print only, do not write docs/benchmarks/vision.md")
     args = parser.parse_args(argv)
@@ -433,8 +447,15 @@ def main(argv=None) -> int:
     if "quality" not in args.skip:
         print(f"quality: {args.trials} randomised approaches per scenario, {', '.join(conditions)}, "
               f"{', '.join(textures)} textures")
+        from hilrig.world import catalogue
+
+        unknown = sorted(set(args.scenario or ()) - set(catalogue()))
+        if unknown or any(t < 0 for t in args.trial or ()):
+            print(f"vision bench: unknown scenario {', '.join(unknown)}" if unknown else
+                  "vision bench: --trial must be >= 0", file=sys.stderr)
+            return 2
         stats = quality(args.trials, conditions=conditions, texture_sets=textures, ablations=args.ablations,
-                        jobs=args.jobs, methods=args.method)
+                        jobs=args.jobs, methods=args.method, scenarios=args.scenario, trial_ids=args.trial)
         text = [f"{args.trials} randomised approaches per scenario (pose, light, noise: "
                 "`hilrig.world.DEFAULT_JITTER`), the same frames for every variant; \"degraded\" adds the real "
                 "camera's flaws (`approach_frames(..., degraded=True)`); the held-out textures swap every "
