@@ -137,6 +137,44 @@ def test_mirrored_scene_gives_the_mirrored_decision(cat, method, name):
     assert (d.bearing_deg > 0) == (d.side == "left")
 
 
+@pytest.mark.parametrize("index, name", list(enumerate(catalogue())))
+def test_every_catalogue_scene_mirrored_gives_the_mirrored_decision(cat, index, name):
+    # The fused method (default) is mirror-exact by construction (vision.symmetric): for every
+    # scene of the catalogue, the frames flipped left to right give exactly the mirrored side,
+    # bearing and sidestep, whatever the scene (one jittered approach each, to keep it lean).
+    frames = approach_frames(cat[name], rng=np.random.default_rng(900 + index))
+    images = [f.image for f in frames]
+    lidar = [100 * f.lidar_m for f in frames]
+    d = analyze(*images, lidar_cm=lidar)
+    m = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], lidar_cm=lidar)
+    assert m.side == MIRROR[d.side], (d.reason, m.reason)
+    for got, want in ((m.bearing_deg, d.bearing_deg), (m.lateral_offset_m, d.lateral_offset_m)):
+        assert (got is None) == (want is None)
+        if want is not None:
+            assert got == -want
+
+
+def test_degraded_frames_mirrored_with_the_mirrored_lens_give_the_mirrored_decision(cat):
+    # Flipped frames of a real camera are the pictures of its mirror image: the lens model mirrors
+    # too (vision.symmetric.mirror_camera); then the decision is exactly mirrored.
+    from groundstation.vision.camera import CameraModel
+    from groundstation.vision.symmetric import mirror_camera
+    from hilrig.world import Camera
+    from hilrig.world.flaws import CameraFlaws
+
+    c, fl = Camera(), CameraFlaws()
+    camera = CameraModel(c.width, c.height, c.fx, c.fy, c.cx, c.cy, (fl.k1, fl.k2, fl.p1, fl.p2, 0.0), "rig")
+    for name in ("side-3-right-d60", "frontal-3"):
+        frames = approach_frames(cat[name], rng=np.random.default_rng(31), degraded=True)
+        images = [f.image for f in frames]
+        d = analyze(*images, camera=camera)
+        m = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], camera=mirror_camera(camera))
+        assert m.side == MIRROR[d.side], (name, d.reason, m.reason)
+        assert (m.bearing_deg is None) == (d.bearing_deg is None)
+        if d.bearing_deg is not None:
+            assert m.bearing_deg == -d.bearing_deg
+
+
 def test_degraded_camera_side_obstacle_scene_is_avoided_on_the_free_side(cat):
     # The AR.Drone 2.0 camera's flaws (hilrig.world's degraded rendering), undistorted with the
     # same lens model a calibration would give.
