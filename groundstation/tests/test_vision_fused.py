@@ -58,6 +58,12 @@ def test_paper_side_unknown_in_the_map():
     assert c.side == "none" and "hover" in c.reason
     c = fuse_decisions("right", 0.7, "none", 0.0, st("unknown", "unknown"), far_evidence={"left": 0, "right": 4})
     assert c.side == "right"
+    # The other blocked by near depth (a side obstacle there) and free evidence on the paper's half:
+    # the paper's side, capped; without free evidence there (a box hides the far wall): hover.
+    c = fuse_decisions("right", 0.7, "none", 0.0, st("blocked", "unknown"), far_evidence={"left": 0, "right": 4})
+    assert (c.side, c.source, c.confidence) == ("right", "paper", 0.5) and "left blocked" in c.reason
+    c = fuse_decisions("right", 0.7, "none", 0.0, st("blocked", "unknown"), far_evidence={"left": 5, "right": 0})
+    assert c.side == "none" and "hover" in c.reason
 
 
 def test_paper_none_takes_a_confident_free_space_side():
@@ -99,11 +105,11 @@ def test_bad_arguments_name_the_parameter(kwargs, name):
 # ----------------------------------------------------------------------------- blocked in the map
 
 
-def space(status, nearest, n_far):
+def space(status, nearest, n_far, n_near=None):
     n = len(status)
     edges = np.linspace(0.6, -0.6, n + 1)
     status = np.array(status, np.int8)
-    n_near = np.where(status == NEAR, 3, 0)
+    n_near = np.where(status == NEAR, 3, 0) if n_near is None else np.array(n_near)
     return FreeSpace(edges, status, np.array(nearest, float), np.ones(n), n_near, np.array(n_far), 2.2)
 
 
@@ -118,6 +124,16 @@ def test_a_side_is_blocked_only_by_near_depth_not_by_missing_features():
     p = choose_path(fs, lidar_m=1.2, left_tan=0.6, right_tan=-0.6)
     assert not p.sides["left"].free and not p.sides["left"].blocked
     assert not p.sides["right"].free and not p.sides["right"].blocked
+
+
+def test_one_near_point_keeps_a_side_from_free_but_does_not_block_it():
+    # The left box of the first case seen by one point in each band (a depth error at the frontal
+    # box's silhouette looks alike): no corridor through it, but the side is unknown, not blocked.
+    args = ([NEAR, NEAR, FAR, NEAR, NEAR, FAR, FAR, FAR], [1.8, 1.8, 6, 1.2, 1.2, 6, 6, 6], [0, 0, 2, 0, 0, 9, 9, 9])
+    p = choose_path(space(*args, n_near=[1, 1, 0, 3, 3, 0, 0, 0]), lidar_m=1.2, left_tan=0.6, right_tan=-0.6)
+    assert not p.sides["left"].free and not p.sides["left"].blocked
+    p = choose_path(space(*args, n_near=[2, 1, 0, 3, 3, 0, 0, 0]), lidar_m=1.2, left_tan=0.6, right_tan=-0.6)
+    assert not p.sides["left"].free and p.sides["left"].blocked
 
 
 # ----------------------------------------------------------------------------- the analyzer

@@ -165,15 +165,20 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         return FusedChoice(other, "free-space", f if free_side == other else 1.0 - CORRIDOR_CONFIDENCE_LOSS,
                            f"the paper's {paper_side} ({p:.2f}) is unknown in the free-space map, which shows "
                            f"the {other} free")
-    if status[other] == "blocked":
-        return FusedChoice("none", "none", 0.0,
-                           f"the paper's {paper_side} is unknown in the free-space map and the {other} blocked: hover")
+    # The other side unknown too, or blocked by near depth (a side obstacle there: the paper's
+    # classification then agrees with the depth that its side is the way out). Either way the
+    # paper's side is taken only with free evidence at the flight's height on its half of the
+    # picture: a box on that side, texture-less or not, hides the far wall there.
+    known = "knows neither side" if status[other] == "unknown" else f"shows the {other} blocked"
     if far_evidence is not None and not far_evidence.get(paper_side):
         return FusedChoice("none", "none", 0.0,
-                           f"the paper's {paper_side}: free space knows neither side and sees no free space on the "
+                           f"the paper's {paper_side}: free space {known} and sees no free space on the "
                            f"{paper_side} at the flight's height: hover")
+    if far_evidence is None and status[other] == "blocked":
+        return FusedChoice("none", "none", 0.0,
+                           f"the paper's {paper_side} is unknown in the free-space map and the {other} blocked: hover")
     return FusedChoice(paper_side, "paper", min(p, UNKNOWN_SIDES_CONFIDENCE),
-                       f"the paper's {paper_side}; free space knows neither side")
+                       f"the paper's {paper_side}, unknown in the free-space map, which {known}")
 
 
 # Both sides unknown in the map: the paper's side alone, with at most this confidence.

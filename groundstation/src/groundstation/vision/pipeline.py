@@ -61,6 +61,18 @@ def _warm_up():
         _warm = True
 
 
+_POOL = []
+
+
+def _mirror_pool():
+    """The threads that run the mirror image's analysis of symmetric analysers (created once)."""
+    if not _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL.append(ThreadPoolExecutor(max_workers=2, thread_name_prefix="vision-mirror"))
+    return _POOL[0]
+
+
 class Analyzer:
     """Incremental analysis of the three frames captured at 150, 135 and 120 cm.
 
@@ -166,6 +178,11 @@ class Analyzer:
 
     def reset(self) -> None:
         """Forget the frames of the previous approach."""
+        self._reset_own()
+        if getattr(self, "_mirror", None) is not None:
+            self._mirror.reset()
+
+    def _reset_own(self) -> None:
         self._features = {}
         self._gray = {}
         self._shape = None
@@ -174,8 +191,8 @@ class Analyzer:
         self._lidar_cm = list(NOMINAL_LIDAR_CM)
         self._next = 1
         self._flow_tracks = None
-        if getattr(self, "_mirror", None) is not None:
-            self._mirror.reset()
+        # The last symmetric decision's two analyses (the frames', the mirror's mirrored back).
+        self.views = None
 
     # -- incremental part ------------------------------------------------------------------
     def add(self, frame, index: int, lidar_cm: float | None = None) -> None:
@@ -200,11 +217,33 @@ class Analyzer:
         VisionError
             When the frame size differs from frame 1.
         """
+        if self._mirror is None:
+            self._add_one(frame, index, lidar_cm)
+            return
+        t0 = time.perf_counter()
+        gray = as_gray(frame, f"frame{index}")
+        if index == 1:
+            h, w = gray.shape
+            self._mirror.camera = mirror_camera(get_camera(self.camera, w, h, self.hfov_deg))
+        # The mirror's analysis runs beside this one (OpenCV and NumPy release the GIL); the BLAS
+        # pools are limited here, around both threads, so their nested limits restore in order.
+        with single_threaded():
+            future = _mirror_pool().submit(self._mirror._add_one, np.ascontiguousarray(gray[:, ::-1]), index,
+                                           lidar_cm)
+            try:
+                self._add_one(gray, index, lidar_cm)
+            finally:
+                mirror_error = future.exception()
+        if mirror_error is not None:
+            raise mirror_error
+        self._timings[f"features{index}"] = 1e3 * (time.perf_counter() - t0)
+
+    def _add_one(self, frame, index: int, lidar_cm: float | None) -> None:
         check_choice(index, "index", (1, 2, 3))
         if lidar_cm is not None:
             check_range(lidar_cm, "lidar_cm", 10.0, 4000.0)
         if index == 1:
-            self.reset()
+            self._reset_own()   # the mirror analyser resets itself, in its own thread
         elif index != self._next:
             raise ValueError(f"index: frame {self._next} is expected next, got frame {index}")
         if lidar_cm is not None:
@@ -233,13 +272,6 @@ class Analyzer:
         self._timings[f"features{index}"] = 1e3 * (t1 - t0)
         if index == 1:
             _warm_up()
-        if self._mirror is not None:
-            if index == 1:
-                h, w = gray.shape
-                self._mirror.camera = mirror_camera(get_camera(self.camera, w, h, self.hfov_deg))
-            self._mirror.add(np.ascontiguousarray(gray[:, ::-1]), index, lidar_cm)
-            t1 = time.perf_counter()
-            self._timings[f"features{index}"] = 1e3 * (t1 - t0)
         if index == 2 and self.method != "baseline":
             with single_threaded():
                 i1, i2, stats = match_link(self._features[1], self._features[2], ratio=self.ratio,
@@ -270,9 +302,15 @@ class Analyzer:
             raise ValueError(f"index: frame {self._next} has not been added yet; decide() needs all three")
         if self._mirror is not None:
             t0 = time.perf_counter()
-            own = self._decide_one()
-            mirrored = mirror_decision(self._mirror.decide())
+            with single_threaded():
+                future = _mirror_pool().submit(self._mirror.decide)
+                try:
+                    own = self._decide_one()
+                finally:
+                    future.exception()
+            mirrored = mirror_decision(future.result())
             decision = combine(own, mirrored, offset_from_line_m=offset_from_line_m)
+            self.views = (own, mirrored)
             timings = dict(own.timings_ms)
             timings["after_frame3"] = self._timings["features3"] + 1e3 * (time.perf_counter() - t0)
             timings["after_frame3_one_view"] = own.timings_ms.get("after_frame3", 0.0)

@@ -49,6 +49,11 @@ CLEAR_M = 20.0  # clearance of a corridor in which nothing is seen
 # band with MIN_FREE_POINTS), 1.0 with FULL_EVIDENCE_POINTS free-evidence points through it.
 CONFIDENCE_FLOOR = 0.4
 FULL_EVIDENCE_POINTS = 12
+# A side is known to be blocked (the fused rule's veto) only by near bands of at least this many
+# obstacle points. One point still makes its band near (no corridor through it), but alone it is
+# as likely the frontal obstacle's silhouette with a depth error (degraded frames: p90 74 %) as a
+# side obstacle: the side is then unknown, not blocked.
+BLOCKING_NEAR_POINTS = 2
 
 
 @dataclasses.dataclass
@@ -61,8 +66,9 @@ class SidePath:
     clearance_m: float | None
     evidence: int               # free-evidence points of the far bands the corridor crosses
     reason: str
-    # Every corridor of this side within view crosses a near band (depth evidence, not merely
-    # unknown): the side is known to be blocked.
+    # Every corridor of this side within view crosses a near band resting on at least
+    # BLOCKING_NEAR_POINTS obstacle points (depth evidence, not merely unknown, nor one point's
+    # depth error): the side is known to be blocked.
     blocked: bool = False
 
 
@@ -180,6 +186,9 @@ def choose_path(space: FreeSpace, *, lidar_m: float, left_tan: float, right_tan:
     half = drone_width_m / 2.0 + margin_m
     d = space.pass_depth_m
     intervals = blocking_intervals(space, lidar_m)
+    # The obstacle points behind each interval (the LIDAR's and the unknown bands' count as many).
+    interval_points = [BLOCKING_NEAR_POINTS] + [int(space.n_near[b]) for b in range(len(space.status))
+                                                 if space.status[b] == NEAR or space.status[b] == UNKNOWN]
     iv = np.array([[a, b] for a, b, _, _ in intervals], float).reshape(-1, 2)
     k = int(round(MAX_SIDESTEP_M / STEP_M))
     magnitudes = STEP_M / 2.0 + STEP_M * np.arange(k)
@@ -199,7 +208,8 @@ def choose_path(space: FreeSpace, *, lidar_m: float, left_tan: float, right_tan:
         meets = (u_lo[:, None] < edges[None, :-1]) & (u_hi[:, None] > edges[None, 1:]) & far[None, :]
         evidence = (meets * space.n_far[None, :]).sum(1)
         ok = ~crossed & in_view & (evidence > 0)
-        near_iv = np.array([[a, b] for a, b, _, kind in intervals if kind == "near"], float).reshape(-1, 2)
+        near_iv = np.array([[a, b] for (a, b, _, kind), nb in zip(intervals, interval_points)
+                            if kind == "near" and nb >= BLOCKING_NEAR_POINTS], float).reshape(-1, 2)
         by_near = ((lo[:, None] < near_iv[None, :, 1]) & (hi[:, None] > near_iv[None, :, 0])).any(1) \
             if len(near_iv) else np.zeros(len(y), bool)
         blocked = bool(in_view.any() and by_near[in_view].all())

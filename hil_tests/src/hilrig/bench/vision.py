@@ -112,7 +112,7 @@ def _approach_job(job):
     from groundstation.vision import OBSTACLE, analyze
     from hilrig.world import approach_frames, catalogue
 
-    name, si, trial, condition, textures, labels_kwargs = job
+    name, si, trial, condition, textures, labels_kwargs, mirror_check = job
     sc = catalogue()[name]
     if textures == "held-out":
         sc = held_out(sc)
@@ -132,7 +132,15 @@ def _approach_job(job):
     decisions = {}
     for label, kwargs in labels_kwargs:
         extra = {"lidar_cm": lidar, "camera": camera} if kwargs.get("method") in ("free-space", "fused") else {}
-        d = analyze(*images, **kwargs, **extra)
+        if mirror_check == "views" and kwargs.get("method") == "fused":
+            from groundstation.vision import Analyzer
+
+            analyzer = Analyzer(**kwargs, camera=camera)
+            for index, image in enumerate(images, start=1):
+                analyzer.add(image, index, lidar[index - 1])
+            d = analyzer.decide()
+        else:
+            d = analyze(*images, **kwargs, **extra)
         decisions[label] = d
         truth = truth_of(d.points, frames[2])
         pred = d.labels == OBSTACLE
@@ -140,7 +148,17 @@ def _approach_job(job):
                "fn": int((truth & ~pred).sum()), "mirrored": None, "depth_err": None}
         if d.depth_m is not None:
             res["depth_err"] = _depth_errors(d, frames[2])
-        if kwargs.get("method") in ("free-space", "fused"):
+        if mirror_check == "views" and kwargs.get("method") == "fused":
+            # The symmetric analyser's two views already are the analyses of the frames and of
+            # their mirror image: the mirrored frames' decision is their combination mirrored
+            # (vision.symmetric), without analysing the flipped frames again.
+            from groundstation.vision.symmetric import combine, mirror_decision
+
+            own, mirrored = analyzer.views
+            flipped_side = combine(mirror_decision(mirrored), mirror_decision(own)).side
+            res["mirrored"] = flipped_side == MIRROR_OF[d.side]
+            res["mirror_side"] = flipped_side
+        elif kwargs.get("method") in ("free-space", "fused"):
             # Flipped frames are the pictures of the mirror-image camera: its lens model mirrors too.
             mirrored_extra = dict(extra)
             if extra.get("camera") is not None:
@@ -167,7 +185,7 @@ def _depth_errors(decision, frame):
 
 
 def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ablations=False, jobs=1,
-            progress=print, methods=None, scenarios=None, trial_ids=None):
+            progress=print, methods=None, scenarios=None, trial_ids=None, mirror_check="rerun"):
     from hilrig.world import catalogue
 
     cat = catalogue()
@@ -177,7 +195,7 @@ def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ab
     vs = variants(ablations=ablations)
     if methods:
         vs = [(label, kw) for label, kw in vs if kw.get("method") in methods]
-    work = [(name, si, t, c, tex, vs) for si, name in enumerate(cat) for c in conditions
+    work = [(name, si, t, c, tex, vs, mirror_check) for si, name in enumerate(cat) for c in conditions
             for tex in texture_sets for t in (trial_ids if trial_ids else range(trials))
             if not scenarios or name in scenarios]
     stats = {}
@@ -418,6 +436,9 @@ def main(argv=None) -> int:
                         help="only this catalogue scenario (repeatable; default all): to iterate on failing cases")
     parser.add_argument("--trial", type=int, action="append", default=None,
                         help="only this trial index (repeatable; default 0 to --trials - 1), same seeds as a full run")
+    parser.add_argument("--mirror-check", choices=("rerun", "views"), default="rerun",
+                        help="mirrored decisions: analyse the flipped frames again (default), or, for the "
+                             "symmetric fused method, combine its two views mirrored (half the time)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes for the quality part (default 1)")
     parser.add_argument("--no-record", action="store_true", help="print only, do not write docs/benchmarks/vision.md")
     args = parser.parse_args(argv)
@@ -455,7 +476,8 @@ def main(argv=None) -> int:
                   "vision bench: --trial must be >= 0", file=sys.stderr)
             return 2
         stats = quality(args.trials, conditions=conditions, texture_sets=textures, ablations=args.ablations,
-                        jobs=args.jobs, methods=args.method, scenarios=args.scenario, trial_ids=args.trial)
+                        jobs=args.jobs, methods=args.method, scenarios=args.scenario, trial_ids=args.trial,
+                        mirror_check=args.mirror_check)
         text = [f"{args.trials} randomised approaches per scenario (pose, light, noise: "
                 "`hilrig.world.DEFAULT_JITTER`), the same frames for every variant; \"degraded\" adds the real "
                 "camera's flaws (`approach_frames(..., degraded=True)`); the held-out textures swap every "
