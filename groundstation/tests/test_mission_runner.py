@@ -153,7 +153,7 @@ class _Analyzer:
         self.added.append(index)
         self.lidar_cm.append(lidar_cm)
 
-    def decide(self):
+    def decide(self, offset_from_line_m=None):
         self.decided += 1
         return _Decision()
 

@@ -112,9 +112,10 @@ def _mission_config(path, config) -> MissionConfig:
     return cfg
 
 
-def _logged_vision(path, records) -> tuple[dict, dict]:
-    """The logged decisions (cycle -> (side, confidence)) and frame files (cycle -> index -> file)."""
-    logged, frames = {}, {}
+def _logged_vision(path, records) -> tuple[dict, dict, dict]:
+    """The logged decisions (cycle -> (side, confidence)), frame files (cycle -> index -> file) and
+    offsets from the line the decisions were given (cycle -> m or None)."""
+    logged, frames, offsets = {}, {}, {}
     for n, r in records:
         kind = r["kind"]
         if kind not in ("decision", "frame"):
@@ -131,14 +132,19 @@ def _logged_vision(path, records) -> tuple[dict, dict]:
             _fail(path, n, "cycle", f"{cycle!r} is not an approach number")
         if kind == "decision":
             logged[cycle] = (r["side"], float(r["confidence"]))
+            offset = ((r.get("details") or {}).get("symmetric") or {}).get("offset_from_line_m")
+            if isinstance(offset, (int, float)) and not isinstance(offset, bool):
+                offsets[cycle] = float(offset)
         else:
             if r["index"] not in (1, 2, 3):
                 _fail(path, n, "index", f"{r['index']!r} is not a trigger (1, 2 or 3)")
             frames.setdefault(cycle, {})[r["index"]] = r["file"]
-    return logged, frames
+    # The offset from the line each decision was given (mirror-exact vision's tie-break), by cycle.
+    frames_offsets = {c: offsets.get(c) for c in frames}
+    return logged, frames, frames_offsets
 
 
-def _vision_again(folder: pathlib.Path, frames, options) -> tuple[dict, list]:
+def _vision_again(folder: pathlib.Path, frames, options, offsets=None) -> tuple[dict, list]:
     from ..vision import Analyzer
 
     replayed, notes = {}, []
@@ -152,7 +158,7 @@ def _vision_again(folder: pathlib.Path, frames, options) -> tuple[dict, list]:
             if not picture.is_file():
                 raise GroundStationError(f"{folder}: the frame of trigger {index} ({files[index]}) is missing")
             analyzer.add(read_png(picture), index)
-        d = analyzer.decide()
+        d = analyzer.decide(offset_from_line_m=(offsets or {}).get(cycle))
         replayed[cycle] = (d.side, float(d.confidence), d)
     return replayed, notes
 
@@ -193,7 +199,7 @@ def replay(folder, *, partial: bool = False) -> ReplayReport:
             if not isinstance(to, str):
                 _fail(path, n, "data.to", "missing from the state record")
             logged_states.append(to)
-    logged_dec, frames = _logged_vision(path, records)
+    logged_dec, frames, offsets = _logged_vision(path, records)
     if not inputs and not logged_states and not logged_dec and not frames:
         raise GroundStationError(f"{path}: nothing to compare: the log holds no event and no state change "
                                  f"({len(records)} record{'s' if len(records) > 1 else ''}, the header "
@@ -205,7 +211,7 @@ def replay(folder, *, partial: bool = False) -> ReplayReport:
             why = "half written" if log.cut_line is not None else "the last record, and there is no summary"
             _fail(path, n, "summary", f"the log is cut short (line {n} is {why}): the flight ended abruptly; "
                   "groundstation replay --partial replays it as far as it goes")
-    replayed_dec, notes = _vision_again(folder, frames, options)
+    replayed_dec, notes = _vision_again(folder, frames, options, offsets)
     decisions = [v[2] for _, v in sorted(replayed_dec.items())]
 
     mission = Mission(config)

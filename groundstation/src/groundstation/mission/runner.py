@@ -502,7 +502,10 @@ class Runner:
     def _decide(self, cycle: int) -> None:
         started = time.monotonic()
         try:
-            decision = self.analyzer.decide()
+            # The drone's offset from its line (positive left) breaks a near-tie of the mirror-exact
+            # vision toward the shorter way round; it is logged with the decision for the replay.
+            m = self.mission
+            decision = self.analyzer.decide(offset_from_line_m=float(m.odo.y - m.line_y))
         except (GroundStationError, ValueError) as exc:
             self.log.write("error", self.now(), what="vision", text=str(exc))
             _log.error("vision: the decision of cycle %d failed: %s", cycle, exc)
