@@ -69,7 +69,8 @@ def _mirror_pool():
     if not _POOL:
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOL.append(ThreadPoolExecutor(max_workers=2, thread_name_prefix="vision-mirror"))
+        # One thread: each analyser's mirror work runs in the order it was submitted.
+        _POOL.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision-mirror"))
     return _POOL[0]
 
 
@@ -179,6 +180,9 @@ class Analyzer:
     def reset(self) -> None:
         """Forget the frames of the previous approach."""
         self._reset_own()
+        for pending in getattr(self, "_pending", ()):
+            pending.exception()     # let the mirror's work in flight finish before its state is dropped
+        self._pending = []
         if getattr(self, "_mirror", None) is not None:
             self._mirror.reset()
 
@@ -220,23 +224,23 @@ class Analyzer:
         if self._mirror is None:
             self._add_one(frame, index, lidar_cm)
             return
-        t0 = time.perf_counter()
         gray = as_gray(frame, f"frame{index}")
+        # Bad input is refused here, synchronously; the mirror image's analysis of the same frame
+        # then runs behind, in order, on the mirror thread (OpenCV and NumPy release the GIL), so
+        # the frame after this one is not kept waiting; decide() waits for it.
+        self._add_one(gray, index, lidar_cm)
+        camera = None
         if index == 1:
+            self._pending = []      # a new approach: the mirror resets itself when it gets to frame 1
             h, w = gray.shape
-            self._mirror.camera = mirror_camera(get_camera(self.camera, w, h, self.hfov_deg))
-        # The mirror's analysis runs beside this one (OpenCV and NumPy release the GIL); the BLAS
-        # pools are limited here, around both threads, so their nested limits restore in order.
-        with single_threaded():
-            future = _mirror_pool().submit(self._mirror._add_one, np.ascontiguousarray(gray[:, ::-1]), index,
-                                           lidar_cm)
-            try:
-                self._add_one(gray, index, lidar_cm)
-            finally:
-                mirror_error = future.exception()
-        if mirror_error is not None:
-            raise mirror_error
-        self._timings[f"features{index}"] = 1e3 * (time.perf_counter() - t0)
+            camera = mirror_camera(get_camera(self.camera, w, h, self.hfov_deg))
+        self._pending.append(_mirror_pool().submit(self._mirror_add, np.ascontiguousarray(gray[:, ::-1]), index,
+                                                   lidar_cm, camera))
+
+    def _mirror_add(self, flipped, index, lidar_cm, camera):
+        if camera is not None:
+            self._mirror.camera = camera
+        self._mirror._add_one(flipped, index, lidar_cm)
 
     def _add_one(self, frame, index: int, lidar_cm: float | None) -> None:
         check_choice(index, "index", (1, 2, 3))
@@ -302,12 +306,14 @@ class Analyzer:
             raise ValueError(f"index: frame {self._next} has not been added yet; decide() needs all three")
         if self._mirror is not None:
             t0 = time.perf_counter()
-            with single_threaded():
-                future = _mirror_pool().submit(self._mirror.decide)
-                try:
-                    own = self._decide_one()
-                finally:
-                    future.exception()
+            pending, self._pending = self._pending, []
+            future = _mirror_pool().submit(self._mirror.decide)
+            try:
+                own = self._decide_one()
+            finally:
+                future.exception()
+            for added in pending:
+                added.result()      # the mirror's frames: their errors are this analyser's
             mirrored = mirror_decision(future.result())
             decision = combine(own, mirrored, offset_from_line_m=offset_from_line_m)
             self.views = (own, mirrored)
