@@ -84,9 +84,12 @@ def test_agreement_keeps_the_side_with_the_mean_confidence_and_bearing():
 
 
 def test_one_view_hovering_takes_the_other_unless_it_saw_that_side_blocked():
-    d = combine(decision("none", 0.0, status=("unknown", "unknown")), decision("right", 0.8))
+    d = combine(decision("none", 0.0, status=("unknown", "unknown")), decision("right", 0.8, status=("unknown", "free")))
     assert (d.side, d.confidence) == ("right", pytest.approx(SINGLE_VIEW_SHARE * 0.8))
-    d = combine(decision("none", 0.0, status=("unknown", "blocked")), decision("right", 0.8))
+    # ... only when the choosing view's map shows that side free (not the paper's side alone).
+    d = combine(decision("none", 0.0, status=("unknown", "unknown")), decision("right", 0.8))
+    assert (d.side, d.confidence, d.bearing_deg) == ("none", 0.0, None)
+    d = combine(decision("none", 0.0, status=("unknown", "blocked")), decision("right", 0.8, status=("unknown", "free")))
     assert (d.side, d.confidence, d.bearing_deg) == ("none", 0.0, None)
     # Blocked in the hovering view's map, but its own paper branch chose that side and the other
     # view's map shows it free: three of four pieces of evidence: the side.

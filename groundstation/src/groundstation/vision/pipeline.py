@@ -237,6 +237,13 @@ class Analyzer:
         self._pending.append(_mirror_pool().submit(self._mirror_add, np.ascontiguousarray(gray[:, ::-1]), index,
                                                    lidar_cm, camera))
 
+    def join(self) -> None:
+        """Wait until the mirror image's analysis has caught up with the frames added so far (a
+        symmetric analyser; at once otherwise). In flight frame 3 comes ~0.5 s after frame 2, long
+        after; a benchmark timing frame 3 alone calls this first. Errors are left to decide()."""
+        for pending in getattr(self, "_pending", ()):
+            pending.exception()
+
     def _mirror_add(self, flipped, index, lidar_cm, camera):
         if camera is not None:
             self._mirror.camera = camera

@@ -140,8 +140,8 @@ def combine(own: Decision, mirrored: Decision, *, offset_from_line_m: float | No
     Notes
     -----
     * Both choose side S: S, with the mean confidence, bearing and offset of the two.
-    * One chooses S, the other hovers: S at ``SINGLE_VIEW_SHARE`` of its confidence, unless the
-      hovering analysis saw S blocked by near depth (then hover) without its own paper branch
+    * One chooses S, the other hovers: S at ``SINGLE_VIEW_SHARE`` of its confidence when the
+      choosing view's free-space map shows S free, unless the hovering analysis saw S blocked by near depth (then hover) without its own paper branch
       choosing S while the choosing view's map shows S free (see :func:`_vetoed`).
     * Opposite sides: a side the other analysis vetoes is dropped; otherwise the more
       confident side when the confidences differ by more than ``CONFIDENCE_TIE``, else the side
@@ -160,7 +160,13 @@ def combine(own: Decision, mirrored: Decision, *, offset_from_line_m: float | No
     elif "none" in (a.side, b.side):
         one, other = (a, b) if a.side != "none" else (b, a)
         side = one.side
-        if _vetoed(other, one):
+        if (_fusion(one).get("status") or {}).get(side) != "free":
+            # One view's side without its own free-space map showing it free (the paper's side
+            # alone, capped) is too weak to override the other view's hover: the two views of a
+            # poorly seen scene then disagree on the little far evidence there is.
+            side, conf, backers = "none", 0.0, []
+            why = f"one view chose the {one.side} without seeing it free, the other no side: hover"
+        elif _vetoed(other, one):
             side, conf, backers = "none", 0.0, []
             why = f"one view chose the {one.side}, which the other saw blocked: hover"
         else:

@@ -376,6 +376,7 @@ def speed(repeats: int, progress=print):
         for r in range(repeats + 1):
             a.add(frames[0], 1)
             a.add(frames[1], 2)
+            a.join()  # the mirror's frames 1 and 2 (symmetric analyser): done long before frame 3 in flight
             # Back to back, alternating which goes first, so that a change of the machine's load
             # hits both measurements of a pair alike.
             if r % 2:
