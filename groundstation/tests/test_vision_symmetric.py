@@ -63,9 +63,9 @@ def test_combine_commutes_with_the_mirror_for_every_pair_of_views(offset):
     # Every pair of sides, confidences (a tie, a near-tie, a clear difference) and statuses: the
     # combination is symmetric in its two views, and mirroring both views (and the offset from the
     # line) mirrors the result: mirrored frames give the mirrored decision.
-    views = [decision(s, c, status=st, paper_side=p)
+    views = [decision(s, c, status=st, paper_side=p, offset=None if s == "none" else (o if s == "left" else -o))
              for s in SIDES for c in (0.4, 0.42, 0.8) for st in itertools.product(STATUSES, repeat=2)
-             for p in SIDES if (s == "none") == (c == 0.4) or s != "none"]
+             for p in SIDES for o in (0.7, 0.9) if (s == "none") == (c == 0.4) or s != "none"]
     moff = None if offset is None else -offset
     checked = 0
     for a, b in itertools.product(views[::3], views[1::4]):
@@ -108,6 +108,11 @@ def test_opposite_sides_go_to_the_more_confident_then_the_offset_from_the_line_n
     # An exact tie without an offset: hover, the only decision that is its own mirror image.
     assert combine(decision("left", 0.5), decision("right", 0.5)).side == "none"
     assert combine(decision("left", 0.5), decision("right", 0.5), offset_from_line_m=0.05).side == "left"
+    # A side both free-space maps show free beats one only its own map does (confidences saturate).
+    assert combine(decision("right", 1.0, status=("unknown", "free")),
+                   decision("left", 1.0, status=("free", "free"))).side == "right"
+    # Then, within the near-tie and without an offset, the shorter sidestep.
+    assert combine(decision("left", 0.5, offset=0.9), decision("right", 0.5, offset=-0.7)).side == "right"
     # A side the other view saw blocked is dropped.
     assert combine(decision("left", 0.9, status=("free", "unknown")),
                    decision("right", 0.5, status=("blocked", "free"))).side == "right"

@@ -40,6 +40,8 @@ OFFSET_TIE_M = 0.02
 # One analysis chooses a side and the other hovers: the side is taken (unless the hovering one saw
 # it blocked) at this share of its confidence, since only one of the two views supports it.
 SINGLE_VIEW_SHARE = 0.85
+# Two views' sidesteps differ when their magnitudes differ by more than this (m).
+SIDESTEP_TIE_M = 0.05
 
 
 def mirror_camera(camera: CameraModel) -> CameraModel:
@@ -143,10 +145,11 @@ def combine(own: Decision, mirrored: Decision, *, offset_from_line_m: float | No
     * One chooses S, the other hovers: S at ``SINGLE_VIEW_SHARE`` of its confidence when the
       choosing view's free-space map shows S free, unless the hovering analysis saw S blocked by near depth (then hover) without its own paper branch
       choosing S while the choosing view's map shows S free (see :func:`_vetoed`).
-    * Opposite sides: a side the other analysis vetoes is dropped; otherwise the more
-      confident side when the confidences differ by more than ``CONFIDENCE_TIE``, else the side
-      the drone is offset to (beyond ``OFFSET_TIE_M``), else the more confident one; an exact tie
-      hovers.
+    * Opposite sides: a side the other analysis vetoes is dropped; otherwise the side more of the
+      two free-space maps show free; then the more confident side when the confidences differ by
+      more than ``CONFIDENCE_TIE``, else the side the drone is offset to (beyond
+      ``OFFSET_TIE_M``), else the shorter sidestep (beyond ``SIDESTEP_TIE_M``), else the more
+      confident one; an exact tie hovers.
     """
     if offset_from_line_m is not None:
         offset_from_line_m = float(check_range(offset_from_line_m, "offset_from_line_m", -100.0, 100.0))
@@ -181,13 +184,26 @@ def combine(own: Decision, mirrored: Decision, *, offset_from_line_m: float | No
             side, conf, backers, why = "none", 0.0, [], "the views disagree and each saw the other's side blocked: hover"
         else:
             hi, lo = (a, b) if ca > cb else (b, a)
-            if abs(ca - cb) > CONFIDENCE_TIE:
+            # How many of the two free-space maps show each view's side free: a side both maps
+            # see free beats one that only its own view's map does (confidences saturate at 1).
+            seen = {d.side: sum((_fusion(v).get("status") or {}).get(d.side) == "free" for v in (a, b)) for d in (a, b)}
+            reach = {d.side: abs(d.lateral_offset_m) for d in (a, b) if d.lateral_offset_m is not None}
+            if seen[a.side] != seen[b.side]:
+                pick = a if seen[a.side] > seen[b.side] else b
+                why = (f"the views disagree; the {pick.side} is free in {seen[pick.side]} of the two free-space maps, "
+                       f"the {OTHER[pick.side]} in {seen[OTHER[pick.side]]}")
+            elif abs(ca - cb) > CONFIDENCE_TIE:
                 pick, why = hi, f"the views disagree; the {hi.side} is the more confident ({max(ca, cb):.2f} vs {min(ca, cb):.2f})"
             elif offset_from_line_m is not None and abs(offset_from_line_m) > OFFSET_TIE_M:
                 want = "left" if offset_from_line_m > 0 else "right"
                 pick = a if a.side == want else b
                 why = (f"the views disagree with a near-tie ({ca:.2f} vs {cb:.2f}); the drone is "
                        f"{abs(offset_from_line_m):.2f} m {want} of its line: {want}")
+            elif len(reach) == 2 and abs(reach["left"] - reach["right"]) > SIDESTEP_TIE_M:
+                want = "left" if reach["left"] < reach["right"] else "right"
+                pick = a if a.side == want else b
+                why = (f"the views disagree with a near-tie ({ca:.2f} vs {cb:.2f}); the {want} needs the shorter "
+                       f"sidestep ({reach['left']:.2f} m left, {reach['right']:.2f} m right)")
             elif ca != cb:
                 pick, why = hi, f"the views disagree with a near-tie; the {hi.side} is the more confident ({ca:.2f} vs {cb:.2f})"
             else:
