@@ -16,6 +16,7 @@ from . import baseline as _baseline
 from ._checks import as_gray
 from ._threads import single_threaded
 from .camera import CameraModel, get_camera, load_camera
+from .symmetric import combine, mirror_camera, mirror_decision
 from .decision import HFOV_DEG, Decision, bearing_deg
 from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
@@ -58,6 +59,19 @@ def _warm_up():
         single_threaded()
         densest_cluster(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [5.0, 5.0], [6.0, 5.0], [9.0, 9.0]]))
         _warm = True
+
+
+_POOL = []
+
+
+def _mirror_pool():
+    """The threads that run the mirror image's analysis of symmetric analysers (created once)."""
+    if not _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # One thread: each analyser's mirror work runs in the order it was submitted.
+        _POOL.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision-mirror"))
+    return _POOL[0]
 
 
 class Analyzer:
@@ -103,6 +117,10 @@ class Analyzer:
         How far past the frontal obstacle's face the passage must be free (m).
     drone_width_m : float
         The drone's width (m; 0.52 with the indoor hull).
+    symmetric : bool, optional
+        Analyse the mirror image of the frames too and combine the two analyses so that mirrored
+        frames give exactly the mirrored decision (see ``symmetric``); default True for the fused
+        method, False otherwise (the faithful methods stay as published).
 
     Examples
     --------
@@ -118,9 +136,15 @@ class Analyzer:
                  n_clusters: int = N_CLUSTERS, random_state: int = RANDOM_STATE,
                  min_scale_ratio: float = MIN_SCALE_RATIO, ratio: float = RATIO,
                  pairing: str = "local", tie_break: str = "evidence", motion_prior: bool = True,
-                 camera=None, pass_length_m: float = PASS_LENGTH_M, drone_width_m: float = DRONE_WIDTH_M):
-        options = {k: v for k, v in locals().items() if k not in ("self", "method")}
+                 camera=None, pass_length_m: float = PASS_LENGTH_M, drone_width_m: float = DRONE_WIDTH_M,
+                 symmetric: bool | None = None):
+        options = {k: v for k, v in locals().items() if k not in ("self", "method", "symmetric")}
         self.method = check_choice(method, "method", METHODS)
+        if symmetric is None:
+            symmetric = self.method == "fused"
+        self.symmetric = check_choice(symmetric, "symmetric", (True, False))
+        if self.symmetric and self.method == "baseline":
+            raise ValueError("symmetric: the baseline method has no mirrored analysis; use symmetric=False")
         self.detector, note = resolve_detector(detector)
         self.requested_detector = detector
         self.template = get_template(template)
@@ -142,6 +166,9 @@ class Analyzer:
         self.pass_length_m = check_range(pass_length_m, "pass_length_m", 0.0, 10.0)
         self.drone_width_m = check_range(drone_width_m, "drone_width_m", 0.05, 5.0)
         self._notes = [note] if note else []
+        # The same analysis of the mirrored frames (``symmetric``): its camera is the mirror image
+        # of this one, set once the frame size is known.
+        self._mirror = Analyzer(method=self.method, symmetric=False, **options) if self.symmetric else None
         self.reset()
 
     @staticmethod
@@ -152,6 +179,14 @@ class Analyzer:
 
     def reset(self) -> None:
         """Forget the frames of the previous approach."""
+        self._reset_own()
+        for pending in getattr(self, "_pending", ()):
+            pending.exception()     # let the mirror's work in flight finish before its state is dropped
+        self._pending = []
+        if getattr(self, "_mirror", None) is not None:
+            self._mirror.reset()
+
+    def _reset_own(self) -> None:
         self._features = {}
         self._gray = {}
         self._shape = None
@@ -160,6 +195,8 @@ class Analyzer:
         self._lidar_cm = list(NOMINAL_LIDAR_CM)
         self._next = 1
         self._flow_tracks = None
+        # The last symmetric decision's two analyses (the frames', the mirror's mirrored back).
+        self.views = None
 
     # -- incremental part ------------------------------------------------------------------
     def add(self, frame, index: int, lidar_cm: float | None = None) -> None:
@@ -184,11 +221,40 @@ class Analyzer:
         VisionError
             When the frame size differs from frame 1.
         """
+        if self._mirror is None:
+            self._add_one(frame, index, lidar_cm)
+            return
+        gray = as_gray(frame, f"frame{index}")
+        # Bad input is refused here, synchronously; the mirror image's analysis of the same frame
+        # then runs behind, in order, on the mirror thread (OpenCV and NumPy release the GIL), so
+        # the frame after this one is not kept waiting; decide() waits for it.
+        self._add_one(gray, index, lidar_cm)
+        camera = None
+        if index == 1:
+            self._pending = []      # a new approach: the mirror resets itself when it gets to frame 1
+            h, w = gray.shape
+            camera = mirror_camera(get_camera(self.camera, w, h, self.hfov_deg))
+        self._pending.append(_mirror_pool().submit(self._mirror_add, np.ascontiguousarray(gray[:, ::-1]), index,
+                                                   lidar_cm, camera))
+
+    def join(self) -> None:
+        """Wait until the mirror image's analysis has caught up with the frames added so far (a
+        symmetric analyser; at once otherwise). In flight frame 3 comes ~0.5 s after frame 2, long
+        after; a benchmark timing frame 3 alone calls this first. Errors are left to decide()."""
+        for pending in getattr(self, "_pending", ()):
+            pending.exception()
+
+    def _mirror_add(self, flipped, index, lidar_cm, camera):
+        if camera is not None:
+            self._mirror.camera = camera
+        self._mirror._add_one(flipped, index, lidar_cm)
+
+    def _add_one(self, frame, index: int, lidar_cm: float | None) -> None:
         check_choice(index, "index", (1, 2, 3))
         if lidar_cm is not None:
             check_range(lidar_cm, "lidar_cm", 10.0, 4000.0)
         if index == 1:
-            self.reset()
+            self._reset_own()   # the mirror analyser resets itself, in its own thread
         elif index != self._next:
             raise ValueError(f"index: frame {self._next} is expected next, got frame {index}")
         if lidar_cm is not None:
@@ -228,8 +294,15 @@ class Analyzer:
             self._timings["match12"] = 1e3 * (time.perf_counter() - t1)
         self._next = index + 1
 
-    def decide(self) -> Decision:
+    def decide(self, *, offset_from_line_m: float | None = None) -> Decision:
         """The decision, once frame 3 has been added.
+
+        Parameters
+        ----------
+        offset_from_line_m : float, optional
+            The drone's lateral offset from its flight line (m, positive LEFT), from the
+            mission's odometry; a symmetric analyser breaks a near-tie between the frames' and
+            the mirror's sides with it (see ``symmetric.combine``). Ignored otherwise.
 
         Returns
         -------
@@ -238,6 +311,27 @@ class Analyzer:
         """
         if self._next != 4:
             raise ValueError(f"index: frame {self._next} has not been added yet; decide() needs all three")
+        if self._mirror is not None:
+            t0 = time.perf_counter()
+            pending, self._pending = self._pending, []
+            future = _mirror_pool().submit(self._mirror.decide)
+            try:
+                own = self._decide_one()
+            finally:
+                future.exception()
+            for added in pending:
+                added.result()      # the mirror's frames: their errors are this analyser's
+            mirrored = mirror_decision(future.result())
+            decision = combine(own, mirrored, offset_from_line_m=offset_from_line_m)
+            self.views = (own, mirrored)
+            timings = dict(own.timings_ms)
+            timings["after_frame3"] = self._timings["features3"] + 1e3 * (time.perf_counter() - t0)
+            timings["after_frame3_one_view"] = own.timings_ms.get("after_frame3", 0.0)
+            decision.timings_ms = timings
+            return decision
+        return self._decide_one()
+
+    def _decide_one(self) -> Decision:
         if self.method == "baseline":
             t0 = time.perf_counter()
             with single_threaded():
