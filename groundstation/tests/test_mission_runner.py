@@ -214,6 +214,30 @@ def test_the_worker_decides_at_once_after_frame_3_with_the_local_time_it_was_giv
     assert '"kind": "decision", "cycle": 1' in log
 
 
+def test_a_vision_bug_in_the_decision_is_a_decision_none_and_the_vision_thread_lives_on(tmp_path):
+    t0 = 100.0
+    frames = [_ImageFrame(n, n * 50, t0 + n * 0.05) for n in range(40)]
+
+    class _Broken(_Analyzer):
+        def decide(self, offset_from_line_m=None):
+            raise TypeError("decide() got an unexpected keyword argument")   # a wrapper with the old signature
+
+    runner = Runner(_FakeLink(), _FakeDrone(frames), _Broken(), tmp_path / "f")
+    runner.clock.start()
+    for index, n in ((1, 10), (2, 20), (3, 30)):
+        runner._vision_jobs.put(FrameJob(RequestFrame(index, 0, 150 - 15 * index, 1), t0 + n * 0.05))
+    runner._vision_jobs.put(FrameJob(RequestFrame(1, 0, 150, 2), t0 + 35 * 0.05))   # the next cycle's frame
+    runner._vision_jobs.put(None)
+    runner._vision_worker()
+    results = []
+    while not runner._results.empty():
+        results.append(runner._results.get_nowait())
+    decision = [r for r in results if type(r).__name__ == "DecisionResult"]
+    assert len(decision) == 1 and decision[0].side == "none" and "TypeError" in decision[0].reason
+    assert type(results[-1]).__name__ == "FrameResult" and results[-1].ok   # the thread went on
+    runner.log.close()
+
+
 def test_a_frame_without_the_nano_clock_fails_cleanly(tmp_path):
     runner = Runner(_FakeLink(), _FakeDrone(), _Analyzer(), tmp_path / "f")
     runner.clock.start()

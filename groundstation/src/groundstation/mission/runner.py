@@ -530,10 +530,11 @@ class Runner:
             # vision toward the shorter way round; it is logged with the decision for the replay.
             m = self.mission
             decision = self.analyzer.decide(offset_from_line_m=float(m.odo.y - m.line_y))
-        except (GroundStationError, ValueError) as exc:
-            self.log.write("error", self.now(), what="vision", text=str(exc))
-            _log.error("vision: the decision of cycle %d failed: %s", cycle, exc)
-            self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {exc}", cycle))
+        except Exception as exc:   # noqa: BLE001 -- whatever fails, the vision thread lives and the mission gets "none"
+            text = str(exc) if isinstance(exc, (GroundStationError, ValueError)) else f"{type(exc).__name__}: {exc}"
+            self.log.write("error", self.now(), what="vision", text=text)
+            _log.error("vision: the decision of cycle %d failed: %s", cycle, text)
+            self._results.put(DecisionResult(self.now(), "none", None, 0.0, f"vision failed: {text}", cycle))
             return
         self.decisions[cycle] = decision
         _log.info("vision: cycle %d decided %s in %.0f ms", cycle, getattr(decision, "side", "?"),

@@ -133,9 +133,9 @@ class VisionMeter:
                 self._start = (_tasks(), time.perf_counter(), self.probe() if self.probe else None)
             return add(frame, index, lidar_cm)
 
-        def metered_decide():
+        def metered_decide(*args, **kwargs):
             try:
-                return decide()
+                return decide(*args, **kwargs)
             finally:
                 if self._start is not None:
                     self._finish()
