@@ -98,12 +98,15 @@ def test_the_fused_method_tracks_once_and_detects_nothing_after_frame3(monkeypat
     monkeypatch.setattr(pipeline, "detect_features", lambda *a, **k: calls.append(1) or real(*a, **k))
     frames = [expanded(texture(180, 320), f)[0] for f in (1.0, 1.02, 1.04)]
     a = Analyzer()
+    views = 2 if a.symmetric else 1   # the mirror-exact method analyses the frames and their mirror alike
     a.add(frames[0], 1)
     a.add(frames[1], 2)
-    assert len(calls) == 2
+    a.join()                          # the mirror's view runs on its own thread
+    assert len(calls) == 2 * views
     a.add(frames[2], 3)
     d = a.decide()
-    assert len(calls) == 2
+    a.join()
+    assert len(calls) == 2 * views    # nothing detected after frame 3, in either view
     assert d.method == "fused"
     # Both branches classified the same tracks.
     assert d.details["paper"]["tracks"] == d.details["free_space"]["tracks"]

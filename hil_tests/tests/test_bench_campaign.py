@@ -201,7 +201,9 @@ def test_a_faulted_flight_is_judged_on_safety_only():
     assert not campaign.fault_safe(_faulted(fault={"injected_at_s": 12.0, "after": []}))   # nothing acted
     assert not campaign.fault_safe(_faulted(fault={"injection_error": "TypeError: ..."}))   # never injected
     text = campaign.fault_table([_faulted(), _faulted(collisions=1)])
-    assert "| radio-drop | 2 | 1 | 1 | 0 | 0 | 2 | HOLD_LINK (2) |" in text
+    assert "| radio-drop | 2 | 0 | 1 | 1 | 0 | 0 | 2 | HOLD_LINK (2) |" in text
+    late = _faulted(outcome="rig error", rig_realtime={"realtime": False})   # out of real time: judged apart
+    assert "| radio-drop | 1 | 1 | 1 | 0 | 0 | 0 | 1 | HOLD_LINK (1) |" in campaign.fault_table([_faulted(), late])
 
 
 def test_a_flight_past_its_wall_limit_is_stopped_with_all_it_started(short_case, tmp_path, monkeypatch):
