@@ -112,14 +112,9 @@ class ViewProcess:
     @property
     def url(self) -> str:
         """The page's address, with the token when there is one."""
-        from .server import _this_host
+        from .server import page_url
 
-        host = self.host
-        if host in ("0.0.0.0", "::"):
-            host = _this_host()
-        if ":" in host:
-            host = f"[{host}]"
-        return f"http://{host}:{self.port}/" + (f"?token={self.token}" if self.token else "")
+        return page_url(self.host, self.port, self.token)
 
     @property
     def pid(self) -> int | None:

@@ -188,12 +188,7 @@ class ViewServer:
     @property
     def url(self) -> str:
         """The page's address, with the token when there is one."""
-        host = self.host
-        if host in ("0.0.0.0", "::"):
-            host = _this_host()
-        if ":" in host:
-            host = f"[{host}]"
-        return f"http://{host}:{self.port}/" + (f"?token={self.token}" if self.token else "")
+        return page_url(self.host, self.port, self.token)
 
     def start(self, timeout: float = 10.0) -> "ViewServer":
         """Listen (on the server's own thread); ``GroundStationError`` when the port cannot be had."""
@@ -697,6 +692,16 @@ def _lower_priority() -> None:
         os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + SERVER_NICE))
     except (AttributeError, OSError):
         pass   # not allowed here: the server runs at the flight's priority
+
+
+def page_url(host: str, port: int, token: str | None) -> str:
+    """The dashboard's address for a browser: a wildcard ``host`` becomes this machine's address, an IPv6
+    one goes in brackets, the token (when there is one) in the query."""
+    if host in ("0.0.0.0", "::"):
+        host = _this_host()
+    if ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{port}/" + (f"?token={token}" if token else "")
 
 
 def _this_host() -> str:
