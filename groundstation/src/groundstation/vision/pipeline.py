@@ -23,7 +23,8 @@ from .freespace import free_space_bands, point_roles
 from .fused import fuse_decisions
 from .safepath import DRONE_WIDTH_M, choose_path, frontal_extent
 from .features import detect_features, resolve_detector
-from .tracking import apply_motion, bucket, corners, fit_motion, follow, match_gain, trackability
+from .tracking import (apply_motion, bucket, corners, fit_motion, follow, follow_steadily, match_gain,
+                       trackability)
 from .matching import MIN_SCALE_RATIO, RATIO, chain, geometric_inliers, match_link, scale_consistent
 from .path import N_CLUSTERS, RANDOM_STATE, apply_hull_rule, densest_cluster
 from .regions import (FREE, LEFT, MIDDLE, MIDDLE_FRACTION, OBSTACLE, OBSTACLE_FRACTION, PAIRINGS, RIGHT,
@@ -532,11 +533,18 @@ class Analyzer:
         # is pulled by the near box and sends the far points' search astray; nor a fundamental
         # matrix check, degenerate when most points lie on the frontal box's plane (it rejected
         # the far wall). The forward-backward check and the 15/30 cm depth consistency remain.
-        q3, ok = follow(self._gray[2], match_gain(self._gray[3], self._gray[2]), q2)
+        gray3 = match_gain(self._gray[3], self._gray[2])
+        q3, ok = follow(self._gray[2], gray3, q2)
+        # Then each track against a steady approach (its 1 -> 2 motion continued): beside a near
+        # silhouette the coarse pyramid levels drag far points with the near edge.
+        la, lb, lc = self._lidar_cm
+        q3, ok, refollowed = follow_steadily(self._gray[2], gray3, q1, q2, q3, ok,
+                                             step12_m=(la - lb) / 100.0, step23_m=(lb - lc) / 100.0)
         p1_raw, p2_raw, raw3 = q1[ok], q2[ok], q3[ok]
         timings["match23"] = 1e3 * (time.perf_counter() - t0)
         details = {"keypoints": [len(f1), len(f2)], "link12": vars(stats12),
-                   "flow": {"sift_pairs": n_sift, "corner_pairs": int(len(q2) - n_sift), "followed_to_3": int(ok.sum())},
+                   "flow": {"sift_pairs": n_sift, "corner_pairs": int(len(q2) - n_sift), "followed_to_3": int(ok.sum()),
+                            "refollowed": refollowed},
                    "tracks": int(ok.sum())}
         self._flow_tracks = (p1_raw, p2_raw, raw3, dict(details))
         cam = get_camera(self.camera, w, h, self.hfov_deg)

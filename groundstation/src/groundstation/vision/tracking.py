@@ -221,3 +221,90 @@ def bucket(points, shape, *, score=None, cell_px: int = BUCKET_PX, per_cell: int
     first_of_cell = np.r_[0, np.flatnonzero(np.diff(sorted_cells)) + 1]
     rank = np.arange(len(order)) - np.repeat(first_of_cell, np.diff(np.r_[first_of_cell, len(order)]))
     return idx[np.sort(order[rank < per_cell])]
+
+
+# A steady approach: between frames 2 and 3 a point's image moves on as it moved between frames
+# 1 and 2, scaled by the ratio of the steps the LIDAR measured (a point at depth Z moves
+# Z2 / Z3 times further in the second step: 1.04 for a wall 7 m away, 1.13 for the frontal box
+# at 1.2 m, 1.25 at 0.6 m), plus a shift common to the whole frame (the drone's yaw and pitch
+# differ between the two steps). A track farther from that prediction than STEADY_TOLERANCE_PX
+# plus STEADY_TOLERANCE_SHARE of its predicted motion was not followed on its own surface.
+STEADY_TOLERANCE_PX = 2.0
+STEADY_TOLERANCE_SHARE = 0.5
+# Pyramid levels of the re-follow from the prediction: at the third level a 15 px window spans
+# 120 px of the frame, so beside the frontal box's silhouette the box's edge (moving 20 px and
+# more) dominates the window and drags the far wall's points with it (side-1-left-d0 t01: the
+# brick wall right of the box moved 7 px from frame 1 to 2, the flow sent it 22 px on to
+# frame 3, and the band map lost its only free space). Started from the prediction, one level
+# (30 px) suffices and the edge stays out of the window.
+REFOLLOW_LEVELS = 1
+
+
+def steady_prediction(p1, p2, p3, ok, *, step12_m: float, step23_m: float):
+    """Where each track's frame-3 point should be if the approach is steady (see above).
+
+    Parameters
+    ----------
+    p1, p2 : array_like, shape (N, 2)
+        Positions in frames 1 and 2 (pixels).
+    p3 : array_like, shape (N, 2)
+        The positions the flow found in frame 3 (pixels).
+    ok : array_like of bool, shape (N,)
+        The tracks the flow followed; the frame's common shift is their median residual.
+    step12_m, step23_m : float
+        Distances flown between frames 1 and 2, 2 and 3 (m).
+
+    Returns
+    -------
+    predicted : ndarray, shape (N, 2)
+    tolerance : ndarray, shape (N,)
+        Pixels: how far from the prediction a track may end.
+    """
+    a, b, c = (np.asarray(p, float).reshape(-1, 2) for p in (p1, p2, p3))
+    ok = np.asarray(ok, bool)
+    if not step12_m > 0 or not step23_m > 0:
+        raise ValueError(f"step12_m, step23_m: the steps must be positive, got {step12_m!r}, {step23_m!r}")
+    motion = (b - a) * (step23_m / step12_m)
+    predicted = b + motion
+    if ok.any():
+        predicted = predicted + np.median(c[ok] - predicted[ok], axis=0)
+    tolerance = STEADY_TOLERANCE_PX + STEADY_TOLERANCE_SHARE * np.hypot(motion[:, 0], motion[:, 1])
+    return predicted, tolerance
+
+
+def follow_steadily(gray2, gray3, p1, p2, p3, ok, *, step12_m: float, step23_m: float):
+    """The tracks into frame 3 checked against a steady approach, the stray ones followed again.
+
+    A track whose frame-3 point is farther from :func:`steady_prediction` than its tolerance,
+    or that the flow lost, is followed again from the prediction with :data:`REFOLLOW_LEVELS`
+    pyramid levels and the same forward-backward check; it is kept only if it then ends within
+    the tolerance. The others are unchanged.
+
+    Parameters
+    ----------
+    gray2, gray3 : ndarray (H, W) uint8
+        Frames 2 and 3 (frame 3 brightness-matched to frame 2).
+    p1, p2, p3, ok : see :func:`steady_prediction`
+    step12_m, step23_m : float
+
+    Returns
+    -------
+    p3 : ndarray, shape (N, 2)
+    ok : ndarray of bool, shape (N,)
+    refollowed : int
+        How many tracks the second pass changed (kept or dropped).
+    """
+    c = np.asarray(p3, float).reshape(-1, 2).copy()
+    ok = np.asarray(ok, bool).copy()
+    predicted, tolerance = steady_prediction(p1, p2, c, ok, step12_m=step12_m, step23_m=step23_m)
+    stray = ~ok | (np.hypot(*(c - predicted).T) > tolerance)
+    if not stray.any():
+        return c, ok, 0
+    idx = np.flatnonzero(stray)
+    q, fine = follow(gray2, gray3, np.asarray(p2, float).reshape(-1, 2)[idx], guess=predicted[idx],
+                     levels=REFOLLOW_LEVELS)
+    fine &= np.hypot(*(q - predicted[idx]).T) <= tolerance[idx]
+    changed = int((ok[idx] | fine).sum())
+    c[idx] = np.where(fine[:, None], q, c[idx])
+    ok[idx] = fine
+    return c, ok, changed

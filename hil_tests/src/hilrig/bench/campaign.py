@@ -134,6 +134,23 @@ FAULT_VALUE = {"battery-low": (8.0, 18.0),      # %: under the drone's VBAT_LOW 
                "safety-sidestep": (0.25, 0.55)}
 
 
+def _vision_options(spec: FlightSpec, folder: pathlib.Path) -> dict:
+    """The ground station's vision settings for a flight: with the degraded camera (barrel lens,
+    k1 -0.51) the lens file a calibration of that camera gives (``groundstation calibrate-camera``;
+    written into the flight's folder and named in the flight config, as a user's ``[camera]
+    calibration``), without which the far points at the frame's edges, compressed by the lens,
+    look farther than they are (a side box at 1.2 m was mapped at 2.3 m, beyond the passage)."""
+    if not spec.camera_flaws:
+        return {}
+    from groundstation.vision.camera import save_camera
+
+    from .vision import rig_camera_model
+
+    path = pathlib.Path(folder) / "camera.json"
+    save_camera(rig_camera_model(), path)
+    return {"camera": str(path)}
+
+
 def _case_names(text: str) -> list[str]:
     from ..world import catalogue
 
@@ -417,7 +434,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
             try:
                 flown = fly(scenario, flight_dir, latency_ms=spec.latency_ms, speed=speed, seed=spec.seed,
                             address=address, config=mission_config(spec.cruise_speed, spec.video_limit, spec.selection),
-                            max_seconds=FLIGHT_MAX_S,
+                            max_seconds=FLIGHT_MAX_S, vision_options=_vision_options(spec, folder),
                             nano_options={"noise": spec.lidar_noise_cm},
                             drone_options={"light": spec.light, "image_noise": spec.image_noise,
                                            "camera_flaws": spec.camera_flaws or False},

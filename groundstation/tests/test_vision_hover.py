@@ -1,0 +1,97 @@
+"""Closed-loop flights that hovered beside a free side: the tracks checked against a steady approach.
+
+The frames are those of two campaign flights that landed with "decision none" although one side
+was free (side-1-left-d0 and side-1-right-d0 at 0.3 m/s, trial 1, clean camera; stored grey, as the
+vision sees them; the LIDAR read 150, 135 and 120 cm at the triggers). Beside the frontal box's
+silhouette the flow's coarse pyramid levels dragged the far brick wall's points with the box's edge
+(7 px from frame 1 to 2, then 22 px to frame 3): their distances to their neighbours shrank, they
+were rejected as contracting, and the only free band of the map went "unknown".
+"""
+
+import pathlib
+
+import cv2
+import numpy as np
+import pytest
+
+from groundstation.vision import Analyzer
+from groundstation.vision.tracking import (STEADY_TOLERANCE_PX, STEADY_TOLERANCE_SHARE, follow_steadily,
+                                           steady_prediction)
+
+DATA = pathlib.Path(__file__).parent / "data" / "vision"
+
+
+def texture(h=120, w=200, seed=5):
+    rng = np.random.default_rng(seed)
+    img = cv2.resize(rng.integers(0, 256, (h // 4, w // 4)).astype(np.uint8), (w, h), interpolation=cv2.INTER_CUBIC)
+    return cv2.GaussianBlur(img, (3, 3), 0)
+
+
+def shifted(img, dx, dy):
+    m = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(img, m, img.shape[::-1], flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT_101)
+
+
+def test_the_prediction_continues_each_track_with_the_frames_common_shift():
+    p1 = np.array([[10.0, 10.0], [50.0, 20.0], [90.0, 30.0], [130.0, 40.0]])
+    p2 = p1 + [[2.0, 0.0], [4.0, 0.0], [6.0, 0.0], [8.0, 0.0]]
+    # Frame 3: every track 1 px lower (pitch between the steps), the last one dragged 12 px.
+    p3 = p2 + [[2.0, 1.0], [4.0, 1.0], [6.0, 1.0], [20.0, 1.0]]
+    ok = np.ones(4, bool)
+    predicted, tolerance = steady_prediction(p1, p2, p3, ok, step12_m=0.15, step23_m=0.15)
+    # median residual of the four tracks: (0, 1) px
+    np.testing.assert_allclose(predicted, p2 + [[2, 1], [4, 1], [6, 1], [8, 1]])
+    np.testing.assert_allclose(tolerance, STEADY_TOLERANCE_PX + STEADY_TOLERANCE_SHARE * np.array([2, 4, 6, 8]))
+    # A shorter second step (the LIDAR says 10 cm, not 15): the motion is scaled by the steps.
+    predicted, _ = steady_prediction(p1, p2, p2 + (p2 - p1) * (2 / 3), ok, step12_m=0.15, step23_m=0.10)
+    np.testing.assert_allclose(predicted, p2 + (p2 - p1) * (2 / 3))
+    with pytest.raises(ValueError, match="step12_m"):
+        steady_prediction(p1, p2, p3, ok, step12_m=0.0, step23_m=0.15)
+
+
+def test_a_dragged_track_is_followed_again_from_the_prediction_and_the_others_are_kept():
+    f1 = texture()
+    f2 = shifted(f1, 3.0, 0.0)
+    f3 = shifted(f1, 6.0, 0.0)
+    ys = np.arange(30.0, 95.0, 16.0)
+    p1 = np.c_[np.full_like(ys, 120.0), ys]
+    p2 = p1 + [3.0, 0.0]
+    truth = p1 + [6.0, 0.0]
+    p3 = truth.copy()
+    p3[1, 0] += 9.0                      # dragged by a near edge: 12 px instead of 3
+    ok = np.ones(len(ys), bool)
+    ok[3] = False                        # lost by the flow
+    q, kept, changed = follow_steadily(f2, f3, p1, p2, p3, ok, step12_m=0.15, step23_m=0.15)
+    assert kept.all() and changed == 2
+    np.testing.assert_allclose(q, truth, atol=0.3)
+    np.testing.assert_array_equal(q[[0, 2, 4]], p3[[0, 2, 4]])    # untouched
+    # A common shift of every track (the drone yawed between the steps) is no stray motion ...
+    q, kept, changed = follow_steadily(f2, shifted(f1, 14.0, 0.0), p1, p2, p1 + [14.0, 0.0], np.ones(len(ys), bool),
+                                       step12_m=0.15, step23_m=0.15)
+    assert kept.all() and changed == 0
+    # ... and a stray track that cannot be followed from its prediction is dropped.
+    blank = f3.copy()
+    blank[int(ys[1]) - 12:int(ys[1]) + 12, 100:160] = 128
+    q, kept, changed = follow_steadily(f2, blank, p1, p2, p3, np.ones(len(ys), bool), step12_m=0.15, step23_m=0.15)
+    assert kept.tolist() == [True, False, True, True, True] and changed == 1
+
+
+def flight(tag):
+    return [cv2.imread(str(DATA / f"{tag}_{i}.png"), cv2.IMREAD_GRAYSCALE) for i in (1, 2, 3)]
+
+
+@pytest.mark.parametrize("tag, free_side, free_bands", [("flight_side1_left_d0", "right", slice(14, 16)),
+                                                         ("flight_side1_right_d0", "left", slice(0, 1))])
+def test_the_flights_that_hovered_beside_a_free_side_take_it(tag, free_side, free_bands):
+    analyzer = Analyzer()
+    for index, (frame, lidar) in enumerate(zip(flight(tag), (150, 135, 120)), start=1):
+        analyzer.add(frame, index, lidar)
+    decision = analyzer.decide()
+    # The mission flies a side from 0.35 on; before the check both views hovered (confidence 0).
+    assert decision.side == free_side and decision.confidence >= 0.35, decision.reason
+    own, mirrored = analyzer.views
+    space = own.details["free_space"]["free_space"]
+    assert all(s == "far" for s in space["status"][free_bands]), space["status"]
+    # ... and the side with the side obstacle stays blocked in the frames' own map.
+    other = {"left": "right", "right": "left"}[free_side]
+    assert own.details["fusion"]["status"][other] != "free"
