@@ -73,6 +73,15 @@ def test_the_plan_draws_the_light_the_noise_and_the_camera_and_the_flight_gets_t
     from hilrig.ardrone.scene import Scene
 
     assert seen["config"] == campaign.mission_config(spec.cruise_speed)
+    # the degraded camera's lens file, as a calibration gives it: the rendering's own coefficients
+    from groundstation.vision.camera import load_camera
+    from hilrig.world.flaws import CameraFlaws
+
+    lens = load_camera(seen["vision_options"]["camera"])
+    fl = CameraFlaws()
+    assert lens.dist[:4] == (fl.k1, fl.k2, fl.p1, fl.p2)
+    r = campaign.run_flight(__import__("dataclasses").asdict(clean[0]), str(tmp_path / "clean"), 0.5)
+    assert seen["vision_options"] == {}     # a clean camera: the pinhole default
     for v in (0.3, 1.0, 1.5, 2.0):   # each speed of a sweep can be flown: the tilt it needs, validated
         cfg = campaign.mission_config(v).validate()
         assert cfg.cruise_speed == v and cfg.max_tilt >= cfg.feed_forward * v and not cfg.cruise_limit_from_video
