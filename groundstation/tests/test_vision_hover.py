@@ -95,3 +95,44 @@ def test_the_flights_that_hovered_beside_a_free_side_take_it(tag, free_side, fre
     # ... and the side with the side obstacle stays blocked in the frames' own map.
     other = {"left": "right", "right": "left"}[free_side]
     assert own.details["fusion"]["status"][other] != "free"
+
+
+def test_a_near_band_at_the_edge_of_the_map_blocks_what_lies_beyond_the_view():
+    # multi-narrow-gap (the bench's trial 1): the barrier right of a 0.3 m gap fills the map's
+    # rightmost bands at 0.85 m; far points through the gap. A corridor centred 0.9 m right
+    # cleared the barrier's last band ([-0.51, -0.45] m) and ran on beside it, beyond the view.
+    from groundstation.vision.freespace import FAR, NEAR, FreeSpace
+    from groundstation.vision.safepath import choose_path
+
+    status = [NEAR] * 12 + [FAR] + [NEAR] * 3
+    nearest = [1.2] * 12 + [6.0] + [0.81, 0.83, 0.85]
+    n = len(status)
+    fs = FreeSpace(np.linspace(0.6, -0.6, n + 1), np.array(status, np.int8), np.array(nearest), np.ones(n),
+                   np.array([0 if s == FAR else 10 for s in status]), np.array([4 if s == FAR else 0 for s in status]),
+                   2.2)
+    path = choose_path(fs, lidar_m=1.2, left_tan=0.6, right_tan=-0.6)
+    assert path.side == "none" and not path.sides["right"].free
+    assert path.sides["right"].blocked and path.sides["left"].blocked
+    # Mirrored: the same on the left.
+    mirrored = FreeSpace(np.linspace(0.6, -0.6, n + 1), fs.status[::-1].copy(), fs.nearest_m[::-1].copy(), np.ones(n),
+                         fs.n_near[::-1].copy(), fs.n_far[::-1].copy(), 2.2)
+    assert choose_path(mirrored, lidar_m=1.2, left_tan=0.6, right_tan=-0.6).side == "none"
+    # A far band at the edge (the far wall beside the box) still lets the corridor through.
+    status[-3:] = [FAR] * 3
+    fs = FreeSpace(fs.edges, np.array(status, np.int8), np.array(nearest[:13] + [6.0] * 3), np.ones(n),
+                   np.array([0 if s == FAR else 10 for s in status]), np.array([4 if s == FAR else 0 for s in status]),
+                   2.2)
+    assert choose_path(fs, lidar_m=1.2, left_tan=0.6, right_tan=-0.6).side == "right"
+
+
+def test_a_roll_between_the_steps_is_taken_out_of_the_prediction():
+    rng = np.random.default_rng(4)
+    p1 = rng.uniform(40, 600, (40, 2))
+    p2 = p1 + 0.1 * (p1 - [320.0, 180.0])
+    step = p2 + (p2 - p1)                               # the same motion again
+    angle = np.radians(1.5)                             # and the picture turned by 1.5 degrees
+    c = np.array([320.0, 180.0])
+    q = step - c
+    p3 = np.c_[np.cos(angle) * q[:, 0] - np.sin(angle) * q[:, 1], np.sin(angle) * q[:, 0] + np.cos(angle) * q[:, 1]] + c
+    predicted, tolerance = steady_prediction(p1, p2, p3, np.ones(len(p1), bool), step12_m=0.15, step23_m=0.15)
+    assert np.abs(predicted - p3).max() < 0.05 < np.abs(step - p3).max() - 5.0

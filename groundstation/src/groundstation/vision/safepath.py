@@ -10,7 +10,9 @@ camera at the origin) every band of the map that is not free puts an obstacle in
 * any other unknown band is unknown at every depth from :data:`MIN_RANGE_M` to the passage
   depth: whatever corridor its lines of sight cross there is not known to be free (evidence of
   occlusion: a featureless area where the background should show);
-* the LIDAR's beam itself: something is at its reading straight ahead.
+* the LIDAR's beam itself: something is at its reading straight ahead;
+* a near band at the edge of the map (the leftmost or rightmost) blocks everything beyond it as
+  well: the obstacle in it is not known to end where the view does.
 
 A corridor ``[y - w/2, y + w/2]`` (w = the drone's width plus a margin each side) is free when it
 crosses none of these, the drone's width lies within the field of view at the passage depth, and
@@ -45,6 +47,8 @@ SIDESTEP_MARGIN_M = 0.05
 # are the far wall glimpsed at the box's silhouette, not a gap).
 FRONTAL_STOP_POINTS = 3
 CLEAR_M = 20.0  # clearance of a corridor in which nothing is seen
+# Lateral extent (m) of a near band at the edge of the map beyond the view: farther than any sidestep.
+BEYOND_VIEW_M = 100.0
 # Confidence that the chosen corridor is free: CONFIDENCE_FLOOR with the least evidence (one far
 # band with MIN_FREE_POINTS), 1.0 with FULL_EVIDENCE_POINTS free-evidence points through it.
 CONFIDENCE_FLOOR = 0.4
@@ -154,7 +158,12 @@ def blocking_intervals(space: FreeSpace, lidar_m: float) -> list:
         u_hi, u_lo = float(edges[b]), float(edges[b + 1])
         if status[b] == NEAR:
             r = float(space.nearest_m[b])
-            out.append([u_lo * r, u_hi * r, r, "near"])
+            # The map's outermost bands end at the edge of the view, not the obstacle in them: a
+            # near band there blocks everything beyond it at its depth too (multi-narrow-gap: a
+            # corridor slid past the barrier's last near band, into what the frame does not show).
+            lo = -BEYOND_VIEW_M if b == n - 1 else u_lo * r
+            hi = BEYOND_VIEW_M if b == 0 else u_hi * r
+            out.append([lo, hi, r, "near"])
         elif status[b] == UNKNOWN:
             if b in frontal:
                 out.append([u_lo * lidar_m, u_hi * lidar_m, float(lidar_m), "frontal-unknown"])

@@ -226,9 +226,10 @@ def bucket(points, shape, *, score=None, cell_px: int = BUCKET_PX, per_cell: int
 # A steady approach: between frames 2 and 3 a point's image moves on as it moved between frames
 # 1 and 2, scaled by the ratio of the steps the LIDAR measured (a point at depth Z moves
 # Z2 / Z3 times further in the second step: 1.04 for a wall 7 m away, 1.13 for the frontal box
-# at 1.2 m, 1.25 at 0.6 m), plus a shift common to the whole frame (the drone's yaw and pitch
-# differ between the two steps). A track farther from that prediction than STEADY_TOLERANCE_PX
-# plus STEADY_TOLERANCE_SHARE of its predicted motion was not followed on its own surface.
+# at 1.2 m, 1.25 at 0.6 m), plus what changed for the whole frame between the steps (the drone's
+# yaw and pitch shift the picture, its roll turns it). A track farther from that
+# prediction than STEADY_TOLERANCE_PX plus STEADY_TOLERANCE_SHARE of its predicted motion was not
+# followed on its own surface.
 STEADY_TOLERANCE_PX = 2.0
 STEADY_TOLERANCE_SHARE = 0.5
 # Pyramid levels of the re-follow from the prediction: at the third level a 15 px window spans
@@ -250,7 +251,9 @@ def steady_prediction(p1, p2, p3, ok, *, step12_m: float, step23_m: float):
     p3 : array_like, shape (N, 2)
         The positions the flow found in frame 3 (pixels).
     ok : array_like of bool, shape (N,)
-        The tracks the flow followed; the frame's common shift is their median residual.
+        The tracks the flow followed; what the frame's motion changed between the two steps is
+        the rotation of the similarity (LMedS) that takes their predictions to where they ended
+        (with at least MIN_FIT_POINTS tracks), then their median shift.
     step12_m, step23_m : float
         Distances flown between frames 1 and 2, 2 and 3 (m).
 
@@ -266,6 +269,19 @@ def steady_prediction(p1, p2, p3, ok, *, step12_m: float, step23_m: float):
         raise ValueError(f"step12_m, step23_m: the steps must be positive, got {step12_m!r}, {step23_m!r}")
     motion = (b - a) * (step23_m / step12_m)
     predicted = b + motion
+    if ok.sum() >= MIN_FIT_POINTS:
+        # What differs between the two steps for the whole frame: the drone's roll turns the
+        # picture (1.5 degrees moves a point 300 px from the centre by 8 px), its yaw and pitch
+        # shift it. The angle of a robust similarity; not its scale, which is the growth of the
+        # motion of the majority of the points, the near box's (Z2 / Z3 = 1.13: 7 px at the
+        # frame's edge, where the far wall's points grow by 0.3 px).
+        m, _ = cv2.estimateAffinePartial2D(np.float32(predicted[ok]), np.float32(c[ok]), method=cv2.LMEDS)
+        if m is not None:
+            angle = float(np.arctan2(m[1, 0], m[0, 0]))
+            centre = predicted[ok].mean(0)
+            cos, sin = np.cos(angle), np.sin(angle)
+            q = predicted - centre
+            predicted = np.c_[cos * q[:, 0] - sin * q[:, 1], sin * q[:, 0] + cos * q[:, 1]] + centre
     if ok.any():
         predicted = predicted + np.median(c[ok] - predicted[ok], axis=0)
     tolerance = STEADY_TOLERANCE_PX + STEADY_TOLERANCE_SHARE * np.hypot(motion[:, 0], motion[:, 1])
