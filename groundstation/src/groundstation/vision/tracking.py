@@ -291,10 +291,12 @@ def steady_prediction(p1, p2, p3, ok, *, step12_m: float, step23_m: float):
 def follow_steadily(gray2, gray3, p1, p2, p3, ok, *, step12_m: float, step23_m: float):
     """The tracks into frame 3 checked against a steady approach, the stray ones followed again.
 
-    A track whose frame-3 point is farther from :func:`steady_prediction` than its tolerance,
-    or that the flow lost, is followed again from the prediction with :data:`REFOLLOW_LEVELS`
-    pyramid levels and the same forward-backward check; it is kept only if it then ends within
-    the tolerance. The others are unchanged.
+    A track the flow kept whose frame-3 point is farther from :func:`steady_prediction` than its
+    tolerance is followed again from the prediction with :data:`REFOLLOW_LEVELS` pyramid levels
+    and the same forward-backward check; it is kept only if it then ends within the tolerance.
+    The others are unchanged; a track the flow lost stays lost (followed again, the lost points
+    in the gap between a frontal and a side box at the frame's edge became free evidence for a
+    corridor beyond the view, into the side box: side-1-left-d0 t02 of the confirming campaign).
 
     Parameters
     ----------
@@ -313,7 +315,7 @@ def follow_steadily(gray2, gray3, p1, p2, p3, ok, *, step12_m: float, step23_m: 
     c = np.asarray(p3, float).reshape(-1, 2).copy()
     ok = np.asarray(ok, bool).copy()
     predicted, tolerance = steady_prediction(p1, p2, c, ok, step12_m=step12_m, step23_m=step23_m)
-    stray = ~ok | (np.hypot(*(c - predicted).T) > tolerance)
+    stray = ok & (np.hypot(*(c - predicted).T) > tolerance)
     if not stray.any():
         return c, ok, 0
     idx = np.flatnonzero(stray)
