@@ -65,6 +65,10 @@ FLIGHT_MAX_S = 400.0                # simulated seconds a campaign flight may la
 # in all (the earlier ones are kept beside it as ID.late1, ID.late2).
 RIG_LATE_TRIES = 3
 FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig around a flight
+# Flights at once start this many wall seconds apart: a flight's start (imports, the GL context, the
+# firmware's boot, the drone's configuration) is its busiest moment, and two at once on 2 cores left the
+# drone's navdata_demo unacknowledged within its 10 s
+FLIGHT_STAGGER_S = 8.0
 
 
 # The frame selections a campaign flies (--selection): ours, the frame captured nearest the trigger's
@@ -651,9 +655,10 @@ def _run_local(pending, results, root, speed, parallel, progress, total, late_li
     limit = flight_wall_limit_s(speed)
     running: dict = {}
     free_slots = list(range(parallel))
+    last_start = -FLIGHT_STAGGER_S
     try:
         while pending or running:
-            while pending and free_slots:
+            while pending and free_slots and (not running or time.monotonic() - last_start >= FLIGHT_STAGGER_S):
                 i, spec = pending.pop(0)
                 slot = free_slots.pop(0)
                 sd = dataclasses.asdict(spec)
@@ -663,7 +668,8 @@ def _run_local(pending, results, root, speed, parallel, progress, total, late_li
                 signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
                 try:
                     proc.start()
-                    running[proc] = (i, slot, sd, time.monotonic())
+                    last_start = time.monotonic()
+                    running[proc] = (i, slot, sd, last_start)
                 finally:
                     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
             time.sleep(0.2)
