@@ -303,6 +303,7 @@ static int cmd_stats(cmd_ctx_t *c)
 			(unsigned long long)s->boots, (unsigned long long)s->avr->cycle, truth_at(&s->truth, sim_time(s)));
 		lidar_print_stats(&s->lidar, stdout);
 		bridge_print_stats(&s->bridge, stdout);
+		printf("pacing behind_max=%.6f resyncs=%lu\n", s->behind_max, s->resyncs);
 	}
 	return 0;
 }

@@ -477,10 +477,13 @@ static double pacing_wait(pacer_t *p, int blocked)
 	if (sim.speed <= 0)
 		return 0;
 	double wait = p->wall0 + (sim_time(&sim) - p->sim0) / sim.speed - wall_now();
+	if (-wait > sim.behind_max)
+		sim.behind_max = -wait;
 	if (wait < -0.5) {
 		/* too far behind real time to catch up: start counting again from here */
 		p->wall0 = wall_now();
 		p->sim0 = sim_time(&sim);
+		sim.resyncs++;
 		return 0;
 	}
 	return wait;

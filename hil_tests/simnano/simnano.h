@@ -38,6 +38,11 @@ typedef struct sim_t {
 	double run_until;	/* pause when simulated time reaches it (< 0: never) */
 	double quit_at;		/* quit when simulated time reaches it (< 0: never) */
 	double report_interval, next_report;
+	/* Real-time pacing (speed > 0): the most wall time the simulation was ever behind its
+	 * schedule, and how often it fell so far behind (0.5 s) that it started counting again. A
+	 * machine short of CPU shows here first: the firmware's clock then lags the world's. */
+	double behind_max;
+	unsigned long resyncs;
 	int quit;
 	int exit_code;
 	int pending_reset;	/* set by the reset hook: report the cause once the reset is done */

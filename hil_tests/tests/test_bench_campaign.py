@@ -534,8 +534,32 @@ def test_rigtime_finds_the_window_where_the_simulated_nano_fell_behind(tmp_path)
     ok, late = rigtime.realtime_check(tmp_path / "ok"), rigtime.realtime_check(tmp_path / "late")
     assert ok["realtime"] and ok["min_rate"] == pytest.approx(1.0, abs=0.01) and ok["windows"] >= 5
     assert not late["realtime"] and late["min_rate"] == pytest.approx(0.6, abs=0.03)
+    assert ok["source"] == late["source"] == "log"
     missing = rigtime.realtime_check(tmp_path / "nothing-there")
-    assert missing == {"realtime": False, "min_rate": None, "windows": 0}
+    assert missing == {"realtime": False, "min_rate": None, "windows": 0, "source": "log", "behind_max_s": None,
+                       "resyncs": None}
+
+
+@pytest.mark.parametrize("pacing, realtime", [
+    ({"behind_max": 0.012, "resyncs": 0}, True),
+    ({"behind_max": 0.35, "resyncs": 0}, False),     # fell behind, caught up: its clock lagged the world's
+    ({"behind_max": 0.02, "resyncs": 1}, False),     # fell 0.5 s behind once and started counting again
+])
+def test_rigtime_takes_simnanos_own_pacing_when_the_flight_kept_it(tmp_path, pacing, realtime):
+    """simnano's pacing decides, whatever the ground station's arrival stamps say (a ground station
+    that read its link late moves them too, and that is the product's doing, not the rig's)."""
+    from hilrig.bench import rigtime
+    _write_log(tmp_path / "f" / "flight" / "flight.jsonl", [1.0, 0.7, 1.3, 1.0])   # a reading burst
+    stats = tmp_path / "f" / "flight" / "rig" / "nano" / "stats.json"
+    stats.parent.mkdir(parents=True)
+    stats.write_text(json.dumps({"sim": {"t": 30.0}, "pacing": pacing}))
+    r = rigtime.realtime_check(tmp_path / "f")
+    assert r["source"] == "simnano" and r["realtime"] is realtime and r["min_rate"] == pytest.approx(0.7, abs=0.03)
+    assert r["behind_max_s"] == pytest.approx(pacing["behind_max"]) and r["resyncs"] == pacing["resyncs"]
+    if not realtime:
+        assert "simnano fell" in rigtime.describe(r)
+    stats.write_text('{"pacing": {"behind_max": "soon"}}')          # malformed: the log decides
+    assert rigtime.realtime_check(tmp_path / "f")["source"] == "log"
 
 
 def test_a_flight_out_of_real_time_is_set_aside_until_flown_late_tries_times(tmp_path):

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import os
 import pathlib
+import signal
 import socket
 import subprocess
 import time
@@ -66,6 +69,26 @@ def test_control_channel_answers_and_refuses(simnano_build, tmp_path):
         assert sim.stats()["sim"]["t"] == pytest.approx(0.25, abs=1e-3)
         regs = sim.regs()
         assert regs[0x02] == 0x80 and regs[0x04] == 0x08  # the datasheet's defaults, as the driver wrote them
+
+
+def test_a_real_time_run_keeps_how_far_it_fell_behind_the_wall_clock(simnano_build, tmp_path):
+    """simnano measures its own pacing (hilrig.bench.rigtime decides with it): a run held up for 0.3 s
+    (SIGSTOP, as a machine short of CPU would) is at least that far behind once, and says so in the
+    stats.json it leaves in its folder when it stops."""
+    sim = SimNano(fast=False, speed=1.0, workdir=tmp_path).start()
+    try:
+        sim.resume()
+        time.sleep(0.4)
+        calm = sim.stats()["pacing"]
+        os.kill(sim.proc.pid, signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(sim.proc.pid, signal.SIGCONT)
+        time.sleep(0.4)
+    finally:
+        sim.stop()
+    assert calm["behind_max"] >= 0.0 and calm["resyncs"] >= 0
+    pacing = json.loads((tmp_path / "stats.json").read_text())["pacing"]
+    assert pacing["behind_max"] >= 0.25 or pacing["resyncs"] >= 1, pacing
 
 
 def test_live_udp_distance(nano_flight):

@@ -60,8 +60,8 @@ REALTIME_FLAWS = {"blur_subframes": 1, "shutter_bands": 4}
 # fault campaign that must fit in minutes (--cases hil_tests/src/hilrig/bench/cases/short-frontal.json)
 SHORT_CASE = pathlib.Path(__file__).resolve().parent / "cases" / "short-frontal.json"
 FLIGHT_MAX_S = 400.0                # simulated seconds a campaign flight may last (fly()'s max_seconds)
-# A flight during which the rig fell out of real time (hilrig.bench.rigtime: simnano short of CPU, its clock
-# behind the ground's) judges nothing: it counts as a rig error and is flown again, at most this many times
+# A flight during which the rig fell out of real time (hilrig.bench.rigtime: simnano short of CPU, behind the
+# wall clock) judges nothing: it counts as a rig error and is flown again, at most this many times
 # in all (the earlier ones are kept beside it as ID.late1, ID.late2).
 RIG_LATE_TRIES = 3
 FLIGHT_SETUP_S = 120.0              # wall seconds to start and stop the rig around a flight
@@ -472,16 +472,14 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
                        "collisions": 0, "left_room": False, "landed": False, "obstacles": [], "path": []})
     result["wall_s"] = round(time.monotonic() - t0, 1)
     if result["outcome"] != "rig error":
-        from .rigtime import MIN_RATE, WINDOW_S, realtime_check
+        from .rigtime import describe, realtime_check
 
         rt = realtime_check(folder)
         result["rig_realtime"] = rt
-        if rt["windows"] and not rt["realtime"]:
+        if (rt["source"] == "simnano" or rt["windows"]) and not rt["realtime"]:
             result.update({"flown_outcome": result["outcome"], "flown_reason": result["reason"],
                            "outcome": "rig error", "goal_reached": False,
-                           "reason": f"the rig fell out of real time (the simulated Nano's clock at x{rt['min_rate']} "
-                                     f"of the ground's in its slowest {WINDOW_S:g} s, under x{MIN_RATE:g}): the "
-                                     "flight judges nothing"})
+                           "reason": f"the rig fell out of real time ({describe(rt)}): the flight judges nothing"})
     tmp = done.with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(done)   # last: a flight without result.json was interrupted
@@ -634,7 +632,8 @@ def late_summary(root, results) -> str:
     for r in late:
         o = r.get("flown_outcome", r["outcome"])
         outcomes[o] = outcomes.get(o, 0) + 1
-    return (f"{len(late)} flights fell out of real time (the simulated Nano's clock under x"
+    return (f"{len(late)} flights fell out of real time (simnano more than {_rigtime().MAX_BEHIND_S * 1000:.0f} ms "
+            f"behind the wall clock; for flights without its figures, the simulated Nano's clock under x"
             f"{_rigtime().MIN_RATE:g} of the ground's in some {_rigtime().WINDOW_S:g} s) and were flown again "
             f"(at most --late-tries times in all); what they did: "
             + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items()))

@@ -9,6 +9,7 @@ method that waits for its answer.
 from __future__ import annotations
 
 import dataclasses
+import json
 import pathlib
 import queue
 import shlex
@@ -23,6 +24,7 @@ HIL_TESTS = pathlib.Path(__file__).resolve().parents[3]
 REPO = HIL_TESTS.parent
 SIMNANO = HIL_TESTS / "build" / "simnano"
 FIRMWARE_ELF = REPO / "firmware" / "arduino_nano" / "build" / "firmware.elf"
+STATS_FILE = "stats.json"     # the last counters of a run with a workdir, written when it stops
 
 
 class SimNanoError(RuntimeError):
@@ -340,12 +342,23 @@ class SimNano:
         line = self.command("regs")[0]
         return {int(k, 16): int(v, 16) for k, v in (w.split("=") for w in line.split()[1:])}
 
+    def _keep_stats(self) -> None:
+        # A run in a folder of its own keeps its last counters there (stats.json): the pacing's
+        # figures say whether the simulation kept real time (hilrig.bench.rigtime).
+        if self._own_dir is not None:
+            return
+        try:
+            (self.workdir / STATS_FILE).write_text(json.dumps(self.stats(), indent=1))
+        except (SimNanoError, OSError, ValueError, IndexError):
+            pass
+
     def stop(self, timeout: float = 5.0) -> int | None:
         """Quits simnano (saving its EEPROM file), killing it if it does not go."""
         proc = self.proc
         if proc is None:
             return self.exit_code
         if proc.poll() is None:
+            self._keep_stats()
             try:
                 proc.stdin.write("quit\n")
                 proc.stdin.flush()
