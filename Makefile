@@ -60,8 +60,9 @@ test-c:
 	$(MAKE) -C hil_tests build
 
 # A hang anywhere cannot outlast CI: after 45 min pytest gets Ctrl-C (it prints what ran), then is killed.
+# The 25 slowest tests are listed at the end (make test must stay under 20 min on 2 cores).
 test-py:
-	timeout --signal=INT --kill-after=60 2700 $(PYTEST)
+	timeout --signal=INT --kill-after=60 2700 $(PYTEST) --durations=25
 
 demo: setup
 	$(MAKE) -C firmware/arduino_nano
