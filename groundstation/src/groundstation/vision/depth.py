@@ -26,6 +26,7 @@ import dataclasses
 import numpy as np
 
 from ..checks import check_points, check_range
+from .neighbours import nearest_far_enough
 
 NEIGHBOURS = 8
 MIN_PAIR_DISTANCE_PX = 12.0
@@ -94,17 +95,27 @@ def nearest_neighbours(later, earliest=None, *, k: int = NEIGHBOURS, min_distanc
     if kk < 1:
         return np.full((n, 0), -1, np.intp)
     wy = ROW_WEIGHT if horizontal else 1.0
-    d_b = np.hypot(np.subtract.outer(b[:, 0], b[:, 0]), wy * np.subtract.outer(b[:, 1], b[:, 1]))
-    if earliest is not None:
-        a = check_points(earliest, "earliest")
-        d_a = np.abs(np.subtract.outer(a[:, 0], a[:, 0])) if horizontal else \
-            np.hypot(np.subtract.outer(a[:, 0], a[:, 0]), np.subtract.outer(a[:, 1], a[:, 1]))
-        d_b[d_a < max(min_distance, 1e-9)] = np.inf
-    else:
-        d_b[d_b < max(min_distance, 1e-9)] = np.inf
-    nearest = np.argpartition(d_b, kk - 1, axis=1)[:, :kk] if kk < n - 1 else np.argsort(d_b, axis=1)[:, :kk]
-    missing = ~np.isfinite(np.take_along_axis(d_b, nearest, axis=1))
-    return np.where(missing, -1, nearest)
+
+    def dense(rows):
+        r = slice(None) if rows is None else rows
+        d_b = np.hypot(np.subtract.outer(b[r, 0], b[:, 0]), wy * np.subtract.outer(b[r, 1], b[:, 1]))
+        if earliest is not None:
+            d_a = np.abs(np.subtract.outer(a[r, 0], a[:, 0])) if horizontal else \
+                np.hypot(np.subtract.outer(a[r, 0], a[:, 0]), np.subtract.outer(a[r, 1], a[:, 1]))
+            d_b[d_a < max(min_distance, 1e-9)] = np.inf
+        else:
+            d_b[d_b < max(min_distance, 1e-9)] = np.inf
+        nearest = np.argpartition(d_b, kk - 1, axis=1)[:, :kk] if kk < n - 1 else np.argsort(d_b, axis=1)[:, :kk]
+        missing = ~np.isfinite(np.take_along_axis(d_b, nearest, axis=1))
+        return np.where(missing, -1, nearest)
+
+    if earliest is None:
+        return dense(None)
+    a = check_points(earliest, "earliest")
+    if horizontal:
+        return dense(None)
+    # The same neighbour sets from a k-d tree, without the N x N matrices (see ``neighbours``).
+    return nearest_far_enough(b, a, kk, min_distance, dense)
 
 
 def neighbour_expansion(earlier, later, *, k: int = NEIGHBOURS, min_distance: float = MIN_PAIR_DISTANCE_PX,

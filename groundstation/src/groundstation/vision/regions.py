@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from ..checks import check_choice, check_points, check_range
+from .neighbours import MIN_POINTS_FOR_TREE, candidate_query, nearest_far_enough
 from .ratios import MIN_PAIR_DISTANCE_PX
 
 OBSTACLE, FREE, UNKNOWN = 1, 0, -1
@@ -208,9 +209,10 @@ class SectionRatios:
     i.e. when its m-th largest ratio does (m = floor(fraction * n) + 1): that one value per point
     is computed once, and each step is then a comparison of N numbers.
 
-    ``later_distances``: an optional dict shared by the instances of the same later points and
-    sections (the 15 and 30 cm separations both end at frame 3), so that the later frame's
-    distance matrices of the local pairing are computed once.
+    ``later_distances``: an optional dict of the later frame's distance matrices per section
+    (key: the section code), used for the few rows of the local pairing that are computed densely
+    (see ``neighbours``), and where the later frame's neighbour candidates (a k-d tree query) are
+    kept for the other separation: the local pairing needs no N x N matrices.
     """
 
     def __init__(self, earlier, later, sections, *, min_distance: float = MIN_PAIR_DISTANCE_PX,
@@ -237,12 +239,11 @@ class SectionRatios:
             if pairing == "local":
                 # The 15 and 30 cm ratios share the later frame (3): its distances are computed
                 # once when the caller passes the same dict to both.
+                # The 15 and 30 cm separations share the later frame (3): its neighbour candidates
+                # are found once when the caller passes the same dict to both.
+                cache = None if later_distances is None else later_distances.setdefault(("candidates", k), {})
                 d_b = None if later_distances is None else later_distances.get(k)
-                if d_b is None and len(idx) >= 2:
-                    d_b = _distance_matrix(self.later[idx])
-                    if later_distances is not None:
-                        later_distances[k] = d_b
-                r = _local_ratios(self.earlier[idx], self.later[idx], neighbours, min_distance, d_b)
+                r = _local_ratios(self.earlier[idx], self.later[idx], neighbours, min_distance, d_b, cache)
             else:
                 if len(idx) > max_partners:
                     partners = np.sort(rng.choice(len(idx), max_partners, replace=False))
@@ -298,28 +299,48 @@ def _distance_matrix(points) -> np.ndarray:
     return np.hypot(np.subtract.outer(x, x), np.subtract.outer(y, y))
 
 
-def _local_ratios(earlier, later, k, min_distance, d_b=None) -> np.ndarray:
+def _local_ratios(earlier, later, k, min_distance, d_b=None, cache=None) -> np.ndarray:
     """Ratios (n, k) of each point to its k nearest neighbours (later frame) at >= min_distance.
 
-    Missing neighbours (sections of fewer than k + 1 points) are NaN. ``d_b``: the later
-    frame's distance matrix when already computed.
+    Missing neighbours (sections of fewer than k + 1 points) are NaN; the order of a row's
+    ratios is not kept (only their counts and order statistics are used). ``d_b``: the later
+    frame's distance matrix when already computed. The neighbours come from a k-d tree, the
+    same sets as the dense matrices give (see ``neighbours``); ``cache``: a dict keeping the
+    later frame's candidate query (``"query"``) for another earlier frame.
     """
     n = len(earlier)
     out = np.full((n, k), np.nan)
     if n < 2:
         return out
-    if d_b is None:
-        d_b = _distance_matrix(later)
-    d_a = _distance_matrix(earlier)
-    key = np.where(d_a >= max(min_distance, 1e-9), d_b, np.inf)
-    np.fill_diagonal(key, np.inf)
     kk = min(k, n - 1)
-    nearest = np.argpartition(key, kk - 1, axis=1)[:, :kk] if kk < n else np.argsort(key, axis=1)[:, :kk]
-    rows = np.arange(n)[:, None]
-    valid = np.isfinite(key[rows, nearest])
+
+    def dense(rows):
+        r = np.arange(n) if rows is None else rows
+        db = d_b[r] if d_b is not None else np.hypot(np.subtract.outer(later[r, 0], later[:, 0]),
+                                                       np.subtract.outer(later[r, 1], later[:, 1]))
+        da = np.hypot(np.subtract.outer(earlier[r, 0], earlier[:, 0]), np.subtract.outer(earlier[r, 1], earlier[:, 1]))
+        key = np.where(da >= max(min_distance, 1e-9), db, np.inf)
+        key[np.arange(len(r)), r] = np.inf
+        nearest = np.argpartition(key, kk - 1, axis=1)[:, :kk] if kk < n else np.argsort(key, axis=1)[:, :kk]
+        return np.where(np.isfinite(np.take_along_axis(key, nearest, axis=1)), nearest, -1)
+
+    query = None
+    if n >= MIN_POINTS_FOR_TREE:
+        query = None if cache is None else cache.get("query")
+        if query is None:
+            query = candidate_query(later)
+            if cache is not None:
+                cache["query"] = query
+    nearest = nearest_far_enough(later, earlier, kk, min_distance, dense, query=query)
+    ok = nearest >= 0
+    j = np.where(ok, nearest, 0)
+    i = np.arange(n)[:, None]
+    # The dense matrices' own expressions, elementwise: the same numbers.
+    db = np.hypot(later[i, 0] - later[j, 0], later[i, 1] - later[j, 1])
+    da = np.hypot(earlier[i, 0] - earlier[j, 0], earlier[i, 1] - earlier[j, 1])
     with np.errstate(divide="ignore", invalid="ignore"):
-        r = d_b[rows, nearest] / d_a[rows, nearest]
-    out[:, :kk] = np.where(valid, r, np.nan)
+        r = db / da
+    out[:, :kk] = np.where(ok, r, np.nan)
     return out
 
 

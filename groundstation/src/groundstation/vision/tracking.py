@@ -105,11 +105,17 @@ def _follow_once(img_a, img_b, points_a, guess, fb_max_px, levels):
     ok = st.ravel() == 1
     if fb_max_px is not None:
         # Back from where the forward pass ended, with the same prior displacement reversed, so
-        # that both passes search alike.
+        # that both passes search alike. Only the points the forward pass followed: a lost one
+        # stays lost whatever its way back, and Lucas-Kanade follows each point on its own (the
+        # same result in any company), so this saves their flow and changes nothing.
         back_guess = pb - (pb_guess - pa) if guess is not None else pa.copy()
-        back, st2, _ = cv2.calcOpticalFlowPyrLK(img_b, img_a, pb, back_guess,
-                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **opts)
-        ok &= (st2.ravel() == 1) & (np.linalg.norm((back - pa).reshape(-1, 2), axis=1) <= fb_max_px)
+        followed = np.flatnonzero(ok)
+        if len(followed):
+            back, st2, _ = cv2.calcOpticalFlowPyrLK(img_b, img_a, np.ascontiguousarray(pb[followed]),
+                                                    np.ascontiguousarray(back_guess[followed]),
+                                                    flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **opts)
+            ok[followed] = (st2.ravel() == 1) & (
+                np.linalg.norm((back - pa[followed]).reshape(-1, 2), axis=1) <= fb_max_px)
     return pb.reshape(-1, 2).astype(np.float64), ok
 
 

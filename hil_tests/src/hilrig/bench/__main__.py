@@ -13,6 +13,7 @@ import sys
 BENCHMARKS = {
     "nano": ("hilrig.bench.nano", "trigger latency, measurement rate, simulator speed"),
     "vision": ("hilrig.bench.vision", "decision quality over the scenario catalogue, Table 3, speed"),
+    "vision-same": ("hilrig.bench.vision_same", "the vision's decisions fingerprinted, compared with a recorded run"),
     "video": ("hilrig.bench.video", "video ingest against plain decoding, render-to-frame latency"),
     "simdrone": ("hilrig.bench.simdrone", "simulated drone: render, encode, real-time frame rate"),
     "mission": ("hilrig.bench.mission", "closed-loop flights: outcome, frame matching against newest-frame"),
