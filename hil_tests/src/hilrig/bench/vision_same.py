@@ -82,8 +82,9 @@ def differences(before, after, *, tolerance: float = TOLERANCE, path: str = "") 
     return [] if before == after else [f"{path}: {before!r} != {after!r}"]
 
 
-def approaches(*, trials: int, conditions, textures, scenarios=None):
-    """(key, images, lidar_cm, camera) of the quality benchmark's approaches, in its order."""
+def approaches(*, trials: int, conditions, textures, scenarios=None, only=None):
+    """(key, images, lidar_cm, camera) of the quality benchmark's approaches, in its order;
+    ``only``: just the approaches of these keys (as "frontal-3 catalogue degraded #0")."""
     from hilrig.bench.vision import held_out, rig_camera_model
     from hilrig.world import approach_frames, catalogue
 
@@ -95,6 +96,9 @@ def approaches(*, trials: int, conditions, textures, scenarios=None):
             scene = held_out(sc) if tex == "held-out" else sc
             for condition in conditions:
                 for trial in range(trials):
+                    key = f"{name} {tex} {condition} #{trial}"
+                    if only is not None and key not in only:
+                        continue
                     rng = np.random.default_rng(10007 * si + 101 * trial + 17)
                     kw = {"degraded": True} if condition == "degraded" else {}
                     frames = approach_frames(scene, rng=rng, **kw)
@@ -105,8 +109,7 @@ def approaches(*, trials: int, conditions, textures, scenarios=None):
                                                                         int(rng.integers(25, 41))])[1],
                                                cv2.IMREAD_COLOR) for im in images]
                         camera = rig_camera_model()
-                    yield (f"{name} {tex} {condition} #{trial}", images, [100.0 * f.lidar_m for f in frames],
-                           camera)
+                    yield key, images, [100.0 * f.lidar_m for f in frames], camera
 
 
 def analyse(images, lidar_cm, camera) -> dict:

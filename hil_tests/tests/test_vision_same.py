@@ -1,0 +1,42 @@
+"""The vision's decisions are those of commit bf5d6a3 (the code the campaign's flights use),
+number for number: speed changes must not change a decision.
+
+Two approaches of the quality benchmark (a well-textured frontal box under the real camera's
+flaws, many tracks; a side obstacle 120 cm behind on which the frames' and the mirror's views
+disagree) were fingerprinted at bf5d6a3 by ``python -m hilrig.bench vision-same --record``:
+the decision and both views, every point, label, depth and number of the details. The full
+comparison over every scenario, clean and degraded, is in docs/benchmarks/vision.md.
+"""
+
+import gzip
+import json
+import pathlib
+
+import pytest
+
+from hilrig.bench.vision_same import analyse, approaches, differences
+
+GOLDEN = pathlib.Path(__file__).parent / "data" / "vision_same_bf5d6a3.json.gz"
+
+
+@pytest.fixture(scope="module")
+def golden():
+    return json.loads(gzip.decompress(GOLDEN.read_bytes()))["approaches"]
+
+
+def test_decisions_and_views_are_those_of_bf5d6a3(golden):
+    found = list(approaches(trials=1, conditions=("clean", "degraded"), textures=("catalogue",),
+                            scenarios={k.split()[0] for k in golden}, only=set(golden)))
+    assert {key for key, *_ in found} == set(golden)
+    for key, images, lidar_cm, camera in found:
+        now = analyse(images, lidar_cm, camera)
+        assert differences(golden[key], now) == [], key
+
+
+def test_differences_finds_a_changed_number_and_side():
+    before = {"side": "left", "x": [1.0, 2.0], "d": {"z": None}}
+    assert differences(before, before) == []
+    assert differences(before, {"side": "left", "x": [1.0, 2.0 + 5e-7], "d": {"z": None}}) == []
+    assert differences(before, {"side": "left", "x": [1.0, 2.0 + 2e-6], "d": {"z": None}}) == ["/x[1]: 2.0 != 2.000002"]
+    assert differences(before, {"side": "right", "x": [1.0, 2.0], "d": {"z": 0.0}}) == [
+        "/d/z: None != 0.0", "/side: 'left' != 'right'"]
