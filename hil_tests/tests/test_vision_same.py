@@ -40,3 +40,18 @@ def test_differences_finds_a_changed_number_and_side():
     assert differences(before, {"side": "left", "x": [1.0, 2.0 + 2e-6], "d": {"z": None}}) == ["/x[1]: 2.0 != 2.000002"]
     assert differences(before, {"side": "right", "x": [1.0, 2.0], "d": {"z": 0.0}}) == [
         "/d/z: None != 0.0", "/side: 'left' != 'right'"]
+
+
+def test_bad_arguments_give_one_line_and_exit_2(tmp_path, capsys):
+    from hilrig.bench.vision_same import main
+
+    assert main(["--against", str(tmp_path / "missing.json")]) == 2
+    (tmp_path / "other.json").write_text('{"something": 1}')
+    assert main(["--against", str(tmp_path / "other.json")]) == 2
+    assert main(["--record", str(tmp_path / "no" / "dir.json")]) == 2
+    (tmp_path / "empty.json").write_text('{"approaches": {}}')
+    assert main(["--against", str(tmp_path / "empty.json"), "--scenario", "no-such-scene"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 4 and all(line.startswith("vision-same: ") for line in err), err
+    assert "cannot read" in err[0] and "not a file written by --record" in err[1]
+    assert "no directory" in err[2] and "unknown scenario no-such-scene" in err[3]

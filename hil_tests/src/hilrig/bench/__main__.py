@@ -9,11 +9,14 @@ import argparse
 import importlib
 import sys
 
+# Tools that need a file argument, left out of "all".
+NOT_IN_ALL = ("vision-same",)
 # name: (module, what it measures). The modules are imported only when run: --help stays instant.
 BENCHMARKS = {
     "nano": ("hilrig.bench.nano", "trigger latency, measurement rate, simulator speed"),
     "vision": ("hilrig.bench.vision", "decision quality over the scenario catalogue, Table 3, speed"),
-    "vision-same": ("hilrig.bench.vision_same", "the vision's decisions fingerprinted, compared with a recorded run"),
+    "vision-same": ("hilrig.bench.vision_same", "the vision's decisions fingerprinted, compared with a recorded run "
+                                                "(--record FILE or --against FILE; not part of all)"),
     "video": ("hilrig.bench.video", "video ingest against plain decoding, render-to-frame latency"),
     "simdrone": ("hilrig.bench.simdrone", "simulated drone: render, encode, real-time frame rate"),
     "mission": ("hilrig.bench.mission", "closed-loop flights: outcome, frame matching against newest-frame"),
@@ -65,7 +68,7 @@ def main(argv=None) -> int:
         print("python -m hilrig.bench: error: 'all' runs every benchmark with its defaults: no options",
               file=sys.stderr)
         return 2
-    names = list(BENCHMARKS) if args.benchmark == "all" else [args.benchmark]
+    names = [n for n in BENCHMARKS if n not in NOT_IN_ALL] if args.benchmark == "all" else [args.benchmark]
     status = 0
     for name in names:
         module = importlib.import_module(BENCHMARKS[name][0])
