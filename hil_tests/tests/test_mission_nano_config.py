@@ -50,7 +50,7 @@ def high_flight(tmp_path_factory):
                on_runner=blind_lidar(208.0))
 
 
-@pytest.mark.slow
+@pytest.mark.long_flights
 def test_a_nano_at_200_185_170_backs_off_to_its_own_rearm_distance_and_approaches_again(high_flight):
     records = _records(high_flight.folder)
     configs = [r["data"] for r in records if r["kind"] == "log" and r.get("what") == "nano_config"]
