@@ -107,18 +107,16 @@ def rig_camera_model():
     return CameraModel(c.width, c.height, c.fx, c.fy, c.cx, c.cy, (fl.k1, fl.k2, fl.p1, fl.p2, 0.0), "rig lens")
 
 
-def _approach_job(job):
-    """One approach (scenario, trial, condition, texture set) analysed by every variant."""
-    from groundstation.vision import OBSTACLE, analyze
-    from hilrig.world import approach_frames, catalogue
+def benchmark_approach(scene, si: int, trial: int, condition: str):
+    """The quality benchmark's approach ``trial`` of the ``si``-th catalogue scenario: the rendered frames
+    (with their truth), their images as analysed, the LIDAR's readings (cm) and the camera model (None: the
+    pinhole default); the seed depends
+    on ``si`` and ``trial`` only, so every command that shows these approaches shows the same ones."""
+    from hilrig.world import approach_frames
 
-    name, si, trial, condition, textures, labels_kwargs, mirror_check = job
-    sc = catalogue()[name]
-    if textures == "held-out":
-        sc = held_out(sc)
     rng = np.random.default_rng(10007 * si + 101 * trial + 17)
     kw = {"degraded": True} if condition == "degraded" else {}
-    frames = approach_frames(sc, rng=rng, **kw)
+    frames = approach_frames(scene, rng=rng, **kw)
     images = [f.image for f in frames]
     camera = None
     if condition == "degraded":
@@ -127,7 +125,19 @@ def _approach_job(job):
         images = [cv2.imdecode(cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(25, 41))])[1],
                                cv2.IMREAD_COLOR) for im in images]
         camera = rig_camera_model()
-    lidar = [100.0 * f.lidar_m for f in frames]
+    return frames, images, [100.0 * f.lidar_m for f in frames], camera
+
+
+def _approach_job(job):
+    """One approach (scenario, trial, condition, texture set) analysed by every variant."""
+    from groundstation.vision import OBSTACLE, analyze
+    from hilrig.world import catalogue
+
+    name, si, trial, condition, textures, labels_kwargs, mirror_check = job
+    sc = catalogue()[name]
+    if textures == "held-out":
+        sc = held_out(sc)
+    frames, images, lidar, camera = benchmark_approach(sc, si, trial, condition)
     out = {}
     decisions = {}
     for label, kwargs in labels_kwargs:

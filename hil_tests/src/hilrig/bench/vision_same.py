@@ -20,7 +20,6 @@ import math
 import pathlib
 import sys
 
-import cv2
 import numpy as np
 
 TOLERANCE = 1e-6
@@ -85,8 +84,8 @@ def differences(before, after, *, tolerance: float = TOLERANCE, path: str = "") 
 def approaches(*, trials: int, conditions, textures, scenarios=None, only=None):
     """(key, images, lidar_cm, camera) of the quality benchmark's approaches, in its order;
     ``only``: just the approaches of these keys (as "frontal-3 catalogue degraded #0")."""
-    from hilrig.bench.vision import held_out, rig_camera_model
-    from hilrig.world import approach_frames, catalogue
+    from hilrig.bench.vision import benchmark_approach, held_out
+    from hilrig.world import catalogue
 
     cat = catalogue()
     for si, (name, sc) in enumerate(cat.items()):
@@ -99,17 +98,8 @@ def approaches(*, trials: int, conditions, textures, scenarios=None, only=None):
                     key = f"{name} {tex} {condition} #{trial}"
                     if only is not None and key not in only:
                         continue
-                    rng = np.random.default_rng(10007 * si + 101 * trial + 17)
-                    kw = {"degraded": True} if condition == "degraded" else {}
-                    frames = approach_frames(scene, rng=rng, **kw)
-                    images = [f.image for f in frames]
-                    camera = None
-                    if condition == "degraded":
-                        images = [cv2.imdecode(cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY,
-                                                                        int(rng.integers(25, 41))])[1],
-                                               cv2.IMREAD_COLOR) for im in images]
-                        camera = rig_camera_model()
-                    yield key, images, [100.0 * f.lidar_m for f in frames], camera
+                    _, images, lidar_cm, camera = benchmark_approach(scene, si, trial, condition)
+                    yield key, images, lidar_cm, camera
 
 
 def analyse(images, lidar_cm, camera) -> dict:
