@@ -108,6 +108,11 @@ def test_opposite_sides_go_to_the_more_confident_then_the_offset_from_the_line_n
     # An exact tie without an offset: hover, the only decision that is its own mirror image.
     assert combine(decision("left", 0.5), decision("right", 0.5)).side == "none"
     assert combine(decision("left", 0.5), decision("right", 0.5), offset_from_line_m=0.05).side == "left"
+    # ... unless both views' paper branches chose the same side (each view preferring its own left
+    # by a band of the free-space map is the map's, not the scene's: frontal-4's exact approach).
+    assert combine(decision("left", 0.5, paper_side="right"), decision("right", 0.5, paper_side="right")).side == "right"
+    assert combine(decision("left", 0.5, paper_side="left"), decision("right", 0.5, paper_side="left")).side == "left"
+    assert combine(decision("left", 0.5, paper_side="left"), decision("right", 0.5, paper_side="right")).side == "none"
     # A side both free-space maps show free beats one only its own map does (confidences saturate).
     assert combine(decision("right", 1.0, status=("unknown", "free")),
                    decision("left", 1.0, status=("free", "free"))).side == "right"

@@ -149,7 +149,7 @@ def combine(own: Decision, mirrored: Decision, *, offset_from_line_m: float | No
       two free-space maps show free; then the more confident side when the confidences differ by
       more than ``CONFIDENCE_TIE``, else the side the drone is offset to (beyond
       ``OFFSET_TIE_M``), else the shorter sidestep (beyond ``SIDESTEP_TIE_M``), else the more
-      confident one; an exact tie hovers.
+      confident one; an exact tie goes to the side both views' paper branches chose, else hovers.
     """
     if offset_from_line_m is not None:
         offset_from_line_m = float(check_range(offset_from_line_m, "offset_from_line_m", -100.0, 100.0))
@@ -206,6 +206,13 @@ def combine(own: Decision, mirrored: Decision, *, offset_from_line_m: float | No
                        f"sidestep ({reach['left']:.2f} m left, {reach['right']:.2f} m right)")
             elif ca != cb:
                 pick, why = hi, f"the views disagree with a near-tie; the {hi.side} is the more confident ({ca:.2f} vs {cb:.2f})"
+            elif _fusion(a).get("paper_side") == _fusion(b).get("paper_side") in ("left", "right"):
+                # An exact tie of two views that each prefer their own left (or right): the band
+                # edges of the free-space map, not the scene, made the difference. The paper's
+                # branch seeing the same side in both views is evidence of the scene.
+                want = _fusion(a)["paper_side"]
+                pick = a if a.side == want else b
+                why = f"the views disagree with equal confidence; the paper's branch chose the {want} in both"
             else:
                 pick, why = None, "the views disagree with equal confidence and no offset from the line: hover"
             if pick is None:
