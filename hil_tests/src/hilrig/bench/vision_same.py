@@ -15,6 +15,7 @@ the only thing a speed change may change).
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import math
 import pathlib
@@ -137,8 +138,9 @@ def main(argv=None) -> int:
     reference = None
     if args.against is not None:
         try:
-            reference = json.loads(args.against.read_text())
-        except (OSError, ValueError) as e:
+            raw = args.against.read_bytes()
+            reference = json.loads(gzip.decompress(raw) if raw[:2] == b"\x1f\x8b" else raw)
+        except (OSError, ValueError, EOFError) as e:
             print(f"vision-same: cannot read {args.against}: {e}", file=sys.stderr)
             return 2
         if not isinstance(reference, dict) or not isinstance(reference.get("approaches"), dict):
@@ -172,7 +174,8 @@ def main(argv=None) -> int:
         print(f"  {key}: {results[key]['decision']['side']}, " +
               ("the same" if not diff else "DIFFERS: " + "; ".join(diff[:4])), flush=True)
     if reference is None:
-        args.record.write_text(json.dumps({"approaches": results}))
+        text = json.dumps({"approaches": results}).encode()
+        args.record.write_bytes(gzip.compress(text, mtime=0) if args.record.suffix == ".gz" else text)
         print(f"{len(results)} approaches recorded in {args.record}")
         return 0
     same = len(results) - len(differing) - len(missing)
