@@ -1,9 +1,11 @@
-"""The vision's decisions are those of commit bf5d6a3 (the code the campaign's flights use),
-number for number: speed changes must not change a decision.
+"""The vision's decisions are those recorded at commit d743774 (s5-hover: the steady-approach
+check, the edge band, the exact tie's paper rule; the code the campaign's flights use), number for
+number: speed changes must not change a decision. A change that does change decisions by design
+records the file again (``vision-same --record``, then keep these two approaches) and says so.
 
 Two approaches of the quality benchmark (a well-textured frontal box under the real camera's
 flaws, many tracks; a side obstacle 120 cm behind on which the frames' and the mirror's views
-disagree) were fingerprinted at bf5d6a3 by ``python -m hilrig.bench vision-same --record``:
+disagree) were fingerprinted at d743774 by ``python -m hilrig.bench vision-same --record``:
 the decision and both views, every point, label, depth and number of the details. The full
 comparison over every scenario, clean and degraded, is in docs/benchmarks/vision.md.
 """
@@ -16,7 +18,7 @@ import pytest
 
 from hilrig.bench.vision_same import analyse, approaches, differences
 
-GOLDEN = pathlib.Path(__file__).parent / "data" / "vision_same_bf5d6a3.json.gz"
+GOLDEN = pathlib.Path(__file__).parent / "data" / "vision_same_golden.json.gz"
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +26,7 @@ def golden():
     return json.loads(gzip.decompress(GOLDEN.read_bytes()))["approaches"]
 
 
-def test_decisions_and_views_are_those_of_bf5d6a3(golden):
+def test_decisions_and_views_are_those_recorded(golden):
     found = list(approaches(trials=1, conditions=("clean", "degraded"), textures=("catalogue",),
                             scenarios={k.split()[0] for k in golden}, only=set(golden)))
     assert {key for key, *_ in found} == set(golden)
