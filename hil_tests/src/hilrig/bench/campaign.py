@@ -607,14 +607,28 @@ def _stopped_result(spec: dict, folder: pathlib.Path, why: str, wall_s: float) -
     return result
 
 
+# After SIGKILL, how long (s) the killed flight's processes get to be gone: a killed simnano or renderer
+# with a large address space takes a moment to exit, and the next flight must not start beside it.
+KILL_WAIT_S = 5.0
+
+
 def _kill_group(proc) -> None:
+    """Kill the flight's process group (the flight, simnano, the simulated drone) and wait until its
+    processes are gone (at most :data:`KILL_WAIT_S`)."""
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
     if proc.is_alive():
         proc.kill()   # stopped before its setpgrp(): no group of its own yet, nothing started either
-    proc.join(5.0)
+    deadline = time.monotonic() + KILL_WAIT_S
+    proc.join(KILL_WAIT_S)
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)      # members left (an orphaned zombie is reaped by init at once)
+        except (ProcessLookupError, PermissionError):
+            return
+        time.sleep(0.02)
 
 
 def rig_late(result: dict) -> bool:
