@@ -1,6 +1,7 @@
 """The fused decision: the paper's side, vetoed by the free-space evidence (vision.fused)."""
 
 import itertools
+import types
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ import pytest
 from groundstation.vision import Analyzer
 from groundstation.vision.freespace import FAR, NEAR, UNKNOWN, FreeSpace
 from groundstation.vision.fused import MIN_FREE_SPACE_CONFIDENCE, fuse_decisions
+from groundstation.vision.pipeline import far_evidence
 from groundstation.vision.safepath import choose_path
 
 MIRROR = {"left": "right", "right": "left", "none": "none"}
@@ -145,3 +147,22 @@ def test_the_analyzer_defaults_to_the_fused_method_and_keeps_the_others():
         assert Analyzer(method=m).method == m
     with pytest.raises(ValueError, match="method"):
         Analyzer(method="guess")
+
+
+def _map(status, free_points):
+    n = len(status)
+    edges = [0.6 - 1.2 * i / n for i in range(n + 1)]      # left (positive tan) to right
+    return types.SimpleNamespace(details={"free_space": {"edges_tan": edges, "status": status,
+                                                         "free_points": free_points}})
+
+
+def test_far_evidence_counts_only_far_bands_outward_of_a_halfs_near_bands():
+    # Left half: far beyond the frontal box's near bands counts; right half: far points in the
+    # slit between the frontal box and a side box beside it (near on both sides) do not.
+    status = ["far", "far", "near", "near", "near", "near", "far", "near"]
+    points = [3, 2, 0, 0, 0, 0, 2, 0]
+    assert far_evidence(_map(status, points)) == {"left": 5, "right": 0}
+    # Without a near band on a half, every far band of it counts; beyond the outermost near band too.
+    assert far_evidence(_map(["far", "unknown", "far", "far", "near", "far", "near", "far"],
+                             [1, 0, 2, 4, 0, 3, 0, 6])) == {"left": 7, "right": 6}
+    assert far_evidence(types.SimpleNamespace(details={})) is None

@@ -688,18 +688,29 @@ def paper_basis(paper: Decision) -> str:
 
 
 def far_evidence(free: Decision):
-    """Free-evidence points of the far bands on the left and right halves of the free-space map,
-    or None without a map."""
+    """Free-evidence points of the far bands on the left and right halves of the free-space map
+    that lie outward of every near band of that half, or None without a map.
+
+    A way round on one side passes outside the near obstacles seen there; far points in a slit
+    between two near bands (the far wall glimpsed between the frontal box and a side box beside
+    it) show no such way: side-4-right-d0 #4 (clean, held-out textures) took the side box's side
+    on two far points in the slit between the boxes.
+    """
     fs = free.details.get("free_space")
     if not isinstance(fs, dict) or "edges_tan" not in fs:
         return None
     edges = fs["edges_tan"]
-    out = {"left": 0, "right": 0}
+    halves = {"left": [], "right": []}          # each half's bands from the centre outward
     for b, (status, n) in enumerate(zip(fs["status"], fs["free_points"])):
-        if status == "far":
-            centre = 0.5 * (edges[b] + edges[b + 1])
-            if centre != 0.0:
-                out["left" if centre > 0 else "right"] += int(n)
+        centre = 0.5 * (edges[b] + edges[b + 1])
+        if centre != 0.0:
+            halves["left" if centre > 0 else "right"].append((abs(centre), status, int(n)))
+    out = {}
+    for side, bands in halves.items():
+        bands.sort()
+        near = [i for i, (_, status, _) in enumerate(bands) if status == "near"]
+        outward = bands[near[-1] + 1:] if near else bands
+        out[side] = sum(n for _, status, n in outward if status == "far")
     return out
 
 
