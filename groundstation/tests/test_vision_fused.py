@@ -149,11 +149,12 @@ def test_the_analyzer_defaults_to_the_fused_method_and_keeps_the_others():
         Analyzer(method="guess")
 
 
-def _map(status, free_points):
+def _map(status, free_points, near_points=None):
     n = len(status)
     edges = [0.6 - 1.2 * i / n for i in range(n + 1)]      # left (positive tan) to right
+    near_points = [3 if s == "near" else 0 for s in status] if near_points is None else near_points
     return types.SimpleNamespace(details={"free_space": {"edges_tan": edges, "status": status,
-                                                         "free_points": free_points}})
+                                                         "free_points": free_points, "near_points": near_points}})
 
 
 def test_far_evidence_counts_only_far_bands_outward_of_a_halfs_near_bands():
@@ -165,4 +166,8 @@ def test_far_evidence_counts_only_far_bands_outward_of_a_halfs_near_bands():
     # Without a near band on a half, every far band of it counts; beyond the outermost near band too.
     assert far_evidence(_map(["far", "unknown", "far", "far", "near", "far", "near", "far"],
                              [1, 0, 2, 4, 0, 3, 0, 6])) == {"left": 7, "right": 6}
+    # A near band on one point (a floor point, a depth error at the silhouette) is no obstacle there.
+    assert far_evidence(_map(status, points, [1, 0, 5, 5, 5, 5, 0, 1])) == {"left": 5, "right": 2}
+    assert far_evidence(_map(["near", "far", "far", "near", "near", "near", "near", "near"],
+                             [3, 23, 14, 0, 0, 0, 0, 0], [1, 0, 0, 9, 9, 9, 9, 9]))["left"] == 37
     assert far_evidence(types.SimpleNamespace(details={})) is None

@@ -21,7 +21,7 @@ from .decision import HFOV_DEG, Decision, bearing_deg
 from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
 from .fused import fuse_decisions
-from .safepath import DRONE_WIDTH_M, choose_path, frontal_extent
+from .safepath import BLOCKING_NEAR_POINTS, DRONE_WIDTH_M, choose_path, frontal_extent
 from .features import detect_features, resolve_detector
 from .tracking import (apply_motion, bucket, corners, fit_motion, follow, follow_steadily, match_gain,
                        trackability)
@@ -689,7 +689,8 @@ def paper_basis(paper: Decision) -> str:
 
 def far_evidence(free: Decision):
     """Free-evidence points of the far bands on the left and right halves of the free-space map
-    that lie outward of every near band of that half, or None without a map.
+    that lie outward of every near band of that half with at least ``BLOCKING_NEAR_POINTS``
+    obstacle points, or None without a map.
 
     A way round on one side passes outside the near obstacles seen there; far points in a slit
     between two near bands (the far wall glimpsed between the frontal box and a side box beside
@@ -701,16 +702,19 @@ def far_evidence(free: Decision):
         return None
     edges = fs["edges_tan"]
     halves = {"left": [], "right": []}          # each half's bands from the centre outward
-    for b, (status, n) in enumerate(zip(fs["status"], fs["free_points"])):
+    near_points = fs.get("near_points") or [BLOCKING_NEAR_POINTS] * len(fs["status"])
+    for b, (status, n, m) in enumerate(zip(fs["status"], fs["free_points"], near_points)):
         centre = 0.5 * (edges[b] + edges[b + 1])
         if centre != 0.0:
-            halves["left" if centre > 0 else "right"].append((abs(centre), status, int(n)))
+            # a near band resting on one point is no obstacle's evidence (safepath.BLOCKING_NEAR_POINTS)
+            blocks = status == "near" and int(m) >= BLOCKING_NEAR_POINTS
+            halves["left" if centre > 0 else "right"].append((abs(centre), status, int(n), blocks))
     out = {}
     for side, bands in halves.items():
         bands.sort()
-        near = [i for i, (_, status, _) in enumerate(bands) if status == "near"]
+        near = [i for i, band in enumerate(bands) if band[3]]
         outward = bands[near[-1] + 1:] if near else bands
-        out[side] = sum(n for _, status, n in outward if status == "far")
+        out[side] = sum(n for _, status, n, _ in outward if status == "far")
     return out
 
 
