@@ -153,6 +153,26 @@ def test_a_campaign_run_again_resumes_without_flying_again(short_campaign, short
     assert kept.stat().st_mtime_ns == stamps[kept]     # the finished flight was not flown again
 
 
+def test_a_report_writes_the_document_of_the_flights_finished_and_flies_nothing(short_campaign, short_case, capsys):
+    root, _, _ = short_campaign
+    before = sorted(p.name for p in (root / "flights").iterdir())
+    doc = root / "report.md"
+    assert campaign.main(["--cases", short_case, "--trials", "3", "--out", str(root), "--doc", str(doc),
+                          "--report"]) == 0
+    assert sorted(p.name for p in (root / "flights").iterdir()) == before      # nothing flown
+    text = doc.read_text()
+    flown = len(campaign.finished_results(campaign.plan([short_case], 3, seed=1), root))
+    assert flown == len(campaign.finished_results(campaign.plan([short_case], 2, seed=1), root)) > 0
+    assert f"Flights: {flown} of 3 planned: a report of the flights finished so far (`--report`), {3 - flown} not " \
+           "flown yet" in text and "--report" in text.splitlines()[2]
+    # a plan with nothing finished in the folder: one line, no document
+    empty = root / "empty"
+    assert campaign.main(["--cases", short_case, "--trials", "1", "--seed", "9", "--out", str(empty),
+                          "--doc", str(root / "none.md"), "--report"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no flight of this plan has finished" in err and not (root / "none.md").exists()
+
+
 @pytest.mark.campaign_flights
 def test_ray_local_cluster_flies_the_same_flight(short_campaign, short_case, tmp_path):
     import ray

@@ -503,6 +503,18 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
     return result
 
 
+def finished_results(specs, root) -> list[dict]:
+    """The results of the flights of ``specs`` that have finished in the campaign folder ``root``, in plan
+    order; a flight without a readable result.json (not flown yet, interrupted) is left out."""
+    out = []
+    for spec in specs:
+        try:
+            out.append(json.loads((pathlib.Path(root) / "flights" / spec.id / "result.json").read_text()))
+        except (OSError, json.JSONDecodeError):
+            continue
+    return out
+
+
 def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str | None = None,
                  progress=print, late_limit: int = RIG_LATE_TRIES) -> list[dict]:
     """Fly every spec (at most ``parallel`` at once, each in its own slot of addresses); results in plan order.
@@ -1008,6 +1020,9 @@ def main(argv=None) -> int:
     p.add_argument("--late-tries", type=int, default=RIG_LATE_TRIES,
                    help="times a flight is flown in all while the rig falls out of real time during it (1: never again)")
     p.add_argument("--ray", metavar="ADDRESS", default=None, help="a Ray cluster's address, or 'local'")
+    p.add_argument("--report", action="store_true",
+                   help="fly nothing: write the document from the flights of this plan already in --out (a "
+                        "campaign under way, or interrupted), naming how many are not flown yet")
     p.add_argument("--doc", default=None, help="where the Markdown goes (default docs/benchmarks/campaign.md)")
     args = p.parse_args(argv)
     from groundstation.checks import check_positive
@@ -1055,21 +1070,32 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"campaign: {exc}", file=sys.stderr)
         return 1
-    from ..nano import build
+    if not args.report:
+        from ..nano import build
 
-    build()
+        build()
     specs = [sp for v in speeds for sel in selections
              for sp in plan(cases, args.trials, args.seed, v, faults=args.faults, degraded_share=args.degraded_share,
                             video_limit=args.video_limit, selection=sel)]
     dims = f"{len(cases)} cases x {args.trials} trials" + (f" x {len(speeds)} speeds" if len(speeds) > 1 else "") \
         + (f" x {len(selections)} selections" if len(selections) > 1 else "")
-    print(f"campaign: {dims} = {len(specs)} flights, {args.parallel} at once, into {args.out}", flush=True)
     t0 = time.monotonic()
+    planned = len(specs)
+    if args.report:
+        results = finished_results(specs, out)
+        print(f"campaign: {dims} = {planned} flights planned, {len(results)} flown in {args.out}: the document "
+              "of those", flush=True)
+        if not results:
+            print(f"campaign: --report: no flight of this plan has finished in {args.out}", file=sys.stderr)
+            return 1
+    else:
+        print(f"campaign: {dims} = {planned} flights, {args.parallel} at once, into {args.out}", flush=True)
     previous = signal.signal(signal.SIGTERM, _terminate)   # SIGTERM stops the flights like Ctrl-C
     try:
-        results = run_campaign(specs, args.out, speed=args.speed, parallel=args.parallel, ray_address=args.ray,
-                               late_limit=args.late_tries,
-                               progress=lambda line: print(line, flush=True))
+        if not args.report:
+            results = run_campaign(specs, args.out, speed=args.speed, parallel=args.parallel, ray_address=args.ray,
+                                   late_limit=args.late_tries,
+                                   progress=lambda line: print(line, flush=True))
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         print(f"campaign: {signal.Signals(signum).name}: every flight under way stopped; run the same command "
@@ -1112,8 +1138,11 @@ def main(argv=None) -> int:
                    f"({len(results) - len(_flown(results))} rig errors apart: not judged); "
                    f"{sum('injected_at_s' in (r.get('fault') or {}) for r in results)} of them had their fault "
                    "injected in flight (the others ended before its moment, or never entered its state)."]
+    under_way = "" if len(results) == planned else (
+        f" of {planned} planned: a report of the flights finished so far (`--report`), "
+        f"{planned - len(results)} not flown yet")
     text = "\n".join([
-        f"Flights: {len(results)} ({dims}), seed "
+        f"Flights: {len(results)}{under_way} ({dims}), seed "
         f"{args.seed}, cruise {', '.join('%g' % v for v in speeds)} m/s, simulators at x{args.speed:g}, "
         f"{args.parallel} in parallel"
         f"{' on Ray ' + args.ray if args.ray else ''}; this run {time.monotonic() - t0:.0f} s of wall time, the "
