@@ -116,6 +116,7 @@ def short_campaign(short_case, tmp_path_factory):
     return root, doc, status
 
 
+@pytest.mark.campaign_flights
 def test_a_short_campaign_flies_two_flights_at_once(short_campaign):
     root, doc, status = short_campaign
     assert status == 0
