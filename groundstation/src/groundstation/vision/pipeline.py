@@ -702,8 +702,7 @@ def far_evidence(free: Decision):
         return None
     edges = fs["edges_tan"]
     halves = {"left": [], "right": []}          # each half's bands from the centre outward
-    near_points = fs.get("near_points") or [BLOCKING_NEAR_POINTS] * len(fs["status"])
-    for b, (status, n, m) in enumerate(zip(fs["status"], fs["free_points"], near_points)):
+    for b, (status, n, m) in enumerate(zip(fs["status"], fs["free_points"], fs["near_points"])):
         centre = 0.5 * (edges[b] + edges[b + 1])
         if centre != 0.0:
             # a near band resting on one point is no obstacle's evidence (safepath.BLOCKING_NEAR_POINTS)

@@ -316,7 +316,7 @@ def follow_steadily(gray2, gray3, p1, p2, p3, ok, *, step12_m: float, step23_m: 
     p3 : ndarray, shape (N, 2)
     ok : ndarray of bool, shape (N,)
     refollowed : int
-        How many tracks the second pass changed (kept or dropped).
+        How many stray tracks were followed again (kept or dropped).
     """
     c = np.asarray(p3, float).reshape(-1, 2).copy()
     ok = np.asarray(ok, bool).copy()
@@ -328,7 +328,6 @@ def follow_steadily(gray2, gray3, p1, p2, p3, ok, *, step12_m: float, step23_m: 
     q, fine = follow(gray2, gray3, np.asarray(p2, float).reshape(-1, 2)[idx], guess=predicted[idx],
                      levels=REFOLLOW_LEVELS)
     fine &= np.hypot(*(q - predicted[idx]).T) <= tolerance[idx]
-    changed = int((ok[idx] | fine).sum())
     c[idx] = np.where(fine[:, None], q, c[idx])
     ok[idx] = fine
-    return c, ok, changed
+    return c, ok, len(idx)
