@@ -8,7 +8,7 @@ import pytest
 
 from groundstation.mission import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
                                    LogEvent, MissionConfig, Mission, NanoCommand, NanoMessage, NavSample,
-                                   RequestFrame, State, Tick, max_cruise_speed)
+                                   Operator, RequestFrame, State, Tick, max_cruise_speed)
 from groundstation.mission.config import FACTORY_NANO_CONFIG, NANO_FIELDS
 from groundstation.protocol import Boot, Config, Distance, DistFlag, Health, LAYOUT_HASH, Mode, ModeReason, OpMode, \
     PROTOCOL_VERSION, Safety, Trigger
@@ -799,6 +799,52 @@ def test_operator_abort_lands_and_abort_before_takeoff_finishes():
     s2 = Script()
     s2.feed(Abort(0.0, "operator abort"))
     assert s2.of(Finished) == [Finished("aborted", False, "operator abort before take-off")]
+
+
+def _answers(out):
+    """The operator records (and aborts) among ``out``: (outcome, why, state the command came in)."""
+    return [(a.data["outcome"], a.data["why"], a.data["state"]) for a in out
+            if isinstance(a, LogEvent) and a.kind in ("operator", "abort")]
+
+
+def test_an_obeyed_operator_command_is_answered_accepted_ahead_of_what_it_causes():
+    s = Script()
+    s.boot_and_fly()
+    out = s.feed(Operator(s.t, "hover"))
+    assert _answers(out) == [("accepted", "", "CRUISE")] and s.m.state == State.HOVER
+    assert out[0].kind == "operator" and out[0].text == "operator: hover: accepted" and out[1].kind == "state"
+    assert _answers(s.feed(Operator(s.t, "hover"))) == [("accepted", "", "HOVER")]   # the hover's clock restarts
+
+
+@pytest.mark.parametrize("command, why", [
+    ("hover", "landing: HOVER is not obeyed once the drone lands"),
+    ("land", "landing: the drone is landing already, the landing goes on")])
+def test_a_command_not_obeyed_while_landing_is_answered_refused_and_changes_nothing(command, why):
+    s = Script()
+    s.boot_and_fly()
+    s.feed(Abort(s.t, "operator abort"))
+    assert s.m.state == State.LAND
+    since, reason = s.m.since, s.m.land_reason
+    out = s.feed(Operator(s.t + 0.01, command))
+    assert _answers(out) == [("refused", why, "LAND")] and len(out) == 1
+    assert out[0].text == f"operator: {command}: refused: {why}"
+    assert (s.m.state, s.m.since, s.m.land_reason) == (State.LAND, since, reason)
+    s.until_state(State.DONE, 5)
+    assert s.of(Finished) == [Finished("landed", False, "operator abort")]
+
+
+@pytest.mark.parametrize("end", ["DONE", "EMERGENCY"])
+def test_every_command_after_the_flight_ended_is_answered_refused(end):
+    s = Script()
+    s.boot_and_fly()
+    s.feed(Operator(s.t, "land" if end == "DONE" else "emergency"))
+    s.until_state(State[end], 5)
+    why = {"DONE": "done: the flight is over, the mission commands the drone no more",
+           "EMERGENCY": "emergency: the motors are cut, the flight is over"}[end]
+    for event in (Operator(s.t, "hover"), Operator(s.t, "land"), Operator(s.t, "emergency"), Abort(s.t)):
+        out = s.feed(event)
+        assert _answers(out) == [("refused", why, end)] and len(out) == 1, event
+    assert s.m.state == State[end] and len(s.of(Finished)) == 1
 
 
 def test_emergency_stops_everything():

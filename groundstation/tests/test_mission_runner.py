@@ -182,6 +182,9 @@ def test_subscribers_see_every_record_and_frame_and_a_failing_one_is_only_counte
     assert kinds[0] == "header" and "summary" in kinds
     abort_in = next(r for r in records if r["kind"] == "in" and r.get("event") == "Abort")
     assert abort_in["t"] < 5.0                       # re-stamped with the mission time of its tick
+    answer = records[records.index(abort_in) + 1]    # the mission's answer, what the dashboard shows
+    assert answer["what"] == "operator" and answer["data"] == {"command": "land", "outcome": "accepted", "why": "",
+                                                               "state": "PREFLIGHT"}
     assert runner.subscriber_errors == len(records)  # every call of the broken one, none of them fatal
     assert [n for n, _ in seen] == [4, 5, 6]             # from the newest when subscribing, not the backlog
     assert seen[0][1] == pytest.approx(-0.8, abs=0.05)   # captured 0.8 s before the mission began

@@ -142,7 +142,11 @@ class FakeFlight:
             while not self.inbox.empty():
                 command = self.inbox.get().command
                 self._write("in", t, event="Operator", command=command)
-                if self.state not in ("LAND", "DONE", "EMERGENCY"):
+                refused = self.state in ("LAND", "DONE", "EMERGENCY")   # the mission's answer, as it logs it
+                self._write("log", t, what="operator", text=f"operator: {command}: {'refused' if refused else 'accepted'}",
+                            data={"command": command, "outcome": "refused" if refused else "accepted",
+                                  "why": f"{self.state.lower()}: not obeyed" if refused else "", "state": self.state})
+                if not refused:
                     new = {"hover": "HOVER", "land": "LAND", "emergency": "EMERGENCY"}[command]
                     self._go(t, new, f"operator: {command}")
                     vx = vy = 0.0
@@ -386,6 +390,9 @@ def test_hover_and_land_buttons_reach_the_mission(live, page):
     page.click("#btn-hover")
     page.wait_for_function("document.getElementById('state-name').textContent === 'HOVER'", timeout=WAIT_MS)
     assert "operator: hover" in page.text_content("#state-why")
+    page.wait_for_function("document.getElementById('command-result').dataset.outcome === 'accepted'",
+                           timeout=WAIT_MS)
+    assert page.text_content("#command-result") == "HOVER  accepted"
     page.click("#btn-land")
     page.wait_for_function("document.getElementById('state-name').textContent === 'DONE'", timeout=WAIT_MS)
     logged = [json.loads(line) for line in (flight.folder / "flight.jsonl").read_text().splitlines()]
@@ -406,6 +413,34 @@ def test_emergency_needs_its_confirmation(browser, tmp_path):
         pg.wait_for_function("window.dashboard.results.length === 1", timeout=WAIT_MS)
         pg.close()
     assert got == ["emergency"]
+
+
+def test_a_refused_command_shows_as_refused_in_the_list_and_under_the_button(browser):
+    why = "landing: HOVER is not obeyed once the drone lands"
+    view = FlightView()
+
+    def mission_in_land(name):   # what the runner's records say of a command the mission does not obey
+        view.record({"t": 5.0, "kind": "in", "event": "Operator", "command": name})
+        view.record({"t": 5.0, "kind": "log", "what": "operator", "text": f"operator: {name}: refused: {why}",
+                     "data": {"command": name, "outcome": "refused", "why": why, "state": "LAND"}})
+
+    view.on_command = mission_in_land
+    view.record({"t": 1.0, "kind": "in", "event": "Operator", "command": "land"})   # an old log's: no answer
+    with ViewServer(view, port=0) as server:
+        pg = browser.new_page()
+        pg.goto(server.url)
+        pg.wait_for_function("window.dashboard.connected && !document.getElementById('btn-hover').disabled",
+                             timeout=WAIT_MS)
+        pg.click("#btn-hover")
+        pg.wait_for_function("document.getElementById('command-result').dataset.outcome === 'refused'",
+                             timeout=WAIT_MS)
+        items = pg.eval_on_selector_all("#operator li", "els => els.map(e => [e.textContent, e.className, "
+                                        "getComputedStyle(e).color])")
+        result = pg.eval_on_selector("#command-result", "e => [e.textContent, getComputedStyle(e).color]")
+        pg.close()
+    assert [text for text, _, _ in items] == ["1.0  LAND", f"5.0  HOVER  refused: {why}"]
+    assert items[1][1] == "refused" and items[1][2] != items[0][2]    # a refusal stands out
+    assert result == [f"HOVER  refused: {why}", items[1][2]]
 
 
 # --- security -------------------------------------------------------------------------------------------------

@@ -122,6 +122,37 @@ def test_commands_go_to_the_flight_and_unknown_ones_are_refused():
         FlightView().command("hover")
 
 
+def operator(t, command, outcome=None, why=""):
+    """The runner's records of an operator command: its ``in`` record, then the mission's answer
+    (a log from before the answers has only the first)."""
+    given = {"t": t, "kind": "in", "event": "Operator", "command": command}
+    if outcome is None:
+        return [given]
+    text = f"operator: {command}: {outcome}" + (f": {why}" if why else "")
+    return [given, {"t": t, "kind": "log", "what": "operator", "text": text,
+                    "data": {"command": command, "outcome": outcome, "why": why, "state": "LAND"}}]
+
+
+def test_the_page_state_carries_the_missions_answer_to_each_command():
+    view = FlightView(on_command=lambda name: None)
+    why = "landing: HOVER is not obeyed once the drone lands"
+    for rec in (operator(1.0, "land") + operator(2.0, "hover", "accepted") + operator(3.0, "land", "accepted")
+                + [{"t": 3.5, "kind": "in", "event": "Operator", "command": "hover"}]):   # not answered yet
+        view.record(rec)
+    assert view.snapshot()["operator"][-1] == [3.5, "hover", None, ""]
+    for rec in operator(3.5, "hover", "refused", why)[1:]:
+        view.record(rec)
+    s = view.snapshot()
+    json.dumps(s, allow_nan=False)
+    assert s["operator"] == [[1.0, "land", None, ""], [2.0, "hover", "accepted", ""], [3.0, "land", "accepted", ""],
+                             [3.5, "hover", "refused", why]]
+    assert s["events"][-1]["text"] == f"operator: hover: refused: {why}"   # the console's line
+    assert view.counters["bad_records"] == 0
+    view.record({"t": 9.0, "kind": "summary", "outcome": "landed", "success": False, "reason": "operator: land"})
+    with pytest.raises(RuntimeError, match=r"the flight is over \(landed\)"):
+        view.command("hover")
+
+
 def test_server_arguments_are_checked():
     view = FlightView()
     with pytest.raises(ValueError, match="token"):

@@ -117,6 +117,8 @@ class Mission:
             self.since = self.t
         out: list = []
         if self.state in (State.DONE, State.EMERGENCY):
+            if isinstance(event, (Operator, Abort)):
+                self._on_operator(*_operator_command(event), out)   # nothing done: only the refusal said
             return out
         if isinstance(event, NavSample):
             self._on_nav(event, out)
@@ -138,10 +140,8 @@ class Mission:
             if self.state == State.PREFLIGHT and event.command == "SET_MODE" and event.ok:
                 self.nano_mode = int(OpMode.ACTIVE)   # the preflight's re-arm was acknowledged
             self.handler.on_event(self, event, out)
-        elif isinstance(event, Operator):
-            self._on_operator(event.command, f"operator: {event.command}", out)
-        elif isinstance(event, Abort):
-            self._on_operator("land", event.reason, out)
+        elif isinstance(event, (Operator, Abort)):
+            self._on_operator(*_operator_command(event), out)
         else:
             raise ValueError(f"event: {event!r} is not a mission event")
         return out
@@ -350,7 +350,11 @@ class Mission:
         self.handler.on_event(self, ev, out)
 
     def _on_operator(self, command: str, reason: str, out: list) -> None:
-        self.log(out, "operator" if reason.startswith("operator: ") else "abort", reason, command=command)
+        """Act on an operator's command (or an Abort, as "land"), and answer it, as a ground control
+        station answers each command (MAVLink's COMMAND_ACK): its log record says whether it was
+        obeyed (``outcome`` "accepted") or not ("refused", with ``why``), ahead of what it caused."""
+        at, given_in = len(out), self.state.value
+        refused = ""
         if self.state == State.PREFLIGHT:
             self.go(State.DONE, reason, out)
             self.finish("aborted", False, f"{reason} before take-off", out)
@@ -364,6 +368,12 @@ class Mission:
             self.since = self.t       # a new hover command: the timeout starts again
         elif command == "hover" and self.state in FLYING_STATES:
             self.go(State.HOVER, f"{reason}: hold position until the next operator command", out)
+        else:
+            refused = _operator_refusal(self.state, command)
+        kind = "operator" if reason.startswith("operator: ") else "abort"
+        text = f"{reason}: refused: {refused}" if refused else f"{reason}: accepted"
+        out.insert(at, LogEvent(kind, text, {"command": command, "outcome": "refused" if refused else "accepted",
+                                             "why": refused, "state": given_in}))
 
     # -- the tick: failsafes, then the state ---------------------------------------------------------
     def _failsafes(self, out: list) -> bool:
@@ -430,6 +440,25 @@ class Mission:
         if self.video_frames == 0 or self.video_age is None or self.video_age > c.video_stall_s:
             p.append("no video frames arriving")
         return p
+
+
+def _operator_command(event) -> tuple[str, str]:
+    """(command, reason) of an ``Operator`` event or an ``Abort`` (a "land" with its own reason)."""
+    if isinstance(event, Abort):
+        return "land", event.reason
+    return event.command, f"operator: {event.command}"
+
+
+def _operator_refusal(state: State, command: str) -> str:
+    """Why the operator's ``command`` is not obeyed in ``state`` (the states where
+    :meth:`Mission._on_operator` does nothing with it)."""
+    if state == State.LAND:
+        if command == "land":
+            return "landing: the drone is landing already, the landing goes on"
+        return f"landing: {command.upper()} is not obeyed once the drone lands"
+    if state == State.EMERGENCY:
+        return "emergency: the motors are cut, the flight is over"
+    return f"{state.value.lower()}: the flight is over, the mission commands the drone no more"
 
 
 def _flag_text(flags: int) -> str:

@@ -35,6 +35,7 @@ MAX_EVENTS = 40            # event lines kept for the page
 MAX_HISTORY = 200          # state changes kept
 SENT_DISTANCE_POINTS = 400  # the LIDAR plot is ~600 px wide: the 20 s window is thinned to this many points
 COMMANDS = ("hover", "land", "emergency")
+OUTCOMES = ("accepted", "refused")   # the mission's answer to an operator command (its "operator" log record)
 # The vision is at work from a TRIGGER until its frame is analysed (the ``frame`` record; for frame
 # 3: until the ``decision`` record): the frame is captured then, reaches the laptop a video latency
 # later (its arrival time, read by the video thread, places it against the trigger), and is
@@ -139,7 +140,7 @@ class FlightView:
             self.decision_pose = None                   # (x, y, heading_deg) where it was flown from
             self.obstacles_seen = []                    # (x, y) ahead of the drone at each trigger (mission frame)
             self.pictures = {}                          # slot -> {"version", "file", "caption"}
-            self.operator = []                          # (t, command) as logged
+            self.operator = []                          # [t, command, outcome, why]: outcome None until answered
             self.outcome = None
             self.errors = collections.deque(maxlen=10)
             self.cycle = 0
@@ -269,7 +270,7 @@ class FlightView:
                 while len(counts) > 2 and counts[1][0] < t - VIDEO_RATE_SPAN_S:
                     counts.popleft()
         elif name == "Operator":
-            self.operator.append((t, rec.get("command")))
+            self.operator.append([t, rec.get("command"), None, ""])
 
     def _tick_timing(self, t) -> None:
         last, self._last_tick_t = self._last_tick_t, t
@@ -327,9 +328,20 @@ class FlightView:
             self._vision_work.pop(data.get("index"), None)   # no frame will be analysed for this trigger
         elif what in ("abort", "emergency"):
             self._vision_work.clear()
+        elif what == "operator" and data.get("outcome") in OUTCOMES:
+            self._answer(data)
         if what in EVENT_KINDS:
             text = f"[{data.get('to')}] {data.get('why', '')}" if what == "state" else str(rec.get("text", ""))
             self.events.append({"t": t, "what": what, "text": text[:400]})
+
+    def _answer(self, data: dict) -> None:
+        """The mission's answer to an operator command (its ``operator`` log record, which follows
+        the command's ``in`` record): on the newest command of that name not answered yet. A log
+        from before the answers were logged has none: its commands are shown as given."""
+        for entry in reversed(self.operator):
+            if entry[1] == data.get("command") and entry[2] is None:
+                entry[2], entry[3] = data["outcome"], str(data.get("why") or "")[:200]
+                return
 
     def _sync_position(self, data: dict) -> None:
         """The mission's own estimate where its log gives it (it resets it on take-off, for one):
@@ -466,7 +478,7 @@ class FlightView:
                             "side": self.decision.get("side")}},
                 "decision": self.decision,
                 "pictures": {k: {"version": v["version"], "caption": v["caption"]} for k, v in self.pictures.items()},
-                "operator": [[tt, c] for tt, c in self.operator],
+                "operator": [list(entry) for entry in self.operator],
                 "outcome": self.outcome,
                 "errors": list(self.errors),
                 "controls": self.on_command is not None,
@@ -477,13 +489,20 @@ class FlightView:
         """Hand the operator's ``name`` command to the flight; returns what was done.
 
         Raises ``ValueError`` naming ``command`` for anything but hover, land, emergency, and
-        ``RuntimeError`` when this view has no flight to command (a replay)."""
+        ``RuntimeError`` when this view has no flight to command (a replay) or its flight is over
+        (the runner reads no command after the mission's end). Whether the mission obeys a command
+        it was handed is its answer in the flight log, shown with the command (``operator``)."""
         if name not in COMMANDS:
             self.counters["commands_refused"] += 1
             raise ValueError(f"command: {str(name)[:40]!r} is not one of {', '.join(COMMANDS)}")
         if self.on_command is None:
             self.counters["commands_refused"] += 1
             raise RuntimeError("command: this view has no flight to command (replay)")
+        with self._lock:
+            over = self.outcome
+        if over is not None:
+            self.counters["commands_refused"] += 1
+            raise RuntimeError(f"command: the flight is over ({over.get('outcome')}): nothing to command")
         self.on_command(name)
         self.counters["commands"] += 1
         return f"{name} submitted"

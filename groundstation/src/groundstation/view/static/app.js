@@ -15,6 +15,7 @@ let current = null;       // the state as the server's messages built it up
 let pending = null;       // the newest state not drawn yet
 let pictureVersions = {};
 let controls = false;
+let awaiting = null;      // the command this page sent last, until the mission's answer to it is in the state
 
 function connect() {
   const proto = location.protocol === "https:" ? "wss" : "ws";
@@ -60,7 +61,12 @@ function onMessage(msg) {
     setMode(msg.mode, msg.controls);
   } else if (msg.type === "result") {
     dashboard.results.push(msg);
-    $("command-result").textContent = msg.ok ? `${msg.command}: ${msg.text}` : `refused: ${msg.error}`;
+    if (!msg.ok) awaiting = null;
+    // once the mission's answer is in (render), it replaces "submitted"
+    if (!msg.ok || (awaiting && !awaiting.answered)) {
+      showResult(msg.ok ? `${msg.text}, waiting for the mission's answer` : `refused: ${msg.error}`,
+                 msg.ok ? "" : "refused");
+    }
   }
 }
 
@@ -131,7 +137,7 @@ function render() {
   setText("state-why", s.state.why || "");
   renderHistory(s.state.history);
   renderList($("events"), s.events.slice(-20).reverse().map((e) => `${fmt(e.t, 1)}  ${e.text}`));
-  renderList($("operator"), (s.operator || []).map(([t, c]) => `${fmt(t, 1)}  ${String(c).toUpperCase()}`));
+  renderOperator(s.operator || []);
   setText("outcome", s.outcome ? `outcome: ${s.outcome.outcome}: ${s.outcome.reason}` : "");
   renderNumbers(s);
   renderPictures(s);
@@ -158,6 +164,39 @@ function renderList(el, lines) {
   if (el.dataset.key === key) return;
   el.dataset.key = key;
   el.replaceChildren(...lines.map((line) => { const li = document.createElement("li"); li.textContent = line; return li; }));
+}
+
+// The operator's commands with the mission's answer to each (a log from before the answers: the command alone).
+function answerText(c, outcome, why) {
+  return String(c).toUpperCase() + (outcome ? `  ${outcome}${why ? ": " + why : ""}` : "");
+}
+
+function renderOperator(list) {
+  const el = $("operator");
+  const key = JSON.stringify(list);
+  if (el.dataset.key !== key) {
+    el.dataset.key = key;
+    el.replaceChildren(...list.map(([t, c, outcome, why]) => {
+      const li = document.createElement("li");
+      li.textContent = `${fmt(t, 1)}  ${answerText(c, outcome, why)}`;
+      if (outcome) li.dataset.outcome = outcome;
+      if (outcome === "refused") li.className = "refused";
+      return li;
+    }));
+  }
+  if (!awaiting || awaiting.answered) return;
+  const answer = list.slice(awaiting.from).find(([, c, outcome]) => c === awaiting.command && outcome);
+  if (answer) {
+    awaiting.answered = true;
+    showResult(answerText(answer[1], answer[2], answer[3]), answer[2]);
+  }
+}
+
+function showResult(text, outcome) {
+  const el = $("command-result");
+  el.textContent = text;
+  el.className = "small" + (outcome === "refused" ? " refused" : "");
+  if (outcome) el.dataset.outcome = outcome; else delete el.dataset.outcome;
 }
 
 function renderHistory(history) {
@@ -347,13 +386,19 @@ for (const b of document.querySelectorAll("#controls .cmd")) {
   b.addEventListener("click", () => {
     const command = b.dataset.command;
     if (command === "emergency") { $("confirm").classList.remove("hidden"); return; }
-    send({ type: "command", command });
+    sendCommand({ type: "command", command });
   });
 }
 $("confirm-yes").addEventListener("click", () => {
   $("confirm").classList.add("hidden");
-  send({ type: "command", command: "emergency", confirm: true });
+  sendCommand({ type: "command", command: "emergency", confirm: true });
 });
+
+// The mission's answer is looked for among the commands logged after this click.
+function sendCommand(msg) {
+  awaiting = { command: msg.command, from: ((current && current.operator) || []).length, answered: false };
+  send(msg);
+}
 $("confirm-no").addEventListener("click", () => $("confirm").classList.add("hidden"));
 
 // -- replay --------------------------------------------------------------------------------------
