@@ -9,6 +9,7 @@ import pytest
 from groundstation.mission import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
                                    LogEvent, MissionConfig, Mission, NanoCommand, NanoMessage, NavSample,
                                    Operator, RequestFrame, State, Tick, max_cruise_speed)
+from groundstation.commands.fly import _print_log
 from groundstation.mission.config import FACTORY_NANO_CONFIG, NANO_FIELDS
 from groundstation.protocol import Boot, Config, Distance, DistFlag, Health, LAYOUT_HASH, Mode, ModeReason, OpMode, \
     PROTOCOL_VERSION, Safety, Trigger
@@ -819,7 +820,7 @@ def test_an_obeyed_operator_command_is_answered_accepted_ahead_of_what_it_causes
 @pytest.mark.parametrize("command, why", [
     ("hover", "landing: HOVER is not obeyed once the drone lands"),
     ("land", "landing: the drone is landing already, the landing goes on")])
-def test_a_command_not_obeyed_while_landing_is_answered_refused_and_changes_nothing(command, why):
+def test_a_command_not_obeyed_while_landing_is_answered_refused_and_changes_nothing(command, why, capsys):
     s = Script()
     s.boot_and_fly()
     s.feed(Abort(s.t, "operator abort"))
@@ -828,6 +829,8 @@ def test_a_command_not_obeyed_while_landing_is_answered_refused_and_changes_noth
     out = s.feed(Operator(s.t + 0.01, command))
     assert _answers(out) == [("refused", why, "LAND")] and len(out) == 1
     assert out[0].text == f"operator: {command}: refused: {why}"
+    _print_log(s.t, out[0])     # the console's line (groundstation fly, the rig's sim)
+    assert capsys.readouterr().out.endswith(f"operator: {command}: refused: {why}\n")
     assert (s.m.state, s.m.since, s.m.land_reason) == (State.LAND, since, reason)
     s.until_state(State.DONE, 5)
     assert s.of(Finished) == [Finished("landed", False, "operator abort")]

@@ -143,8 +143,9 @@ class FakeFlight:
                 command = self.inbox.get().command
                 self._write("in", t, event="Operator", command=command)
                 refused = self.state in ("LAND", "DONE", "EMERGENCY")   # the mission's answer, as it logs it
-                self._write("log", t, what="operator", text=f"operator: {command}: {'refused' if refused else 'accepted'}",
-                            data={"command": command, "outcome": "refused" if refused else "accepted",
+                answer = "refused" if refused else "accepted"
+                self._write("log", t, what="operator", text=f"operator: {command}: {answer}",
+                            data={"command": command, "outcome": answer,
                                   "why": f"{self.state.lower()}: not obeyed" if refused else "", "state": self.state})
                 if not refused:
                     new = {"hover": "HOVER", "land": "LAND", "emergency": "EMERGENCY"}[command]

@@ -44,7 +44,7 @@ class Progress:
     """Prints the mission's log lines with the mission time, and keeps the interesting ones."""
 
     SHOWN = {"state", "trigger", "trigger_ignored", "frame", "frame_missing", "decision", "clear", "blocked",
-             "pass", "safety", "nano_command", "abort", "emergency", "nano_reset"}
+             "pass", "safety", "nano_command", "abort", "emergency", "nano_reset", "operator"}
 
     def __init__(self, out=sys.stdout):
         self.out = out

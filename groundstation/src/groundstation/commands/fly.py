@@ -152,7 +152,7 @@ def _print_log(t, ev) -> None:
     from ..logsetup import wall_iso
 
     if ev.kind in ("state", "trigger", "trigger_ignored", "frame", "frame_missing", "decision", "clear",
-                   "blocked", "pass", "safety", "nano_command", "abort", "emergency", "nano_reset"):
+                   "blocked", "pass", "safety", "nano_command", "abort", "emergency", "nano_reset", "operator"):
         text = f"[{ev.data['to']}] {ev.data['why']}" if ev.kind == "state" else ev.text
         print(f"{wall_iso()[11:23]}  {'' if t is None else f'{t:6.2f}'}  {text}", flush=True)
         logging.getLogger("groundstation.mission").debug(text, extra={"mission_t": t})
