@@ -126,6 +126,49 @@ def test_free_space_bands_near_far_unknown():
         free_space_bands(tangents, depth, left_tan=-0.4, right_tan=0.4, pass_depth_m=2.2)
 
 
+def test_a_barrel_lens_widens_the_map_beyond_the_nominal_view():
+    # The rig's lens sees to tangent 0.764 left, 0.758 right; the nominal view is 0.601 a side.
+    nominal, left, right = 0.601, 0.764, -0.758
+    w = 2 * nominal / 16
+    # A frontal box at 1.2 m up to tangent 0.56 (inside the core's edge band) and the far wall
+    # beyond it, where only the lens sees: the side a d0 side obstacle leaves free.
+    box = np.c_[np.linspace(-0.3, 0.56, 80), np.zeros(80)]
+    wall = np.c_[np.linspace(0.62, 0.75, 10), np.zeros(10)]
+    t, z = np.r_[box, wall], np.r_[np.full(80, 1.2), np.full(10, 8.0)]
+    fs = free_space_bands(t, z, left_tan=left, right_tan=right, pass_depth_m=2.2, nominal_tan=nominal)
+    # 16 bands over the nominal view and 2 more on the left (0.163 / w = 2.2: the remainder widens
+    # the outermost band, no sliver at the edge), where free space is seen out to the edge; none
+    # on the right, where nothing is seen beyond the nominal view.
+    assert len(fs.status) == 18 and fs.edges[0] == left and fs.edges[-1] == pytest.approx(-nominal)
+    np.testing.assert_allclose(fs.edges[2:], np.linspace(nominal, -nominal, 17))
+    np.testing.assert_allclose(fs.edges[1], nominal + w)
+    assert fs.status[:3].tolist() == [FAR, FAR, NEAR] and fs.n_far[:2].sum() == 10
+    p = choose_path(fs, lidar_m=1.2, left_tan=fs.edges[0], right_tan=fs.edges[-1])
+    assert p.side == "left" and p.offset_m > 0.56 * 1.2 + DRONE_WIDTH_M / 2
+    # Capped to the nominal view (the old map) the wall's points fall into the box's edge band,
+    # which the box's points make near, and a near edge band blocks everything beyond it: hover.
+    capped = free_space_bands(t, z, left_tan=nominal, right_tan=-nominal, pass_depth_m=2.2)
+    assert capped.status[0] == NEAR
+    assert choose_path(capped, lidar_m=1.2, left_tan=nominal, right_tan=-nominal).side == "none"
+    # An outer band without free space (one point: unknown) folds into the band inside it.
+    sparse = np.r_[box, [[0.62, 0], [0.64, 0], [0.66, 0], [0.72, 0]]]
+    fs2 = free_space_bands(sparse, np.r_[np.full(80, 1.2), np.full(4, 8.0)], left_tan=left, right_tan=right,
+                           pass_depth_m=2.2, nominal_tan=nominal)
+    assert len(fs2.status) == 17 and fs2.edges[0] == pytest.approx(nominal + w)
+    assert fs2.status[0] == FAR and fs2.n_far[0] == 4
+    # Near points beyond the nominal view fold in too: as in the old map, they block beyond it.
+    fs3 = free_space_bands(np.r_[box, wall], np.r_[np.full(80, 1.2), np.full(10, 1.0)], left_tan=left,
+                           right_tan=right, pass_depth_m=2.2, nominal_tan=nominal)
+    assert len(fs3.status) == 16 and fs3.status[0] == NEAR and fs3.n_near[0] > 10
+    # The mirrored points and lens give the mirrored map.
+    m = free_space_bands(-t, z, left_tan=-right, right_tan=-left, pass_depth_m=2.2, nominal_tan=nominal)
+    np.testing.assert_allclose(m.edges, -fs.edges[::-1])
+    assert m.status.tolist() == fs.status.tolist()[::-1]
+    # A camera within the nominal view (a pinhole of 62 degrees) gets the plain 16 bands.
+    pin = free_space_bands(t.clip(-0.6, 0.6), z, left_tan=0.6, right_tan=-0.6, pass_depth_m=2.2, nominal_tan=nominal)
+    np.testing.assert_allclose(pin.edges, np.linspace(0.6, -0.6, 17))
+
+
 def space(status, nearest, n_far, *, edge=0.6, pass_depth=2.2):
     n = len(status)
     return FreeSpace(np.linspace(edge, -edge, n + 1), np.array(status, np.int8), np.array(nearest, float),

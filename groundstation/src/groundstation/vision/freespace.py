@@ -15,7 +15,10 @@ Each band is then:
 * ``unknown`` (status -1): too few points. Featureless regions are unknown, not free.
 
 Bands are equal slices of the horizontal tangent ``u = (cx - x) / fx`` (positive left) of the
-undistorted frame, so each covers the same angle whatever the lens.
+undistorted frame, so each covers the same angle whatever the lens. With ``nominal_tan`` the
+``n_bands`` slices cover the nominal field of view and bands of the same width continue outward
+to the frame's edges (a barrel lens sees beyond it: the AR.Drone 2.0's to tangent 0.67 to 0.76
+against the nominal 0.60), each outermost band ending at the edge.
 """
 
 from __future__ import annotations
@@ -123,7 +126,8 @@ def point_roles(tangents, depth_m, *, pass_depth_m: float, altitude_m: float = A
 
 def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pass_depth_m: float,
                      altitude_m: float = ALTITUDE_M, n_bands: int = N_BANDS,
-                     min_free_points: int = MIN_FREE_POINTS, depth_sigma_m=None, expanding=None) -> FreeSpace:
+                     min_free_points: int = MIN_FREE_POINTS, depth_sigma_m=None, expanding=None,
+                     nominal_tan: float | None = None) -> FreeSpace:
     """The band map of :class:`FreeSpace`.
 
     Parameters
@@ -137,6 +141,10 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
     n_bands, min_free_points : int
     depth_sigma_m, expanding : ndarray, shape (N,), optional
         See :func:`point_roles`.
+    nominal_tan : float, optional
+        Half the nominal field of view as a tangent: the ``n_bands`` bands span
+        ``[-nominal_tan, nominal_tan]`` (within the frame) and bands of their width continue to
+        the frame's edges beyond it. By default the ``n_bands`` bands span the frame.
     """
     check_range(n_bands, "n_bands", 1, 512)
     check_range(pass_depth_m, "pass_depth_m", 0.1, 100.0)
@@ -146,12 +154,42 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
     z = np.asarray(depth_m, float)
     obstacle, free = point_roles(t, z, pass_depth_m=pass_depth_m, altitude_m=altitude_m, depth_sigma_m=depth_sigma_m,
                                  expanding=expanding)
-    edges = np.linspace(left_tan, right_tan, n_bands + 1)
-    # Band of each point by its tangent; the same rule mirrored for u < 0, so a picture flipped
-    # left to right gives the mirrored bands exactly.
-    width = (left_tan - right_tan) / n_bands
-    band = np.clip(np.floor((left_tan - t[:, 0]) / width).astype(int), 0, n_bands - 1) if len(t) else \
-        np.zeros(0, int)
+    core_l, core_r = left_tan, right_tan
+    if nominal_tan is not None:
+        check_range(nominal_tan, "nominal_tan", 1e-3, 100.0)
+        core_l, core_r = min(left_tan, nominal_tan), max(right_tan, -nominal_tan)
+    width = (core_l - core_r) / n_bands
+    # Column of each point in bands of the core's width, counted from the core's left edge
+    # (negative beyond it on the left, n_bands or more beyond it on the right).
+    col = np.floor((core_l - t[:, 0]) / width).astype(int) if len(t) else np.zeros(0, int)
+    near_at, far_at = col[obstacle], col[free]
+
+    def status_of(nn: int, nf: int) -> int:
+        if (nn >= 2 and nn >= NEAR_SHARE * nf) or nn >= SURE_NEAR_POINTS or (nn == 1 and nf < 2 * min_free_points):
+            return NEAR
+        return FAR if nf >= min_free_points else UNKNOWN
+
+    # Bands beyond the core on each side, as many as fit (a remainder under half a band widens the
+    # outermost one), each outermost band holding every point beyond it. The lens's margin is
+    # compressed, vignetted and blurred: the outer bands are kept only out to the outermost one
+    # that shows free space; the others fold into the band inside them (all of them: the core's
+    # edge band, the map of the nominal view).
+    k_all_l = int(np.floor((left_tan - core_l) / width + 0.5))
+    k_all_r = int(np.floor((core_r - right_tan) / width + 0.5))
+    k_l, k_r = k_all_l, k_all_r
+    while k_l > 0 and status_of(int((near_at <= -k_l).sum()), int((far_at <= -k_l).sum())) != FAR:
+        k_l -= 1
+    while k_r > 0 and status_of(int((near_at >= n_bands - 1 + k_r).sum()),
+                                int((far_at >= n_bands - 1 + k_r).sum())) != FAR:
+        k_r -= 1
+    edges = np.concatenate([core_l + width * np.arange(k_l, 0, -1), np.linspace(core_l, core_r, n_bands + 1),
+                            core_r - width * np.arange(1, k_r + 1)])
+    if k_l and k_l == k_all_l:
+        edges[0] = left_tan          # the outermost band ends at the frame's edge
+    if k_r and k_r == k_all_r:
+        edges[-1] = right_tan
+    n_bands += k_l + k_r
+    band = np.clip(col + k_l, 0, n_bands - 1)
     status = np.full(n_bands, UNKNOWN, np.int8)
     nearest = np.full(n_bands, np.nan)
     conf = np.zeros(n_bands)
@@ -159,12 +197,11 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
     n_far = np.bincount(band[free], minlength=n_bands)
     for b in range(n_bands):
         nn, nf = int(n_near[b]), int(n_far[b])
-        if (nn >= 2 and nn >= NEAR_SHARE * nf) or nn >= SURE_NEAR_POINTS or (nn == 1 and nf < 2 * min_free_points):
-            status[b] = NEAR
+        status[b] = status_of(nn, nf)
+        if status[b] == NEAR:
             nearest[b] = float(np.percentile(z[obstacle & (band == b)], 25))
             conf[b] = min(1.0, nn / 3.0)
-        elif nf >= min_free_points:
-            status[b] = FAR
+        elif status[b] == FAR:
             nearest[b] = float(np.percentile(z[free & (band == b)], 25))
             conf[b] = min(1.0, nf / 6.0)
     return FreeSpace(edges, status, nearest, conf, n_near, n_far, float(pass_depth_m))

@@ -38,7 +38,8 @@ NOMINAL_LIDAR_CM = (150.0, 135.0, 120.0)
 PASS_LENGTH_M = 1.0
 # Free evidence needs an expansion this many sigmas above none (freespace.point_roles).
 EXPANSION_SIGMAS = 1.0
-# tan(31 deg): half the AR.Drone 2.0's nominal 62 degree horizontal field of view.
+# tan(31 deg): half the AR.Drone 2.0's nominal 62 degree horizontal field of view: the free-space
+# map's 16 bands span it, and bands as wide continue to the edges of what a barrel lens sees.
 MAX_BAND_TAN = 0.601
 BASIS_SCORE = {"opposite": 0.3, "stepped": 0.2, "evidence": 0.2, "one-sided": 0.15, "ratio": 0.05, "unseen": 0.0}
 MIN_TRACKS = 6
@@ -592,19 +593,21 @@ class Analyzer:
             return finish("none", f"{why} (median inverse depth {rho_med:.3f} 1/m): hover", depth=depth)
         t0 = time.perf_counter()
         pass_depth = l3 + self.pass_length_m
+        # The map covers the nominal field of view and, beyond it, what a barrel lens shows out to
+        # the outermost band of free space there (freespace.free_space_bands): the wall beside a d0
+        # side obstacle's frontal box can lie there; clipped into the nominal view's edge band, its
+        # points were outvoted by the box's edge and that near edge band blocked all beyond it.
         left_tan, right_tan = cam.edge_tangents()
-        # The band map covers at most the nominal field of view: what a barrel lens shows beyond
-        # it is compressed, vignetted and blurred, too poor in features to call unknown.
-        left_tan, right_tan = min(left_tan, MAX_BAND_TAN), max(right_tan, -MAX_BAND_TAN)
         sz = depth.depth_sigma_m
         expanding = depth.inverse_depth > EXPANSION_SIGMAS * depth.sigma
         space = free_space_bands(tan3, z, left_tan=left_tan, right_tan=right_tan, pass_depth_m=pass_depth,
-                                 depth_sigma_m=sz, expanding=expanding)
+                                 depth_sigma_m=sz, expanding=expanding, nominal_tan=MAX_BAND_TAN)
         obstacle, free = point_roles(tan3, z, pass_depth_m=pass_depth, depth_sigma_m=sz, expanding=expanding)
         labels = np.where(obstacle, OBSTACLE, np.where(free, FREE, -1)).astype(np.int8)
         timings["free_space"] = 1e3 * (time.perf_counter() - t0)
         t0 = time.perf_counter()
-        path = choose_path(space, lidar_m=l3, left_tan=left_tan, right_tan=right_tan, drone_width_m=self.drone_width_m)
+        path = choose_path(space, lidar_m=l3, left_tan=float(space.edges[0]), right_tan=float(space.edges[-1]),
+                           drone_width_m=self.drone_width_m)
         timings["path"] = 1e3 * (time.perf_counter() - t0)
         details["free_space"] = space.as_dict()
         details["path"] = path.as_dict()
