@@ -1,11 +1,11 @@
-"""The vision's decisions are those recorded at commit d743774 (s5-hover: the steady-approach
-check, the edge band, the exact tie's paper rule; the code the campaign's flights use), number for
-number: speed changes must not change a decision. A change that does change decisions by design
+"""The vision's decisions are those recorded on branch s6-lens (the free-space map beyond the
+nominal view out to the lens's outermost band of free space; before it, d743774: the steady-approach
+check, the edge band, the exact tie's paper rule), number for number: speed changes must not change a decision. A change that does change decisions by design
 records the file again (``vision-same --record``, then keep these two approaches) and says so.
 
 Two approaches of the quality benchmark (a well-textured frontal box under the real camera's
 flaws, many tracks; a side obstacle 120 cm behind on which the frames' and the mirror's views
-disagree) were fingerprinted at d743774 by ``python -m hilrig.bench vision-same --record``:
+disagree) were fingerprinted (s6-lens; the clean one unchanged since d743774) by ``python -m hilrig.bench vision-same --record``:
 the decision and both views, every point, label, depth and number of the details. The full
 comparison over every scenario, clean and degraded, is in docs/benchmarks/vision.md.
 """
