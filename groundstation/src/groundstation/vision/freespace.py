@@ -16,9 +16,9 @@ Each band is then:
 
 Bands are equal slices of the horizontal tangent ``u = (cx - x) / fx`` (positive left) of the
 undistorted frame, so each covers the same angle whatever the lens. With ``nominal_tan`` the
-``n_bands`` slices cover the nominal field of view and bands of the same width continue outward
-to the frame's edges (a barrel lens sees beyond it: the AR.Drone 2.0's to tangent 0.67 to 0.76
-against the nominal 0.60), each outermost band ending at the edge.
+``n_bands`` slices cover the nominal field of view and bands of the same width continue beyond it
+over what a barrel lens shows (the AR.Drone 2.0's reaches tangent 0.67 to 0.76 against the nominal
+0.60), out to the outermost band with free space there; the bands outside it fold into it.
 """
 
 from __future__ import annotations
@@ -143,8 +143,10 @@ def free_space_bands(tangents, depth_m, *, left_tan: float, right_tan: float, pa
         See :func:`point_roles`.
     nominal_tan : float, optional
         Half the nominal field of view as a tangent: the ``n_bands`` bands span
-        ``[-nominal_tan, nominal_tan]`` (within the frame) and bands of their width continue to
-        the frame's edges beyond it. By default the ``n_bands`` bands span the frame.
+        ``[-nominal_tan, nominal_tan]`` (within the frame) and bands of their width continue
+        beyond it towards the frame's edges, out to the outermost one that is far (free space);
+        the points beyond that band are counted in it. By default the ``n_bands`` bands span
+        the frame. The map's view is ``edges[0]`` to ``edges[-1]``.
     """
     check_range(n_bands, "n_bands", 1, 512)
     check_range(pass_depth_m, "pass_depth_m", 0.1, 100.0)
