@@ -72,6 +72,7 @@ def test_frame_names():
 
 # --- the runner on fakes: submit, subscribe, the worker deciding after frame 3, Nano commands ---------
 import queue  # noqa: E402
+import json  # noqa: E402
 import threading  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -189,6 +190,36 @@ def test_subscribers_see_every_record_and_frame_and_a_failing_one_is_only_counte
         runner.subscribe()
     with pytest.raises(ValueError, match="event"):
         runner.submit("land")
+
+
+def test_a_tick_writes_the_log_once_with_the_switch_interval_short_and_gives_the_old_one_back(tmp_path):
+    import sys
+
+    from groundstation.sched import SWITCH_INTERVAL_S
+
+    runner = Runner(_FakeLink(), _FakeDrone(), _Analyzer(), tmp_path / "f", clock=FlightClock())
+    log_file = tmp_path / "f" / "flight.jsonl"
+    seen = {}
+    tick = runner._tick
+
+    def watched_tick():
+        size = log_file.stat().st_size
+        tick()
+        seen.setdefault("inside", log_file.stat().st_size == size)   # nothing reached the file yet
+        seen.setdefault("interval", sys.getswitchinterval())
+
+    runner._tick = watched_tick
+    saved = sys.getswitchinterval()
+    sys.setswitchinterval(0.005)
+    try:
+        threading.Timer(0.2, runner.abort).start()
+        runner.run(max_seconds=5)
+        assert sys.getswitchinterval() == 0.005
+    finally:
+        sys.setswitchinterval(saved)
+    assert seen == {"inside": True, "interval": pytest.approx(SWITCH_INTERVAL_S)}
+    ticks = [json.loads(line) for line in log_file.read_text().splitlines() if '"Tick"' in line]
+    assert len(ticks) >= 3        # written all the same, a tick's lines at its end
 
 
 def test_the_worker_decides_at_once_after_frame_3_with_the_local_time_it_was_given(tmp_path):

@@ -1,15 +1,16 @@
-"""groundstation.sched: the runner's short time slice."""
+"""groundstation.sched: the runner's short time slice and the interpreter's switch interval."""
 
 from __future__ import annotations
 
 import ctypes
 import platform
 import struct
+import sys
 import threading
 
 import pytest
 
-from groundstation.sched import SHORT_SLICE_S, ask_short_slice
+from groundstation.sched import SHORT_SLICE_S, SWITCH_INTERVAL_S, ask_short_slice, shorten_switch_interval
 
 
 def _slice_ns() -> int:
@@ -40,3 +41,18 @@ def test_a_slice_out_of_range_is_refused_naming_it():
     with pytest.raises(ValueError, match="seconds"):
         ask_short_slice(0.5)
     assert 0.0001 <= SHORT_SLICE_S <= 0.1
+
+
+def test_the_switch_interval_is_shortened_never_lengthened_and_the_old_one_given_back():
+    saved = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.005)
+        assert shorten_switch_interval() == 0.005
+        assert sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)
+        sys.setswitchinterval(0.0002)
+        assert shorten_switch_interval(0.002) == pytest.approx(0.0002)
+        assert sys.getswitchinterval() == pytest.approx(0.0002)   # a shorter one in force is kept
+        with pytest.raises(ValueError, match="seconds"):
+            shorten_switch_interval(0.05)
+    finally:
+        sys.setswitchinterval(saved)

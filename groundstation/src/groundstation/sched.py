@@ -8,6 +8,15 @@ with a shorter slice gets an earlier deadline and preempts the thread on the cor
 for its slice to end. The runner uses about a millisecond of CPU per 40 ms tick, far below its fair
 share, so asking costs the other threads nothing measurable. Elsewhere (another system, an older
 kernel that refuses it) nothing changes and the caller is told so.
+
+A core is not all a woken Python thread waits for: it also needs the interpreter's lock (GIL).
+When another thread of the process runs Python without pause (in the rig the simulated drone's
+LIDAR ray casting; on a laptop any busy thread), the woken runner asks it to let go and waits
+``sys.getswitchinterval()`` (5 ms by default) before it is handed the lock, and waits again at
+every write of a log line during its tick, since each write lets go of the lock. Measured in
+docs/benchmarks/dashboard.md: a late tick was mostly such waits, several in a row, and they came
+more often with a browser drawing the dashboard on the same cores (a lock holder preempted by it
+holds everyone up). :func:`shorten_switch_interval` cuts each wait to about a millisecond.
 """
 
 from __future__ import annotations
@@ -26,6 +35,11 @@ _SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "arm64": 274}
 # util_min, util_max
 _SCHED_ATTR = struct.Struct("<IIQiIQQQII")
 _SCHED_OTHER = 0
+# How long a thread that wants the interpreter's lock waits before the holder must hand it over.
+# 1 ms: a tick's wait for the lock stays well under the 40 ms period's 5 % (2 ms); the cost, a
+# switch every millisecond between threads that both run Python, is a few per cent of one thread
+# at most and nothing while the other threads wait in C (decoder, OpenCV, sockets).
+SWITCH_INTERVAL_S = 0.001
 
 
 def ask_short_slice(seconds: float = SHORT_SLICE_S) -> bool:
@@ -47,3 +61,15 @@ def ask_short_slice(seconds: float = SHORT_SLICE_S) -> bool:
         return libc.syscall(number, 0, attr, 0) == 0
     except (OSError, AttributeError):
         return False
+
+
+def shorten_switch_interval(seconds: float = SWITCH_INTERVAL_S) -> float:
+    """Make the interpreter hand its lock over to a waiting thread after ``seconds`` (0.0001-0.005)
+    at most, for the whole process; returns the interval that was in force (to restore it).
+
+    A longer interval already in force is shortened; a shorter one is kept."""
+    seconds = float(check_range(seconds, "seconds", 0.0001, 0.005))
+    previous = sys.getswitchinterval()
+    if previous > seconds:
+        sys.setswitchinterval(seconds)
+    return previous

@@ -21,6 +21,7 @@ Each line of ``flight.jsonl`` is one JSON object with ``t`` (seconds of the miss
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -57,9 +58,10 @@ def check_new_flight_folder(folder) -> pathlib.Path:
 
 
 class FlightLog:
-    """Appends JSON lines to ``folder/flight.jsonl``; thread-safe, flushed line by line. The folder
-    must not hold a flight already (:func:`check_new_flight_folder`). ``on_record(record)``, when
-    given, is called with each record (a dict) once it is written, on the writer's thread."""
+    """Appends JSON lines to ``folder/flight.jsonl``; thread-safe, flushed line by line (inside
+    :meth:`batch`, once at its end). The folder must not hold a flight already
+    (:func:`check_new_flight_folder`). ``on_record(record)``, when given, is called with each record
+    (a dict) once it is written, on the writer's thread."""
 
     def __init__(self, folder, *, on_record=None):
         self.on_record = on_record
@@ -70,6 +72,24 @@ class FlightLog:
         except OSError as exc:
             raise GroundStationError(f"cannot write the flight folder {self.folder}: {exc.strerror}") from None
         self._lock = threading.Lock()
+        self._batches = 0        # open batch() blocks: their lines are flushed when the last one ends
+
+    @contextlib.contextmanager
+    def batch(self):
+        """Flush the lines written meanwhile (by any thread) once, at the end of the block.
+
+        The runner writes its tick's three to five lines in one: every flush is a write to the
+        file, and every write lets go of the interpreter's lock, which the runner may then wait for
+        (``groundstation.sched``). A reader of the file sees whole lines, at most a tick later."""
+        with self._lock:
+            self._batches += 1
+        try:
+            yield self
+        finally:
+            with self._lock:
+                self._batches -= 1
+                if not self._batches and self._file is not None:
+                    self._file.flush()
 
     def write(self, kind: str, t: float | None, /, **fields) -> None:
         if kind == "header":
@@ -88,7 +108,8 @@ class FlightLog:
             if self._file is None:
                 return
             self._file.write(line + "\n")
-            self._file.flush()
+            if not self._batches:
+                self._file.flush()
         if self.on_record is not None:
             self.on_record(record)
 

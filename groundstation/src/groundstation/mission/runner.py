@@ -23,17 +23,19 @@ decision (JSON and annotated picture), the trajectory picture and ``summary.json
 
 from __future__ import annotations
 
+import array
 import collections
 import dataclasses
 import json
 import logging
 import pathlib
 import queue
+import sys
 import threading
 import time
 
 from ..clock import FlightClock
-from ..sched import ask_short_slice
+from ..sched import ask_short_slice, shorten_switch_interval
 from ..errors import GroundStationError, LinkError, VideoError
 from ..protocol import GetConfig, OpMode, SetConfig, SetMode, Trigger
 from . import pictures
@@ -150,6 +152,8 @@ class Runner:
         self.decisions: dict = {}        # cycle -> Decision
         self.truth_path: list = []
         self.finished: Finished | None = None
+        # per tick that slept: seconds from the end of its sleep to the loop running again (benchmarks read it)
+        self.wake_late_s = array.array("d")
 
     # -- clock --------------------------------------------------------------------------------
     def now(self) -> float:
@@ -221,14 +225,19 @@ class Runner:
         ticks = 0
         # woken on time on a busy laptop (a browser on the dashboard, the vision): docs/benchmarks/dashboard.md
         prompt = ask_short_slice()
-        _log.info("runner: mission started at %g Hz, flight folder %s%s", 1.0 / self.period, self.out,
-                  "" if prompt else " (the system keeps its own time slice for the control loop)")
+        # ... and handed the interpreter's lock within a millisecond of asking (groundstation.sched)
+        switch_interval = shorten_switch_interval()
+        _log.info("runner: mission started at %g Hz, flight folder %s%s; the interpreter's lock is handed over "
+                  "within %g ms", 1.0 / self.period, self.out,
+                  "" if prompt else " (the system keeps its own time slice for the control loop)",
+                  sys.getswitchinterval() * 1000.0)
         next_tick = time.monotonic()
         try:
             while self.finished is None:
                 try:
-                    self._tick()
-                    self._deliver_to_subscribers()
+                    with self.log.batch():   # one write of the file per tick: groundstation.sched says why
+                        self._tick()
+                        self._deliver_to_subscribers()
                     if max_seconds is not None and not overtime and self.now() > max_seconds:
                         overtime = True
                         self.abort(f"mission longer than {max_seconds:g} s")
@@ -237,6 +246,8 @@ class Runner:
                     delay = next_tick - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
+                        # how late the loop runs again: a core and the interpreter's lock (groundstation.sched)
+                        self.wake_late_s.append(time.monotonic() - next_tick)
                     else:
                         late_ticks += 1  # counted here, one summary line at the end
                         worst_late = max(worst_late, -delay)
@@ -260,6 +271,7 @@ class Runner:
                 pass
             raise
         finally:
+            sys.setswitchinterval(switch_interval)
             self._stop.set()
             self._vision_jobs.put(None)
             worker.join(timeout=5.0)

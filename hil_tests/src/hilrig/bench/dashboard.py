@@ -205,6 +205,7 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
                 continue
             sched = _task_sched(box["runner_tid"]) if runner.finished is None else None
             if sched is not None:
+                sched = (*sched, time.monotonic())
                 sched0, sched1 = sched0 or sched, sched
             if stop_after is not None and stop_at is None and box["meter"].decisions:
                 stop_at = runner.now() + stop_after
@@ -242,6 +243,10 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
             "published": box["server"].published, "video": _video_rates(folder, speed),
             "runner_wait_ms": ((sched1[1] - sched0[1]) / 1e6 / (sched1[2] - sched0[2])
                                if sched0 is not None and sched1[2] > sched0[2] else None),
+            # its run-queue wait per tick period (wall), and per tick how late it ran after its sleep
+            "runner_wait_per_tick_ms": ((sched1[1] - sched0[1]) / 1e6 / ((sched1[3] - sched0[3]) / box["runner"].period)
+                                        if sched0 is not None and sched1[3] > sched0[3] else None),
+            "wake_late_ms": [v * 1000.0 for v in getattr(box["runner"], "wake_late_s", ())],
             "browser_cpu_s": _children_cpu_s() - chrome0}
 
 
@@ -453,7 +458,9 @@ def main(argv=None) -> int:
     elapsed = time.monotonic() - t_start
 
     def agg(cond):
-        rs = runs[cond]
+        return agg_of(runs[cond])
+
+    def agg_of(rs):
         first = [r["vision"][0] if r["vision"] else {} for r in rs]
         refs = [r["reference"] or {} for r in rs]
 
@@ -474,6 +481,11 @@ def main(argv=None) -> int:
                 "server_cpu": [r["server_cpu_s"] / r["wall_s"] * 100 if r["server_cpu_s"] is not None else None for r in rs],
                 "side_cpu": [r["side_cpu_s"] / r["wall_s"] * 100 if r["side_cpu_s"] is not None else None for r in rs],
                 "runner_wait": [r["runner_wait_ms"] for r in rs],
+                "rq_tick": [r["runner_wait_per_tick_ms"] for r in rs],
+                "wake_mean": [_stats(r["wake_late_ms"])[0] for r in rs],
+                "wake_p99": [_stats(r["wake_late_ms"])[2] for r in rs],
+                "wake_over2": [100.0 * sum(1 for v in r["wake_late_ms"] if v > 2.0) / len(r["wake_late_ms"])
+                               if r["wake_late_ms"] else None for r in rs],
                 "drone_fps": [r["video"][0] / r["video"][1] if r["video"] else None for r in rs],
                 "sent_fps": [r["server"].get("frames_sent", 0) / r["video"][1] if r["video"] else None for r in rs],
                 "browser_cpu": [r["browser_cpu_s"] / r["wall_s"] * 100 for r in rs],
@@ -516,10 +528,35 @@ def main(argv=None) -> int:
         ratio_lines.append(f"| {name} | {_spread(a['wall_ratio'], '.2f')} | {_spread(a['cpu_ratio'], '.2f')} "
                            f"| {a['held']} of {a['n']} |")
     d_wall, d_cpu, d_sd, d_p99 = diff("wall"), diff("cpu"), diff("sd"), diff("p99")
+    period = _median(c["period"]) or 40.0
+
+    def per_period(key, a=c, b=o):
+        x, y = _median(a[key]), _median(b[key])
+        return None if x is None or y is None else 100.0 * (y - x) / period
+
+    # A/A: what the measurement itself makes of no difference: the closed flights of the even pairs
+    # against those of the odd pairs (as many run first as second)
+    aa = None
+    if len(runs["closed"]) >= 2:
+        halves = [agg_of(runs["closed"][0::2]), agg_of(runs["closed"][1::2])]
+        aa = {key: (None if not _median(halves[0][key]) or _median(halves[1][key]) is None else
+                    100.0 * (_median(halves[1][key]) - _median(halves[0][key])) / _median(halves[0][key]))
+              for key in ("wall", "cpu", "sd", "p99", "wake_mean")}
+        aa["sd_period"] = per_period("sd", *halves)
+        aa["p99_period"] = per_period("p99", *halves)
     d_rwall, d_rcpu = diff("wall_ratio"), diff("cpu_ratio")
     under = {k: v is not None and v < 5.0 for k, v in (("wall", d_wall), ("cpu", d_cpu), ("sd", d_sd),
                                                            ("rcpu", d_rcpu))}
-    lines += ["", *ratio_lines]
+    late_lines = [
+        "| dashboard | after its sleep the loop ran late by, mean (ms) | p99 (ms) | ticks late by over 2 ms (%) "
+        "| of the mean: waiting for a CPU (run queue, ms per tick) | the rest: the interpreter's lock (ms per tick) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, a in rows:
+        rest = [w - q if w is not None and q is not None else None for w, q in zip(a["wake_mean"], a["rq_tick"])]
+        late_lines.append(f"| {name} | {_spread(a['wake_mean'], '.2f')} | {_spread(a['wake_p99'], '.1f')} "
+                          f"| {_spread(a['wake_over2'], '.1f')} | {_spread(a['rq_tick'], '.2f')} | {_spread(rest, '.2f')} |")
+    lines += ["", *ratio_lines, "", *late_lines]
     lines += [
         "",
         f"Open vs closed (medians): decision after frame 3 {f(d_wall, '+.1f')} % wall, {f(d_cpu, '+.1f')} % CPU time; "
@@ -527,6 +564,15 @@ def main(argv=None) -> int:
         f"tick jitter (sd) {f(d_sd, '+.1f')} %, tick p99 {f(d_p99, '+.1f')} %, the runner's wait for a CPU {f(diff('runner_wait'), '+.1f')} %. Under the issue's 5 %: decision wall "
         f"{'yes' if under['wall'] else 'NO'}, decision CPU {'yes' if under['cpu'] else 'NO'}, decision CPU on like "
         f"work (ratio) {'yes' if under['rcpu'] else 'NO'}, tick jitter {'yes' if under['sd'] else 'NO'}.",
+        f"Relative to the tick period ({period:.2f} ms), open vs closed: tick jitter (sd) "
+        f"{f(per_period('sd'), '+.2f')} %, tick p99 {f(per_period('p99'), '+.2f')} %; the loop's lateness after its "
+        f"sleep (mean) {f(per_period('wake_mean'), '+.2f')} %.",
+        ("A/A (the closed flights of the even pairs against those of the odd pairs: what the measurement makes of no "
+         "difference): " + ("only one closed flight" if aa is None else
+                            f"decision after frame 3 {f(aa['wall'], '+.1f')} % wall, {f(aa['cpu'], '+.1f')} % CPU; tick "
+                            f"jitter (sd) {f(aa['sd'], '+.1f')} % ({f(aa['sd_period'], '+.2f')} % of the period), tick "
+                            f"p99 {f(aa['p99'], '+.1f')} % ({f(aa['p99_period'], '+.2f')} % of the period), the loop's "
+                            f"lateness after its sleep {f(aa['wake_mean'], '+.1f')} %.")),
         *([] if th is None else [
             f"Open with the server on a thread of the flight's process vs closed (medians): decision after frame 3 "
             f"{f(diff('wall', th), '+.1f')} % wall, {f(diff('cpu', th), '+.1f')} % CPU; tick jitter (sd) "
