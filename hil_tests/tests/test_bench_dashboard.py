@@ -89,7 +89,8 @@ def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
                 "server": {"frames_sent": 10 if cond == "open" else 0, "frames_encoded": 10, "encode_s": 0.02,
                            "states_sent": 5, "quiet_s": 1.0},
                 "server_cpu_s": 0.4, "side_cpu_s": 0.01, "published": 10, "video": (600, 40.0),
-                "runner_wait_ms": 0.2, "browser_cpu_s": 4.0 if cond == "open" else 0.0}
+                "runner_wait_ms": 0.2, "browser_cpu_s": 4.0 if cond == "open" else 0.0,
+                "runner_wait_per_tick_ms": 0.3, "wake_late_ms": [0.5, 3.0] if n % 2 else [0.5, 0.5]}
 
     monkeypatch.setattr(dashboard, "fly_once", fake_flight)
     monkeypatch.setattr(hilrig.bench, "record", lambda name, command, text: recorded.update(text=text))
@@ -99,6 +100,11 @@ def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
     assert "decision CPU yes" in text and "+2.0 % CPU time" in text
     assert "| closed (served, no browser) | 2 (2) |" in text and "2 of 2" in text
     assert "| 15.0 (15.0-15.0) / 0.2 (0.2-0.2) |" in text and "| 15.0 (15.0-15.0) / 0.0 (0.0-0.0) |" in text    # frames a second: the drone's / sent
+    # lateness after the sleep: flights 1 and 3 (closed, open) late once by 3 ms, flights 2 and 4 never
+    assert "| closed (served, no browser) | 1.12 (0.50-1.75) | 1.8 (0.5-3.0) | 25.0 (0.0-50.0) | 0.30 (0.30-0.30) |" in text
+    assert "Relative to the tick period (40.00 ms), open vs closed: tick jitter (sd) +0.00 %" in text
+    # A/A: closed flight 1 (pair 0) against closed flight 4 (pair 1)
+    assert "A/A" in text and "the loop's lateness after its sleep -71.4 %" in text
     order.clear()
     assert dashboard.main(["--pairs", "2", "--with-thread"]) == 0
     assert order == ["closed", "open", "thread", "open", "thread", "closed"]   # rotated from group to group
@@ -112,7 +118,7 @@ def test_a_flight_that_never_got_going_is_reported_not_a_traceback(monkeypatch, 
         return {"ok": False, "outcome": "preflight failed", "wall_s": 5.0, "cpu_s": 1.0, "after_frame3_ms": [],
                 "vision": [], "reference": None, "periods_ms": [], "frames_drawn": 0, "busy_seen": 0, "server": {},
                 "server_cpu_s": None, "side_cpu_s": None, "published": 0, "video": None, "runner_wait_ms": None,
-                "browser_cpu_s": 0.0}
+                "browser_cpu_s": 0.0, "runner_wait_per_tick_ms": None, "wake_late_ms": []}
 
     monkeypatch.setattr(dashboard, "fly_once", fake_flight)
     monkeypatch.setattr(hilrig.bench, "record", lambda name, command, text: None)

@@ -18,6 +18,7 @@ BENCHMARKS = {
     "mission": ("hilrig.bench.mission", "closed-loop flights: outcome, frame matching against newest-frame"),
     "crc": ("hilrig.bench.crc", "the Python CRC-16: binascii.crc_hqx against a table-driven loop"),
     "dashboard": ("hilrig.bench.dashboard", "the operator's dashboard open vs closed: vision and tick timing"),
+    "ticks": ("hilrig.bench.ticks", "where a late runner tick goes, dashboard open/closed, before/after its fix"),
     "campaign": ("hilrig.bench.campaign", "the paper's experiment: every case, N randomised trials, paths drawn"),
     "stranger": ("hilrig.bench.stranger", "a stranger's flood on the firmware: every frame and byte counted"),
 }

@@ -549,13 +549,12 @@ def main(argv=None) -> int:
                                                            ("rcpu", d_rcpu))}
     late_lines = [
         "| dashboard | after its sleep the loop ran late by, mean (ms) | p99 (ms) | ticks late by over 2 ms (%) "
-        "| of the mean: waiting for a CPU (run queue, ms per tick) | the rest: the interpreter's lock (ms per tick) |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| the runner's wait for a CPU per tick (run queue, ms) |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for name, a in rows:
-        rest = [w - q if w is not None and q is not None else None for w, q in zip(a["wake_mean"], a["rq_tick"])]
         late_lines.append(f"| {name} | {_spread(a['wake_mean'], '.2f')} | {_spread(a['wake_p99'], '.1f')} "
-                          f"| {_spread(a['wake_over2'], '.1f')} | {_spread(a['rq_tick'], '.2f')} | {_spread(rest, '.2f')} |")
+                          f"| {_spread(a['wake_over2'], '.1f')} | {_spread(a['rq_tick'], '.2f')} |")
     lines += ["", *ratio_lines, "", *late_lines]
     lines += [
         "",
