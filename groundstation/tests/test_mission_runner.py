@@ -192,10 +192,11 @@ def test_subscribers_see_every_record_and_frame_and_a_failing_one_is_only_counte
         runner.submit("land")
 
 
-def test_a_tick_writes_the_log_once_with_the_switch_interval_short_and_gives_the_old_one_back(tmp_path):
+def test_a_tick_writes_the_log_once_with_the_switch_interval_short_and_real_time_and_gives_both_back(tmp_path):
+    import os
     import sys
 
-    from groundstation.sched import SWITCH_INTERVAL_S
+    from groundstation.sched import SWITCH_INTERVAL_S, ask_realtime, drop_realtime
 
     runner = Runner(_FakeLink(), _FakeDrone(), _Analyzer(), tmp_path / "f", clock=FlightClock())
     log_file = tmp_path / "f" / "flight.jsonl"
@@ -207,6 +208,7 @@ def test_a_tick_writes_the_log_once_with_the_switch_interval_short_and_gives_the
         tick()
         seen.setdefault("inside", log_file.stat().st_size == size)   # nothing reached the file yet
         seen.setdefault("interval", sys.getswitchinterval())
+        seen.setdefault("policy", os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK)
 
     runner._tick = watched_tick
     saved = sys.getswitchinterval()
@@ -215,11 +217,43 @@ def test_a_tick_writes_the_log_once_with_the_switch_interval_short_and_gives_the
         threading.Timer(0.2, runner.abort).start()
         runner.run(max_seconds=5)
         assert sys.getswitchinterval() == 0.005
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER        # the policy is given back too
     finally:
         sys.setswitchinterval(saved)
-    assert seen == {"inside": True, "interval": pytest.approx(SWITCH_INTERVAL_S)}
+    granted = ask_realtime()       # what the system gives this test (root in CI: real-time)
+    drop_realtime()
+    assert seen == {"inside": True, "interval": pytest.approx(SWITCH_INTERVAL_S),
+                    "policy": os.SCHED_FIFO if granted else os.SCHED_OTHER}
     ticks = [json.loads(line) for line in log_file.read_text().splitlines() if '"Tick"' in line]
     assert len(ticks) >= 3        # written all the same, a tick's lines at its end
+
+
+def test_a_control_loop_late_tick_after_tick_gives_its_real_time_policy_back(tmp_path, caplog):
+    import os
+    import time
+
+    from groundstation.mission.runner import REALTIME_LATE_TICKS
+
+    runner = Runner(_FakeLink(), _FakeDrone(), _Analyzer(), tmp_path / "f", clock=FlightClock())
+    policies = []
+    tick = runner._tick
+
+    def slow_tick():
+        tick()
+        policies.append(os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK)
+        time.sleep(runner.period * 1.3)         # longer than the period: every tick late
+        if len(policies) == REALTIME_LATE_TICKS + 2:
+            runner.abort()
+
+    runner._tick = slow_tick
+    with caplog.at_level("INFO", logger="groundstation.mission.runner"):
+        runner.run(max_seconds=5)
+    assert all(p == os.SCHED_OTHER for p in policies[REALTIME_LATE_TICKS:])
+    if "real-time (SCHED_FIFO)" in caplog.text:       # root in CI
+        assert policies[0] == os.SCHED_FIFO
+        assert "ticks late in a row: the control loop leaves the real-time policy" in caplog.text
+    else:                                             # refused: it never had it, nothing to give back
+        assert policies[0] == os.SCHED_OTHER and "leaves the real-time" not in caplog.text
 
 
 def test_the_worker_decides_at_once_after_frame_3_with_the_local_time_it_was_given(tmp_path):

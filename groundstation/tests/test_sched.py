@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import os
 import platform
 import struct
 import sys
@@ -10,7 +11,8 @@ import threading
 
 import pytest
 
-from groundstation.sched import SHORT_SLICE_S, SWITCH_INTERVAL_S, ask_short_slice, shorten_switch_interval
+from groundstation.sched import (SHORT_SLICE_S, SWITCH_INTERVAL_S, ask_realtime, ask_short_slice, drop_realtime,
+                                 shorten_switch_interval)
 
 
 def _slice_ns() -> int:
@@ -56,3 +58,35 @@ def test_the_switch_interval_is_shortened_never_lengthened_and_the_old_one_given
             shorten_switch_interval(0.05)
     finally:
         sys.setswitchinterval(saved)
+
+
+def test_real_time_for_the_calling_thread_only_its_children_normal_and_given_back():
+    out = {}
+
+    def asker():
+        out["granted"] = ask_realtime(10)
+        out["policy"] = os.sched_getscheduler(0)
+        child = threading.Thread(target=lambda: out.setdefault("child", os.sched_getscheduler(0)))
+        child.start()
+        child.join()
+        drop_realtime()
+        out["after"] = os.sched_getscheduler(0)
+
+    th = threading.Thread(target=asker)
+    th.start()
+    th.join()
+    if out["granted"]:      # root or CAP_SYS_NICE (CI here); a normal user is refused, as below
+        assert out["policy"] == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+    assert out["child"] == os.SCHED_OTHER and out["after"] == os.SCHED_OTHER
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_real_time_refused_is_false_and_a_bad_priority_names_it(monkeypatch):
+    def refuse(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    assert ask_realtime() is False
+    drop_realtime()       # nothing to give back, no error either
+    with pytest.raises(ValueError, match="priority"):
+        ask_realtime(0)

@@ -13,13 +13,15 @@ def test_the_hooks_measure_the_runners_sleep_and_tick_and_come_off_again():
     import groundstation.mission.runner as runner_module
     from groundstation.mission.flightlog import FlightLog
 
-    before = (runner_module.time, runner_module.Runner._tick, runner_module.shorten_switch_interval, FlightLog.batch)
+    before = (runner_module.time, runner_module.Runner._tick, runner_module.shorten_switch_interval, FlightLog.batch,
+              runner_module.ask_realtime)
     probe = ticks.TickProbe()
     with probe.installed(fixed=False):
         assert runner_module.shorten_switch_interval() == sys.getswitchinterval()   # "before": left as it is
+        assert runner_module.ask_realtime() is False
         runner_module.time.sleep(0.001)
     assert (runner_module.time, runner_module.Runner._tick, runner_module.shorten_switch_interval,
-            FlightLog.batch) == before
+            FlightLog.batch, runner_module.ask_realtime) == before
     (late, queue, wakeups), = probe.sleeps
     assert late >= 0.0 and queue >= 0.0 and wakeups >= 1
 

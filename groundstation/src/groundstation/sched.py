@@ -17,6 +17,17 @@ every write of a log line during its tick, since each write lets go of the lock.
 docs/benchmarks/dashboard.md: a late tick was mostly such waits, several in a row, and they came
 more often with a browser drawing the dashboard on the same cores (a lock holder preempted by it
 holds everyone up). :func:`shorten_switch_interval` cuts each wait to about a millisecond.
+
+Where the system permits it (root, or CAP_SYS_NICE, or an RLIMIT_RTPRIO), :func:`ask_realtime`
+puts the control loop's thread under SCHED_FIFO at a low real-time priority, the way ArduPilot's
+Linux HAL and PX4's POSIX port run their loop threads: it then preempts every normal thread (a
+browser's included) the moment its sleep ends, instead of waiting for a core. SCHED_RESET_ON_FORK
+keeps the threads it starts (the Nano's commands) and any child process normal. The runner sleeps
+between ticks and uses about a millisecond of each 40 ms; should its ticks run late several times
+in a row (work that no longer fits the period), it gives the policy back (:func:`drop_realtime`)
+rather than hold a core, and the kernel's real-time throttling (95 % of a core at most) is the
+last guard. A real-time thread still waits for the interpreter's lock like any other, hence the
+short switch interval beside it. Refused (a normal user on a laptop), the short slice stays.
 """
 
 from __future__ import annotations
@@ -40,6 +51,9 @@ _SCHED_OTHER = 0
 # switch every millisecond between threads that both run Python, is a few per cent of one thread
 # at most and nothing while the other threads wait in C (decoder, OpenCV, sockets).
 SWITCH_INTERVAL_S = 0.001
+# SCHED_FIFO priority of the control loop: low among 1-99, as ArduPilot's Linux HAL gives its main
+# loop 12 and its timer thread 15: above every normal thread, below the kernel's own real-time work.
+REALTIME_PRIORITY = 10
 
 
 def ask_short_slice(seconds: float = SHORT_SLICE_S) -> bool:
@@ -73,3 +87,24 @@ def shorten_switch_interval(seconds: float = SWITCH_INTERVAL_S) -> float:
     if previous > seconds:
         sys.setswitchinterval(seconds)
     return previous
+
+
+def ask_realtime(priority: int = REALTIME_PRIORITY) -> bool:
+    """Put the calling thread under SCHED_FIFO at ``priority`` (1-99), its children reset to normal
+    (SCHED_RESET_ON_FORK); True when granted, False when the system refuses it or has no such policy."""
+    priority = int(check_range(priority, "priority", 1, 99))
+    if not hasattr(os, "SCHED_FIFO") or not hasattr(os, "SCHED_RESET_ON_FORK"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
+    except OSError:
+        return False    # EPERM without the privilege; EINVAL where the policy is not offered
+    return True
+
+
+def drop_realtime() -> None:
+    """Put the calling thread back under the normal policy (its nice value is kept)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        pass    # going back to the normal policy is always permitted; nothing else to do if not

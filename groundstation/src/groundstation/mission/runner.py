@@ -35,7 +35,7 @@ import threading
 import time
 
 from ..clock import FlightClock
-from ..sched import ask_short_slice, shorten_switch_interval
+from ..sched import ask_realtime, ask_short_slice, drop_realtime, shorten_switch_interval
 from ..errors import GroundStationError, LinkError, VideoError
 from ..protocol import GetConfig, OpMode, SetConfig, SetMode, Trigger
 from . import pictures
@@ -49,6 +49,7 @@ from .table import State
 CONTROL_HZ = 25.0
 FRAME_MAX_ERROR_S = 0.12   # mission seconds: more than this from the trigger is a stalled video
 FRAME_WAIT_S = 2.0         # mission seconds beyond the video latency to wait for a trigger's frame
+REALTIME_LATE_TICKS = 3    # ticks late in a row after which the loop gives its real-time policy back (sched)
 STATUS_PERIOD_S = 1.0      # mission seconds between "link" and "attitude" records: what a replay shows of them
 
 _log = logging.getLogger(__name__)
@@ -227,10 +228,13 @@ class Runner:
         prompt = ask_short_slice()
         # ... and handed the interpreter's lock within a millisecond of asking (groundstation.sched)
         switch_interval = shorten_switch_interval()
-        _log.info("runner: mission started at %g Hz, flight folder %s%s; the interpreter's lock is handed over "
-                  "within %g ms", 1.0 / self.period, self.out,
-                  "" if prompt else " (the system keeps its own time slice for the control loop)",
+        realtime = ask_realtime()
+        _log.info("runner: mission started at %g Hz, flight folder %s; control loop %s; the interpreter's lock "
+                  "is handed over within %g ms", 1.0 / self.period, self.out,
+                  "real-time (SCHED_FIFO)" if realtime else
+                  "normal priority, short time slice" if prompt else "normal priority (the system's time slice)",
                   sys.getswitchinterval() * 1000.0)
+        late_in_a_row = 0
         next_tick = time.monotonic()
         try:
             while self.finished is None:
@@ -245,6 +249,7 @@ class Runner:
                     next_tick += self.period
                     delay = next_tick - time.monotonic()
                     if delay > 0:
+                        late_in_a_row = 0
                         time.sleep(delay)
                         # how late the loop runs again: a core and the interpreter's lock (groundstation.sched)
                         self.wake_late_s.append(time.monotonic() - next_tick)
@@ -252,6 +257,12 @@ class Runner:
                         late_ticks += 1  # counted here, one summary line at the end
                         worst_late = max(worst_late, -delay)
                         next_tick = time.monotonic()  # late (loaded machine): do not try to catch up
+                        late_in_a_row += 1
+                        if realtime and late_in_a_row >= REALTIME_LATE_TICKS:
+                            drop_realtime()    # its work no longer fits the period: never hold a core
+                            realtime = False
+                            _log.warning("runner: %d ticks late in a row: the control loop leaves the real-time "
+                                         "policy", late_in_a_row)
                 except KeyboardInterrupt:
                     interrupts += 1
                     if interrupts == 1:
@@ -271,6 +282,8 @@ class Runner:
                 pass
             raise
         finally:
+            if realtime:
+                drop_realtime()    # the outputs (pictures) below are no control loop
             sys.setswitchinterval(switch_interval)
             self._stop.set()
             self._vision_jobs.put(None)

@@ -1,12 +1,12 @@
 """Where a late tick of the runner goes, with the dashboard closed and open, before and after the fix
 of docs/benchmarks/dashboard.md (the interpreter's lock handed over within 1 ms, one write of the
-flight log per tick): the diagnosis behind that benchmark.
+flight log per tick, the control loop real-time where permitted): the diagnosis behind that benchmark.
 
     .venv/bin/python -m hilrig.bench ticks [--pairs 2] [--scenario side-1-left-d0] [--speed 1.0]
 
 Each group flies the four conditions (closed/open x before/after), the order reversed from group to
-group. "Before" runs the same code with the switch interval left at Python's 5 ms and the flight log
-flushed line by line, as the runner did. Per tick that slept, the runner's thread is measured around
+group. "Before" runs the same code with the switch interval left at Python's 5 ms, the flight log
+flushed line by line and no real-time policy (the short time slice only), as the runner did. Per tick that slept, the runner's thread is measured around
 its sleep: how late the loop ran again after the sleep's end, how much of that it spent in the run
 queue (waiting for a core: ``/proc/thread-self/schedstat``) and whether it woke more than once (it
 went to sleep again on the way: waiting for the interpreter's lock); and the time of the tick's own
@@ -55,7 +55,7 @@ class TickProbe:
         from groundstation.mission.flightlog import FlightLog
 
         saved = (runner_module.time, runner_module.Runner._tick, runner_module.shorten_switch_interval,
-                 FlightLog.batch)
+                 FlightLog.batch, runner_module.ask_realtime)
         tick, probe = saved[1], self
 
         def timed_tick(runner):
@@ -71,11 +71,12 @@ class TickProbe:
         if not fixed:
             runner_module.shorten_switch_interval = sys.getswitchinterval   # left as it is: Python's 5 ms
             FlightLog.batch = lambda log: contextlib.nullcontext(log)       # flushed line by line
+            runner_module.ask_realtime = lambda: False                      # the short slice only
         try:
             yield self
         finally:
             (runner_module.time, runner_module.Runner._tick, runner_module.shorten_switch_interval,
-             FlightLog.batch) = saved
+             FlightLog.batch, runner_module.ask_realtime) = saved
 
 
 def _p(values, q):
