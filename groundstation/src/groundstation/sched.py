@@ -14,9 +14,10 @@ When another thread of the process runs Python without pause (in the rig the sim
 LIDAR ray casting; on a laptop any busy thread), the woken runner asks it to let go and waits
 ``sys.getswitchinterval()`` (5 ms by default) before it is handed the lock, and waits again at
 every write of a log line during its tick, since each write lets go of the lock. Measured in
-docs/benchmarks/dashboard.md: a late tick was mostly such waits, several in a row, and they came
-more often with a browser drawing the dashboard on the same cores (a lock holder preempted by it
-holds everyone up). :func:`shorten_switch_interval` cuts each wait to about a millisecond.
+docs/benchmarks/dashboard-ticks.md: with a browser drawing the dashboard on the same cores (a lock
+holder preempted by it holds everyone up) the tick's own work took over 2 ms in 11-23 % of the
+ticks against 5 % without, and the waits after the sleep grew too. :func:`shorten_switch_interval`
+cuts each wait to about a millisecond; the runner also writes its log once per tick.
 
 Where the system permits it (root, or CAP_SYS_NICE, or an RLIMIT_RTPRIO), :func:`ask_realtime`
 puts the control loop's thread under SCHED_FIFO at a low real-time priority, the way ArduPilot's

@@ -546,7 +546,9 @@ def main(argv=None) -> int:
         aa["p99_period"] = per_period("p99", *halves)
     d_rwall, d_rcpu = diff("wall_ratio"), diff("cpu_ratio")
     under = {k: v is not None and v < 5.0 for k, v in (("wall", d_wall), ("cpu", d_cpu), ("sd", d_sd),
-                                                           ("rcpu", d_rcpu))}
+                                                           ("rcpu", d_rcpu), ("p99", d_p99),
+                                                           ("sd_period", per_period("sd")),
+                                                           ("p99_period", per_period("p99")))}
     late_lines = [
         "| dashboard | after its sleep the loop ran late by, mean (ms) | p99 (ms) | ticks late by over 2 ms (%) "
         "| the runner's wait for a CPU per tick (run queue, ms) |",
@@ -562,10 +564,12 @@ def main(argv=None) -> int:
         f"against the same frames analysed again {f(d_rwall, '+.1f')} % wall, {f(d_rcpu, '+.1f')} % CPU; "
         f"tick jitter (sd) {f(d_sd, '+.1f')} %, tick p99 {f(d_p99, '+.1f')} %, the runner's wait for a CPU {f(diff('runner_wait'), '+.1f')} %. Under the issue's 5 %: decision wall "
         f"{'yes' if under['wall'] else 'NO'}, decision CPU {'yes' if under['cpu'] else 'NO'}, decision CPU on like "
-        f"work (ratio) {'yes' if under['rcpu'] else 'NO'}, tick jitter {'yes' if under['sd'] else 'NO'}.",
+        f"work (ratio) {'yes' if under['rcpu'] else 'NO'}, tick jitter (sd) {'yes' if under['sd'] else 'NO'}, tick p99 "
+        f"{'yes' if under['p99'] else 'NO'}.",
         f"Relative to the tick period ({period:.2f} ms), open vs closed: tick jitter (sd) "
         f"{f(per_period('sd'), '+.2f')} %, tick p99 {f(per_period('p99'), '+.2f')} %; the loop's lateness after its "
-        f"sleep (mean) {f(per_period('wake_mean'), '+.2f')} %.",
+        f"sleep (mean) {f(per_period('wake_mean'), '+.2f')} %. Under 5 % of the period: tick jitter (sd) "
+        f"{'yes' if under['sd_period'] else 'NO'}, tick p99 {'yes' if under['p99_period'] else 'NO'}.",
         ("A/A (the closed flights of the even pairs against those of the odd pairs: what the measurement makes of no "
          "difference): " + ("only one closed flight" if aa is None else
                             f"decision after frame 3 {f(aa['wall'], '+.1f')} % wall, {f(aa['cpu'], '+.1f')} % CPU; tick "
@@ -581,6 +585,17 @@ def main(argv=None) -> int:
         f"rate, fewer while the flight's ticks came late: {o['backoffs']} backoffs), 320 px wide, "
         f"{f(o['encode_ms'], '.2f')} ms to scale and encode one (in the server's process); the server held video "
         f"and state for {o['quiet_s']:.1f} s in all (open flights) while the vision worked.",
+        "",
+        "Why ticks came late with the page open, measured tick by tick before and after the runner's fix "
+        "(docs/benchmarks/dashboard-ticks.md, `python -m hilrig.bench ticks`): the runner's thread waited for a "
+        "core at its wake-up, and for the interpreter's lock at the wake-up and at each of its tick's log writes "
+        "(Python's 5 ms switch interval each time), longer when the lock's holder (in the rig mostly the simulated "
+        "drone's LIDAR ray casting, by py-spy --gil) was preempted by the browser. The runner now runs its loop "
+        "under SCHED_FIFO where the system permits it (the rig runs as root), with a 1 ms switch interval and one write of "
+        "the log per tick (groundstation.sched, docs/operator.md). The A/A line says how far apart two groups of "
+        "closed flights come out: a difference of that size between open and closed is not the page's. The "
+        "standard deviation of the period moves with a single late tick (one in 500 late by 170 ms makes about 8 ms "
+        "of it on its own): the p99 is the steadier figure.",
         "",
         f"Scenario {args.scenario}, speed x{args.speed:g}, {args.pairs} pair(s) of flights (closed/open, the order "
         f"alternating), each landed {f(stop_after, 'g')} mission s after its decision; {elapsed:.0f} s in all. "

@@ -12,7 +12,8 @@ queue (waiting for a core: ``/proc/thread-self/schedstat``) and whether it woke 
 went to sleep again on the way: waiting for the interpreter's lock); and the time of the tick's own
 work (``Runner._tick``: the Nano's messages, navdata, the mission's step, the log). The hooks read
 two small files per tick on the runner's thread: the figures compare the conditions, they are not
-the runner's figures without them.
+the runner's figures without them. After the fix a thread waiting for the lock wakes every
+millisecond (the switch interval) instead of every 5: "woke again" then counts shorter waits.
 """
 
 from __future__ import annotations
