@@ -3,7 +3,8 @@ AR.Drone 2.0, the ground station's runner built by ``groundstation.app.build_fli
 in its own process, as ``groundstation fly`` serves it), in Debian's chromium driven by Playwright:
 one short flight shared by the tests, in order -- the page follows the
 flight as it happens (while a slow browser, a browser that leaves and bad WebSocket messages try to
-disturb it), then HOVER and LAND on the page act on the simulated drone.
+disturb it), then HOVER and LAND on the page act on the simulated drone (on a flight of their
+own when the shared one is already landing on its own: a mission that took no side decision).
 """
 
 from __future__ import annotations
@@ -25,12 +26,16 @@ SPEED = 1.0    # real time, like the other rig flights of make test
 WAIT_MS = 90_000
 
 
-@pytest.fixture(scope="module")
-def flight(tmp_path_factory, simnano_build):
+# The states in which the mission is on its way to the ground on its own: HOVER is no longer
+# accepted there (a landing is not interrupted), so the buttons are tested on a flight still flying.
+LANDING_ON_ITS_OWN = ("BRAKE_TO_LAND", "BACKOFF_TO_LAND", "LAND", "DONE", "EMERGENCY")
+
+
+def _start_flight(folder):
+    """Fly SCENARIO in a thread, its dashboard served by a ViewProcess; returns once the runner exists."""
     from groundstation.view import ViewProcess
     from hilrig.closedloop import fly
 
-    folder = tmp_path_factory.mktemp("view") / "flight"
     box, ready = {}, threading.Event()
 
     def on_runner(runner, rig):
@@ -49,14 +54,27 @@ def flight(tmp_path_factory, simnano_build):
     th = threading.Thread(target=run, daemon=True)
     th.start()
     ready.wait(60)
-    if "error" in box:
-        raise box["error"]
     box["thread"] = th
-    yield box
-    if th.is_alive():
+    if "error" in box:
+        _end_flight(box)
+        raise box["error"]
+    return box
+
+
+def _end_flight(box):
+    th = box["thread"]
+    if th.is_alive() and "runner" in box:
         box["runner"].abort("test over")
-        th.join(60)
-    box["server"].stop()
+    th.join(60)
+    if "server" in box:
+        box["server"].stop()
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory, simnano_build):
+    box = _start_flight(tmp_path_factory.mktemp("view") / "flight")
+    yield box
+    _end_flight(box)
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +189,32 @@ def _records(folder):
     return out
 
 
-def test_hover_and_land_buttons_act_on_the_simulated_drone(flight, page):
+def test_hover_and_land_buttons_act_on_the_simulated_drone(flight, page, browser, tmp_path):
+    runner = flight["runner"]
+    if runner.finished is not None or runner.mission.state.value in LANDING_ON_ITS_OWN:
+        # On a machine too loaded for the rig the mission may rightly take no side decision (or
+        # none at all) and land on its own while the test above still checks the page: HOVER is
+        # then refused by the mission, whatever the page does. The buttons get a flight of their own,
+        # commanded in its cruise.
+        flight["thread"].join(60)
+        own = _start_flight(tmp_path / "flight")
+        own_page = browser.new_page(viewport={"width": 1400, "height": 900})
+        errors = []
+        own_page.on("pageerror", lambda e: errors.append(str(e)))
+        try:
+            own_page.goto(own["server"].url)
+            own_page.wait_for_function("document.querySelector('#history li[data-state=CRUISE]') !== null",
+                                       timeout=WAIT_MS)
+            _hover_then_land(own, own_page)
+        finally:
+            own_page.close()
+            _end_flight(own)
+        assert errors == []
+    else:
+        _hover_then_land(flight, page)
+
+
+def _hover_then_land(flight, page):
     runner, rig = flight["runner"], flight["rig"]
     assert runner.finished is None and rig.drone.state.z > 0.5, "the flight ended before the test could command it"
     page.wait_for_function("!document.getElementById('btn-hover').disabled", timeout=WAIT_MS)
