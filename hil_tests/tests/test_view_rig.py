@@ -26,8 +26,10 @@ SPEED = 1.0    # real time, like the other rig flights of make test
 WAIT_MS = 90_000
 
 
-# The states in which the mission is on its way to the ground on its own: HOVER is no longer
-# accepted there (a landing is not interrupted), so the buttons are tested on a flight still flying.
+# The states in which the mission is on its way to the ground on its own: from LAND on it refuses
+# HOVER (a landing is not interrupted), and BRAKE_TO_LAND / BACKOFF_TO_LAND reach LAND within about
+# two seconds, about what the test above still takes after the decision: the buttons are then tested
+# on a flight of their own.
 LANDING_ON_ITS_OWN = ("BRAKE_TO_LAND", "BACKOFF_TO_LAND", "LAND", "DONE", "EMERGENCY")
 
 
