@@ -230,7 +230,9 @@ def _hover_then_land(flight, page):
     assert math.hypot(s1.x - s0.x, s1.y - s0.y) < 0.08      # held its position for a simulated second
     page.click("#btn-land")
     page.wait_for_function("document.getElementById('state-name').textContent === 'DONE'", timeout=WAIT_MS)
-    flight["thread"].join(30)
+    # the flight's pictures and the rig's stop after DONE: over 30 s once on a loaded machine
+    flight["thread"].join(120)
+    assert "error" not in flight and "result" in flight, flight.get("error", "the flight did not end within 120 s of DONE")
     result = flight["result"]
     assert result.checks["landed"] and result.checks["collisions"] == []
     records = [json.loads(line) for line in (result.folder / "flight.jsonl").read_text().splitlines()]
