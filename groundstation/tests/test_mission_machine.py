@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from groundstation.mission import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
+from groundstation.mission import (Abort, CameraSighting, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
                                    LogEvent, MissionConfig, Mission, NanoCommand, NanoMessage, NavSample,
                                    Operator, RequestFrame, State, Tick, max_cruise_speed)
 from groundstation.commands.fly import _print_log
@@ -41,6 +41,7 @@ class Script:
         self.link_up = True
         self.nav_up = True
         self.video_up = True
+        self.stuck = False          # the drone does not move whatever it is told (held by a gust, a tether)
         self.last_frame_t = 0.0
         self.frames = 0
         self.nano_mode = OpMode.ACTIVE
@@ -87,7 +88,7 @@ class Script:
         elif a.command == "hover":
             self.target = (0.0, 0.0)
         elif a.command == "move":
-            self.target = (-a.pitch * SPEED_PER_TILT, a.roll * SPEED_PER_TILT)
+            self.target = (0.0, 0.0) if self.stuck else (-a.pitch * SPEED_PER_TILT, a.roll * SPEED_PER_TILT)
 
     def step(self) -> list:
         """One control period: the world moves, then navdata, Nano messages, a tick."""
@@ -867,7 +868,9 @@ def test_events_round_trip_through_json():
 
     events = [Tick(1.0, 3, 0.05), NanoMessage(1.1, Trigger(time_ms=5, index=2, threshold_cm=135, measured_cm=134)),
               NavSample(1.2, 7, "FLYING", 80.0, 1.0, 0.3, 0.0, 0.0), FrameResult(1.3, 1, True, 12.0, 99),
-              DecisionResult(1.4, "left", 12.5, 0.8, "r"), CommandResult(1.5, "SET_MODE", True), Abort(1.6)]
+              DecisionResult(1.4, "left", 12.5, 0.8, "r"), CommandResult(1.5, "SET_MODE", True), Abort(1.6),
+              CameraSighting(1.7, 1.0, True, 9, 1.2, -0.15, -0.35, 240, 1.5, 77),
+              CameraSighting(1.8, 1.0, False, 0)]
     for e in events:
         assert event_from_dict(event_to_dict(e)) == e
     with pytest.raises(ValueError, match="event"):
@@ -1011,3 +1014,84 @@ def test_something_nearer_while_deciding_with_no_retry_left_backs_off_and_lands(
     s.until_state(State.DONE, 20)
     assert s.states()[-4:] == ["DECIDE", "BACKOFF_TO_LAND", "LAND", "DONE"]
     assert "something else came into the beam" in s.of(Finished)[0].reason
+
+
+# --- the camera's cruise watch ----------------------------------------------------------------------------
+def _sight(s, blocked=True, nearest=1.1, left=-0.2, right=-0.3, cruise_t=None):
+    s.feed(CameraSighting(s.t, s.m.since if cruise_t is None else cruise_t, blocked, 8 if blocked else 1,
+                          nearest, left, right, 300, 1.5, 1))
+    s.run(0.2)
+
+
+def test_the_watch_acts_on_two_sightings_in_a_row_of_this_cruise_before_the_goal_only():
+    s = Script()
+    s.boot_and_fly()
+    s.run(0.3)
+    _sight(s)
+    _sight(s, blocked=False)                 # a frame that saw nothing in the way: start counting again
+    _sight(s)
+    _sight(s, cruise_t=s.m.since - 1.0)      # a frame of an earlier cruise: not this one's, and not counted
+    assert s.m.state == State.CRUISE
+    _sight(s)
+    assert s.m.state in (State.BRAKE_FOR_SIGHTING, State.SLIDE_CLEAR)
+    assert [e.data["count"] for e in s.of(LogEvent) if e.kind == "sighting"] == [1, 1, 2]
+
+
+def test_what_the_watch_sees_beyond_the_goal_line_is_the_goals():
+    s = Script()
+    s.boot_and_fly()
+    s.run(0.3)
+    s.m.odo.x = 5.0
+    for _ in range(3):
+        _sight(s, nearest=1.4)   # 5 + 0.15 + 1.4 m: beyond the 6 m goal with the hull and its margin
+    assert s.m.state == State.CRUISE and not [e for e in s.of(LogEvent) if e.kind == "sighting"]
+
+
+def test_once_the_triggers_have_come_the_watch_is_the_approachs_business():
+    s = Script()
+    s.boot_and_fly()
+    s.run(0.3)
+    s.trigger(1, 150)
+    for _ in range(3):
+        _sight(s)
+    assert s.m.state == State.CRUISE and not [e for e in s.of(LogEvent) if e.kind == "sighting"]
+
+
+@pytest.mark.parametrize("left, right, slide", [(-0.2, -0.3, 0.31), (0.45, 0.12, -0.39)])
+def test_the_slide_goes_away_from_the_sighting_until_its_inner_edge_clears_the_hull_then_cruises_on(
+        left, right, slide):
+    s = Script()
+    s.boot_and_fly()
+    s.run(0.3)
+    _sight(s, left=left, right=right)
+    _sight(s, left=left, right=right)
+    s.until_state(State.SLIDE_CLEAR, 5)
+    y0 = s.m.manoeuvre.stop_y
+    assert s.m.slide_left_m == pytest.approx(slide)   # hull 0.26 + margin 0.25 from the inner edge
+    s.until_state(State.CRUISE, 10)
+    assert s.m.odo.y - y0 == pytest.approx(slide, abs=0.06)
+    assert s.m.nano_mode == int(OpMode.ACTIVE) and not [a for a in s.of(NanoCommand) if a.command == "SET_MODE"]
+    s.run_until(lambda: s.m.finished is not None, 60)
+    assert s.m.finished.success
+
+
+def test_a_slide_beyond_max_sidestep_lands_instead():
+    s = Script(max_sidestep_m=0.2)
+    s.boot_and_fly()
+    s.run(0.3)
+    _sight(s)
+    _sight(s)
+    assert s.m.state == State.BRAKE_TO_LAND
+    s.until_state(State.DONE, 10)
+    assert "beyond 0.2 m from the take-off line" in s.m.finished.reason
+
+
+def test_the_watch_can_be_turned_off():
+    s = Script(camera_watch=False)
+    s.boot_and_fly()
+    s.run(0.3)
+    assert s.m.watch_limits() is None
+    s2 = Script()
+    s2.boot_and_fly()
+    s2.run(0.3)
+    assert s2.m.watch_limits() == (1.5, pytest.approx(0.36))

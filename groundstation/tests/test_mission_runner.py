@@ -418,3 +418,94 @@ def test_the_link_counters_and_the_attitude_are_logged_about_once_a_second(tmp_p
     assert links[0]["lost"] == 2 and links[0]["crc_errors"] == 1 and "port" not in links[0] and "open" not in links[0]
     assert attitudes[0] == {"t": 3.0, "kind": "attitude", "pitch_deg": -4.5, "roll_deg": 1.25, "yaw_deg": 90.0,
                             "vz": 0.1}
+
+
+# --- the cruise watch -------------------------------------------------------------------------------------
+def _watch_scene():
+    import pathlib
+    import sys
+
+    sys.path.insert(0, str(pathlib.Path(__file__).parent))
+    from test_vision_watch import frame
+
+    return frame
+
+
+def test_the_watch_worker_follows_the_cruise_frames_and_posts_what_lies_in_the_hulls_way(tmp_path):
+    from groundstation.mission.events import CameraSighting
+    from groundstation.mission.runner import WatchJob
+
+    frame = _watch_scene()
+    t0 = 100.0
+    # 20 fps at 0.3 m/s: frame n taken at x = 0.015 n; a box's face 1.6 m from x = 0, 0.2 to 0.8 m right of the beam
+    frames = []
+    for n in range(25):
+        f = _ImageFrame(n, n * 50, t0 + n * 0.05)
+        f.image = frame(0.015 * n, box=(1.6, -0.8, -0.2))
+        frames.append(f)
+    runner = Runner(_FakeLink(), _FakeDrone(frames), _Analyzer(), tmp_path / "f")
+    runner.clock.start()
+    runner._watch_cruise = 5.0
+
+    def job(n, cruise_t=5.0, x=None):
+        return WatchJob(t0 + n * 0.05, 0.015 * n if x is None else x, 0.3, cruise_t, 1.5, 0.36)
+
+    runner._watch_jobs.put(job(0, cruise_t=4.0))   # a cruise that is over: skipped
+    runner._watch_jobs.put(job(200))               # no frame near that time: an error logged, the watch goes on
+    for n in (0, 10, 20):
+        runner._watch_jobs.put(job(n))
+    runner._watch_jobs.put(None)
+    runner._watch_worker()
+    results = []
+    while not runner._results.empty():
+        results.append(runner._results.get_nowait())
+    assert len(results) == 1 and isinstance(results[0], CameraSighting)
+    s = results[0]
+    assert s.blocked and s.cruise_t == 5.0 and s.frame_number == 20 and s.within_m == 1.5
+    assert -0.36 <= s.right_m <= s.left_m < 0.0 and 0.9 < s.nearest_m < 1.5
+    runner.log.close()
+    log = [json.loads(line) for line in (tmp_path / "f" / "flight.jsonl").read_text().splitlines()]
+    errors = [r for r in log if r["kind"] == "error" and r["what"] == "watch"]
+    assert len(errors) == 1 and "video frame" in errors[0]["text"]
+
+
+def test_the_runner_asks_for_a_watch_frame_every_step_flown_while_cruising_only(tmp_path):
+    import pathlib
+    import sys
+
+    from groundstation.mission.table import State
+
+    sys.path.insert(0, str(pathlib.Path(__file__).parent))
+    from test_mission_machine import Script
+
+    s = Script()
+    s.boot_and_fly()
+    s.run(0.3)
+    assert s.m.state == State.CRUISE
+    runner = Runner(_FakeLink(), _FakeDrone(), _Analyzer(), tmp_path / "f")
+    runner.mission = s.m
+
+    def jobs():
+        out = []
+        while not runner._watch_jobs.empty():
+            out.append(runner._watch_jobs.get_nowait())
+        return out
+
+    runner._plan_watch()
+    first = jobs()
+    assert len(first) == 1 and first[0].cruise_t == s.m.since and first[0].x == s.m.odo.x
+    assert first[0].within_m == 1.5 and first[0].half_width_m == pytest.approx(0.36)   # T1; hull + margin
+    s.m.odo.x += 0.10
+    runner._plan_watch()
+    assert jobs() == []                                   # not yet 15 cm farther
+    s.m.odo.x += 0.06
+    s.distance_cm = 180
+    s.run(0.12)
+    runner._plan_watch()
+    (second,) = jobs()
+    assert second.within_m == pytest.approx(1.8 / 1.4)   # nearer than the LIDAR's reading over watch_lidar_factor
+    s.trigger(1)
+    s.m.odo.x += 0.5
+    runner._plan_watch()
+    assert jobs() == [] and runner._watch_cruise is None  # an approach under way: the triggers' obstacle
+    runner.log.close()

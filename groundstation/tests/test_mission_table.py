@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from groundstation.mission import (CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
+from groundstation.mission import (CameraSighting, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
                                    NanoCommand, Operator, State)
 from groundstation.mission.machine import Mission, TransitionError
 from groundstation.mission.table import TRANSITIONS, markdown
@@ -73,6 +73,20 @@ def _beyond_goal(s):
     s.trigger(1, 150)      # 5 + 0.15 + 1.5 m: beyond the 6 m goal, ignored
 
 
+def _sighting(s, left=-0.2, right=-0.3, nearest=1.1, times=2):
+    """The cruise watch sees points in the hull's way beside the beam, ``times`` frames in a row."""
+    for _ in range(times):
+        s.feed(CameraSighting(s.t, s.m.since, True, 8, nearest, left, right, 300, 1.5, 1))
+        s.run(0.2)
+
+
+def _slide(s):
+    _cruise(s)
+    _sighting(s)
+    s.until_state(S.SLIDE_CLEAR, 5)
+    s.run(0.2)
+
+
 def _lidar_bad(s):
     s.dist_flags = DistFlag.VALID | DistFlag.STALE
     s.run(0.15)
@@ -86,6 +100,9 @@ REACH = {
     S.BRAKE_FOR_RETRY: lambda s: (_cruise(s), _safety(s)),
     S.BRAKE_FOR_GOAL: lambda s: (_cruise(s), setattr(s.m.odo, "x", 6.05), s.step()),
     S.BRAKE_TO_LAND: lambda s: (_beyond_goal(s), setattr(s, "distance_cm", 70), s.run(0.2)),
+    S.BRAKE_FOR_SIGHTING: lambda s: (_cruise(s), _sighting(s, times=1), s.feed(
+        CameraSighting(s.t, s.m.since, True, 8, 1.1, -0.2, -0.3, 300, 1.5, 2))),
+    S.SLIDE_CLEAR: _slide,
     S.DECIDE: _decide,
     S.SIDESTEP: _sidestep,
     S.PASS: _pass,
@@ -113,6 +130,7 @@ ENTRY = {
     S.PREFLIGHT: NanoCommand("GET_CONFIG"), S.TAKEOFF: DroneCommand("takeoff"), S.LAND: DroneCommand("land"),
     S.REARM: NanoCommand("SET_MODE", "ACTIVE"),
     **{st: DroneCommand("hover") for st in (S.BRAKE_FOR_DECISION, S.BRAKE_FOR_RETRY, S.BRAKE_FOR_GOAL, S.BRAKE_TO_LAND,
+                                            S.BRAKE_FOR_SIGHTING, S.SLIDE_CLEAR,
                                             S.BACKOFF_SIDESTEP, S.BACKOFF_RETRY, S.BACKOFF_TO_LAND,
                                             S.HOLD_LIDAR_CRUISE, S.HOLD_LIDAR_SIDESTEP, S.HOLD_LIDAR_PASS,
                                             S.RETURN_TO_LINE, S.BACK_TO_LANE, S.HOLD_LIDAR_RETURN,
@@ -132,6 +150,8 @@ WHILE = {
     # sideways back to the left (the sidestep went right), not forward
     S.RETURN_TO_LINE: lambda s: _moves(s) and all(a.roll < 0 and a.pitch > -0.02 for a in _moves(s)),
     S.BACK_TO_LANE: lambda s: s.of(DroneCommand)[-1].command == "move" and s.of(DroneCommand)[-1].roll > 0,
+    # away from the sighting on the right (roll < 0: to the left), not forward
+    S.SLIDE_CLEAR: lambda s: _moves(s) and all(a.roll < 0 and a.pitch > -0.02 for a in _moves(s)),
     S.BACKOFF_SIDESTEP: lambda s: s.of(DroneCommand)[-1].command == "move" and s.of(DroneCommand)[-1].pitch > 0,
     S.BACKOFF_RETRY: lambda s: s.of(DroneCommand)[-1].command == "move" and s.of(DroneCommand)[-1].pitch > 0,
     S.BACKOFF_TO_LAND: lambda s: s.of(DroneCommand)[-1].command == "move" and s.of(DroneCommand)[-1].pitch > 0,
@@ -226,6 +246,21 @@ SCENARIOS = {
      "the hull and its margin (but always under hull + margin)"):
         ({}, lambda s: (s.m.odo.__setattr__("x", 5.0), s.trigger(1, 150), setattr(s, "distance_cm", 70), s.run(0.2)),
          "70 cm from what lies beyond the goal"),
+    ("CameraSighting", S.BRAKE_FOR_SIGHTING,
+     "watch_confirmations sightings in a row of points in the hull's way beside the beam (within "
+     "hull_radius_m + watch_margin_m of it, nearer than T1 and than the LIDAR's reading / watch_lidar_factor, "
+     "before the goal), all on one side of the beam"):
+        ({}, _sighting, "slide 0.31 m to the left"),
+    ("CameraSighting", S.BRAKE_TO_LAND, "the same, on both sides of the beam (something across the "
+     "way that the LIDAR does not see), or a slide that would end beyond max_sidestep_m from the take-off line"):
+        ({}, lambda s: _sighting(s, left=0.1, right=-0.2), "across the way"),
+    ("tick", S.SLIDE_CLEAR, "stopped"): ({}, _until(S.SLIDE_CLEAR, 5), "slide +0.31 m"),
+    ("tick", S.CRUISE, "slid away from the sighting until its inner edge is hull_radius_m + "
+     "lateral_margin_m beside the beam (the Nano still ACTIVE: its triggers armed)"):
+        ({}, _until(S.CRUISE, 10), "clear of the sighting"),
+    ("tick", S.LAND, "not there after twice the slide's time at avoid_speed, and 2 s"):
+        ({}, lambda s: (setattr(s, "stuck", True), s.until_state(S.LAND, 10)), "did not end"),
+    ("SAFETY", S.BACKOFF_TO_LAND, "SAFETY while sliding"): ({}, _safety, "SAFETY at 55 cm while sliding"),
     ("tick", S.DECIDE, "stopped (under brake_speed, or brake_timeout_s)"):
         ({}, _until(S.DECIDE, 5), "obstacle at 110 cm"),
     ("tick", S.BACKOFF_RETRY, "stopped; approach_retries left for this obstacle"):

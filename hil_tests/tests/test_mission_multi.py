@@ -51,3 +51,29 @@ def test_the_second_approach_is_triggered_cleanly(flight):
     for f in c["frames"]:
         if f["cycle"] in decided[-2:] and f["true_cm_at_capture"] is not None:
             assert abs(f["true_cm_at_capture"] - (165 - 15 * f["index"])) <= 10.0, f
+
+
+# --- an obstacle in the hull's way beside the beam ------------------------------------------------------------
+OFF_HEADING = __import__("pathlib").Path(__file__).parent / "data" / "staggered-off-heading.json"
+
+
+@pytest.fixture(scope="module")
+def off_heading_flight(tmp_path_factory):
+    from hilrig.closedloop import fly
+    from hilrig.nano import build
+
+    build()
+    return fly(str(OFF_HEADING), tmp_path_factory.mktemp("off-heading"), max_seconds=300.0)
+
+
+def test_the_camera_watch_slides_clear_of_a_box_the_beam_passes_beside(off_heading_flight):
+    """The slalom flown 2.26 degrees off the room's axis (campaign trial 2, a collision before the watch):
+    by the third box the beam passes 0.2 m beside it, inside the hull's width. The camera's cruise watch
+    sees it, the drone stops and slides clear, and passes it with the hull's margin."""
+    c = off_heading_flight.checks
+    assert c["collisions"] == [] and not c["left_room"]
+    assert c["min_clearance_m"] is not None and c["min_clearance_m"] > 0.1
+    assert all(p["passed"] for p in c["obstacles"]), c["obstacles"]
+    assert "SLIDE_CLEAR" in c["states"], c["states"]
+    assert c["outcome"] == "goal reached" and c["landed"]
+    assert off_heading_flight.finished.success

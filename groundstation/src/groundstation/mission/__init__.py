@@ -15,11 +15,11 @@
 """
 
 from .config import MissionConfig, check_nano_config, max_cruise_speed
-from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
-                     NanoCommand, NanoMessage, NavSample, Operator, RequestFrame, Tick)
+from .events import (Abort, CameraSighting, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
+                     LogEvent, NanoCommand, NanoMessage, NavSample, Operator, RequestFrame, Tick)
 from .machine import Mission
 from .table import State
 
 __all__ = ["MissionConfig", "check_nano_config", "max_cruise_speed", "Mission", "State", "Abort",
-           "CommandResult", "DecisionResult", "DroneCommand", "Finished", "FrameResult", "LogEvent",
-           "NanoCommand", "NanoMessage", "NavSample", "Operator", "RequestFrame", "Tick"]
+           "CameraSighting", "CommandResult", "DecisionResult", "DroneCommand", "Finished", "FrameResult",
+           "LogEvent", "NanoCommand", "NanoMessage", "NavSample", "Operator", "RequestFrame", "Tick"]

@@ -126,6 +126,20 @@ class MissionConfig:
     return_to_line: bool = True
     return_speed: float = 0.20          # sideways, m/s: the beam sweeps across what lies ahead of the line
 
+    # The camera's cruise watch (groundstation.vision.watch). The LIDAR's beam is a few centimetres wide,
+    # the hull 52 cm: an obstacle whose edge is in the hull's width beside the beam sends no TRIGGER
+    # (a slalom's third box, the take-off heading 2 degrees off, was clipped so). While cruising, the
+    # camera's expansion gives the depth of what lies ahead: points nearer than threshold 1, at the
+    # drone's height, within hull_radius_m + watch_margin_m of the beam, seen watch_confirmations frames
+    # in a row (one frame per vision.watch.WATCH_STEP_M flown): stop, and slide away from them until
+    # their inner edge is hull_radius_m + lateral_margin_m beside the beam; on both sides of it: land.
+    camera_watch: bool = True
+    watch_margin_m: float = 0.10
+    watch_confirmations: int = 2
+    # Only what is clearly nearer than the LIDAR's reading: the points of the obstacle in the beam are the
+    # triggers' (the expansion's depth of a face 1.2 to 1.6 m away came out 5 to 25 % near in the rig).
+    watch_lidar_factor: float = 1.4
+
     # --- what the mission derives from the Nano's CONFIG (the Nano's configuration is the truth) ---
     # Preflight: the LIDAR must read beyond threshold 1 + hysteresis (where the Nano arms threshold 1)
     # plus this margin, cm: 7 cm is the sensor's noise (+-2.5 cm) and the filter's lag at take-off;
@@ -217,6 +231,9 @@ class MissionConfig:
         check_range(self.min_distance_rate_hz, "min_distance_rate_hz", 1, 50)
         check_range(self.brake_decel_m_s2, "brake_decel_m_s2", 0.1, 20.0)
         check_range(self.trigger3_min_cm, "trigger3_min_cm", 20, 3000)
+        check_range(self.watch_confirmations, "watch_confirmations", 1, 10)
+        check_range(self.watch_lidar_factor, "watch_lidar_factor", 1.0, 5.0)
+        check_range(self.watch_margin_m, "watch_margin_m", 0.0, 1.0)
         if self.frame_selection not in FRAME_SELECTIONS:
             raise ValueError(f"frame_selection: {self.frame_selection!r} is not one of "
                              f"{', '.join(FRAME_SELECTIONS)}")

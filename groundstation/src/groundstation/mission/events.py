@@ -74,6 +74,25 @@ class DecisionResult:
 
 
 @dataclasses.dataclass(frozen=True)
+class CameraSighting:
+    """The camera's cruise watch (``groundstation.vision.watch``) on one frame of the cruise that began
+    at mission time ``cruise_t``: ``points`` obstacle points in the hull's way, the nearest at
+    ``nearest_m``, laterally from ``left_m`` to ``right_m`` (m, positive left of the beam);
+    ``blocked`` when there are enough of them to act on. Sent for every watched frame, blocked or not."""
+
+    t: float
+    cruise_t: float
+    blocked: bool
+    points: int
+    nearest_m: float | None = None
+    left_m: float | None = None
+    right_m: float | None = None
+    tracks: int = 0
+    within_m: float = 0.0
+    frame_number: int | None = None
+
+
+@dataclasses.dataclass(frozen=True)
 class CommandResult:
     """The answer to a Nano command the mission asked for (``ok``: ACK)."""
 
@@ -109,7 +128,7 @@ class Operator:
 
 
 EVENTS = {cls.__name__: cls for cls in (Tick, NanoMessage, NavSample, FrameResult, DecisionResult,
-                                         CommandResult, Abort, Operator)}
+                                         CameraSighting, CommandResult, Abort, Operator)}
 
 
 # --- actions (outputs) ---------------------------------------------------------------------------

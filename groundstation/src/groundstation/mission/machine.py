@@ -32,8 +32,8 @@ from ..protocol import LAYOUT_HASH, PROTOCOL_VERSION, Boot, Config, Distance, Di
     Safety, Trigger
 from .config import (FACTORY_NANO_CONFIG, MissionConfig, check_nano_config, max_cruise_speed, missed_trigger_cm,
                      nano_fields, preflight_clear_cm, retry_clear_cm)
-from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
-                     NanoMessage, NavSample, Operator, Tick)
+from .events import (Abort, CameraSighting, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
+                     LogEvent, NanoMessage, NavSample, Operator, Tick)
 from .navigation import Odometry, velocity_command
 from .states import HANDLERS, Manoeuvre
 from .table import FLYING, HOLD_LIDAR, LIDAR_WATCHED, LINK_WATCHED, NAVDATA_WATCHED, State, allowed
@@ -104,6 +104,8 @@ class Mission:
         self.video_fps = None          # decoded frames per mission second, measured before the cruise
         self.airborne_t = None
         self.path = []             # (t, x, y, state) at each tick, for the trajectory picture
+        self.sightings: list = []  # the cruise watch's blocked sightings in a row (CameraSighting)
+        self.slide_left_m = 0.0    # SLIDE_CLEAR: how far to slide from where the brake ended (m, + left)
 
     @property
     def handler(self):
@@ -134,6 +136,8 @@ class Mission:
             self._on_frame(event, out)
         elif isinstance(event, DecisionResult):
             self._on_decision(event, out)
+        elif isinstance(event, CameraSighting):
+            self.handler.on_event(self, event, out)
         elif isinstance(event, CommandResult):
             self.log(out, "nano_command", f"{event.command}: {'ACK' if event.ok else 'failed'} {event.detail}".strip(),
                      ok=event.ok)
@@ -258,6 +262,21 @@ class Mission:
     def missed_trigger_cm(self) -> int | None:
         nano = self._nano()
         return None if nano is None else missed_trigger_cm(self.cfg, nano)
+
+    def watch_limits(self) -> tuple[float, float] | None:
+        """What the camera's cruise watch should look for now: ``(within_m, half_width_m)``, points nearer
+        than ``within_m`` and within ``half_width_m`` of the beam; None when there is nothing to watch for
+        (not cruising, an approach under way, the LIDAR or the Nano's thresholds unknown, the watch off).
+
+        ``within_m`` is the Nano's threshold 1 (what lies farther is the triggers' to find) and at most
+        the LIDAR's reading over ``watch_lidar_factor``: what the LIDAR sees is the triggers' own."""
+        c = self.cfg
+        nano = self._nano()
+        if (not c.camera_watch or self.state != State.CRUISE or self.approach.triggers or nano is None
+                or not self.lidar_fresh()):
+            return None
+        t1_m = nano_fields(nano)["threshold1_cm"] / 100.0
+        return min(t1_m, self.distance_cm / 100.0 / c.watch_lidar_factor), c.hull_radius_m + c.watch_margin_m
 
     # -- inputs --------------------------------------------------------------------------------
     def _on_nav(self, nav: NavSample, out: list) -> None:

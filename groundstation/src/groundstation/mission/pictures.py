@@ -34,6 +34,7 @@ STATE_COLOURS = {
     "HOLD": "#f0e68c", "HOVER": "#f0f0f0", "LAND": "#fb6a4a", "DONE": "#bdbdbd", "EMERGENCY": "#a50f15",
     "RETURN": "#c7e9c0",   # RETURN_TO_LINE: sideways back to the take-off line
     "BACK": "#e5f5e0",     # BACK_TO_LANE: back to the lane flown past the last obstacle
+    "SLIDE": "#dadaeb",    # SLIDE_CLEAR: sideways clear of what the camera's cruise watch saw
 }
 
 

@@ -12,6 +12,11 @@ a new navdata packet, the results of the vision worker and of Nano commands -- g
   estimated it when the TRIGGER arrived): the worker picks the frame (``frame_for``), adds it to
   the analyzer and, after frame 3, decides at once and posts the ``DecisionResult``.
 
+While the mission cruises (``Mission.watch_limits``), the runner also asks the watch worker for
+the frame taken each time the odometry has flown ``vision.watch.WATCH_STEP_M`` farther; the
+worker follows its corners (``vision.watch.CruiseWatch``) and posts a ``CameraSighting`` for
+each: what the camera sees in the hull's way beside the LIDAR's beam.
+
 Clock: injected (``groundstation.clock.FlightClock`` in a real flight). Its ``rate`` is 1 for real
 hardware; the rig injects a clock of its own for a slowed simulation, and every timeout of the
 mission is then in simulated seconds. The runner itself knows nothing of simulation.
@@ -40,7 +45,8 @@ from ..errors import GroundStationError, LinkError, VideoError
 from ..protocol import GetConfig, OpMode, SetConfig, SetMode, Trigger
 from . import pictures
 from .config import NANO_FIELDS, MissionConfig
-from .events import (Abort, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult, LogEvent,
+from .events import (Abort, CameraSighting, CommandResult, DecisionResult, DroneCommand, Finished, FrameResult,
+                     LogEvent,
                      NanoCommand, NanoMessage, NavSample, RequestFrame, Tick, action_to_dict, event_to_dict)
 from .flightlog import FlightLog
 from .machine import Mission
@@ -97,6 +103,20 @@ class FrameJob:
     arrival_time: float | None = None
 
 
+@dataclasses.dataclass(frozen=True)
+class WatchJob:
+    """A frame for the cruise watch: the one captured at ``local_time`` (``time.monotonic``), when the
+    odometry read ``x`` (m) at ``vx`` (m/s), in the cruise that began at mission time ``cruise_t``;
+    what to look for: ``Mission.watch_limits``."""
+
+    local_time: float
+    x: float
+    vx: float
+    cruise_t: float
+    within_m: float
+    half_width_m: float
+
+
 class Runner:
     """Fly one mission with a ``groundstation.link.Link``, a ``groundstation.drone.ARDrone`` and a
     ``groundstation.vision.Analyzer``. Built by ``groundstation.app.build_flight``.
@@ -142,6 +162,10 @@ class Runner:
         self._results: queue.Queue = queue.Queue()
         self._submitted: queue.Queue = queue.Queue()
         self._vision_jobs: queue.Queue = queue.Queue()
+        self._watch_jobs: queue.Queue = queue.Queue()
+        self._watch_cruise = None        # cruise_t of the cruise being watched (runner thread), None: none
+        self._watch_x = None             # odometry x of its last watch frame
+        self.watch_errors = 0
         self._stop = threading.Event()
         self._last_nav_obj = None
         self._last_status_t = None
@@ -220,6 +244,8 @@ class Runner:
         self.clock.start()
         worker = threading.Thread(target=self._vision_worker, name="mission-vision", daemon=True)
         worker.start()
+        watcher = threading.Thread(target=self._watch_worker, name="mission-watch", daemon=True)
+        watcher.start()
         interrupts = 0
         overtime = False
         late_ticks, worst_late = 0, 0.0
@@ -287,9 +313,11 @@ class Runner:
             sys.setswitchinterval(switch_interval)
             self._stop.set()
             self._vision_jobs.put(None)
+            self._watch_jobs.put(None)
             worker.join(timeout=5.0)
             if worker.is_alive():
                 _log.warning("runner: the vision worker did not stop within 5 s")
+            watcher.join(timeout=2.0)
             if late_ticks:
                 _log.warning("runner: %d of %d control ticks late (worst %.0f ms behind)", late_ticks, ticks,
                              worst_late * 1000.0)
@@ -345,6 +373,23 @@ class Runner:
             self._last_status_t = t
             self._log_status(t, nav)
         self._feed(Tick(t, self.drone.video.total, age))
+        self._plan_watch()
+
+    def _plan_watch(self) -> None:
+        """A watch frame each WATCH_STEP_M flown while the mission cruises (see the module's text)."""
+        from ..vision.watch import WATCH_STEP_M
+
+        m = self.mission
+        limits = m.watch_limits()
+        if limits is None:
+            self._watch_cruise = None
+            return
+        if self._watch_cruise != m.since:
+            self._watch_cruise, self._watch_x = m.since, None
+        if self._watch_x is not None and m.odo.x - self._watch_x < WATCH_STEP_M:
+            return
+        self._watch_x = m.odo.x
+        self._watch_jobs.put(WatchJob(time.monotonic(), m.odo.x, m.odo.vx, m.since, *limits))
 
     def _log_status(self, t: float, nav) -> None:
         """The link's counters and the drone's attitude, about once a second: the state machine
@@ -495,6 +540,49 @@ class Runner:
                 added.add(request.index)
             if ok and request.index == 3 and added >= {1, 2, 3}:
                 self._decide(request.cycle)   # at once: the mission only waits for the DecisionResult
+
+    def _watch_worker(self) -> None:
+        """The cruise watch's thread: its own, so that a trigger's frame never waits behind it."""
+        from ..vision.watch import CruiseWatch
+
+        analyzer = self.analyzer
+        watch = CruiseWatch(getattr(analyzer, "camera", None), hfov_deg=getattr(analyzer, "hfov_deg", 62.0))
+        cruise = None
+        while True:
+            job = self._watch_jobs.get()
+            if job is None or self._stop.is_set():
+                return
+            if job.cruise_t != self._watch_cruise:
+                continue    # that cruise is over: nothing to say of it
+            if job.cruise_t != cruise:
+                watch.reset()
+                cruise = job.cruise_t
+            try:
+                sighting, frame_number = self._watch_frame(watch, job)
+            except Exception as exc:   # noqa: BLE001 -- the watch is an extra: it never ends the flight
+                text = str(exc) if isinstance(exc, (GroundStationError, ValueError)) else f"{type(exc).__name__}: {exc}"
+                self.watch_errors += 1
+                if self.watch_errors <= 3:
+                    self.log.write("error", self.now(), what="watch", text=text)
+                    _log.warning("runner: cruise watch: %s", text)
+                watch.reset()
+                continue
+            if sighting is not None:
+                self._results.put(CameraSighting(self.now(), job.cruise_t, sighting.blocked, sighting.points,
+                                                 sighting.nearest_m, sighting.left_m, sighting.right_m,
+                                                 sighting.tracks, job.within_m, frame_number))
+
+    def _watch_frame(self, watch, job: WatchJob):
+        from ..drone.client import match_frame
+
+        clock = self.clock
+        match = match_frame(self.drone.video, self.drone.selector, job.local_time,
+                            timeout=self.drone.selector.latency + clock.local_seconds(FRAME_WAIT_S),
+                            max_error=clock.local_seconds(FRAME_MAX_ERROR_S))
+        # the odometry at the frame's capture rather than at the request (the match is within a frame)
+        x = job.x + job.vx * match.error_s * clock.rate
+        return watch.add(match.frame.image, x, half_width_m=job.half_width_m, within_m=job.within_m), \
+            match.frame.frame_number
 
     def _frame_job(self, job: FrameJob) -> bool:
         from ..drone.client import match_frame

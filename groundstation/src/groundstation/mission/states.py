@@ -14,7 +14,7 @@ import math
 
 from ..protocol import Config, Distance, Mode, ModeReason, OpMode, Safety, Trigger
 from .config import NANO_FIELDS, nano_fields, stopping_distance_m, threshold3_needed_cm, thresholds_for_speed
-from .events import CommandResult, DroneCommand, NanoCommand, RequestFrame
+from .events import CameraSighting, CommandResult, DroneCommand, NanoCommand, RequestFrame
 from .table import HOLD_LIDAR, State
 
 
@@ -178,10 +178,15 @@ class Cruise(Handler):
     takes_triggers = True
     acts_on_safety = True
 
+    def enter(self, m, out):
+        m.sightings = []   # the watch's frames of an earlier cruise say nothing of this one
+
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
         c = m.cfg
-        if isinstance(msg, Trigger):
+        if isinstance(event, CameraSighting):
+            self._sighting(m, event, out)
+        elif isinstance(msg, Trigger):
             self._trigger(m, msg, out)
         elif isinstance(msg, Safety):
             d = msg.distance_cm / 100.0
@@ -210,6 +215,41 @@ class Cruise(Handler):
 
     def on_approach_broken(self, m, out):
         m.go(State.BRAKE_FOR_RETRY, f"{m.approach.broken}: stop", out)
+
+    def _sighting(self, m, ev: CameraSighting, out):
+        """The cruise watch's frame: in the hull's way beside the beam, ``watch_confirmations`` frames in a
+        row, before the goal line and before any TRIGGER of this approach: stop and slide clear of it."""
+        c = m.cfg
+        if ev.cruise_t != m.since or m.approach.triggers:
+            return   # a frame of an earlier cruise, or an approach under way: the triggers' obstacle
+        if not ev.blocked or ev.nearest_m is None or beyond_goal(m, ev.nearest_m):
+            m.sightings = []
+            return
+        m.sightings.append(ev)
+        m.log(out, "sighting", f"the camera sees {ev.points} points in the hull's way {ev.nearest_m:.2f} m ahead, "
+              f"{ev.right_m:+.2f} to {ev.left_m:+.2f} m beside the beam (LIDAR {m.distance_cm} cm)",
+              points=ev.points, nearest_m=ev.nearest_m, left_m=ev.left_m, right_m=ev.right_m,
+              frame_number=ev.frame_number, count=len(m.sightings))
+        if len(m.sightings) < c.watch_confirmations:
+            return
+        left = max(h.left_m for h in m.sightings)     # the inner edges over the frames that saw it
+        right = min(h.right_m for h in m.sightings)
+        clear = c.hull_radius_m + c.lateral_margin_m
+        where = f"{ev.nearest_m:.2f} m ahead, {right:+.2f} to {left:+.2f} m beside the beam"
+        if left > 0.0 > right:
+            m.approach.broken = (f"the camera sees an obstacle across the way {where} that the LIDAR does not "
+                                 f"see (it reads {m.distance_cm} cm)")
+            m.go(State.BRAKE_TO_LAND, m.approach.broken, out)
+            return
+        m.slide_left_m = clear + left if left <= 0.0 else -(clear - right)
+        if abs(m.odo.y + m.slide_left_m - m.line_y) > c.max_sidestep_m:
+            m.approach.broken = (f"the camera sees an obstacle in the hull's way {where}; sliding clear of it "
+                                 f"would end beyond {c.max_sidestep_m:.1f} m from the take-off line")
+            m.go(State.BRAKE_TO_LAND, m.approach.broken, out)
+            return
+        side = "left" if m.slide_left_m > 0 else "right"
+        m.go(State.BRAKE_FOR_SIGHTING, f"the camera sees an obstacle in the hull's way beside the beam, {where}: "
+             f"stop, then slide {abs(m.slide_left_m):.2f} m to the {side}", out)
 
     def _trigger(self, m, msg: Trigger, out):
         c = m.cfg
@@ -327,6 +367,44 @@ class BrakeToLand(Brake):
 
     def stopped(self, m, out):
         m.land(m.approach.broken or "stopped", out)
+
+
+class BrakeForSighting(Brake):
+    state = State.BRAKE_FOR_SIGHTING
+
+    def stopped(self, m, out):
+        m.go(State.SLIDE_CLEAR, f"stopped at x = {m.odo.x:.2f} m: slide {m.slide_left_m:+.2f} m", out)
+
+
+class SlideClear(Handler):
+    """Sideways by ``m.slide_left_m`` from where the brake ended, away from what the camera saw in the
+    hull's way; the Nano stays ACTIVE (no TRIGGER came), so the cruise goes on armed. A TRIGGER sent
+    meanwhile (something came into the beam) is ignored here and breaks the next approach in CRUISE,
+    which backs off and approaches again."""
+
+    state = State.SLIDE_CLEAR
+    acts_on_safety = True
+
+    def enter(self, m, out):
+        out.append(DroneCommand("hover"))
+
+    def on_event(self, m, event, out):
+        msg = getattr(event, "message", None)
+        if isinstance(msg, Safety):
+            m.land_reason = f"SAFETY at {msg.distance_cm} cm while sliding clear of the camera's sighting"
+            m.go(State.BACKOFF_TO_LAND, m.land_reason, out)
+
+    def on_tick(self, m, out):
+        c = m.cfg
+        target = m.manoeuvre.stop_y + m.slide_left_m
+        if abs(target - m.odo.y) <= c.line_tolerance_m:
+            m.go(State.CRUISE, f"slid {m.odo.y - m.manoeuvre.stop_y:+.2f} m, clear of the sighting "
+                 f"({m.odo.y - m.line_y:+.2f} m beside the take-off line): on toward the goal", out)
+            return
+        if m.elapsed() > 2.0 * abs(m.slide_left_m) / c.avoid_speed + 2.0:
+            m.land(f"the slide of {m.slide_left_m:+.2f} m did not end in {m.elapsed():.1f} s", out)
+            return
+        m.move(0.0, _toward(m, target, c.avoid_speed), out)
 
 
 class Decide(Handler):
@@ -688,6 +766,7 @@ class Emergency(Handler):
 
 HANDLERS = {h.state: h for h in (
     Preflight(), Takeoff(), Cruise(), BrakeForDecision(), BrakeForRetry(), BrakeForGoal(), BrakeToLand(),
-    Decide(), Sidestep(), Pass(), ReturnToLine(), BackToLane(), BackoffSidestep(), BackoffRetry(), BackoffToLand(), Rearm(),
+    BrakeForSighting(), Decide(), Sidestep(), Pass(), ReturnToLine(), BackToLane(), SlideClear(), BackoffSidestep(),
+    BackoffRetry(), BackoffToLand(), Rearm(),
     *(HoldLidar(s) for s in HOLD_LIDAR), HoldVideo(), HoldLink(), Hover(), Land(), Done(), Emergency())}
 assert set(HANDLERS) == set(State), "every state has its handler"

@@ -25,11 +25,13 @@ class State(str, enum.Enum):
     BRAKE_FOR_RETRY = "BRAKE_FOR_RETRY"         # a broken approach: stop, then back off (retry or land)
     BRAKE_FOR_GOAL = "BRAKE_FOR_GOAL"           # the goal is reached: stop, then land
     BRAKE_TO_LAND = "BRAKE_TO_LAND"             # something near outside an approach: stop, then land
+    BRAKE_FOR_SIGHTING = "BRAKE_FOR_SIGHTING"   # the camera sees something in the hull's way beside the beam
     DECIDE = "DECIDE"                           # hover until the vision's decision (or its timeout)
     SIDESTEP = "SIDESTEP"                       # sideways to the decided side until the lane is clear
     PASS = "PASS"                               # forward past the obstacle
     RETURN_TO_LINE = "RETURN_TO_LINE"           # sideways back to the take-off line, not forward, Nano PASSIVE
     BACK_TO_LANE = "BACK_TO_LANE"               # the next obstacle came into the beam: back to the lane flown
+    SLIDE_CLEAR = "SLIDE_CLEAR"                 # sideways away from the camera's sighting, Nano still ACTIVE
     BACKOFF_SIDESTEP = "BACKOFF_SIDESTEP"       # SAFETY while avoiding: back off, then sidestep more
     BACKOFF_RETRY = "BACKOFF_RETRY"             # back off until the Nano can re-arm, approach again
     BACKOFF_TO_LAND = "BACKOFF_TO_LAND"         # no usable decision: back off, then land
@@ -55,13 +57,13 @@ class State(str, enum.Enum):
 
 
 S = State
-BRAKES = (S.BRAKE_FOR_DECISION, S.BRAKE_FOR_RETRY, S.BRAKE_FOR_GOAL, S.BRAKE_TO_LAND)
+BRAKES = (S.BRAKE_FOR_DECISION, S.BRAKE_FOR_RETRY, S.BRAKE_FOR_GOAL, S.BRAKE_TO_LAND, S.BRAKE_FOR_SIGHTING)
 BACKOFFS = (S.BACKOFF_SIDESTEP, S.BACKOFF_RETRY, S.BACKOFF_TO_LAND)
 HOLD_LIDAR = {S.CRUISE: S.HOLD_LIDAR_CRUISE, S.SIDESTEP: S.HOLD_LIDAR_SIDESTEP, S.PASS: S.HOLD_LIDAR_PASS,
               S.RETURN_TO_LINE: S.HOLD_LIDAR_RETURN}
 HOLDS = (*HOLD_LIDAR.values(), S.HOLD_VIDEO, S.HOLD_LINK)
 # In the air (the motors run): the operator's commands and the drone's emergency apply.
-RETURNS = (S.RETURN_TO_LINE, S.BACK_TO_LANE)
+RETURNS = (S.RETURN_TO_LINE, S.BACK_TO_LANE, S.SLIDE_CLEAR)
 FLYING = (S.TAKEOFF, S.CRUISE, *BRAKES, S.DECIDE, S.SIDESTEP, S.PASS, *RETURNS, *BACKOFFS, S.REARM, *HOLDS,
           S.HOVER)
 # Moving forward or sideways toward where the LIDAR looks: never without a valid range.
@@ -121,11 +123,22 @@ TRANSITIONS = (
     _t(S.CRUISE, "DISTANCE", S.BRAKE_TO_LAND,
        "under emergency_stop_m outside an approach (beyond the goal), unless the goal line comes first with "
        "the hull and its margin (but always under hull + margin)"),
+    _t(S.CRUISE, "CameraSighting", S.BRAKE_FOR_SIGHTING,
+       "watch_confirmations sightings in a row of points in the hull's way beside the beam (within "
+       "hull_radius_m + watch_margin_m of it, nearer than T1 and than the LIDAR's reading / watch_lidar_factor, "
+       "before the goal), all on one side of the beam"),
+    _t(S.CRUISE, "CameraSighting", S.BRAKE_TO_LAND, "the same, on both sides of the beam (something across the "
+       "way that the LIDAR does not see), or a slide that would end beyond max_sidestep_m from the take-off line"),
     _t(S.BRAKE_FOR_DECISION, "tick", S.DECIDE, "stopped (under brake_speed, or brake_timeout_s)"),
     _t(S.BRAKE_FOR_RETRY, "tick", S.BACKOFF_RETRY, "stopped; approach_retries left for this obstacle"),
     _t(S.BRAKE_FOR_RETRY, "tick", S.BACKOFF_TO_LAND, "stopped; no retry left"),
     _t(S.BRAKE_FOR_GOAL, "tick", S.LAND, "stopped: success"),
     _t(S.BRAKE_TO_LAND, "tick", S.LAND, "stopped"),
+    _t(S.BRAKE_FOR_SIGHTING, "tick", S.SLIDE_CLEAR, "stopped"),
+    _t(S.SLIDE_CLEAR, "tick", S.CRUISE, "slid away from the sighting until its inner edge is hull_radius_m + "
+       "lateral_margin_m beside the beam (the Nano still ACTIVE: its triggers armed)"),
+    _t(S.SLIDE_CLEAR, "tick", S.LAND, "not there after twice the slide's time at avoid_speed, and 2 s"),
+    _t(S.SLIDE_CLEAR, "SAFETY", S.BACKOFF_TO_LAND, "SAFETY while sliding"),
     # -- the decision and the avoidance ---------------------------------------------------------------
     _t(S.DECIDE, "tick", S.SIDESTEP, "a side with confidence >= min_confidence"),
     _t(S.DECIDE, "tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop, or a DISTANCE or "

@@ -14,6 +14,7 @@ functions, one module per stage; :func:`analyze` / :class:`Analyzer` chain them:
 ``depth``          depth and uncertainty of each point from the expansion, LIDAR anchor
 ``freespace``      per column band: nearest depth, confidence; unknown where featureless
 ``safepath``       the corridor: side, lateral offset, bearing, confidence; "none" = hover
+``watch``          the cruise watch: what lies in the hull's way beside the LIDAR's beam
 =================  ==========================================================================
 
 =================  ==========================================================================
@@ -36,6 +37,7 @@ from .camera import CameraModel, ardrone2_camera, calibrate_camera, get_camera, 
 from .depth import DepthEstimate, depth_from_ratio, estimate_depths, inverse_depth_from_ratio
 from .freespace import FreeSpace, free_space_bands
 from .safepath import SafePath, choose_path
+from .watch import CruiseWatch, Sighting, corridor_sighting
 from .decision import HFOV_DEG, Decision, bearing_deg, focal_length_px
 from .features import DETECTORS, Features, available_detectors, detect_features, resolve_detector, surf_status
 from .matching import chain, geometric_inliers, match_descriptors, match_link, scale_consistent
@@ -52,6 +54,7 @@ __all__ = [
     "CameraModel", "DepthEstimate", "FreeSpace", "SafePath", "ardrone2_camera", "calibrate_camera", "choose_path",
     "depth_from_ratio", "estimate_depths", "free_space_bands", "get_camera", "inverse_depth_from_ratio",
     "load_camera", "pinhole_camera", "save_camera",
+    "CruiseWatch", "Sighting", "corridor_sighting",
     "Analyzer", "Decision", "DETECTORS", "Features", "FREE", "HFOV_DEG", "LEFT", "METHODS", "MIDDLE",
     "OBSTACLE", "RIGHT", "SectionRatios", "TEMPLATE_NAMES", "Template", "UNKNOWN", "analyze", "annotate",
     "apply_hull_rule", "as_gray", "assign_sections", "available_detectors", "bearing_deg",
