@@ -1095,3 +1095,5 @@ def test_the_watch_can_be_turned_off():
     s2.boot_and_fly()
     s2.run(0.3)
     assert s2.m.watch_limits() == (1.5, pytest.approx(0.36))
+    s2.m.odo.vx = 0.5 * s2.m.cruise_speed    # accelerating: the odometry's steps are not the camera's
+    assert s2.m.watch_limits() is None

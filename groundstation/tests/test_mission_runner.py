@@ -445,12 +445,12 @@ def test_the_watch_worker_follows_the_cruise_frames_and_posts_what_lies_in_the_h
         frames.append(f)
     runner = Runner(_FakeLink(), _FakeDrone(frames), _Analyzer(), tmp_path / "f")
     runner.clock.start()
-    runner._watch_cruise = 5.0
+    runner._watch_cruise, runner._watch_series = 5.0, 2
 
-    def job(n, cruise_t=5.0, x=None):
-        return WatchJob(t0 + n * 0.05, 0.015 * n if x is None else x, 0.3, cruise_t, 1.5, 0.36)
+    def job(n, series=2):
+        return WatchJob(t0 + n * 0.05, 0.015 * n, 0.3, 5.0, 1.5, 0.36, series=series)
 
-    runner._watch_jobs.put(job(0, cruise_t=4.0))   # a cruise that is over: skipped
+    runner._watch_jobs.put(job(0, series=1))       # a stretch of the cruise that is over: skipped
     runner._watch_jobs.put(job(200))               # no frame near that time: an error logged, the watch goes on
     for n in (0, 10, 20):
         runner._watch_jobs.put(job(n))
@@ -504,6 +504,15 @@ def test_the_runner_asks_for_a_watch_frame_every_step_flown_while_cruising_only(
     runner._plan_watch()
     (second,) = jobs()
     assert second.within_m == pytest.approx(1.8 / 1.4)   # nearer than the LIDAR's reading over watch_lidar_factor
+    series = runner._watch_series
+    s.m.odo.vx = 0.2                                      # not steady (accelerating, braking): no frame ...
+    s.m.odo.x += 0.5
+    runner._plan_watch()
+    assert jobs() == [] and runner._watch_cruise is None
+    s.m.odo.vx = 0.3                                      # ... and steady again: a new series of frames
+    runner._plan_watch()
+    (third,) = jobs()
+    assert third.series == series + 1
     s.trigger(1)
     s.m.odo.x += 0.5
     runner._plan_watch()

@@ -139,6 +139,10 @@ class MissionConfig:
     # Only what is clearly nearer than the LIDAR's reading: the points of the obstacle in the beam are the
     # triggers' (the expansion's depth of a face 1.2 to 1.6 m away came out 5 to 25 % near in the rig).
     watch_lidar_factor: float = 1.4
+    # Only at a steady speed: within this fraction of the cruise speed. The odometry lags the drone by
+    # ~0.2 s, so while it accelerates from a stop the step it reports between two frames is shorter than
+    # the one flown, and every depth comes out near: at 1.5 m/s a wall 2.2 m ahead was seen at 1.3 m.
+    watch_steady_fraction: float = 0.10
 
     # --- what the mission derives from the Nano's CONFIG (the Nano's configuration is the truth) ---
     # Preflight: the LIDAR must read beyond threshold 1 + hysteresis (where the Nano arms threshold 1)
@@ -234,6 +238,7 @@ class MissionConfig:
         check_range(self.watch_confirmations, "watch_confirmations", 1, 10)
         check_range(self.watch_lidar_factor, "watch_lidar_factor", 1.0, 5.0)
         check_range(self.watch_margin_m, "watch_margin_m", 0.0, 1.0)
+        check_range(self.watch_steady_fraction, "watch_steady_fraction", 0.01, 1.0)
         if self.frame_selection not in FRAME_SELECTIONS:
             raise ValueError(f"frame_selection: {self.frame_selection!r} is not one of "
                              f"{', '.join(FRAME_SELECTIONS)}")

@@ -266,14 +266,16 @@ class Mission:
     def watch_limits(self) -> tuple[float, float] | None:
         """What the camera's cruise watch should look for now: ``(within_m, half_width_m)``, points nearer
         than ``within_m`` and within ``half_width_m`` of the beam; None when there is nothing to watch for
-        (not cruising, an approach under way, the LIDAR or the Nano's thresholds unknown, the watch off).
+        (not cruising, an approach under way, the LIDAR or the Nano's thresholds unknown, the watch off), or
+        not yet (the forward speed not within ``watch_steady_fraction`` of the cruise speed).
 
         ``within_m`` is the Nano's threshold 1 (what lies farther is the triggers' to find) and at most
         the LIDAR's reading over ``watch_lidar_factor``: what the LIDAR sees is the triggers' own."""
         c = self.cfg
         nano = self._nano()
         if (not c.camera_watch or self.state != State.CRUISE or self.approach.triggers or nano is None
-                or not self.lidar_fresh()):
+                or not self.lidar_fresh()
+                or abs(self.odo.vx - self.cruise_speed) > c.watch_steady_fraction * self.cruise_speed):
             return None
         t1_m = nano_fields(nano)["threshold1_cm"] / 100.0
         return min(t1_m, self.distance_cm / 100.0 / c.watch_lidar_factor), c.hull_radius_m + c.watch_margin_m

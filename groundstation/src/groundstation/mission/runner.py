@@ -115,6 +115,7 @@ class WatchJob:
     cruise_t: float
     within_m: float
     half_width_m: float
+    series: int = 0        # the frames of one steady, straight flight: a new series starts the tracks again
 
 
 class Runner:
@@ -164,6 +165,7 @@ class Runner:
         self._vision_jobs: queue.Queue = queue.Queue()
         self._watch_jobs: queue.Queue = queue.Queue()
         self._watch_cruise = None        # cruise_t of the cruise being watched (runner thread), None: none
+        self._watch_series = 0           # the current series of watch frames (a steady stretch of a cruise)
         self._watch_x = None             # odometry x of its last watch frame
         self.watch_errors = 0
         self._stop = threading.Event()
@@ -384,12 +386,14 @@ class Runner:
         if limits is None:
             self._watch_cruise = None
             return
-        if self._watch_cruise != m.since:
+        if self._watch_cruise != m.since:   # a new cruise, or the same one steady again: a new series
             self._watch_cruise, self._watch_x = m.since, None
+            self._watch_series += 1
         if self._watch_x is not None and m.odo.x - self._watch_x < WATCH_STEP_M:
             return
         self._watch_x = m.odo.x
-        self._watch_jobs.put(WatchJob(time.monotonic(), m.odo.x, m.odo.vx, m.since, *limits))
+        self._watch_jobs.put(WatchJob(time.monotonic(), m.odo.x, m.odo.vx, m.since, *limits,
+                                      series=self._watch_series))
 
     def _log_status(self, t: float, nav) -> None:
         """The link's counters and the drone's attitude, about once a second: the state machine
@@ -547,16 +551,16 @@ class Runner:
 
         analyzer = self.analyzer
         watch = CruiseWatch(getattr(analyzer, "camera", None), hfov_deg=getattr(analyzer, "hfov_deg", 62.0))
-        cruise = None
+        series = None
         while True:
             job = self._watch_jobs.get()
             if job is None or self._stop.is_set():
                 return
-            if job.cruise_t != self._watch_cruise:
-                continue    # that cruise is over: nothing to say of it
-            if job.cruise_t != cruise:
+            if job.series != self._watch_series:
+                continue    # that stretch of the cruise is over: nothing to say of it
+            if job.series != series:
                 watch.reset()
-                cruise = job.cruise_t
+                series = job.series
             try:
                 sighting, frame_number = self._watch_frame(watch, job)
             except Exception as exc:   # noqa: BLE001 -- the watch is an extra: it never ends the flight
