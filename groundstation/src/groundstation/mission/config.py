@@ -131,9 +131,10 @@ class MissionConfig:
     # (a slalom's third box, the take-off heading 2 degrees off, was clipped so). While cruising, the
     # camera's expansion gives the depth of what lies ahead: points nearer than threshold 1, at the
     # drone's height, within hull_radius_m + watch_margin_m of the beam, seen watch_confirmations frames
-    # in a row (one frame per vision.watch.WATCH_STEP_M flown): stop, and slide away from them until
+    # in a row (one frame each watch_step_m flown): stop, and slide away from them until
     # their inner edge is hull_radius_m + lateral_margin_m beside the beam; on both sides of it: land.
     camera_watch: bool = True
+    watch_step_m: float = 0.15          # the triggers' spacing: depth from frames 15 and 30 cm apart
     watch_margin_m: float = 0.10
     watch_confirmations: int = 2
     # Only what is clearly nearer than the LIDAR's reading: the points of the obstacle in the beam are the
@@ -238,6 +239,7 @@ class MissionConfig:
         check_range(self.watch_confirmations, "watch_confirmations", 1, 10)
         check_range(self.watch_lidar_factor, "watch_lidar_factor", 1.0, 5.0)
         check_range(self.watch_margin_m, "watch_margin_m", 0.0, 1.0)
+        check_range(self.watch_step_m, "watch_step_m", 0.08, 1.0)   # vision.watch needs 15 cm over three frames
         check_range(self.watch_steady_fraction, "watch_steady_fraction", 0.01, 1.0)
         if self.frame_selection not in FRAME_SELECTIONS:
             raise ValueError(f"frame_selection: {self.frame_selection!r} is not one of "

@@ -13,7 +13,7 @@ a new navdata packet, the results of the vision worker and of Nano commands -- g
   the analyzer and, after frame 3, decides at once and posts the ``DecisionResult``.
 
 While the mission cruises (``Mission.watch_limits``), the runner also asks the watch worker for
-the frame taken each time the odometry has flown ``vision.watch.WATCH_STEP_M`` farther; the
+the frame taken each time the odometry has flown ``MissionConfig.watch_step_m`` farther; the
 worker follows its corners (``vision.watch.CruiseWatch``) and posts a ``CameraSighting`` for
 each: what the camera sees in the hull's way beside the LIDAR's beam.
 
@@ -378,9 +378,7 @@ class Runner:
         self._plan_watch()
 
     def _plan_watch(self) -> None:
-        """A watch frame each WATCH_STEP_M flown while the mission cruises (see the module's text)."""
-        from ..vision.watch import WATCH_STEP_M
-
+        """A watch frame each ``watch_step_m`` flown while the mission cruises steadily (the module's text)."""
         m = self.mission
         limits = m.watch_limits()
         if limits is None:
@@ -389,7 +387,7 @@ class Runner:
         if self._watch_cruise != m.since:   # a new cruise, or the same one steady again: a new series
             self._watch_cruise, self._watch_x = m.since, None
             self._watch_series += 1
-        if self._watch_x is not None and m.odo.x - self._watch_x < WATCH_STEP_M:
+        if self._watch_x is not None and m.odo.x - self._watch_x < m.cfg.watch_step_m:
             return
         self._watch_x = m.odo.x
         self._watch_jobs.put(WatchJob(time.monotonic(), m.odo.x, m.odo.vx, m.since, *limits,

@@ -27,8 +27,7 @@ from .depth import estimate_depths
 from .freespace import ALTITUDE_M, point_roles
 from .tracking import corners, follow, match_gain
 
-# Frames of the watch: one per WATCH_STEP_M flown (odometry); depth from the last three.
-WATCH_STEP_M = 0.15
+# Depth from the last three frames (the mission takes one each MissionConfig.watch_step_m, 15 cm, flown).
 # Fewer followed tracks than this: new corners are added (away from the tracks kept).
 MIN_TRACKS = 250
 MAX_CORNERS = 500
