@@ -385,11 +385,25 @@ def _spread(values, fmt):
     return med if len(values) == 1 else f"{med} ({format(min(values), fmt)}-{format(max(values), fmt)})"
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hilrig.bench dashboard", description=__doc__.split("\n\n")[0])
+def add_flight_arguments(p: argparse.ArgumentParser, *, pairs: int, pairs_help: str) -> None:
+    """--scenario, --speed and --pairs: the flights of this benchmark and of ``ticks``."""
     p.add_argument("--scenario", default="side-1-left-d0")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default %(default)s)")
-    p.add_argument("--pairs", type=int, default=4, help="closed/open flight pairs (default %(default)s)")
+    p.add_argument("--pairs", type=int, default=pairs, help=f"{pairs_help} (default %(default)s)")
+
+
+def flight_arguments_problem(args) -> str | None:
+    """What is wrong with --pairs or --speed, in one line (None: nothing)."""
+    if args.pairs < 1:
+        return "--pairs must be at least 1"
+    if not 0.05 <= args.speed <= 4.0:
+        return "--speed must be within 0.05-4"
+    return None
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hilrig.bench dashboard", description=__doc__.split("\n\n")[0])
+    add_flight_arguments(p, pairs=4, pairs_help="closed/open flight pairs")
     p.add_argument("--stop-after", type=float, default=3.0, metavar="S",
                    help="land S mission seconds after the decision; 0: fly to the goal (default %(default)s)")
     p.add_argument("--screenshots", metavar="DIR", help="also write docs/operator.md's pictures into DIR")
@@ -398,11 +412,9 @@ def main(argv=None) -> int:
                         "process (how it was served before; what the own process is measured against)")
     args = p.parse_args(argv)
     prog = "python -m hilrig.bench dashboard: error:"
-    if args.pairs < 1:
-        print(f"{prog} --pairs must be at least 1", file=sys.stderr)
-        return 2
-    if not 0.05 <= args.speed <= 4.0:
-        print(f"{prog} --speed must be within 0.05-4", file=sys.stderr)
+    problem = flight_arguments_problem(args)
+    if problem:
+        print(f"{prog} {problem}", file=sys.stderr)
         return 2
     if not 0.0 <= args.stop_after <= 100.0:
         print(f"{prog} --stop-after must be within 0-100 s", file=sys.stderr)

@@ -109,17 +109,15 @@ COLUMNS = [("sd", "tick jitter sd (ms)", ".2f"), ("p99", "tick p99 (ms)", ".1f")
 
 
 def main(argv=None) -> int:
+    from .dashboard import add_flight_arguments, flight_arguments_problem
+
     p = argparse.ArgumentParser(prog="python -m hilrig.bench ticks", description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenario", default="side-1-left-d0")
-    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default %(default)s)")
-    p.add_argument("--pairs", type=int, default=2, help="groups of the four flights (default %(default)s)")
+    add_flight_arguments(p, pairs=2, pairs_help="groups of the four flights")
     args = p.parse_args(argv)
     prog = "python -m hilrig.bench ticks: error:"
-    if args.pairs < 1:
-        print(f"{prog} --pairs must be at least 1", file=sys.stderr)
-        return 2
-    if not 0.05 <= args.speed <= 4.0:
-        print(f"{prog} --speed must be within 0.05-4", file=sys.stderr)
+    problem = flight_arguments_problem(args)
+    if problem:
+        print(f"{prog} {problem}", file=sys.stderr)
         return 2
     if not pathlib.Path("/proc/thread-self/schedstat").exists():
         print(f"{prog} needs Linux's /proc/thread-self/schedstat", file=sys.stderr)
