@@ -469,6 +469,27 @@ def test_the_watch_worker_follows_the_cruise_frames_and_posts_what_lies_in_the_h
     assert len(errors) == 1 and "video frame" in errors[0]["text"]
 
 
+def test_a_bug_in_the_watch_lands_the_flight_with_its_reason_and_the_thread_ends(tmp_path):
+    from groundstation.mission.runner import WatchJob
+
+    frames = [_ImageFrame(n, n * 50, 100.0 + n * 0.05) for n in range(5)]
+    runner = Runner(_FakeLink(), _FakeDrone(frames), _Analyzer(), tmp_path / "f")
+    runner.clock.start()
+    runner._watch_cruise, runner._watch_series = 5.0, 1
+
+    def broken(watch, job):
+        raise ZeroDivisionError("a bug")
+
+    runner._watch_frame = broken
+    runner._watch_jobs.put(WatchJob(100.0, 0.0, 0.3, 5.0, 1.5, 0.36, series=1))
+    runner._watch_worker()                 # returns by itself: no None was queued
+    abort = runner._submitted.get_nowait()
+    assert isinstance(abort, Abort) and abort.reason == "the cruise watch failed (ZeroDivisionError: a bug): landing"
+    runner.log.close()
+    log = [json.loads(line) for line in (tmp_path / "f" / "flight.jsonl").read_text().splitlines()]
+    assert [r["text"] for r in log if r["kind"] == "error"] == ["ZeroDivisionError: a bug"]
+
+
 def test_the_runner_asks_for_a_watch_frame_every_step_flown_while_cruising_only(tmp_path):
     import pathlib
     import sys

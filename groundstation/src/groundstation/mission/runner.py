@@ -561,14 +561,19 @@ class Runner:
                 series = job.series
             try:
                 sighting, frame_number = self._watch_frame(watch, job)
-            except Exception as exc:   # noqa: BLE001 -- the watch is an extra: it never ends the flight
-                text = str(exc) if isinstance(exc, (GroundStationError, ValueError)) else f"{type(exc).__name__}: {exc}"
+            except (GroundStationError, ValueError) as exc:   # no frame, a bad one: this series is lost, not the watch
                 self.watch_errors += 1
                 if self.watch_errors <= 3:
-                    self.log.write("error", self.now(), what="watch", text=text)
-                    _log.warning("runner: cruise watch: %s", text)
+                    self.log.write("error", self.now(), what="watch", text=str(exc))
+                    _log.warning("runner: cruise watch: %s", exc)
                 watch.reset()
                 continue
+            except Exception as exc:   # noqa: BLE001 -- a bug: the flight must not go on blind beside its beam
+                text = f"{type(exc).__name__}: {exc}"
+                self.log.write("error", self.now(), what="watch", text=text)
+                _log.error("runner: the cruise watch failed: %s; landing", text)
+                self.abort(f"the cruise watch failed ({text}): landing")
+                return
             if sighting is not None:
                 self._results.put(CameraSighting(self.now(), job.cruise_t, sighting.blocked, sighting.points,
                                                  sighting.nearest_m, sighting.left_m, sighting.right_m,

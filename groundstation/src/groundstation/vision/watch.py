@@ -69,9 +69,6 @@ class Sighting:
     step13_m: float
     step23_m: float
 
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
 
 def corridor_sighting(tangents, depth_m, depth_sigma_m=None, *, half_width_m: float, within_m: float,
                       altitude_m: float = ALTITUDE_M, min_points: int = MIN_POINTS, step13_m: float = 0.0,
