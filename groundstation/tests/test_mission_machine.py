@@ -607,6 +607,54 @@ def test_no_or_weak_decision_backs_off_then_lands(side, confidence):
     assert "not guessing into an obstacle" in s.of(Finished)[0].reason
 
 
+@pytest.mark.parametrize("side, confidence, probe", [("none", 0.0, "left"), ("right", 0.2, "right")])
+def test_no_or_weak_decision_probes_the_side_with_the_lidar_and_passes_where_it_reads_clear(side, confidence, probe):
+    # side-3-right-d0 in the campaign: at the stop the frame shows 0.3 m beside the box, less than the hull:
+    # the camera gives no side; the LIDAR's beam, slid along the box's face, finds the lane.
+    s = Script()
+    s.boot_and_fly()
+    s.approach()
+    s.feed(DecisionResult(s.t, side, None if side == "none" else -20.0, confidence, "scripted", None, probe))
+    s.until_state(State.SIDESTEP, 5)
+    sign = 1 if probe == "left" else -1
+    assert s.m.manoeuvre.probe and s.m.manoeuvre.side == sign
+    assert any(a.kind == "probe" for a in s.actions if isinstance(a, LogEvent))
+    c = s.m.cfg
+    s.run(1.0)
+    s.distance_cm = 170   # a side obstacle behind the frontal one: clear for a sidestep, not for the probe
+    s.run(1.5)
+    assert s.m.state == State.SIDESTEP and s.m.manoeuvre.clear_from_y is None
+    s.distance_cm = 480
+    y_clear = s.m.odo.y
+    s.until_state(State.PASS, 10)
+    assert sign * (s.m.odo.y - y_clear) >= c.hull_radius_m + c.lateral_margin_m - 0.03
+    s.until_state(State.REARM, 30)
+    s.feed(CommandResult(s.t, "SET_MODE", True, "ack"))
+    s.until_state(State.DONE, 90)
+    assert s.of(Finished)[0].reason == "goal reached"
+
+
+def test_no_decision_and_no_probe_side_or_probe_off_lands():
+    for kwargs, probe in (({}, "none"), ({"lidar_probe": False}, "left")):
+        s = Script(**kwargs)
+        s.boot_and_fly()
+        s.approach()
+        s.feed(DecisionResult(s.t, "none", None, 0.0, "scripted", None, probe))
+        s.until_state(State.DONE, 30)
+        assert "SIDESTEP" not in s.states()
+        assert "not guessing into an obstacle" in s.of(Finished)[0].reason
+
+
+def test_a_probe_that_finds_no_lane_lands():
+    s = Script()
+    s.boot_and_fly()
+    s.approach()
+    s.feed(DecisionResult(s.t, "none", None, 0.0, "scripted", None, "right"))
+    s.until_state(State.DONE, 60)       # the LIDAR reads the barrier all the way
+    assert s.of(Finished)[0].reason == "no clear lane within 2.5 m to the side"
+    assert s.m.manoeuvre.side_y0 - min(y for _, _, y, _ in s.m.path) == pytest.approx(2.5, abs=0.1)
+
+
 def test_missing_frame_means_no_decision():
     s = Script(approach_retries=0)
     s.boot_and_fly()

@@ -277,12 +277,17 @@ SCENARIOS = {
         ({}, _broken_in_decide, "no frame for trigger 1: late failure: back off to 165 cm"),
     ("tick", S.BACKOFF_TO_LAND, "the approach was broken (the same); no retry left"):
         ({"approach_retries": 0}, _broken_in_decide, "no decision: no frame for trigger 1: late failure"),
-    ("tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence"):
+    ("tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence; no probe side (or lidar_probe off)"):
         ({}, lambda s: (s.feed(DecisionResult(s.t, "right", -10.0, 0.2, "weak", cycle=s.m.cycle)), s.step()),
          "not guessing into an obstacle"),
+    ("tick", S.SIDESTEP, "side none, or confidence under min_confidence; the vision names a probe side (one where "
+                         "it saw no side obstacle) and lidar_probe: the LIDAR probes it"):
+        ({}, lambda s: (s.feed(DecisionResult(s.t, "none", None, 0.0, "hover", cycle=s.m.cycle, probe_side="left")),
+                        s.step()), "probe the left with the LIDAR"),
     ("tick", S.BACKOFF_TO_LAND, "no decision within decide_timeout_s of TRIGGER 3"):
         ({"decide_timeout_s": 2.0}, _until(S.BACKOFF_TO_LAND, 5), "no decision in time"),
-    ("tick", S.PASS, "LIDAR clear for hull_radius_m + lateral_margin_m, and the decided bearing"):
+    ("tick", S.PASS, "LIDAR clear for hull_radius_m + lateral_margin_m, and the decided bearing (a probe: clear "
+                     "beyond where PASS ends)"):
         ({}, lambda s: (setattr(s, "distance_cm", 480), s.until_state(S.PASS, 10)), "lane clear"),
     ("tick", S.LAND, "farther than max_sidestep_m"):
         ({"max_sidestep_m": 0.5}, _until(S.LAND, 10), "no clear lane within 0.5 m to the side"),

@@ -8,8 +8,8 @@ import pytest
 
 from groundstation.vision import Analyzer
 from groundstation.vision.freespace import FAR, NEAR, UNKNOWN, FreeSpace
-from groundstation.vision.fused import MIN_FREE_SPACE_CONFIDENCE, fuse_decisions
-from groundstation.vision.pipeline import far_evidence
+from groundstation.vision.fused import MIN_FREE_SPACE_CONFIDENCE, choose_probe_side, fuse_decisions
+from groundstation.vision.pipeline import edge_far_evidence, far_evidence
 from groundstation.vision.safepath import choose_path
 
 MIRROR = {"left": "right", "right": "left", "none": "none"}
@@ -171,3 +171,74 @@ def test_far_evidence_counts_only_far_bands_outward_of_a_halfs_near_bands():
     assert far_evidence(_map(["near", "far", "far", "near", "near", "near", "near", "near"],
                              [3, 23, 14, 0, 0, 0, 0, 0], [1, 0, 0, 9, 9, 9, 9, 9]))["left"] == 37
     assert far_evidence(types.SimpleNamespace(details={})) is None
+
+
+def test_the_probe_side_is_never_a_side_seen_blocked_and_mirrors():
+    statuses = ("free", "blocked", "unknown")
+    for sl, sr, el, er, pl in itertools.product(statuses, statuses, (0, 3), (0, 2), ("left", "right", "none")):
+        f = {"status": st(sl, sr), "edge_far": {"left": el, "right": er}, "paper_side": pl}
+        side, why = choose_probe_side([f], offset_from_line_m=0.05)
+        assert side == "none" or f["status"][side] != "blocked", (sl, sr, side)
+        mf = {"status": st(sr, sl), "edge_far": {"left": er, "right": el}, "paper_side": MIRROR[pl]}
+        assert choose_probe_side([mf], offset_from_line_m=-0.05)[0] == MIRROR[side], (sl, sr, el, er, pl)
+        assert why
+    assert choose_probe_side([{"status": st("blocked", "blocked")}])[0] == "none"
+    with pytest.raises(ValueError, match="fusions"):
+        choose_probe_side([])
+    with pytest.raises(ValueError, match="fusions"):
+        choose_probe_side([{"status": {"left": "free"}}])
+
+
+def test_edge_far_evidence_counts_the_far_run_that_reaches_the_edge_of_the_view():
+    # left half, outward: near (the box), far 2 (a slit), unknown (a side box), far 5 at the edge
+    # right half, outward: near, far 3, far 4 at the edge
+    edges = [0.6, 0.45, 0.3, 0.15, 0.0, -0.15, -0.3, -0.45, -0.6]
+    free = types.SimpleNamespace(details={"free_space": {
+        "edges_tan": edges, "status": ["far", "unknown", "far", "near", "near", "far", "far", "far"],
+        "free_points": [5, 0, 2, 0, 0, 3, 4, 1], "near_points": [0, 0, 0, 6, 7, 0, 0, 0]}})
+    assert edge_far_evidence(free) == {"left": 5, "right": 8}
+    free.details["free_space"]["status"][0] = "unknown"      # the side box reaches the edge: no way seen round it
+    assert edge_far_evidence(free)["left"] == 0
+    assert edge_far_evidence(types.SimpleNamespace(details={})) is None
+
+
+def test_a_side_obstacle_is_one_beyond_a_slit_of_free_space_not_the_frontal_one_going_on():
+    from groundstation.vision.pipeline import side_obstacles
+    # campaign flight side-3-right-d0 t01: the frontal box fills the left half to the frame's edge;
+    # on the right the far wall shows through the slit between it and the side box, which reaches the edge
+    edges = [0.6, 0.45, 0.3, 0.15, 0.0, -0.15, -0.3, -0.45, -0.6]
+    fs = {"edges_tan": edges, "status": ["near", "near", "near", "near", "near", "far", "near", "near"],
+          "nearest_m": [1.1, 1.1, 1.1, 1.2, 1.2, 3.9, 0.7, 1.1],
+          "free_points": [0, 0, 0, 0, 0, 6, 0, 0], "near_points": [9, 14, 17, 12, 3, 0, 6, 28]}
+    free = types.SimpleNamespace(details={"free_space": fs})
+    assert side_obstacles(free) == {"left": False, "right": True}
+    fusion = {"status": st("blocked", "blocked"), "side_obstacle": side_obstacles(free)}
+    assert choose_probe_side([fusion])[0] == "left"
+    fs["free_points"][5] = 2                                                     # too little to be a slit
+    assert side_obstacles(free)["right"] is False
+    # side-1-left-d60: a box 0.6 m behind the frontal one, next to it in the picture: deeper than the LIDAR
+    free.details["lidar_m"] = [1.5, 1.35, 1.2]
+    fs["nearest_m"][0] = 1.8
+    assert side_obstacles(free) == {"left": True, "right": False}
+    fs["nearest_m"][0] = 1.45                                                    # within the depth's noise
+    assert side_obstacles(free)["left"] is False
+    assert side_obstacles(types.SimpleNamespace(details={})) is None
+
+
+def test_of_two_open_sides_the_probe_takes_the_one_where_the_obstacle_ends_in_view():
+    from groundstation.vision.pipeline import near_to_edge
+    # campaign flight side-3-left-d0 t02: the side box beside the frontal one at its depth, no slit seen
+    # between them: near bands to the left edge; on the right the last band is not near
+    edges = [0.6, 0.45, 0.3, 0.15, 0.0, -0.15, -0.3, -0.45, -0.6]
+    fs = {"edges_tan": edges, "status": ["near"] * 7 + ["unknown"], "free_points": [0] * 7 + [1],
+          "near_points": [19, 15, 4, 13, 20, 13, 12, 0], "nearest_m": [1.2] * 7 + [None]}
+    free = types.SimpleNamespace(details={"free_space": fs, "lidar_m": [1.5, 1.35, 1.2]})
+    assert near_to_edge(free) == {"left": True, "right": False}
+    f = {"status": st("blocked", "unknown"), "side_obstacle": {"left": False, "right": False},
+         "edge_far": {"left": 0, "right": 0}, "near_to_edge": near_to_edge(free), "paper_side": "left"}
+    side, why = choose_probe_side([f])
+    assert side == "right" and "frame's edge on the left" in why
+    mf = {"status": st("unknown", "blocked"), "side_obstacle": {"left": False, "right": False},
+          "edge_far": {"left": 0, "right": 0}, "near_to_edge": {"left": False, "right": True}, "paper_side": "right"}
+    assert choose_probe_side([mf])[0] == "left"
+    assert near_to_edge(types.SimpleNamespace(details={})) is None

@@ -18,7 +18,8 @@ SIDES = ("left", "right", "none")
 STATUSES = ("free", "blocked", "unknown")
 
 
-def decision(side, confidence, *, status=("unknown", "unknown"), paper_side="none", bearing=None, offset=None):
+def decision(side, confidence, *, status=("unknown", "unknown"), paper_side="none", bearing=None, offset=None,
+             edge=(0, 0)):
     if side != "none" and bearing is None:
         bearing = 10.0 if side == "left" else -10.0
     target = None if side == "none" else (20.0 if side == "left" else 43.0, 18.0)
@@ -28,12 +29,13 @@ def decision(side, confidence, *, status=("unknown", "unknown"), paper_side="non
                     points=points, labels=np.array([1, 0, 1], np.int8),
                     sections=np.array([LEFT, MIDDLE, RIGHT], np.int8), timings_ms={}, notes=[],
                     details={"fusion": {"status": {"left": status[0], "right": status[1]},
-                                        "paper_side": paper_side}},
+                                        "paper_side": paper_side,
+                                        "edge_far": {"left": edge[0], "right": edge[1]}}},
                     shape=(H, W), lateral_offset_m=offset)
 
 
 def key(d):
-    return (d.side, round(d.confidence, 12), None if d.bearing_deg is None else round(d.bearing_deg, 12),
+    return (d.side, d.probe_side, round(d.confidence, 12), None if d.bearing_deg is None else round(d.bearing_deg, 12),
             None if d.lateral_offset_m is None else round(d.lateral_offset_m, 12))
 
 
@@ -63,7 +65,8 @@ def test_combine_commutes_with_the_mirror_for_every_pair_of_views(offset):
     # Every pair of sides, confidences (a tie, a near-tie, a clear difference) and statuses: the
     # combination is symmetric in its two views, and mirroring both views (and the offset from the
     # line) mirrors the result: mirrored frames give the mirrored decision.
-    views = [decision(s, c, status=st, paper_side=p, offset=None if s == "none" else (o if s == "left" else -o))
+    views = [decision(s, c, status=st, paper_side=p, offset=None if s == "none" else (o if s == "left" else -o),
+                      edge=(3, 3) if o == 0.7 else (int(c * 10), 5))
              for s in SIDES for c in (0.4, 0.42, 0.8) for st in itertools.product(STATUSES, repeat=2)
              for p in SIDES for o in (0.7, 0.9) if (s == "none") == (c == 0.4) or s != "none"]
     moff = None if offset is None else -offset
@@ -133,3 +136,26 @@ def test_bad_offset_and_symmetric_arguments_name_the_parameter():
     with pytest.raises(ValueError, match="symmetric"):
         Analyzer(symmetric="yes")
     assert Analyzer().symmetric and not Analyzer(method="paper").symmetric
+
+
+def test_a_hover_names_the_side_to_probe_and_it_mirrors():
+    # No side from either view; the left blocked in one view: probe the right (and the mirror, the left).
+    a = decision("none", 0.0, status=("blocked", "unknown"))
+    b = decision("none", 0.0, status=("unknown", "unknown"))
+    d = combine(a, b)
+    assert (d.side, d.probe_side) == ("none", "right")
+    assert "probe the right" in d.details["symmetric"]["probe_reason"]
+    assert combine(mirror_decision(a), mirror_decision(b)).probe_side == "left"
+    # neither blocked: more free evidence at the edge of the view; with none, the paper's side in both views
+    a = decision("none", 0.0, edge=(0, 4), paper_side="left")
+    b = decision("none", 0.0, edge=(1, 0), paper_side="left")
+    assert combine(a, b).probe_side == "right"
+    a, b = decision("none", 0.0, paper_side="left"), decision("none", 0.0, paper_side="left")
+    assert combine(a, b).probe_side == "left"
+    assert combine(a, decision("none", 0.0, paper_side="right")).probe_side == "none"   # an exact tie
+    assert combine(a, decision("none", 0.0, paper_side="right"), offset_from_line_m=-0.05).probe_side == "right"
+    # both sides blocked in some view: nothing to probe; a decided side is its own probe
+    assert combine(decision("none", 0.0, status=("blocked", "unknown")),
+                   decision("none", 0.0, status=("unknown", "blocked"))).probe_side == "none"
+    assert combine(decision("left", 0.8, status=("free", "unknown")),
+                   decision("left", 0.7, status=("free", "unknown"))).probe_side == "left"

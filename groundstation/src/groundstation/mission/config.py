@@ -89,6 +89,10 @@ class MissionConfig:
     brake_timeout_s: float = 3.0        # from 0.3 m/s the position hold stops in ~1 s; after 3 s go on anyway
     decide_timeout_s: float = 8.0       # frame 3 arrives ~0.4 s after its trigger; the vision takes < 2 s
     min_confidence: float = 0.35        # the vision's score; under it the decision is not trusted
+    # No side from the camera (or one under min_confidence): slide toward the side the vision did not see
+    # blocked (its probe side) with the LIDAR's beam on the obstacle, and pass only where the beam reads
+    # the lane clear beyond where PASS ends; nothing found within max_sidestep_m: land. False: land at once.
+    lidar_probe: bool = True
 
     lidar_offset_m: float = 0.15        # the LIDAR (and camera) ahead of the drone's centre
     hull_radius_m: float = 0.26         # AR.Drone 2.0 with the indoor hull: 0.52 x 0.45 m

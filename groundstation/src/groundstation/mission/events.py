@@ -71,6 +71,9 @@ class DecisionResult:
     confidence: float
     reason: str = ""
     cycle: int | None = None
+    # The side the LIDAR may probe when the mission does not take ``side`` (``vision.Decision.probe_side``;
+    # "none" in logs written before the field).
+    probe_side: str = "none"
 
 
 @dataclasses.dataclass(frozen=True)

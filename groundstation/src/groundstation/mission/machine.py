@@ -367,7 +367,7 @@ class Mission:
         self.approach.decision = ev
         self.log(out, "decision", f"decision: {ev.side} (bearing {bearing} deg, "
                  f"confidence {ev.confidence:.2f}): {ev.reason}", side=ev.side, bearing_deg=ev.bearing_deg,
-                 confidence=ev.confidence)
+                 confidence=ev.confidence, probe_side=ev.probe_side)
         self.handler.on_event(self, ev, out)
 
     def _on_operator(self, command: str, reason: str, out: list) -> None:

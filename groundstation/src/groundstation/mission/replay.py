@@ -226,7 +226,8 @@ def replay(folder, *, partial: bool = False) -> ReplayReport:
         try:
             if isinstance(event, DecisionResult) and decisions:
                 d = decisions.pop(0)
-                event = DecisionResult(event.t, d.side, d.bearing_deg, float(d.confidence), d.reason, event.cycle)
+                event = DecisionResult(event.t, d.side, d.bearing_deg, float(d.confidence), d.reason, event.cycle,
+                                       d.probe_side)
             actions = mission.step(event)
         except (TypeError, ValueError, KeyError, AttributeError) as exc:
             raise GroundStationError(f"{path}:{n}: logged event ({r.get('event')}) cannot be replayed: "

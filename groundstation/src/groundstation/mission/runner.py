@@ -670,7 +670,8 @@ class Runner:
         except (GroundStationError, ValueError, OSError) as exc:
             self.log.write("error", self.now(), what="annotation", text=str(exc))
         self._results.put(DecisionResult(self.now(), decision.side, decision.bearing_deg,
-                                         float(decision.confidence), decision.reason, cycle))
+                                         float(decision.confidence), decision.reason, cycle,
+                                         getattr(decision, "probe_side", "none")))
 
     # -- outputs -------------------------------------------------------------------------------
     def _write_outputs(self) -> None:

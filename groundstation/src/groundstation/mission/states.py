@@ -34,6 +34,7 @@ class Manoeuvre:
     blocked_front_x: float | None = None  # m, the front of what blocked the lane while passing (None: nothing)
     lane_y: float | None = None      # y of the lane PASS flew (known free ahead): BACK_TO_LANE's target
     backoff_from_x: float = 0.0      # x where the back-off began
+    probe: bool = False              # the side is the LIDAR's probe, not the camera's decision
     safety_count: int = 0            # SAFETY episodes while avoiding
 
 AIRBORNE = ("FLYING", "HOVERING", "GOTO_FIX")   # navdata control states of a drone in the air
@@ -431,8 +432,14 @@ class Decide(Handler):
                 m.go(State.BACKOFF_TO_LAND, m.land_reason, out)
             return
         if d.side not in ("left", "right") or d.confidence < c.min_confidence:
-            m.land_reason = (f"decision {d.side} with confidence {d.confidence:.2f} "
-                             f"(< {c.min_confidence:.2f} or no side): not guessing into an obstacle")
+            why = f"decision {d.side} with confidence {d.confidence:.2f} (< {c.min_confidence:.2f} or no side)"
+            if c.lidar_probe and d.probe_side in ("left", "right"):
+                m.retries = 0
+                m.manoeuvre.probe = True
+                m.log(out, "probe", f"{why}: the LIDAR probes the {d.probe_side}", side=d.probe_side)
+                m.go(State.SIDESTEP, f"{why}: probe the {d.probe_side} with the LIDAR", out)
+                return
+            m.land_reason = f"{why}: not guessing into an obstacle"
             m.go(State.BACKOFF_TO_LAND, m.land_reason, out)
             return
         m.retries = 0   # the retry is per obstacle: the next one may need its own
@@ -447,6 +454,17 @@ def _safety_while_avoiding(m, msg: Safety, out) -> None:
     m.go(target, f"SAFETY at {msg.distance_cm} cm: stop forward motion, back off", out)
 
 
+def _clear_beyond_m(m) -> float:
+    """The LIDAR reads the lane clear beyond this (m): the obstacle's range plus ``clear_jump_m``; for the
+    LIDAR's probe (no side from the camera) beyond where PASS ends, so that the lane is known free past the
+    obstacle (a side obstacle behind the frontal one reads nearer and keeps the probe sliding)."""
+    c, mv = m.cfg, m.manoeuvre
+    obstacle = mv.obstacle_m or 0.0
+    if mv.probe:
+        return obstacle + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
+    return obstacle + c.clear_jump_m
+
+
 class Sidestep(Handler):
     state = State.SIDESTEP
     acts_on_safety = True
@@ -454,7 +472,8 @@ class Sidestep(Handler):
     def enter(self, m, out):
         c = m.cfg
         if m.manoeuvre.side == 0:
-            m.manoeuvre.side = 1 if m.approach.decision.side == "left" else -1
+            dec = m.approach.decision
+            m.manoeuvre.side = 1 if (dec.probe_side if m.manoeuvre.probe else dec.side) == "left" else -1
             m.manoeuvre.side_y0 = m.odo.y
             b = m.approach.decision.bearing_deg
             d = m.manoeuvre.obstacle_m or c.default_obstacle_m
@@ -467,7 +486,7 @@ class Sidestep(Handler):
             _safety_while_avoiding(m, msg, out)
         elif isinstance(msg, Distance):
             cm = m.distance_cm
-            if cm / 100.0 > (m.manoeuvre.obstacle_m or 0.0) + m.cfg.clear_jump_m or beyond_goal(m, cm / 100.0):
+            if cm / 100.0 > _clear_beyond_m(m) or beyond_goal(m, cm / 100.0):
                 if m.manoeuvre.clear_from_y is None:
                     m.manoeuvre.clear_from_y = m.odo.y
                     m.log(out, "clear", f"LIDAR clear ({cm} cm) at y = {m.odo.y:+.2f} m", y=m.odo.y,

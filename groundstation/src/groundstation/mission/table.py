@@ -144,9 +144,13 @@ TRANSITIONS = (
     _t(S.DECIDE, "tick", S.BACKOFF_RETRY, "the approach was broken (or no range at the stop, or a DISTANCE or "
        "SAFETY since TRIGGER 3 nearer than its obstacle by stop_range_tolerance_m); a retry left"),
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "the approach was broken (the same); no retry left"),
-    _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence"),
+    _t(S.DECIDE, "tick", S.SIDESTEP, "side none, or confidence under min_confidence; the vision names a probe "
+       "side (one where it saw no side obstacle) and lidar_probe: the LIDAR probes it"),
+    _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence; no probe side "
+       "(or lidar_probe off)"),
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "no decision within decide_timeout_s of TRIGGER 3"),
-    _t(S.SIDESTEP, "tick", S.PASS, "LIDAR clear for hull_radius_m + lateral_margin_m, and the decided bearing"),
+    _t(S.SIDESTEP, "tick", S.PASS, "LIDAR clear for hull_radius_m + lateral_margin_m, and the decided bearing "
+       "(a probe: clear beyond where PASS ends)"),
     _t(S.SIDESTEP, "tick", S.LAND, "farther than max_sidestep_m"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_SIDESTEP, "at most safety_limit SAFETY episodes"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_TO_LAND, "more than safety_limit SAFETY episodes"),

@@ -226,11 +226,15 @@ class FlightView:
             timings = rec.get("timings_ms") or {}
             self.decision = {"t": t, "cycle": cycle, "side": rec.get("side"), "bearing_deg": rec.get("bearing_deg"),
                              "confidence": rec.get("confidence"), "reason": rec.get("reason", ""),
+                             "probe_side": rec.get("probe_side", "none"),
                              "after_frame3_ms": timings.get("after_frame3"), "counts": rec.get("counts") or {}}
             self.decision_pose = (self.odo.x, self.odo.y, self.odo.heading_deg)
             name = "decision.png" if cycle == 1 else f"cycle{cycle}_decision.png"
+            probe = rec.get("probe_side")
+            probe = f", the LIDAR to probe the {probe}" if rec.get("side") == "none" and probe in ("left", "right") else ""
             self._picture("decision", name, f"decision: {rec.get('side')} (bearing "
-                          f"{_num(rec.get('bearing_deg'), '+.1f')} deg, confidence {_num(rec.get('confidence'), '.2f')})")
+                          f"{_num(rec.get('bearing_deg'), '+.1f')} deg, confidence {_num(rec.get('confidence'), '.2f')}"
+                          f"{probe})")
         elif kind == "header":
             self.header = {k: rec.get(k) for k in ("where", "scenario", "time_scale", "world", "config", "latency_ms",
                                                    "port", "drone_address", "program")}

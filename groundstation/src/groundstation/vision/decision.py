@@ -85,6 +85,10 @@ class Decision:
     depth_m, depth_sigma_m : ndarray, shape (N,), or None
         Depth at frame 3 of each point and its standard deviation (m; NaN for rejected points),
         from the expansion cues (free-space method).
+    probe_side : {"left", "right", "none"}
+        The side the LIDAR may probe when the mission does not take ``side`` (too little
+        confidence, or "none"): ``side`` itself, or without one the side no view saw blocked
+        (fused method, :func:`groundstation.vision.fused.choose_probe_side`); "none" otherwise.
     """
 
     side: str
@@ -104,6 +108,7 @@ class Decision:
     lateral_offset_m: float | None = None
     depth_m: np.ndarray | None = None
     depth_sigma_m: np.ndarray | None = None
+    probe_side: str = "none"
 
     def counts(self) -> dict:
         """Number of points of each label."""
@@ -118,6 +123,7 @@ class Decision:
             "lateral_offset_m": None if self.lateral_offset_m is None else round(float(self.lateral_offset_m), 3),
             "confidence": round(float(self.confidence), 3),
             "reason": self.reason,
+            "probe_side": self.probe_side,
             "detector": self.detector,
             "method": self.method,
             "image_size": [int(self.shape[1]), int(self.shape[0])],

@@ -230,3 +230,100 @@ def _geometric_choice(corridors: dict, paper_side: str, paper_basis: str):
 # Two sidesteps differ when the obstacle's reach on the two sides differs by more than this (m):
 # a drone 3 cm or more off the obstacle's centre line takes the shorter way round.
 EXTENT_MARGIN_M = 0.03
+
+
+def choose_probe_side(fusions: list, *, offset_from_line_m: float | None = None) -> tuple:
+    """The side the LIDAR may probe when the camera gives no side: one where no view saw a side obstacle.
+
+    The mission then slides that way with the LIDAR's beam on the obstacle's face and passes only
+    where the beam reads a lane clear for the hull (``SIDESTEP``): the range sensor decides what the
+    pictures could not (a free side beyond the frame's edge at the stop, a texture-less side
+    obstacle), and a side where the depth shows an obstacle of its own beside the frontal one is
+    not probed.
+
+    Parameters
+    ----------
+    fusions : list of dict
+        Each view's ``details["fusion"]`` (the frames', and the mirror image's mirrored back):
+        ``status`` (``{"left": s, "right": s}``, s as in :func:`fuse_decisions`), and optionally
+        ``side_obstacle`` (``{"left": bool, "right": bool}``: a near obstacle beyond a slit of free
+        space on that half and nothing free outward of it, ``pipeline.side_obstacles``; without it
+        a ``"blocked"`` status counts as one), ``edge_far`` and ``far_evidence`` (``{"left": n,
+        "right": n}``: free-evidence points of the far bands that reach the edge of the map on
+        that side, and of those outward of its near bands, see ``pipeline.edge_far_evidence`` and
+        ``pipeline.far_evidence``), ``near_to_edge`` (``{"left": bool, "right": bool}``,
+        ``pipeline.near_to_edge``), ``paper_side``.
+    offset_from_line_m : float, optional
+        The drone's lateral offset from its flight line (m, positive LEFT): the shorter way round
+        when the evidence ties. None: unknown.
+
+    Returns
+    -------
+    side : {"left", "right", "none"}
+        "none" when some view shows a side obstacle on each side, or when two open sides tie
+        exactly.
+    reason : str
+
+    Notes
+    -----
+    Both sides unblocked: the side with more free evidence at the edge of the view (the far wall
+    beside the obstacle, not glimpsed through a slit), then more free evidence outward of the near
+    bands, then the side where fewer views see the obstacle's near bands run on to the frame's edge
+    (``near_to_edge``), then the side the paper's branch chose in every view (``paper_side``), then
+    the side the drone is offset to. Every rule mirrors with the scene. A wrong probe is not a collision course:
+    the LIDAR's beam finds no lane where the side obstacle stands and the slide goes on past it.
+
+    Examples
+    --------
+    >>> choose_probe_side([{"status": {"left": "blocked", "right": "unknown"}}])
+    ('right', 'the left shows an obstacle beside the frontal one, the right not: probe the right')
+    """
+    if not fusions:
+        raise ValueError("fusions: expected at least one view's fusion details")
+    status = []
+    for f in fusions:
+        st = f.get("status") if isinstance(f, dict) else None
+        if not isinstance(st, dict) or set(st) != {"left", "right"}:
+            raise ValueError(f"fusions: each needs a status with keys 'left' and 'right', got {f!r}")
+        status.append(st)
+
+    def blocked(f, st, side):
+        obstacle = f.get("side_obstacle")
+        return bool(obstacle.get(side)) if isinstance(obstacle, dict) else st[side] == "blocked"
+
+    open_ = [s for s in ("left", "right") if not any(blocked(f, st, s) for f, st in zip(fusions, status))]
+    if not open_:
+        return "none", "both sides show an obstacle beside the frontal one: nothing to probe"
+    if len(open_) == 1:
+        side = open_[0]
+        return side, f"the {OTHER[side]} shows an obstacle beside the frontal one, the {side} not: probe the {side}"
+
+    def total(key, side):
+        return sum(int((f.get(key) or {}).get(side) or 0) for f in fusions)
+
+    for key, what in (("edge_far", "free evidence at the edge of the view"),
+                      ("far_evidence", "free evidence outward of the near obstacles")):
+        left, right = total(key, "left"), total(key, "right")
+        if left != right:
+            side = "left" if left > right else "right"
+            return side, f"neither side is blocked; {what}: {left} points left, {right} right: probe the {side}"
+    left, right = total("near_to_edge", "left"), total("near_to_edge", "right")
+    if left != right:
+        side = "left" if left < right else "right"
+        return side, (f"neither side is blocked and the free evidence ties; the obstacle's near bands run on to "
+                      f"the frame's edge on the {OTHER[side]} in more views ({max(left, right)} of {len(fusions)}): "
+                      f"probe the {side}")
+    papers = {f.get("paper_side") for f in fusions}
+    if len(papers) == 1 and papers <= {"left", "right"}:
+        side = papers.pop()
+        return side, (f"neither side is blocked and the free evidence ties; the paper's branch chose the {side} "
+                      f"in {'every view' if len(fusions) > 1 else 'the view'}: probe the {side}")
+    if offset_from_line_m is not None and abs(offset_from_line_m) > PROBE_OFFSET_TIE_M:
+        side = "left" if offset_from_line_m > 0 else "right"
+        return side, (f"neither side is blocked and the evidence ties; the drone is {abs(offset_from_line_m):.2f} m "
+                      f"{side} of its line: probe the {side}")
+    return "none", "neither side is blocked and the evidence ties exactly: nothing tells which side to probe"
+
+
+# An offset from the flight line smaller than this (m) is no evidence of a side (odometry drift).
+PROBE_OFFSET_TIE_M = 0.02

@@ -20,8 +20,8 @@ from .symmetric import combine, mirror_camera, mirror_decision
 from .decision import HFOV_DEG, Decision, bearing_deg
 from .depth import estimate_depths
 from .freespace import free_space_bands, point_roles
-from .fused import fuse_decisions
-from .safepath import BLOCKING_NEAR_POINTS, DRONE_WIDTH_M, choose_path, frontal_extent
+from .fused import choose_probe_side, fuse_decisions
+from .safepath import BLOCKING_NEAR_POINTS, DRONE_WIDTH_M, FRONTAL_STOP_POINTS, choose_path, frontal_extent
 from .features import detect_features, resolve_detector
 from .tracking import (apply_motion, bucket, corners, fit_motion, follow, follow_steadily, match_gain,
                        trackability)
@@ -667,9 +667,12 @@ def fuse_analyses(paper: Decision, free: Decision, *, shared_tracks: bool = Fals
                "fusion": {"paper_side": paper.side, "paper_confidence": paper.confidence,
                           "paper_basis": paper_basis(paper),
                           "free_space_side": free.side, "free_space_confidence": free.confidence,
-                          "status": status, "source": choice.source},
+                          "status": status, "source": choice.source,
+                          "edge_far": edge_far_evidence(free), "far_evidence": far_evidence(free),
+                          "side_obstacle": side_obstacles(free), "near_to_edge": near_to_edge(free)},
                "paper_reason": paper.reason, "free_space_reason": free.reason}
     side = choice.side
+    probe = side if side != "none" else choose_probe_side([details["fusion"]])[0]
     return Decision(side=side, bearing_deg=None if side == "none" else base.bearing_deg,
                     target_px=None if side == "none" else base.target_px, confidence=choice.confidence,
                     reason=f"{choice.reason} (paper: {paper.reason}; free space: {free.reason})",
@@ -678,7 +681,7 @@ def fuse_analyses(paper: Decision, free: Decision, *, shared_tracks: bool = Fals
                     notes=list(dict.fromkeys(paper.notes + free.notes)), details=details,
                     shape=paper.shape, lateral_offset_m=offset,
                     depth_m=free.depth_m if base is free else None,
-                    depth_sigma_m=free.depth_sigma_m if base is free else None)
+                    depth_sigma_m=free.depth_sigma_m if base is free else None, probe_side=probe)
 
 
 def paper_basis(paper: Decision) -> str:
@@ -688,6 +691,104 @@ def paper_basis(paper: Decision) -> str:
     source = (paper.details.get("fusion") or {}).get("source")
     chosen = seps.get("15cm" if source == "15cm" else "30cm") or {}
     return chosen.get("basis") or ""
+
+
+def _map_halves(free: Decision):
+    """The free-space map's bands on each half, from the beam outward: ``{"left": [band, ...],
+    "right": [...]}`` with each band a ``(status, free_points, near_points, nearest_m)`` tuple
+    (nearest_m None where the map has none), or None without a map. A band centred on the beam
+    belongs to neither half."""
+    fs = free.details.get("free_space")
+    if not isinstance(fs, dict) or "edges_tan" not in fs:
+        return None
+    edges = fs["edges_tan"]
+    nearest = fs.get("nearest_m") or [None] * len(fs["status"])
+    halves = {"left": [], "right": []}
+    for b, (status, n, m, z) in enumerate(zip(fs["status"], fs["free_points"], fs["near_points"], nearest)):
+        centre = 0.5 * (edges[b] + edges[b + 1])
+        if centre != 0.0:
+            halves["left" if centre > 0 else "right"].append((abs(centre), (status, int(n), int(m), z)))
+    return {side: [band for _, band in sorted(bands, key=lambda cb: cb[0])] for side, bands in halves.items()}
+
+
+def _blocks(band) -> bool:
+    """A near band is an obstacle's evidence with at least BLOCKING_NEAR_POINTS obstacle points (one
+    point alone is as likely a depth error: safepath.BLOCKING_NEAR_POINTS)."""
+    return band[0] == "near" and band[2] >= BLOCKING_NEAR_POINTS
+
+
+def edge_far_evidence(free: Decision):
+    """Free-evidence points of the far bands that reach the edge of the free-space map on its left
+    and right halves (from the outermost band inward, up to the first band that is not far), or
+    None without a map.
+
+    The far wall seen beside the obstacle out to the frame's edge is a way round that may go on
+    beyond the view; far points glimpsed through a slit between two obstacles are not: a side
+    obstacle's band, near or without features, ends the run at the edge.
+    """
+    halves = _map_halves(free)
+    if halves is None:
+        return None
+    out = {}
+    for side, bands in halves.items():
+        total = 0
+        for status, n, _, _ in reversed(bands):
+            if status != "far":
+                break
+            total += n
+        out[side] = total
+    return out
+
+
+def side_obstacles(free: Decision):
+    """Whether each half of the free-space map shows an obstacle of its own beside the frontal one:
+    a near band (at least ``BLOCKING_NEAR_POINTS`` obstacle points) beyond free space seen between
+    it and the beam (far bands with at least ``FRONTAL_STOP_POINTS`` free points in a row: the slit
+    between two boxes), or whose nearest point lies deeper than the LIDAR's range at frame 3 by more
+    than ``SIDE_DEPTH_STEP_M`` (a box standing behind the frontal one). ``{"left": bool, "right":
+    bool}``, or None without a map.
+
+    Near bands that run on from the beam at the frontal obstacle's depth to the map's edge without
+    such a gap are the frontal obstacle going on beyond the view (its end unknown, a way round
+    perhaps just past the frame's edge), not a side obstacle: the LIDAR's probe may look there.
+    """
+    halves = _map_halves(free)
+    if halves is None:
+        return None
+    lidar = free.details.get("lidar_m")
+    lidar = float(lidar[-1]) if isinstance(lidar, (list, tuple)) and lidar and lidar[-1] is not None else None
+    out = {}
+    for side, bands in halves.items():
+        found, gap, run = False, False, 0
+        for band in bands:
+            status, n, _, z = band
+            if status == "far":
+                run += n
+                gap = gap or run >= FRONTAL_STOP_POINTS
+                continue
+            run = 0
+            if _blocks(band):
+                behind = lidar is not None and z is not None and float(z) > lidar + SIDE_DEPTH_STEP_M
+                found = found or gap or behind
+        out[side] = found
+    return out
+
+
+def near_to_edge(free: Decision):
+    """Whether the near bands run on from the beam to the free-space map's edge, on its left and
+    right halves (``{"left": bool, "right": bool}``), or None without a map. Where they do, the
+    obstacle in the beam (or one beside it at its depth, with no slit seen between them) goes on
+    beyond the view; where they end within it, the way round is nearer."""
+    halves = _map_halves(free)
+    if halves is None:
+        return None
+    return {side: bool(bands) and all(status == "near" for status, _, _, _ in bands) for side, bands in halves.items()}
+
+
+# A near band whose nearest point lies this much deeper than the LIDAR's range (m) is something behind
+# the frontal obstacle's face (the side box 60 cm behind it), not the frontal obstacle itself: the
+# depth's noise at 1.2 m is about 0.1 m (docs/benchmarks/vision.md).
+SIDE_DEPTH_STEP_M = 0.3
 
 
 def far_evidence(free: Decision):
@@ -700,23 +801,14 @@ def far_evidence(free: Decision):
     it) show no such way: side-4-right-d0 #4 (clean, held-out textures) took the side box's side
     on two far points in the slit between the boxes.
     """
-    fs = free.details.get("free_space")
-    if not isinstance(fs, dict) or "edges_tan" not in fs:
+    halves = _map_halves(free)
+    if halves is None:
         return None
-    edges = fs["edges_tan"]
-    halves = {"left": [], "right": []}          # each half's bands from the centre outward
-    for b, (status, n, m) in enumerate(zip(fs["status"], fs["free_points"], fs["near_points"])):
-        centre = 0.5 * (edges[b] + edges[b + 1])
-        if centre != 0.0:
-            # a near band resting on one point is no obstacle's evidence (safepath.BLOCKING_NEAR_POINTS)
-            blocks = status == "near" and int(m) >= BLOCKING_NEAR_POINTS
-            halves["left" if centre > 0 else "right"].append((abs(centre), status, int(n), blocks))
     out = {}
     for side, bands in halves.items():
-        bands.sort()
-        near = [i for i, band in enumerate(bands) if band[3]]
+        near = [i for i, band in enumerate(bands) if _blocks(band)]
         outward = bands[near[-1] + 1:] if near else bands
-        out[side] = sum(n for _, status, n, _ in outward if status == "far")
+        out[side] = sum(n for status, n, _, _ in outward if status == "far")
     return out
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from ..checks import check_range
 from .camera import CameraModel
 from .decision import Decision
+from .fused import choose_probe_side
 from .regions import LEFT, RIGHT
 
 OTHER = {"left": "right", "right": "left", "none": "none"}
@@ -88,9 +89,13 @@ def mirror_decision(d: Decision) -> Decision:
         for key in ("paper_side", "free_space_side"):
             if key in fusion:
                 details["fusion"][key] = OTHER.get(fusion[key], fusion[key])
+        for key in ("edge_far", "far_evidence", "side_obstacle", "near_to_edge"):
+            if isinstance(fusion.get(key), dict):
+                details["fusion"][key] = {"left": fusion[key].get("right"), "right": fusion[key].get("left")}
     details["mirrored"] = True
     return dataclasses.replace(
         d, side=OTHER[d.side], bearing_deg=None if d.bearing_deg is None else -d.bearing_deg,
+        probe_side=OTHER[d.probe_side],
         target_px=None if d.target_px is None else ((w - 1) - d.target_px[0], d.target_px[1]),
         lateral_offset_m=None if d.lateral_offset_m is None else -d.lateral_offset_m,
         points=points, sections=sections, details=details)
@@ -225,11 +230,15 @@ def combine(own: Decision, mirrored: Decision, *, offset_from_line_m: float | No
         if xs:
             target = (_mean(x[0] for x in xs), _mean(x[1] for x in xs))
     details = dict(own.details)
+    probe, probe_reason = side, ""
+    if side == "none" and isinstance(_fusion(a).get("status"), dict) and isinstance(_fusion(b).get("status"), dict):
+        probe, probe_reason = choose_probe_side([_fusion(a), _fusion(b)], offset_from_line_m=offset_from_line_m)
     details["symmetric"] = {"own_side": a.side, "own_confidence": ca, "mirror_side": b.side,
                             "mirror_confidence": cb, "offset_from_line_m": offset_from_line_m,
-                            "own_reason": a.reason, "mirror_reason": b.reason}
+                            "own_reason": a.reason, "mirror_reason": b.reason, "probe_reason": probe_reason}
     return dataclasses.replace(
         own, side=side, confidence=min(1.0, max(0.0, conf)),
         bearing_deg=_mean(d.bearing_deg for d in backers) if backers else None,
         target_px=target, lateral_offset_m=_mean(d.lateral_offset_m for d in backers) if backers else None,
+        probe_side=probe,
         reason=f"{why} (frames: {a.reason} | mirror: {b.reason})", details=details)

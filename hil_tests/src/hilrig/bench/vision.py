@@ -154,7 +154,7 @@ def _approach_job(job):
         decisions[label] = d
         truth = truth_of(d.points, frames[2])
         pred = d.labels == OBSTACLE
-        res = {"side": d.side, "tp": int((truth & pred).sum()), "fp": int((~truth & pred).sum()),
+        res = {"side": d.side, "probe_side": d.probe_side, "tp": int((truth & pred).sum()), "fp": int((~truth & pred).sum()),
                "fn": int((truth & ~pred).sum()), "mirrored": None, "depth_err": None}
         if d.depth_m is not None:
             res["depth_err"] = _depth_errors(d, frames[2])
@@ -165,8 +165,9 @@ def _approach_job(job):
             from groundstation.vision.symmetric import combine, mirror_decision
 
             own, mirrored = analyzer.views
-            flipped_side = combine(mirror_decision(mirrored), mirror_decision(own)).side
-            res["mirrored"] = flipped_side == MIRROR_OF[d.side]
+            flipped = combine(mirror_decision(mirrored), mirror_decision(own))
+            flipped_side = flipped.side
+            res["mirrored"] = flipped_side == MIRROR_OF[d.side] and flipped.probe_side == MIRROR_OF[d.probe_side]
             res["mirror_side"] = flipped_side
         elif kwargs.get("method") in ("free-space", "fused"):
             # Flipped frames are the pictures of the mirror-image camera: its lens model mirrors too.
@@ -176,7 +177,7 @@ def _approach_job(job):
 
                 mirrored_extra["camera"] = mirror_camera(extra["camera"])
             flipped = analyze(*[np.ascontiguousarray(im[:, ::-1]) for im in images], **kwargs, **mirrored_extra)
-            res["mirrored"] = flipped.side == MIRROR_OF[d.side]
+            res["mirrored"] = flipped.side == MIRROR_OF[d.side] and flipped.probe_side == MIRROR_OF[d.probe_side]
             res["mirror_side"] = flipped.side
         out[label] = res
     return name, trial, condition, textures, out
@@ -218,14 +219,22 @@ def quality(trials: int, *, conditions=CONDITIONS, texture_sets=TEXTURE_SETS, ab
             st = stats.setdefault((condition, textures, label), {
                 "n": 0, "safe": 0, "unsafe": 0, "none": 0, "pref_d0": [0, 0], "pref_far": [0, 0],
                 "frontal_safe": [0, 0], "tp": 0, "fp": 0, "fn": 0, "mirrored": [0, 0], "depth_err": [],
-                "per": {}, "unsafe_cases": [], "hover_cases": [], "not_preferred_cases": [], "unmirrored_cases": []})
+                "per": {}, "unsafe_cases": [], "hover_cases": [], "not_preferred_cases": [], "unmirrored_cases": [],
+                "probe": {"free": 0, "preferred": 0, "blocked": 0, "none": 0}})
             side = r["side"]
             st["n"] += 1
             safe = side in sc.free_sides
             st["safe"] += safe
             st["none"] += side == "none"
             if side == "none":
-                st["hover_cases"].append(f"{name} #{trial}")
+                # The mission's LIDAR probe (docs/flying.md): where a hover's probe side leads.
+                probe = r.get("probe_side", "none")
+                verdict = ("none" if probe == "none" else "preferred" if probe == sc.preferred_side else
+                           "free" if probe in sc.free_sides else "blocked")
+                st["probe"][verdict] += 1
+                if verdict == "preferred":
+                    st["probe"]["free"] += 1
+                st["hover_cases"].append(f"{name} #{trial} (probe {probe}: {verdict})")
             if sc.preferred_side is not None and side != "none" and side != sc.preferred_side and safe:
                 st["not_preferred_cases"].append(f"{name} #{trial}: {side}")
             if r["mirrored"] is False:
@@ -313,9 +322,9 @@ def _rate(num, den):
 
 def quality_table(stats, condition, textures) -> str:
     lines = ["| variant | safe side | a blocked side chosen | frontal-only safe | preferred, aligned (d0) | "
-             "preferred, d60/d120 | no decision (hover) | mirrored decision | depth error (median, p90) | "
-             "obstacle precision | obstacle recall |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "preferred, d60/d120 | no decision (hover) | hover's LIDAR probe: free side / preferred / "
+             "not free / none | mirrored decision | depth error (median, p90) | obstacle precision | obstacle recall |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (c, tex, label), st in stats.items():
         if (c, tex) != (condition, textures):
             continue
@@ -323,8 +332,10 @@ def quality_table(stats, condition, textures) -> str:
         rec = st["tp"] / (st["tp"] + st["fn"]) if st["tp"] + st["fn"] else float("nan")
         err = np.asarray(st["depth_err"])
         err_text = f"{100 * np.median(err):.0f}%, {100 * np.percentile(err, 90):.0f}%" if err.size else "-"
+        pr = st["probe"]
         lines.append(f"| {label} | {_rate(st['safe'], st['n'])} | {st['unsafe']} | {_rate(*st['frontal_safe'])} | "
                      f"{_rate(*st['pref_d0'])} | {_rate(*st['pref_far'])} | {_rate(st['none'], st['n'])} | "
+                     f"{pr['free']} / {pr['preferred']} / {pr['blocked']} / {pr['none']} | "
                      f"{_rate(*st['mirrored'])} | {err_text} | {prec:.2f} | {rec:.2f} |")
     return "\n".join(lines)
 
