@@ -6,7 +6,10 @@ records the file again (``vision-same --record``, then keep these two approaches
 Two approaches of the quality benchmark (a well-textured frontal box under the real camera's
 flaws, many tracks; a side obstacle 120 cm behind on which the frames' and the mirror's views
 disagree) were fingerprinted (s6-lens; the clean one unchanged since d743774) by ``python -m hilrig.bench vision-same --record``:
-the decision and both views, every point, label, depth and number of the details. The full
+the decision and both views, every point, label, depth and number of the details. Recorded again in
+session 8 with the probe side's evidence added to the details (``fusion.side_obstacle``, ``edge_far``,
+``far_evidence``, ``near_to_edge``, ``symmetric.probe_reason``): the comparison before it found only
+these additions, every recorded number and decision the same. The full
 comparison over every scenario, clean and degraded, is in docs/benchmarks/vision.md.
 """
 
