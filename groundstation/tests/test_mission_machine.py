@@ -634,6 +634,29 @@ def test_no_or_weak_decision_probes_the_side_with_the_lidar_and_passes_where_it_
     assert s.of(Finished)[0].reason == "goal reached"
 
 
+def test_what_the_beam_reads_behind_the_obstacle_while_sliding_is_passed_too():
+    # campaign flight side-4-left-d120 t01 (session 8): the probe slid past a side box 1.2 m behind the
+    # frontal one (read at 227 cm), passed only the frontal box, and the return to the line swept the hull
+    # into the side box's flank. PASS must end past what the beam read behind the obstacle.
+    s = Script()
+    s.boot_and_fly()
+    s.approach()
+    s.feed(DecisionResult(s.t, "none", None, 0.0, "scripted", None, "left"))
+    s.until_state(State.SIDESTEP, 5)
+    s.run(1.0)
+    s.distance_cm = 227
+    x_seen = s.m.odo.x
+    s.run(1.5)
+    assert any(a.kind == "behind" for a in s.actions if isinstance(a, LogEvent))
+    s.distance_cm = 614
+    s.until_state(State.PASS, 10)
+    c = s.m.cfg
+    behind_front = x_seen + c.lidar_offset_m + 2.27
+    assert s.m.manoeuvre.pass_target_x >= behind_front + c.obstacle_depth_m + c.hull_radius_m - 0.05
+    s.until_state(State.RETURN_TO_LINE, 40)
+    assert s.m.odo.x >= behind_front + c.obstacle_depth_m + c.hull_radius_m - 0.05   # past it before turning
+
+
 def test_no_decision_and_no_probe_side_or_probe_off_lands():
     for kwargs, probe in (({}, "none"), ({"lidar_probe": False}, "left")):
         s = Script(**kwargs)

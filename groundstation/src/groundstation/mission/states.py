@@ -465,6 +465,21 @@ def _clear_beyond_m(m) -> float:
     return obstacle + c.clear_jump_m
 
 
+def _behind_the_obstacle(m, cm: int, out) -> None:
+    """SIDESTEP: a reading deeper than the obstacle by more than ``clear_jump_m / 2`` that is not clear is
+    something standing behind it (a side box 1.2 m behind the frontal one, read while the probe slides
+    past it): PASS must go past its front too, as past a lane blocked while passing, or the return to
+    the line sweeps the hull into it (campaign flight side-4-left-d120 t01 of session 8)."""
+    c, mv = m.cfg, m.manoeuvre
+    if cm / 100.0 <= (mv.obstacle_m or 0.0) + c.clear_jump_m / 2.0:
+        return
+    front = m.odo.x + c.lidar_offset_m + cm / 100.0
+    if mv.blocked_front_x is None or front > mv.blocked_front_x + 0.05:
+        m.log(out, "behind", f"{cm} cm ahead at y = {m.odo.y:+.2f} m, behind the obstacle: pass it too",
+              distance_cm=cm, y=m.odo.y, front_x=front)
+        mv.blocked_front_x = front if mv.blocked_front_x is None else max(front, mv.blocked_front_x)
+
+
 class Sidestep(Handler):
     state = State.SIDESTEP
     acts_on_safety = True
@@ -491,10 +506,12 @@ class Sidestep(Handler):
                     m.manoeuvre.clear_from_y = m.odo.y
                     m.log(out, "clear", f"LIDAR clear ({cm} cm) at y = {m.odo.y:+.2f} m", y=m.odo.y,
                           distance_cm=cm)
-            elif m.manoeuvre.clear_from_y is not None:
-                m.log(out, "blocked", f"LIDAR blocked again ({cm} cm) at y = {m.odo.y:+.2f} m",
-                      y=m.odo.y, distance_cm=cm)
-                m.manoeuvre.clear_from_y = None
+            else:
+                if m.manoeuvre.clear_from_y is not None:
+                    m.log(out, "blocked", f"LIDAR blocked again ({cm} cm) at y = {m.odo.y:+.2f} m",
+                          y=m.odo.y, distance_cm=cm)
+                    m.manoeuvre.clear_from_y = None
+                _behind_the_obstacle(m, cm, out)
 
     def on_tick(self, m, out):
         c = m.cfg

@@ -246,9 +246,9 @@ def choose_probe_side(fusions: list, *, offset_from_line_m: float | None = None)
     fusions : list of dict
         Each view's ``details["fusion"]`` (the frames', and the mirror image's mirrored back):
         ``status`` (``{"left": s, "right": s}``, s as in :func:`fuse_decisions`), and optionally
-        ``side_obstacle`` (``{"left": bool, "right": bool}``: a near obstacle beyond a slit of free
-        space on that half and nothing free outward of it, ``pipeline.side_obstacles``; without it
-        a ``"blocked"`` status counts as one), ``edge_far`` and ``far_evidence`` (``{"left": n,
+        ``side_obstacle`` (``{"left": bool, "right": bool}``: a near obstacle on that half beyond
+        a slit of free space, or deeper than the LIDAR's range, ``pipeline.side_obstacles``;
+        without it a ``"blocked"`` status counts as one), ``edge_far`` and ``far_evidence`` (``{"left": n,
         "right": n}``: free-evidence points of the far bands that reach the edge of the map on
         that side, and of those outward of its near bands, see ``pipeline.edge_far_evidence`` and
         ``pipeline.far_evidence``), ``near_to_edge`` (``{"left": bool, "right": bool}``,
@@ -266,12 +266,13 @@ def choose_probe_side(fusions: list, *, offset_from_line_m: float | None = None)
 
     Notes
     -----
-    Both sides unblocked: the side with more free evidence at the edge of the view (the far wall
-    beside the obstacle, not glimpsed through a slit), then more free evidence outward of the near
-    bands, then the side where fewer views see the obstacle's near bands run on to the frame's edge
+    Both sides open: the side with more free evidence at the edge of the view (the far wall beside
+    the obstacle, not glimpsed through a slit), then more free evidence outward of the near bands,
+    then the side where fewer views see the obstacle's near bands run on to the frame's edge
     (``near_to_edge``), then the side the paper's branch chose in every view (``paper_side``), then
-    the side the drone is offset to. Every rule mirrors with the scene. A wrong probe is not a collision course:
-    the LIDAR's beam finds no lane where the side obstacle stands and the slide goes on past it.
+    the side the drone is offset to. Every rule mirrors with the scene. A wrong probe is not a
+    collision course: the LIDAR's beam finds no lane where the side obstacle stands, and the slide
+    goes on past it.
 
     Examples
     --------
