@@ -174,6 +174,67 @@ def test_a_report_writes_the_document_of_the_flights_finished_and_flies_nothing(
     assert err.count("\n") == 1 and "no flight of this plan has finished" in err and not (root / "none.md").exists()
 
 
+def test_a_store_carries_the_finished_flights_to_another_machine(short_campaign, short_case, tmp_path, capsys):
+    """--store: the flights of one campaign folder, saved to a file, make the same document from an empty
+    folder (another machine), and are not flown again there."""
+    from hilrig.bench import campaign_store
+
+    root, _, _ = short_campaign
+    store = tmp_path / "kept" / "flights.jsonl"
+    saved = campaign_store.campaign_store_save(store, root)
+    finished = campaign.finished_results(campaign.plan([short_case], 2, seed=1), root)
+    assert saved == len(list((root / "flights").glob("*/result.json"))) and len(finished) > 0
+    assert campaign_store.campaign_store_save(store, root) == 0          # nothing new: nothing appended
+    assert all(r.get("code") for r in finished)
+    here = tmp_path / "here"
+    doc_there, doc_here = tmp_path / "there.md", tmp_path / "here.md"
+    assert campaign.main(["--cases", short_case, "--trials", "2", "--out", str(root), "--doc", str(doc_there),
+                          "--report"]) == 0
+    assert campaign.main(["--cases", short_case, "--trials", "2", "--out", str(here), "--doc", str(doc_here),
+                          "--report", "--store", str(store)]) == 0
+    assert f"{len(finished)} finished flights of this plan taken from" in capsys.readouterr().out
+    table = lambda p: [ln for ln in p.read_text().splitlines() if ln.startswith("| short-frontal")]  # noqa: E731
+    assert table(doc_here) == table(doc_there) and len(table(doc_here)) == 1
+    assert "Code flown (commit, and flights): " in doc_here.read_text()
+    assert campaign.finished_results(campaign.plan([short_case], 2, seed=1), here) == finished
+    # another plan (another seed) takes nothing from the store
+    assert campaign_store.campaign_store_restore(store, tmp_path / "other", campaign.plan([short_case], 2, seed=5)) == 0
+    # the restored flights are not flown again (each spec's result.json is there)
+    first = campaign.plan([short_case], 2, seed=1)[0]
+    kept = here / "flights" / first.id / "result.json"
+    stamp = kept.stat().st_mtime_ns
+    again = campaign.run_campaign([first], here, speed=0.5, parallel=1, progress=lambda line: None,
+                                  late_limit=1, store=store)
+    assert again == [json.loads(kept.read_text())] and kept.stat().st_mtime_ns == stamp
+
+
+def test_a_store_that_is_not_one_is_one_line(tmp_path, capsys):
+    from hilrig.bench import campaign_store
+
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"folder": "a", "result": {"spec": {}, "outcome": "landed"}}\nnot json\n')
+    with pytest.raises(campaign_store.CampaignStoreError, match="line 2 is not a stored flight"):
+        campaign_store.campaign_store_read(bad)
+    escape = tmp_path / "escape.jsonl"
+    escape.write_text('{"folder": "../x", "result": {"spec": {}, "outcome": "landed"}}\n')
+    with pytest.raises(campaign_store.CampaignStoreError, match="line 1"):
+        campaign_store.campaign_store_read(escape)
+    assert campaign.main(["--cases", "frontal-1", "--trials", "1", "--out", str(tmp_path / "o"), "--report",
+                          "--store", str(bad), "--doc", str(tmp_path / "d.md")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "line 2 is not a stored flight" in err and not (tmp_path / "d.md").exists()
+    assert campaign_store.campaign_store_read(tmp_path / "absent.jsonl") == {}
+
+
+def test_the_code_a_flight_flew_is_its_commit():
+    from hilrig.bench import campaign_store
+
+    code = campaign_store.campaign_code_version()
+    assert code == "unknown" or len(code.split("+")[0]) == 7
+    assert campaign_store.campaign_code_summary([{"code": "a"}, {"code": "b"}, {"code": "b"}, {}]) == \
+        "b (2), a (1), not recorded (1)"
+
+
 @pytest.mark.campaign_flights
 def test_ray_local_cluster_flies_the_same_flight(short_campaign, short_case, tmp_path):
     import ray

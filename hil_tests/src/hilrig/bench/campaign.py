@@ -35,6 +35,9 @@ import statistics
 import sys
 import time
 
+from .campaign_store import (CampaignStoreError, campaign_code_summary, campaign_code_version,
+                             campaign_store_restore, campaign_store_save)
+
 LATENCY_RANGE_MS = (300.0, 500.0)   # the AR.Drone 2.0's video latency varies with the link and the load
 START_LATERAL_M = 0.10              # the take-off spot, +- (one hand's placing)
 START_YAW_DEG = 3.0                 # the take-off heading, +- (by eye)
@@ -488,6 +491,7 @@ def run_flight(spec: dict, root: str, speed: float, slot: int = 0) -> dict:
         result.update({"outcome": "rig error", "reason": f"{type(exc).__name__}: {exc}", "goal_reached": False,
                        "collisions": 0, "left_room": False, "landed": False, "obstacles": [], "path": []})
     result["wall_s"] = round(time.monotonic() - t0, 1)
+    result["code"] = campaign_code_version()
     if result["outcome"] != "rig error":
         from .rigtime import describe, realtime_check
 
@@ -516,13 +520,20 @@ def finished_results(specs, root) -> list[dict]:
 
 
 def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str | None = None,
-                 progress=print, late_limit: int = RIG_LATE_TRIES) -> list[dict]:
+                 progress=print, late_limit: int = RIG_LATE_TRIES, store=None) -> list[dict]:
     """Fly every spec (at most ``parallel`` at once, each in its own slot of addresses); results in plan order.
 
     A flight flown out of real time is flown again until it has been flown ``late_limit`` times in all
-    (1: never again; a resumed campaign goes on counting)."""
+    (1: never again; a resumed campaign goes on counting). With ``store`` (a file of
+    :mod:`hilrig.bench.campaign_store`), the flights it holds are not flown again, and each finished
+    flight is added to it."""
     root = pathlib.Path(root)
     root.mkdir(parents=True, exist_ok=True)
+    if store is not None:
+        restored = campaign_store_restore(store, root, specs)
+        if restored:
+            progress(f"campaign: {restored} finished flights of this plan taken from {store}")
+        progress = _saving(progress, store, root)
     (root / "plan.json").write_text(json.dumps([dataclasses.asdict(s) for s in specs], indent=1))
     results: dict[int, dict] = {}
     pending = list(enumerate(specs))
@@ -552,6 +563,15 @@ def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str |
                     pass
         return [results[i] for i in range(len(specs))]
     return _run_local(pending, results, root, speed, parallel, progress, len(specs), late_limit)
+
+
+def _saving(progress, store, root):
+    """``progress`` that first adds every finished flight in ``root`` to ``store``."""
+    def saving(line):
+        campaign_store_save(store, root)
+        progress(line)
+
+    return saving
 
 
 def _set_aside_if_late(folder: pathlib.Path, late_limit: int) -> bool:
@@ -1024,6 +1044,9 @@ def main(argv=None) -> int:
                    help="fly nothing: write the document from the flights of this plan already in --out (a "
                         "campaign under way, or interrupted), naming how many are not flown yet")
     p.add_argument("--doc", default=None, help="where the Markdown goes (default docs/benchmarks/campaign.md)")
+    p.add_argument("--store", metavar="FILE", default=None,
+                   help="a JSON Lines file of finished flights that outlives --out (keep it in the repository): "
+                        "its flights of this plan are not flown again, each new one is added; --report reads it too")
     args = p.parse_args(argv)
     from groundstation.checks import check_positive
 
@@ -1081,6 +1104,14 @@ def main(argv=None) -> int:
         + (f" x {len(selections)} selections" if len(selections) > 1 else "")
     t0 = time.monotonic()
     planned = len(specs)
+    if args.store and args.report:
+        try:
+            restored = campaign_store_restore(args.store, out, specs)
+        except CampaignStoreError as exc:
+            print(f"campaign: {exc}", file=sys.stderr)
+            return 1
+        if restored:
+            print(f"campaign: {restored} finished flights of this plan taken from {args.store}", flush=True)
     if args.report:
         results = finished_results(specs, out)
         print(f"campaign: {dims} = {planned} flights planned, {len(results)} flown in {args.out}: the document "
@@ -1094,14 +1125,14 @@ def main(argv=None) -> int:
     try:
         if not args.report:
             results = run_campaign(specs, args.out, speed=args.speed, parallel=args.parallel, ray_address=args.ray,
-                                   late_limit=args.late_tries,
+                                   late_limit=args.late_tries, store=args.store,
                                    progress=lambda line: print(line, flush=True))
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         print(f"campaign: {signal.Signals(signum).name}: every flight under way stopped; run the same command "
               "again to resume", file=sys.stderr)
         return 128 + signum
-    except (CampaignError, OSError) as exc:
+    except (CampaignError, CampaignStoreError, OSError) as exc:
         print(f"campaign: {exc}", file=sys.stderr)
         return 1
     finally:
@@ -1147,7 +1178,8 @@ def main(argv=None) -> int:
         f"{args.parallel} in parallel"
         f"{' on Ray ' + args.ray if args.ray else ''}; this run {time.monotonic() - t0:.0f} s of wall time, the "
         f"flights {sum(r.get('wall_s', 0.0) for r in results):.0f} s together (a resumed campaign keeps its "
-        "finished flights).", "",
+        f"finished flights). Code flown (commit, and flights): {campaign_code_summary(results)}"
+        + (f"; the flights are kept in `{args.store}` (`--store`)." if args.store else "."), "",
         "Randomised per trial: the start (+-0.10 m sideways, +-3 degrees of heading), the video latency "
         "(300 to 500 ms), the simulators' noise seed, the room's light (x0.6 to x1.3), the image noise (0 to "
         "4 grey levels), the LIDAR's noise (0.5 to 2.5 cm), and on a share of the flights the degraded camera "
