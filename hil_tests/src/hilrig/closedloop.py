@@ -31,6 +31,7 @@ import tempfile
 from groundstation.clock import FlightClock
 
 from .ardrone import SimDrone
+from .ardrone.process import SimDroneProcess
 from .ardrone.testing import free_address
 from .nano import SimNano
 from .world import load_scenario
@@ -73,10 +74,14 @@ class ClosedLoop:
         The drone's loopback address (a free 127.0.6.x by default).
     nano_options, drone_options : dict
         More ``SimNano`` / ``SimDrone`` options (e.g. ``{"drop": 0.01}``, ``{"drop_rate": 0.01}``).
+    drone_process : bool
+        Run the simulated drone in a process of its own (``hilrig.ardrone.process``), as a real drone
+        shares nothing with the ground station, instead of as threads of this process (the default).
     """
 
     def __init__(self, scenario: str, *, latency_ms: float = 400.0, speed: float = 1.0, workdir=None,
-                 address: str | None = None, seed: int = 1, nano_options=None, drone_options=None):
+                 address: str | None = None, seed: int = 1, nano_options=None, drone_options=None,
+                 drone_process: bool = False):
         if not (isinstance(speed, (int, float)) and SPEED_RANGE[0] <= speed <= SPEED_RANGE[1]):
             raise ValueError(f"speed: {speed!r} is outside [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}]")
         if not (isinstance(latency_ms, (int, float)) and 0.0 <= latency_ms < 5000.0):
@@ -93,6 +98,7 @@ class ClosedLoop:
         self.seed = seed
         self.nano_options = dict(nano_options or {})
         self.drone_options = dict(drone_options or {})
+        self.drone_process = bool(drone_process)
         self.nano: SimNano | None = None
         self.drone: SimDrone | None = None
         self.lidar_port = None
@@ -124,9 +130,10 @@ class ClosedLoop:
 
                 self.key_file = save_key(self.nano.link_key, self.workdir / "link.key")
             self.address = self.address or free_address()
-            self.drone = SimDrone(address=self.address, scenario=self.scenario_name, latency_ms=self.latency_ms,
-                                  lidar_udp=self.lidar_port, speed=self.speed, log_path=str(self.drone_log),
-                                  seed=self.seed, **self.drone_options).start()
+            drone_class = SimDroneProcess if self.drone_process else SimDrone
+            self.drone = drone_class(address=self.address, scenario=self.scenario_name, latency_ms=self.latency_ms,
+                                     lidar_udp=self.lidar_port, speed=self.speed, log_path=str(self.drone_log),
+                                     seed=self.seed, **self.drone_options).start()
         except BaseException:
             self.stop()
             raise
@@ -154,9 +161,13 @@ class ClosedLoop:
     # -- ground truth ------------------------------------------------------------------------
     def truth(self) -> dict:
         """The drone's true position now (world frame) and the true LIDAR distance."""
-        s = self.drone.state
-        return {"x": round(s.x, 4), "y": round(s.y, 4), "z": round(s.z, 4),
-                "lidar_m": None if self.drone.last_lidar_m is None else round(self.drone.last_lidar_m, 4)}
+        if isinstance(self.drone, SimDroneProcess):
+            x, y, z, lidar = self.drone.pose()   # from shared memory: the runner's tick waits for nothing
+        else:
+            s = self.drone.state
+            x, y, z, lidar = s.x, s.y, s.z, self.drone.last_lidar_m
+        return {"x": round(x, 4), "y": round(y, 4), "z": round(z, 4),
+                "lidar_m": None if lidar is None else round(lidar, 4)}
 
     def world_for_picture(self) -> dict:
         """Boxes, start and goal for ``groundstation.mission.pictures.trajectory``."""
@@ -248,7 +259,8 @@ class FlightResult:
 
 def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0, config=None, on_log=None,
         max_seconds: float = 240.0, vision_options=None, nano_options=None, drone_options=None,
-        on_runner=None, on_ready=None, seed: int = 1, address: str | None = None) -> FlightResult:
+        on_runner=None, on_ready=None, seed: int = 1, address: str | None = None,
+        drone_process: bool = False) -> FlightResult:
     """Fly ``scenario`` in the rig with the ground station's runner; write the flight folder ``out_dir``.
 
     ``config``: a ``MissionConfig`` (its ``goal_m`` is set from the scenario); ``on_log(t, LogEvent)``
@@ -257,7 +269,8 @@ def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0
     command line prints its first lines there). ``seed``: both simulators' noise; ``address``: the
     drone's loopback address (a free 127.0.6.x by default). A bad argument is a ``ValueError`` (or
     ``GroundStationError``) before any folder is created; ``GroundStationError`` when the rig or
-    the ground station cannot start.
+    the ground station cannot start. ``drone_process``: the simulated drone in a process of its own
+    (:class:`ClosedLoop`).
     """
     import dataclasses
 
@@ -269,7 +282,7 @@ def fly(scenario: str, out_dir, *, latency_ms: float = 400.0, speed: float = 1.0
     clock = ScaledClock(speed)
     rig_dir = pathlib.Path(out_dir) / "rig"
     rig = ClosedLoop(scenario, latency_ms=latency_ms, speed=speed, workdir=rig_dir, seed=seed, address=address,
-                     nano_options=nano_options, drone_options=drone_options)
+                     nano_options=nano_options, drone_options=drone_options, drone_process=drone_process)
     sc = rig.scenario
     cfg = dataclasses.replace(config or MissionConfig(), goal_m=round(sc.goal - sc.start.x, 3))
     vision_options = dict(vision_options or {})

@@ -157,11 +157,12 @@ class VisionMeter:
 
 
 def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None, shots=None,
-             stop_after: float | None = None, in_thread: bool = False) -> dict:
+             stop_after: float | None = None, in_thread: bool = False, drone_process: bool = False) -> dict:
     """One flight with the dashboard served as ``groundstation fly`` serves it (its own process,
     :class:`groundstation.view.ViewProcess`); ``browser``: a Playwright browser to show it in;
     ``stop_after``: mission seconds after the decision when the flight is told to land; ``in_thread``:
-    the server on a thread of the flight's process instead (:class:`_ThreadServer`)."""
+    the server on a thread of the flight's process instead (:class:`_ThreadServer`); ``drone_process``: the
+    simulated drone in a process of its own (:class:`hilrig.closedloop.ClosedLoop`)."""
     from groundstation.view import ViewProcess
 
     from ..closedloop import fly
@@ -179,7 +180,8 @@ def fly_once(scenario: str, folder: pathlib.Path, *, speed: float, browser=None,
 
     def flight():
         try:
-            box["result"] = fly(scenario, folder, speed=speed, max_seconds=150.0, on_runner=on_runner)
+            box["result"] = fly(scenario, folder, speed=speed, max_seconds=150.0, on_runner=on_runner,
+                                drone_process=drone_process)
         except BaseException as exc:  # noqa: BLE001 - reported by the main thread
             box["error"] = exc
         finally:
@@ -410,6 +412,9 @@ def main(argv=None) -> int:
     p.add_argument("--with-thread", action="store_true",
                    help="a third flight in each group: the page open with the server on a thread of the flight's "
                         "process (how it was served before; what the own process is measured against)")
+    p.add_argument("--drone-process", action="store_true",
+                   help="the simulated drone in a process of its own, as a real drone is (default: threads of the "
+                        "flight's process, as in every rig flight)")
     args = p.parse_args(argv)
     prog = "python -m hilrig.bench dashboard: error:"
     problem = flight_arguments_problem(args)
@@ -447,7 +452,8 @@ def main(argv=None) -> int:
                     folder = pathlib.Path(tmp) / f"{cond}{i}"
                     want_shot = shots if (cond == "open" and not runs["open"]) else None
                     r = fly_once(args.scenario, folder, speed=args.speed, browser=None if cond == "closed" else browser,
-                                 shots=want_shot, stop_after=stop_after, in_thread=cond == "thread")
+                                 shots=want_shot, stop_after=stop_after, in_thread=cond == "thread",
+                                 drone_process=args.drone_process)
                     runs[cond].append(r)
                     # a flight that never got going (the rig late on a loaded machine) has no ticks
                     mean, sd, p99 = (float("nan") if v is None else v for v in _stats(r["periods_ms"]))
@@ -618,8 +624,13 @@ def main(argv=None) -> int:
         "wait for a CPU: its thread's run-queue time per time it ran (schedstat). The dashboard is served as "
         "`groundstation fly` serves it: its own process (groundstation.view.ViewProcess, nice 10), fed from the flight "
         "folder and with frames copied into shared memory on its request by a thread of the flight's process (its "
-        "CPU: the threads column). The simulated drone runs in the flight's process (as in every rig flight), in "
-        "both conditions alike.",
+        "CPU: the threads column). "
+        + ("The simulated drone runs in a process of its own (`--drone-process`: hilrig.ardrone.process, as a real "
+           "drone shares nothing with the ground station; the runner reads its true pose from shared memory), "
+           if args.drone_process else
+           "The simulated drone runs in the flight's process (as in every rig flight; `--drone-process` puts it in "
+           "its own), ")
+        + "in both conditions alike.",
         "Wall-time figures need a quiet machine: the lead re-runs this command before quoting them.",
     ]
     text = "\n".join(lines)
