@@ -116,12 +116,13 @@ def short_campaign(short_case, tmp_path_factory):
     return root, doc, status
 
 
-@pytest.mark.campaign_flights
 def test_a_short_campaign_flies_two_flights_at_once(short_campaign):
     root, doc, status = short_campaign
-    assert status == 0
     results = [json.loads(p.read_text()) for p in sorted((root / "flights").glob("*/result.json"))]
     assert len(results) == 2
+    # the command fails only when no flight judged anything: here, both flown out of real time (a loaded
+    # machine), which the assertions below still look through to what each flew
+    assert status == (1 if all(campaign.rig_late(r) for r in results) else 0)
     for r in results:
         # out of real time (a loaded machine): a rig error that judges nothing, but what it flew is kept
         outcome = r["flown_outcome"] if campaign.rig_late(r) else r["outcome"]
