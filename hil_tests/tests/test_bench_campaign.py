@@ -225,6 +225,10 @@ def test_a_store_that_is_not_one_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "line 2 is not a stored flight" in err and not (tmp_path / "d.md").exists()
     assert campaign_store.campaign_store_read(tmp_path / "absent.jsonl") == {}
+    assert campaign.main(["--cases", "frontal-1", "--trials", "1", "--out", str(tmp_path / "o"), "--report",
+                          "--store", str(tmp_path / "absent.jsonl"), "--doc", str(tmp_path / "d.md")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no such file" in err
 
 
 def test_the_code_a_flight_flew_is_its_commit():

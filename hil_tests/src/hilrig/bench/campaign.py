@@ -1105,6 +1105,10 @@ def main(argv=None) -> int:
     t0 = time.monotonic()
     planned = len(specs)
     if args.store and args.report:
+        if not pathlib.Path(args.store).is_file():
+            print(f"campaign: --store {args.store}: no such file (a report reads the flights kept there)",
+                  file=sys.stderr)
+            return 1
         try:
             restored = campaign_store_restore(args.store, out, specs)
         except CampaignStoreError as exc:
@@ -1196,12 +1200,12 @@ def main(argv=None) -> int:
         "Figures (every trial's true path over the room; blue: as asked, red: not):", "",
         *[f"![{q.stem}]({doc.stem}/{q.name})" for q in pics],
     ])
-    print(text)
     command = "python -m hilrig.bench campaign " + " ".join(argv if argv is not None else sys.argv[1:])
-    if args.doc:
+    if args.doc:   # the document first: a closed stdout (`| head`) must not lose it
         doc.write_text(f"# Benchmark: campaign\n\nCommand: `{command}`\n\n{text}\n")
     else:
         bench.record("campaign", command, text)
+    print(text)
     return 1 if all(r["outcome"] == "rig error" for r in results) else 0
 
 
