@@ -150,7 +150,7 @@ def test_a_campaign_run_again_resumes_without_flying_again(short_campaign, short
     specs = campaign.plan([short_case], 2, seed=1)
     flown = []
     results = campaign.run_campaign(specs[1:], root, speed=0.5, parallel=1, progress=flown.append, late_limit=1)
-    assert len(results) == 1 and len(flown) == 1
+    assert len(results) == 1 and flown == [f"campaign: 1 of 1 flights already finished in {root}: not flown again"]
     kept = root / "flights" / specs[1].id / "result.json"
     assert kept.stat().st_mtime_ns == stamps[kept]     # the finished flight was not flown again
 
@@ -201,7 +201,8 @@ def test_a_store_carries_the_finished_flights_to_another_machine(short_campaign,
     # another plan (another seed) takes nothing from the store
     assert campaign_store.campaign_store_restore(store, tmp_path / "other", campaign.plan([short_case], 2, seed=5)) == 0
     # the restored flights are not flown again (each spec's result.json is there)
-    first = campaign.plan([short_case], 2, seed=1)[0]
+    # (the resume test before this one may have taken a flight's result away: use one that is there)
+    first = campaign.FlightSpec(**finished[0]["spec"])
     kept = here / "flights" / first.id / "result.json"
     stamp = kept.stat().st_mtime_ns
     again = campaign.run_campaign([first], here, speed=0.5, parallel=1, progress=lambda line: None,

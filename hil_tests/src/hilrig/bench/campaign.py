@@ -539,7 +539,17 @@ def run_campaign(specs, root, *, speed: float, parallel: int, ray_address: str |
     pending = list(enumerate(specs))
     for _, spec in pending:
         _set_aside_if_late(root / "flights" / spec.id, late_limit)
-    if ray_address is not None:
+    # The finished flights are taken as they are, without a process each (a resumed table of 125
+    # flights started a hundred interpreters to read a hundred result.json files)
+    for i, spec in pending:
+        try:
+            results[i] = json.loads((root / "flights" / spec.id / "result.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+    if results:
+        progress(f"campaign: {len(results)} of {len(specs)} flights already finished in {root}: not flown again")
+    pending = [(i, spec) for i, spec in pending if i not in results]
+    if ray_address is not None and pending:
         import ray
 
         if not ray.is_initialized():
