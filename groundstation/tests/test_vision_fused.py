@@ -242,3 +242,83 @@ def test_of_two_open_sides_the_probe_takes_the_one_where_the_obstacle_ends_in_vi
           "edge_far": {"left": 0, "right": 0}, "near_to_edge": {"left": False, "right": True}, "paper_side": "right"}
     assert choose_probe_side([mf])[0] == "left"
     assert near_to_edge(types.SimpleNamespace(details={})) is None
+
+
+def test_unknown_outward_counts_the_featureless_bands_beside_the_near_obstacles():
+    from groundstation.vision.pipeline import unknown_outward
+    # side-1-left-d120 #1 (clean, held-out textures): a plain side box 1.2 m behind the frontal one
+    # on the left, three bands without a feature between the frontal's near bands and the far wall
+    status = ["far", "far", "unknown", "unknown", "unknown", "near", "near", "near",
+              "near", "near", "near", "near", "near", "near", "far", "far"]
+    near = [0, 0, 0, 0, 0, 5, 5, 10, 19, 19, 26, 13, 7, 2, 0, 0]
+    free = [6, 16, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 7, 20]
+    assert unknown_outward(_map(status, free, near)) == {"left": 3, "right": 0}
+    # unknown bands between near ones (the frontal's own plain patch) are not beside it
+    inner = ["far", "near", "unknown", "near", "near", "unknown", "near", "far"]
+    assert unknown_outward(_map(inner, [2, 0, 0, 0, 0, 0, 0, 3], [0, 4, 0, 4, 4, 0, 4, 0])) == {"left": 0, "right": 0}
+    # a half without a near band: all of its unknown bands count
+    assert unknown_outward(_map(["unknown"] * 4 + ["far"] * 4, [0] * 4 + [3] * 4)) == {"left": 4, "right": 0}
+    assert unknown_outward(types.SimpleNamespace(details={})) is None
+
+
+def test_far_depth_is_the_nearest_far_evidence_beside_the_obstacles():
+    from groundstation.vision.pipeline import far_depth
+    m = _map(["unknown", "far", "unknown", "near", "near", "near", "far", "far"], [0, 7, 0, 0, 0, 0, 6, 7],
+             [0, 0, 0, 9, 14, 4, 0, 0])
+    m.details["free_space"]["nearest_m"] = [None, 5.2, None, 1.1, 1.2, 1.2, 2.4, 2.5]
+    assert far_depth(m) == {"left": 5.2, "right": 2.4}
+    m.details["free_space"]["free_points"][1] = 0          # a far band without a free point shows nothing
+    assert far_depth(m) == {"left": None, "right": 2.4}
+    assert far_depth(types.SimpleNamespace(details={})) is None
+
+
+def test_of_two_free_sides_alike_the_one_with_fewer_featureless_bands_beside_the_obstacle_is_taken():
+    corridors = {"left": (0.925, 6.1, 0.24), "right": (-0.915, 5.7, 0.48)}
+    base = fuse_decisions("left", 0.9, "left", 1.0, st("free", "free"), paper_basis="stepped", corridors=corridors)
+    assert base.side == "left"                             # without the count: the paper's geometric side
+    c = fuse_decisions("left", 0.9, "left", 1.0, st("free", "free"), paper_basis="stepped", corridors=corridors,
+                       unknown_outward={"left": 3, "right": 0})
+    assert c.side == "right" and "without features" in c.reason
+    mirrored = {"left": (0.915, 5.7, 0.48), "right": (-0.925, 6.1, 0.24)}
+    assert fuse_decisions("right", 0.9, "right", 1.0, st("free", "free"), paper_basis="stepped", corridors=mirrored,
+                          unknown_outward={"left": 0, "right": 3}).side == "left"
+    # a clearly larger clearance still comes first (the count only separates sides alike)
+    far = {"left": (0.925, 2.4, 0.24), "right": (-0.915, 5.7, 0.48)}
+    assert fuse_decisions("left", 0.9, "left", 1.0, st("free", "free"), paper_basis="stepped", corridors=far,
+                          unknown_outward={"left": 0, "right": 3}).side == "right"
+
+
+def test_of_two_open_sides_the_probe_takes_the_deeper_far_evidence_then_fewer_featureless_bands():
+    # side-3-right-d120 #4 (clean): the side box 1.2 m behind, seen at 2.4 m on the right, the far wall
+    # at 5.2 m on the left; more free points on the right
+    f = {"status": st("unknown", "unknown"), "side_obstacle": st(False, False), "edge_far": st(0, 0),
+         "far_evidence": st(7, 13), "far_depth": st(5.2, 2.4), "near_to_edge": st(False, False), "paper_side": "right"}
+    side, why = choose_probe_side([f])
+    assert side == "left" and "deeper" in why
+    mf = {k: ({"left": v["right"], "right": v["left"]} if isinstance(v, dict) else MIRROR.get(v, v))
+          for k, v in f.items()}
+    assert choose_probe_side([mf])[0] == "right"
+    f["far_depth"] = st(5.2, 4.8)                          # within the depth's noise: the point counts decide
+    assert choose_probe_side([f])[0] == "right"
+    # no free evidence either side: the count of plain bands is no evidence for the probe (it follows the
+    # frontal box's place in the frame: side-4-left-d60 #2 and side-4-right-d60 #0 show the same counts)
+    g = {"status": st("unknown", "unknown"), "side_obstacle": st(False, False), "edge_far": st(0, 0),
+         "far_evidence": st(0, 0), "near_to_edge": st(False, False), "unknown_outward": st(2, 4),
+         "paper_side": "right"}
+    assert choose_probe_side([g])[0] == "right"            # the paper's branch
+
+
+def test_a_plain_band_between_near_ones_is_no_slit_for_near_to_edge():
+    from groundstation.vision.pipeline import near_to_edge
+    # campaign flight side-3-left-d0 t02 (session 9): one plain band between the frontal box and the side
+    # box beside it on the left, near bands on to the left edge; the right's outermost band without features
+    status = ["near", "near", "near", "near", "unknown", "near", "near", "near",
+              "near", "near", "near", "near", "near", "near", "near", "unknown"]
+    near = [26, 27, 31, 7, 0, 9, 18, 20, 25, 15, 14, 16, 11, 12, 5, 0]
+    m = _map(status, [0, 0, 0, 0, 0, 1] + [0] * 10, near)
+    assert near_to_edge(m) == {"left": True, "right": False}
+    f = {"status": st("blocked", "unknown"), "side_obstacle": st(False, False), "edge_far": st(0, 0),
+         "far_evidence": st(0, 0), "near_to_edge": near_to_edge(m), "paper_side": "left"}
+    assert choose_probe_side([f])[0] == "right"
+    status[4] = "far"                                      # far evidence between them: a slit, the run ends
+    assert near_to_edge(m)["left"] is False

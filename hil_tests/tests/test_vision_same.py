@@ -9,7 +9,9 @@ disagree) were fingerprinted (s6-lens; the clean one unchanged since d743774) by
 the decision and both views, every point, label, depth and number of the details. Recorded again in
 session 8 with the probe side's evidence added to the details (``fusion.side_obstacle``, ``edge_far``,
 ``far_evidence``, ``near_to_edge``, ``symmetric.probe_reason``): the comparison before it found only
-these additions, every recorded number and decision the same. The full
+these additions, every recorded number and decision the same. Recorded again in session 9 with the
+feature-less bands and the far depth beside the obstacle (``fusion.unknown_outward``, ``far_depth``):
+again only these additions (the two approaches' decisions do not hinge on them). The full
 comparison over every scenario, clean and degraded, is in docs/benchmarks/vision.md.
 """
 

@@ -65,7 +65,8 @@ class FusedChoice:
 
 def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, free_confidence: float,
                    status: dict, *, paper_basis: str = "", corridors: dict | None = None,
-                   paper_seen_free: bool = True, far_evidence: dict | None = None) -> FusedChoice:
+                   paper_seen_free: bool = True, far_evidence: dict | None = None,
+                   unknown_outward: dict | None = None) -> FusedChoice:
     """The paper method's side, checked against the free-space evidence of each side.
 
     Parameters
@@ -97,6 +98,11 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
         ``{"left": (offset_m, clearance_m, extent_m), "right": (...)}``: each free side's
         sidestep (m) and clearance (m) from the free-space path, and how far the frontal
         obstacle's points reach on that side (m, or None); needed to compare two free sides.
+    unknown_outward : dict, optional
+        ``{"left": n, "right": n}``: bands without features outward of the near obstacles on each
+        half (``pipeline.unknown_outward``). Of two free sides whose clearances do not differ, the
+        one with fewer is taken: a feature-less area beside the frontal obstacle is what a
+        texture-less obstacle looks like.
 
     Returns
     -------
@@ -149,7 +155,7 @@ def fuse_decisions(paper_side: str, paper_confidence: float, free_side: str, fre
                            f"the paper's {paper_side} is blocked by near depth and the {other} is "
                            f"{status[other]}: hover")
     if status[paper_side] == "free" and status[other] == "free" and corridors is not None:
-        better = _geometric_choice(corridors, paper_side, paper_basis)
+        better = _geometric_choice(corridors, paper_side, paper_basis, unknown_outward)
         if better is not None and better[0] == other:
             fo = f if free_side == other else 0.0
             return FusedChoice(other, "free-space", max(fo, 1.0 - CORRIDOR_CONFIDENCE_LOSS),
@@ -187,7 +193,7 @@ UNKNOWN_SIDES_CONFIDENCE = 0.5
 CORRIDOR_CONFIDENCE_LOSS = 0.5
 
 
-def _geometric_choice(corridors: dict, paper_side: str, paper_basis: str):
+def _geometric_choice(corridors: dict, paper_side: str, paper_basis: str, unknown_outward: dict | None = None):
     """(side, why) that the corridors of two free sides prefer over the paper's, or None."""
     try:
         (lo, lc, le), (ro, rc, re) = corridors["left"], corridors["right"]
@@ -201,6 +207,12 @@ def _geometric_choice(corridors: dict, paper_side: str, paper_basis: str):
     if abs(diff) > CLEARANCE_MARGIN:
         side = "left" if diff < 0 else "right"
         return side, f"the {side} has the larger clearance ({lc:.1f} m left, {rc:.1f} m right)"
+    if isinstance(unknown_outward, dict):
+        lu, ru = int(unknown_outward.get("left") or 0), int(unknown_outward.get("right") or 0)
+        if lu != ru:
+            side = "left" if lu < ru else "right"
+            return side, (f"the {OTHER[side]} shows more of the view beside the obstacle without features, where a "
+                          f"texture-less obstacle may stand ({lu} bands left, {ru} right): the {side}")
     if abs(lo - ro) > SIDESTEP_MARGIN_M:
         side = "left" if lo < ro else "right"
         return side, f"the {side} needs the shorter sidestep ({lo:.2f} m left, {ro:.2f} m right)"
@@ -251,7 +263,8 @@ def choose_probe_side(fusions: list, *, offset_from_line_m: float | None = None)
         without it a ``"blocked"`` status counts as one), ``edge_far`` and ``far_evidence`` (``{"left": n,
         "right": n}``: free-evidence points of the far bands that reach the edge of the map on
         that side, and of those outward of its near bands, see ``pipeline.edge_far_evidence`` and
-        ``pipeline.far_evidence``), ``near_to_edge`` (``{"left": bool, "right": bool}``,
+        ``pipeline.far_evidence``), ``far_depth`` (``{"left": m, "right": m}``: the nearest depth of
+        that far evidence, ``pipeline.far_depth``), ``near_to_edge`` (``{"left": bool, "right": bool}``,
         ``pipeline.near_to_edge``), ``paper_side``.
     offset_from_line_m : float, optional
         The drone's lateral offset from its flight line (m, positive LEFT): the shorter way round
@@ -267,10 +280,16 @@ def choose_probe_side(fusions: list, *, offset_from_line_m: float | None = None)
     Notes
     -----
     Both sides open: the side with more free evidence at the edge of the view (the far wall beside
-    the obstacle, not glimpsed through a slit), then more free evidence outward of the near bands,
-    then the side where fewer views see the obstacle's near bands run on to the frame's edge
-    (``near_to_edge``), then the side the paper's branch chose in every view (``paper_side``), then
-    the side the drone is offset to. Every rule mirrors with the scene. A wrong probe is not a
+    the obstacle, not glimpsed through a slit), then the side whose far evidence lies clearly deeper
+    (inverse depths apart by more than ``safepath.CLEARANCE_MARGIN``: the other's is a box standing
+    behind the frontal one), then more free evidence outward of the near bands, then the side where
+    fewer views see the obstacle's near bands run on to the frame's edge (``near_to_edge``), then the
+    side the paper's branch chose in every view (``paper_side``), then the side the drone is offset
+    to. (The count of feature-less bands that breaks a tie of two free sides in
+    :func:`fuse_decisions` is no evidence here: with no free evidence either side, how many plain
+    bands each side shows follows where the frontal box stands in the frame, and the benchmark's
+    side-4-left-d60 #2 and side-4-right-d60 #0 show the same counts with the side box on opposite
+    sides.) Every rule mirrors with the scene. A wrong probe is not a
     collision course: the LIDAR's beam finds no lane where the side obstacle stands, and the slide
     goes on past it.
 
@@ -302,12 +321,26 @@ def choose_probe_side(fusions: list, *, offset_from_line_m: float | None = None)
     def total(key, side):
         return sum(int((f.get(key) or {}).get(side) or 0) for f in fusions)
 
-    for key, what in (("edge_far", "free evidence at the edge of the view"),
-                      ("far_evidence", "free evidence outward of the near obstacles")):
-        left, right = total(key, "left"), total(key, "right")
-        if left != right:
-            side = "left" if left > right else "right"
-            return side, f"neither side is blocked; {what}: {left} points left, {right} right: probe the {side}"
+    def nearest(side):
+        depths = [float(z) for f in fusions for z in [(f.get("far_depth") or {}).get(side)] if z is not None]
+        return min(depths) if depths else None
+
+    left, right = total("edge_far", "left"), total("edge_far", "right")
+    if left != right:
+        side = "left" if left > right else "right"
+        return side, (f"neither side is blocked; free evidence at the edge of the view: {left} points left, {right} "
+                      f"right: probe the {side}")
+    zl, zr = nearest("left"), nearest("right")
+    if zl is not None and zr is not None and abs(1.0 / zl - 1.0 / zr) > CLEARANCE_MARGIN:
+        side = "left" if zl > zr else "right"
+        return side, (f"neither side is blocked; the free evidence beside the obstacle lies deeper on the {side} "
+                      f"({zl:.1f} m left, {zr:.1f} m right: something stands behind on the {OTHER[side]}): "
+                      f"probe the {side}")
+    left, right = total("far_evidence", "left"), total("far_evidence", "right")
+    if left != right:
+        side = "left" if left > right else "right"
+        return side, (f"neither side is blocked; free evidence outward of the near obstacles: {left} points left, "
+                      f"{right} right: probe the {side}")
     left, right = total("near_to_edge", "left"), total("near_to_edge", "right")
     if left != right:
         side = "left" if left < right else "right"

@@ -648,7 +648,8 @@ def fuse_analyses(paper: Decision, free: Decision, *, shared_tracks: bool = Fals
         corridors = {s: (sides[s]["offset_m"], sides[s]["clearance_m"], extent.get(s)) for s in ("left", "right")}
     choice = fuse_decisions(paper.side, min(1.0, paper.confidence), free.side, min(1.0, free.confidence), status,
                             paper_basis=paper_basis(paper), corridors=corridors,
-                            paper_seen_free=paper_seen_free(paper), far_evidence=far_evidence(free))
+                            paper_seen_free=paper_seen_free(paper), far_evidence=far_evidence(free),
+                            unknown_outward=unknown_outward(free))
     base = free if choice.source == "free-space" else paper
     timings = {f"paper.{k}": v for k, v in paper.timings_ms.items()}
     timings.update({f"free_space.{k}": v for k, v in free.timings_ms.items()})
@@ -669,7 +670,8 @@ def fuse_analyses(paper: Decision, free: Decision, *, shared_tracks: bool = Fals
                           "free_space_side": free.side, "free_space_confidence": free.confidence,
                           "status": status, "source": choice.source,
                           "edge_far": edge_far_evidence(free), "far_evidence": far_evidence(free),
-                          "side_obstacle": side_obstacles(free), "near_to_edge": near_to_edge(free)},
+                          "side_obstacle": side_obstacles(free), "near_to_edge": near_to_edge(free),
+                          "unknown_outward": unknown_outward(free), "far_depth": far_depth(free)},
                "paper_reason": paper.reason, "free_space_reason": free.reason}
     side = choice.side
     probe = side if side != "none" else choose_probe_side([details["fusion"]])[0]
@@ -778,11 +780,17 @@ def near_to_edge(free: Decision):
     """Whether the near bands run on from the beam to the free-space map's edge, on its left and
     right halves (``{"left": bool, "right": bool}``), or None without a map. Where they do, the
     obstacle in the beam (or one beside it at its depth, with no slit seen between them) goes on
-    beyond the view; where they end within it, the way round is nearer."""
+    beyond the view; where they end within it, the way round is nearer. A band without features
+    between two near ones is no slit seen (campaign flight side-3-left-d0 t02 of session 9: one
+    plain band between the frontal box and the side box beside it, near bands on to the left edge,
+    the right's last band without features: the probe goes right, the free side)."""
     halves = _map_halves(free)
     if halves is None:
         return None
-    return {side: bool(bands) and all(status == "near" for status, _, _, _ in bands) for side, bands in halves.items()}
+    # A band without features among them (a plain patch, or a gap where nothing far shows through)
+    # does not end the run: only far evidence shows a way between; the band at the edge must be near.
+    return {side: bool(bands) and bands[-1][0] == "near" and all(status != "far" for status, _, _, _ in bands)
+            for side, bands in halves.items()}
 
 
 # A near band whose nearest point lies this much deeper than the LIDAR's range (m) is something behind
@@ -804,11 +812,45 @@ def far_evidence(free: Decision):
     halves = _map_halves(free)
     if halves is None:
         return None
+    return {side: sum(n for status, n, _, _ in _outward(bands) if status == "far") for side, bands in halves.items()}
+
+
+def _outward(bands) -> list:
+    """The bands of one half outward of its outermost near band with at least BLOCKING_NEAR_POINTS
+    obstacle points (all of them when it has none)."""
+    near = [i for i, band in enumerate(bands) if _blocks(band)]
+    return bands[near[-1] + 1:] if near else bands
+
+
+def unknown_outward(free: Decision):
+    """Bands without features outward of the near obstacles on the left and right halves of the
+    free-space map (``{"left": n, "right": n}``), or None without a map.
+
+    A band beside the frontal obstacle where neither the far wall nor anything near shows a feature
+    is what a texture-less surface looks like: the issue's evidence of occlusion, "a feature-less
+    area framed by near edges, background features missing". It counts against its side: of two
+    free sides, the one with fewer such bands is the one seen to be open (side-1-left-d120 #1 with
+    the held-out textures took the left, three bands of a plain side box 1.2 m behind the frontal
+    one, against none on the right).
+    """
+    halves = _map_halves(free)
+    if halves is None:
+        return None
+    return {side: sum(status == "unknown" for status, _, _, _ in _outward(bands)) for side, bands in halves.items()}
+
+
+def far_depth(free: Decision):
+    """The nearest depth (m) of the far bands outward of the near obstacles on the left and right
+    halves of the free-space map (``{"left": m, "right": m}``, None on a half without any), or None
+    without a map. Far evidence a little deeper than the pass (a side box 1.2 m behind the frontal
+    one, seen at 2.4 m) is a nearer way out than the far wall at 5 m on the other side."""
+    halves = _map_halves(free)
+    if halves is None:
+        return None
     out = {}
     for side, bands in halves.items():
-        near = [i for i, band in enumerate(bands) if _blocks(band)]
-        outward = bands[near[-1] + 1:] if near else bands
-        out[side] = sum(n for status, n, _, _ in outward if status == "far")
+        depths = [float(z) for status, n, _, z in _outward(bands) if status == "far" and n and z is not None]
+        out[side] = round(min(depths), 3) if depths else None
     return out
 
 

@@ -89,7 +89,7 @@ def mirror_decision(d: Decision) -> Decision:
         for key in ("paper_side", "free_space_side"):
             if key in fusion:
                 details["fusion"][key] = OTHER.get(fusion[key], fusion[key])
-        for key in ("edge_far", "far_evidence", "side_obstacle", "near_to_edge"):
+        for key in ("edge_far", "far_evidence", "side_obstacle", "near_to_edge", "unknown_outward", "far_depth"):
             if isinstance(fusion.get(key), dict):
                 details["fusion"][key] = {"left": fusion[key].get("right"), "right": fusion[key].get("left")}
     details["mirrored"] = True
