@@ -76,7 +76,8 @@ def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
 
     order, recorded = [], {}
 
-    def fake_flight(scenario, folder, *, speed, browser=None, shots=None, stop_after=None, in_thread=False):
+    def fake_flight(scenario, folder, *, speed, browser=None, shots=None, stop_after=None, in_thread=False,
+                    drone_process=False):
         cond = "thread" if in_thread else "open" if browser is not None else "closed"
         order.append(cond)
         n = len(order)
@@ -114,7 +115,8 @@ def test_the_report_compares_medians_of_alternating_pairs(monkeypatch, capsys):
 def test_a_flight_that_never_got_going_is_reported_not_a_traceback(monkeypatch, capsys):
     import hilrig.bench
 
-    def fake_flight(scenario, folder, *, speed, browser=None, shots=None, stop_after=None, in_thread=False):
+    def fake_flight(scenario, folder, *, speed, browser=None, shots=None, stop_after=None, in_thread=False,
+                    drone_process=False):
         return {"ok": False, "outcome": "preflight failed", "wall_s": 5.0, "cpu_s": 1.0, "after_frame3_ms": [],
                 "vision": [], "reference": None, "periods_ms": [], "frames_drawn": 0, "busy_seen": 0, "server": {},
                 "server_cpu_s": None, "side_cpu_s": None, "published": 0, "video": None, "runner_wait_ms": None,
