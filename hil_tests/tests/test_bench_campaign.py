@@ -159,8 +159,11 @@ def test_a_report_writes_the_document_of_the_flights_finished_and_flies_nothing(
     root, _, _ = short_campaign
     before = sorted(p.name for p in (root / "flights").iterdir())
     doc = root / "report.md"
+    # the command fails only when every flight it reports was a rig error (both flown out of real time)
+    judged = 1 if all(campaign.rig_late(r) or r["outcome"] == "rig error"
+                      for r in campaign.finished_results(campaign.plan([short_case], 3, seed=1), root)) else 0
     assert campaign.main(["--cases", short_case, "--trials", "3", "--out", str(root), "--doc", str(doc),
-                          "--report"]) == 0
+                          "--report"]) == judged
     assert sorted(p.name for p in (root / "flights").iterdir()) == before      # nothing flown
     text = doc.read_text()
     flown = len(campaign.finished_results(campaign.plan([short_case], 3, seed=1), root))
@@ -189,10 +192,11 @@ def test_a_store_carries_the_finished_flights_to_another_machine(short_campaign,
     assert all(r.get("code") for r in finished)
     here = tmp_path / "here"
     doc_there, doc_here = tmp_path / "there.md", tmp_path / "here.md"
+    judged = 1 if all(r["outcome"] == "rig error" for r in finished) else 0   # both out of real time: 1
     assert campaign.main(["--cases", short_case, "--trials", "2", "--out", str(root), "--doc", str(doc_there),
-                          "--report"]) == 0
+                          "--report"]) == judged
     assert campaign.main(["--cases", short_case, "--trials", "2", "--out", str(here), "--doc", str(doc_here),
-                          "--report", "--store", str(store)]) == 0
+                          "--report", "--store", str(store)]) == judged
     assert f"{len(finished)} finished flights of this plan taken from" in capsys.readouterr().out
     table = lambda p: [ln for ln in p.read_text().splitlines() if ln.startswith("| short-frontal")]  # noqa: E731
     assert table(doc_here) == table(doc_there) and len(table(doc_here)) == 1
