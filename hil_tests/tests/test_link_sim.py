@@ -9,6 +9,7 @@ import time
 import pytest
 
 from groundstation import cli
+from groundstation.errors import LinkError
 from groundstation.link import LinkStatus
 from groundstation.protocol import Health, Ping, StreamDecoder
 from hilrig.nano import Profile
@@ -62,17 +63,23 @@ def test_impaired_link_accepts_no_corrupted_message(nano_flight, tmp_path, impai
     flight = nano_flight(profile=profile, uart_log=log, seed=7, **impairment)
     flight.sim.command("distance 250")  # nothing else: the profile gives the approach
     flight.sim.resume()
-    acks = 0
+    acks = unanswered = 0
     while flight.sim.time < profile.end:
-        ack = flight.link.commander.send(Ping(), timeout=0.3, retries=8).check()
+        try:
+            ack = flight.link.commander.send(Ping(), timeout=0.3, retries=8).check()
+        except LinkError:
+            # at the worst impairment about 2 % of the bytes are damaged, so a PING and its ACK are lost
+            # together some 40 % of the time; on a loaded machine 9 losses in a row happened (CI on 49f8c51)
+            unanswered += 1
+            continue
         assert ack.cmd_msgid == Ping.ID
         acks += 1
         time.sleep(0.02)
     flight.sim.pause()
     flight.settle()
     # commands got through the impaired link (how many in the 6 simulated seconds depends on the machine's
-    # load: on a busy CI machine 4 at drop=1e-2, from 8 retries of 0.3 s each)
-    assert acks >= 2
+    # load: on a busy CI machine 4 at drop=1e-2, from 8 retries of 0.3 s each), nearly always at once
+    assert acks >= 2 and unanswered <= acks, (acks, unanswered)
 
     truth = uart_truth(log)
     sent = {(m.seq, m) for m in truth}
