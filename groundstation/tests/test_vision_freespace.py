@@ -77,6 +77,44 @@ def test_depths_of_two_planes_and_an_outlier():
     assert np.all(np.isfinite(est.depth_sigma_m[est.inlier]))
 
 
+def project_from(points_xyz, camera_xyz, yaw_rad=0.0):
+    """Pixels of world points seen from ``camera_xyz`` turned by ``yaw_rad`` about the vertical."""
+    q = np.asarray(points_xyz, float) - np.asarray(camera_xyz, float)
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    x, z = c * q[:, 0] - s * q[:, 2], s * q[:, 0] + c * q[:, 2]
+    return np.c_[CX + F * x / z, CY + F * q[:, 1] / z]
+
+
+def test_a_point_that_moves_with_no_surface_is_rejected_by_its_own_motion():
+    near = plane_grid(-0.5, 0.3, -0.3, 0.3, 1.2, step=0.05)       # the frontal box's face
+    far = plane_grid(-3.0, 3.0, -0.9, 0.9, 5.0, step=0.25)        # the wall behind, to the frame's edges
+    hidden = (far[:, 0] > -0.5 * 5 / 1.2) & (far[:, 0] < 0.3 * 5 / 1.2) & (np.abs(far[:, 1]) < 0.3 * 5 / 1.2)
+    world = np.r_[near, far[~hidden]]
+    truth = np.r_[np.full(len(near), 1.2), np.full(int((~hidden).sum()), 5.0)]
+    # 30 cm forward while drifting 3 cm to the right and yawing 0.6 degree: the focus of expansion is
+    # off the centre and the rotation adds a flow of its own.
+    poses = [((-0.03, 0.0, -0.30), np.radians(0.6)), ((-0.015, 0.0, -0.15), np.radians(0.3)), ((0.0, 0.0, 0.0), 0.0)]
+    p1, p2, p3 = (project_from(world, c, yaw) for c, yaw in poses)
+    seen = (p3[:, 0] > 0) & (p3[:, 0] < 640) & (p3[:, 1] > 0) & (p3[:, 1] < 360)
+    p1, p2, p3, truth = p1[seen], p2[seen], p3[seen], truth[seen]
+    # A T-junction at the frame's right edge, where a box's silhouette crosses the wall's far edge:
+    # its x moves three times as far as the wall's, its y with the wall, and its neighbours are
+    # wall points, whose ratios give it a depth its own motion does not fit.
+    c1, c2, c3 = (project_from([[2.4, -0.62, 5.0]], c, yaw) for c, yaw in poses)
+    c1[:, 0] = c3[:, 0] - 3.0 * (c3[:, 0] - c1[:, 0])
+    c2[:, 0] = c3[:, 0] - 1.5 * (c3[:, 0] - c2[:, 0])
+    q1, q2, q3 = np.r_[p1, c1], np.r_[p2, c2], np.r_[p3, c3]
+    est = estimate_depths(q1, q2, q3, step13_m=0.30, step23_m=0.15)
+    assert not est.inlier[-1]
+    kept, rejected = est.inlier[:-1], ~est.inlier[:-1]
+    error = np.abs(est.inverse_depth[:-1] - 1.0 / truth)
+    # Those rejected are the points whose neighbours lie across the box's silhouette (a wall point
+    # beside the box took their ratios): their inverse depth was wrong, while what is kept is right.
+    assert 0 < rejected.sum() <= 0.05 * len(truth) and est.anchor["motion_rejected"] >= 1
+    assert error[rejected].min() > 0.3 and error[kept].max() < 0.2
+    np.testing.assert_allclose(np.median(est.depth_m[:len(near)][kept[:len(near)]]), 1.2, rtol=0.01)
+
+
 def test_the_lidar_anchors_the_scale_when_the_steps_are_wrong():
     face = plane_grid(-0.3, 0.3, -0.3, 0.3, 1.2, step=0.04)  # the frontal box, on the beam
     p1, p2, p3 = (project(face, -s) for s in (0.30, 0.15, 0.0))

@@ -11,7 +11,10 @@ session 8 with the probe side's evidence added to the details (``fusion.side_obs
 ``far_evidence``, ``near_to_edge``, ``symmetric.probe_reason``): the comparison before it found only
 these additions, every recorded number and decision the same. Recorded again in session 9 with the
 feature-less bands and the far depth beside the obstacle (``fusion.unknown_outward``, ``far_depth``):
-again only these additions (the two approaches' decisions do not hinge on them). The full
+again only these additions (the two approaches' decisions do not hinge on them). Recorded again in
+session 10 with the own-motion check (``depth.motion_residuals``: fewer inliers, other depths and
+sidesteps in the views, ``depth.anchor.motion_rejected`` added): both decisions and probe sides the
+same. The full
 comparison over every scenario, clean and degraded, is in docs/benchmarks/vision.md.
 """
 

@@ -43,6 +43,11 @@ ROW_WEIGHT = 3.0
 ANCHOR_TANGENT = 0.06
 ANCHOR_MIN_POINTS = 3
 ANCHOR_SCALE_LIMITS = (0.7, 1.4)
+# Own motion: a point whose displacement 1 -> 3 misses what its depth predicts by more than this many
+# robust sigmas of all the residuals, and by at least MOTION_MIN_PX, is rejected (see motion_residuals).
+MOTION_SIGMAS = 6.0
+MOTION_MIN_PX = 3.0
+MOTION_MIN_POINTS = 12
 
 
 @dataclasses.dataclass
@@ -220,6 +225,81 @@ def _unroll(reference, points):
     return np.c_[c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]] + centre
 
 
+def motion_residuals(p1, p3, rho, step_m: float, valid=None, *, horizontal: bool = False):
+    """How far each point's own displacement, frame 1 -> 3, misses what its depth predicts.
+
+    Flying ``step_m`` straight towards a scene, a point at inverse depth ``rho`` (at frame 3)
+    moves away from the focus of expansion ``e`` by ``p3 - p1 = k (p3 - e)`` with
+    ``k = s rho / (1 + s rho)``; the drone's small rotations add a shift, which a rolling
+    shutter makes vary along the rows. The focus and the rotation's first-order flow (shift, roll,
+    skew along the rows, and the quadratic terms of yaw and pitch) are fitted to all valid points
+    by iteratively reweighted least squares.
+
+    The neighbour ratios give a point the depth of the pairs it forms. A point that does not move
+    with any one surface, a T-junction where a near silhouette crosses a far edge, or a corner
+    of a box's bottom against the floor, forms pairs across depths: near the frame's edges, far
+    from the focus, their ratios are wildly wrong with a small spread (a red box's foot at 3.9 m
+    read 1.4 m +- 0.04 and blocked a free side), while its own motion, large there, shows its
+    depth does not fit it.
+
+    Parameters
+    ----------
+    p1, p3 : array_like, shape (N, 2)
+        Undistorted positions (pixels) in frames 1 and 3.
+    rho : array_like, shape (N,)
+        Inverse depth (1/m) at frame 3 from the ratios measured over ``step_m``.
+    step_m : float
+        Distance between frames 1 and 3 the ratios were converted with (m).
+    valid : array_like of bool, shape (N,), optional
+        Points to fit and judge (default: finite ``rho``).
+    horizontal : bool
+        Horizontal displacements only (a rolling shutter's pitch stretches the vertical ones).
+
+    Returns
+    -------
+    residual : ndarray, shape (N,)
+        Pixels; NaN where not judged.
+    scale : float
+        Robust sigma of the residuals (pixels); NaN with fewer than :data:`MOTION_MIN_POINTS`.
+    """
+    a = check_points(p1, "p1")
+    b = check_points(p3, "p3")
+    r = np.asarray(rho, float)
+    check_range(step_m, "step_m", 1e-4, 100.0)
+    ok = np.isfinite(r) if valid is None else (np.asarray(valid, bool) & np.isfinite(r))
+    residual = np.full(len(b), np.nan)
+    if ok.sum() < MOTION_MIN_POINTS:
+        return residual, float("nan")
+    sr = np.maximum(step_m * r[ok], 0.0)  # a contracting point within its noise is far: k = 0
+    k = sr / (1.0 + sr)
+    q, disp = b[ok], b[ok] - a[ok]
+    m = len(q)
+    # Unknowns: the focus (ex, ey), then the rotation's first-order flow about the view's centre
+    # (x, y in hundreds of pixels): a shift (a0, b0), roll and a rolling shutter's skew (a1 y,
+    # b1 y, b2 x) and the perspective terms of yaw and pitch (c1 x^2 + c2 x y, c1 x y + c2 y^2).
+    centre = 0.5 * (b[ok].min(0) + b[ok].max(0))
+    x, y = ((q - centre) / 100.0).T
+    one, zero = np.ones(m), np.zeros(m)
+    rows_x = np.c_[-k, zero, one, y, zero, zero, zero, x * x, x * y]
+    rows_y = np.c_[zero, -k, zero, zero, one, y, x, x * y, y * y]
+    rhs_x, rhs_y = disp[:, 0] - k * q[:, 0], disp[:, 1] - k * q[:, 1]
+    if horizontal:
+        design, rhs = rows_x[:, [0, 2, 3, 7, 8]], rhs_x
+    else:
+        design, rhs = np.vstack([rows_x, rows_y]), np.concatenate([rhs_x, rhs_y])
+    weight = np.ones(m)
+    scale = 1.0
+    for _ in range(6):
+        wr = weight if horizontal else np.concatenate([weight, weight])
+        sol, *_ = np.linalg.lstsq(design * wr[:, None], rhs * wr, rcond=None)
+        res = rhs - design @ sol
+        res = np.abs(res) if horizontal else np.hypot(res[:m], res[m:])
+        scale = max(1.4826 * float(np.median(res)), 0.1)
+        weight = 1.0 / np.maximum(1.0, res / (2.0 * scale))  # Huber
+    residual[ok] = res
+    return residual, scale
+
+
 def estimate_depths(p1, p2, p3, *, step13_m: float, step23_m: float, sizes1=None, sizes3=None,
                     k: int = NEIGHBOURS, lidar_m: float | None = None, tangents=None,
                     horizontal: bool = False) -> DepthEstimate:
@@ -283,7 +363,13 @@ def estimate_depths(p1, p2, p3, *, step13_m: float, step23_m: float, sizes1=None
     inlier &= ~disagree
     inlier &= rho > -OUTLIER_SIGMAS * np.where(np.isfinite(sigma), sigma, 0.0)  # contracting: a wrong match
     inlier &= rho < 1.0 / MIN_DEPTH_M
-    anchor = {"lidar_m": lidar_m, "points": 0, "measured_m": None, "scale": 1.0, "applied": False}
+    # A point whose own motion misses its depth (motion_residuals): before the anchor, while rho
+    # is still the ratios' own over step13_m.
+    residual, scale = motion_residuals(p1, p3, rho, step13_m, inlier, horizontal=horizontal)
+    astray = np.isfinite(residual) & (residual > max(MOTION_SIGMAS * scale, MOTION_MIN_PX))
+    inlier &= ~astray
+    anchor = {"lidar_m": lidar_m, "points": 0, "measured_m": None, "scale": 1.0, "applied": False,
+              "motion_rejected": int(astray.sum())}
     if lidar_m is not None and tangents is not None and n:
         t = np.asarray(tangents, float)
         on_beam = inlier & (np.abs(t[:, 0]) <= ANCHOR_TANGENT) & (np.abs(t[:, 1]) <= ANCHOR_TANGENT)
