@@ -77,3 +77,31 @@ def test_the_camera_watch_slides_clear_of_a_box_the_beam_passes_beside(off_headi
     assert "SLIDE_CLEAR" in c["states"], c["states"]
     assert c["outcome"] == "goal reached" and c["landed"]
     assert off_heading_flight.finished.success
+
+
+def _row(x, y):
+    return {"t": 0.0, "x": x, "y": y}
+
+
+def test_a_slalom_box_is_judged_the_shorter_way_round_from_where_the_drone_met_it():
+    from hilrig.closedloop import obstacle_passages
+    from hilrig.world import load_scenario
+
+    sc = load_scenario("multi-three-staggered")
+    second = sc.obstacles[1]
+    x0, x1, y0, y1 = sc.world.boxes[second.index].footprint()     # 0.2 m left of the line
+
+    def judged(y_met, y_pass):
+        approach = [_row(x, y_met) for x in (x0 - 2.0, x0 - 1.6, x0 - 1.4, x0 - 1.2)]
+        past = [_row(x, y_pass) for x in (x0 - 0.3, x0 + 0.2, x1 + 0.3)]
+        return obstacle_passages(sc, approach + past)[1]
+
+    on_line = judged(0.0, -0.7)                   # met on the line: right is shorter (0.2 against 0.6)
+    assert on_line["preferred_side"] == "right" and on_line["side_preferred"] and on_line["met_at_y_m"] == 0.0
+    assert judged(0.0, 1.0)["side_preferred"] is False
+    middle = judged(0.19, 1.0)                    # met in front of its middle: either way is as short
+    assert middle["preferred_side"] is None and middle["side_preferred"] and middle["preferred_from_line"] == "right"
+    assert judged(0.9, 1.0)["preferred_side"] == "left"        # met already left of its middle
+    # the boxes without preferred_by keep the scenario's side
+    first = obstacle_passages(sc, [_row(1.0, 0.0), _row(4.0, -0.8)])[0]
+    assert first["preferred_side"] is None and "met_at_y_m" not in first

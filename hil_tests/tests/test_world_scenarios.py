@@ -11,7 +11,7 @@ from hilrig.world import (Jitter, Pose, Scenario, approach_frames, catalogue, li
                           parse_scenario, passable_sides, render)
 from hilrig.world import cli
 from hilrig.world.paper_cases import dumps, multi_scenarios, paper_scenarios
-from hilrig.world.scenario import SCENARIO_DIR
+from hilrig.world.scenario import SCENARIO_DIR, scenario_to_json
 
 
 @pytest.fixture(scope="module")
@@ -247,6 +247,10 @@ def test_format_2_free_sides_default_to_the_geometry():
     (lambda o: [(b.update(role="fixed"), b.pop("preferred_side", None)) for b in o["boxes"]],
      "at least one box must have role"),
     (lambda o: o["boxes"][0].update(position=[9.5, 0.4, 0]), "boxes[0]: the frontal box"),
+    (lambda o: o["boxes"][0].update(preferred_by="nearest"), "boxes[0].preferred_by: \"nearest\" is not one of"),
+    (lambda o: o["boxes"][0].update(preferred_side=None, preferred_by="shorter"),
+     "boxes[0].preferred_by: needs the preferred_side"),
+    (lambda o: o["boxes"][1].update(role="side", preferred_by="shorter"), "belong to a box of role"),
 ])
 def test_bad_format_2_scenarios_name_the_problem(change, expected, tmp_path):
     obj = minimal2()
@@ -262,6 +266,9 @@ def test_the_multi_obstacle_cases(cat):
     assert gaps == [pytest.approx(3.5)]
     three = cat["multi-three-staggered"]
     assert [o.preferred_side for o in three.obstacles] == [None, "right", "left"]
+    assert [o.preferred_by for o in three.obstacles] == [None, "shorter", "shorter"]
+    again = parse_scenario(json.loads(json.dumps(scenario_to_json(three))), source="again")
+    assert again.obstacles == three.obstacles
     # each staggered box still stands across the take-off line
     for box in three.frontal_boxes:
         _, _, y0, y1 = box.footprint()

@@ -330,10 +330,19 @@ def obstacle_passages(sc, rows) -> list[dict]:
     For each: ``passed`` (the drone got beyond its back face), ``side`` ("left", "right", or None
     when it was never beside it), ``side_free`` / ``side_preferred`` against the scenario, and
     ``min_gap_m``, the smallest sideways gap between the drone's centre and the box's side while the
-    drone's x overlapped the box (hull included: 0.26 m is touching)."""
+    drone's x overlapped the box (hull included: 0.26 m is touching).
+
+    A box whose preferred side is the shorter way round (``Obstacle.preferred_by``) is judged from
+    where the drone met it (:func:`shorter_way_round`); ``preferred_side`` is then that side, or
+    None when both ways are as short, and ``preferred_from_line`` the scenario's."""
     out = []
     for o in sc.obstacles:
         x0, x1, y0, y1 = sc.world.boxes[o.index].footprint()
+        preferred = o.preferred_side
+        extra = {}
+        if o.preferred_by == "shorter":
+            preferred, met_y = shorter_way_round(rows, x0, y0, y1, default=o.preferred_side)
+            extra = {"preferred_from_line": o.preferred_side, "met_at_y_m": met_y}
         beside = [r for r in rows if x0 - 0.26 <= r["x"] <= x1 + 0.26]
         gaps = [max(y0 - r["y"], r["y"] - y1) for r in beside]
         side = None
@@ -342,11 +351,41 @@ def obstacle_passages(sc, rows) -> list[dict]:
             side = "left" if mean_y > (y0 + y1) / 2 else "right"
         passed = any(r["x"] > x1 for r in rows)
         out.append({"box": sc.world.boxes[o.index].name, "passed": passed, "side": side,
-                    "free_sides": list(o.free_sides), "preferred_side": o.preferred_side,
+                    "free_sides": list(o.free_sides), "preferred_side": preferred,
                     "side_free": side in o.free_sides if passed else None,
-                    "side_preferred": (o.preferred_side in (None, side)) if passed else None,
-                    "min_gap_m": round(min(gaps), 3) if gaps else None})
+                    "side_preferred": (preferred in (None, side)) if passed else None,
+                    "min_gap_m": round(min(gaps), 3) if gaps else None, **extra})
     return out
+
+
+# Where the drone meets a box: on coming this close to its front face (the paper's first trigger).
+MEET_DISTANCE_M = 1.5
+# Two ways round differing by less than this (m) are as short: the drone's odometry drifts by
+# centimetres and the vision's sidestep tie (safepath.SIDESTEP_MARGIN_M) is 5 cm.
+SHORTER_TIE_M = 0.1
+
+
+def shorter_way_round(rows, x_front: float, y_right: float, y_left: float, *, default: str | None):
+    """The shorter way round a box from where the drone met it, and the drone's y there.
+
+    ``rows``: the true poses (``x``, ``y``, positive left); the box spans ``y_right`` to ``y_left``.
+    The meeting point is the first pose within :data:`MEET_DISTANCE_M` of its front face. Returns
+    (side or None when the two sidesteps differ by less than :data:`SHORTER_TIE_M`, y); ``default``
+    and None when the drone never came that close.
+
+    >>> shorter_way_round([{"x": 4.0, "y": 0.19}], 5.0, -0.2, 0.6, default="right")
+    (None, 0.19)
+    >>> shorter_way_round([{"x": 4.0, "y": 0.0}], 5.0, -0.2, 0.6, default="right")
+    ('right', 0.0)
+    """
+    met = next((r for r in rows if r["x"] >= x_front - MEET_DISTANCE_M), None)
+    if met is None:
+        return default, None
+    y = float(met["y"])
+    left, right = y_left - y, y - y_right
+    if abs(left - right) < SHORTER_TIE_M:
+        return None, round(y, 3)
+    return ("left" if left < right else "right"), round(y, 3)
 
 
 HULL_HALF_WIDTH_M = 0.26   # the AR.Drone 2.0 with its indoor hull, 0.52 m across

@@ -114,9 +114,11 @@ MULTI_SPACING_M = 3.5
 LONG_ROOM, LONG_GOAL_X = "hangar-long", 12.8
 
 
-def _frontal(kind: int, name: str, x_front: float, y_centre: float, preferred=None) -> dict:
+def _frontal(kind: int, name: str, x_front: float, y_centre: float, preferred=None, preferred_by=None) -> dict:
     box = _box(kind, name, "frontal", x_front, y_centre)
     box["preferred_side"] = preferred
+    if preferred_by:
+        box["preferred_by"] = preferred_by
     return box
 
 
@@ -145,15 +147,17 @@ def multi_scenarios() -> dict:
                         "the front wall 0.7 m past the goal line."),
         "paper": "section 6, question 4 (multiple obstacles); issue 15", "room": "hangar",
         "boxes": boxes, "start": START, "goal_x": MULTI_GOAL_X}
-    # staggered: each box still covers the centre line, shifted 0.2 m to one side, so the shorter
-    # way round (the preferred side) is the other one
+    # staggered: each box still covers the centre line, shifted 0.2 m to one side, so from the line
+    # the shorter way round (the preferred side) is the other one; judged from where the drone
+    # meets the box ("preferred_by": the return to the line after the last one may not be over)
     boxes = _fill_free_sides([_frontal(1, "first", 3.0, 0.0),
-                              _frontal(2, "second", 3.0 + MULTI_SPACING_M, 0.2, "right"),
-                              _frontal(1, "third", 3.0 + 2 * MULTI_SPACING_M, -0.15, "left")])
+                              _frontal(2, "second", 3.0 + MULTI_SPACING_M, 0.2, "right", "shorter"),
+                              _frontal(1, "third", 3.0 + 2 * MULTI_SPACING_M, -0.15, "left", "shorter")])
     out["multi-three-staggered"] = {
         "format": MULTI_FORMAT, "name": "multi-three-staggered",
         "description": ("Three frontal obstacles 3.5 m apart in a 14 m room, the second shifted 0.2 m to the left, "
-                        "the third 0.15 m to the right: a slalom; the preferred side is the shorter way round."),
+                        "the third 0.15 m to the right: a slalom; the preferred side is the shorter way round from where "
+                        "the drone meets each box."),
         "paper": "section 6, question 4 (multiple obstacles)", "room": LONG_ROOM,
         "boxes": boxes, "start": START, "goal_x": LONG_GOAL_X}
     # a barrier across the room with 0.3 m gaps either side of the frontal box: narrower than the

@@ -34,16 +34,24 @@ SIDES = ("left", "right")
 # in behind it.
 LANE_WIDTH_M = 0.75
 LANE_MARGIN_M = 0.5
+# Box key "preferred_by" (format 2): how the preferred side is judged (see Obstacle).
+PREFERRED_BY = ("shorter",)
 
 
 @dataclass(frozen=True)
 class Obstacle:
     """One frontal obstacle along the way: the box index, its preferred side ("left", "right" or
-    None) and the sides where a path past it exists."""
+    None) and the sides where a path past it exists.
+
+    preferred_by: None, or "shorter" (format 2): the preferred side is the shorter way round from
+    where the drone meets the box (``closedloop.obstacle_passages``), which from the flight line
+    is ``preferred_side``. A slalom's: the drone meets the next box wherever its return to the line
+    got to, and from there the other way round may be as short or shorter."""
 
     index: int
     preferred_side: str | None = None
     free_sides: tuple = SIDES
+    preferred_by: str | None = None
 
 
 @dataclass(frozen=True)
@@ -230,15 +238,19 @@ def parse_scenario(obj, *, source: str = "<dict>", base_dir=None, path=None) -> 
     if not isinstance(obj["boxes"], list) or not obj["boxes"]:
         where.fail("boxes", "expected a non-empty list of boxes")
     boxes, roles = [], []
-    box_keys = ("name", "role", "yaw_deg") + (("preferred_side", "free_sides") if version == 2 else ())
+    box_keys = ("name", "role", "yaw_deg") + (("preferred_side", "free_sides", "preferred_by") if version == 2 else ())
     for i, b in enumerate(obj["boxes"]):
         p = f"boxes[{i}]"
         _expect_keys(where, p, b, ("position", "size", "surface"), box_keys)
         role = b.get("role", "other")
         if role not in ROLES:
             where.fail(f"{p}.role", f"{json.dumps(role)} is not one of {', '.join(ROLES)}")
-        if role != "frontal" and ("preferred_side" in b or "free_sides" in b):
-            where.fail(p, "preferred_side and free_sides belong to a box of role \"frontal\"")
+        if role != "frontal" and ("preferred_side" in b or "free_sides" in b or "preferred_by" in b):
+            where.fail(p, "preferred_side, free_sides and preferred_by belong to a box of role \"frontal\"")
+        if b.get("preferred_by") not in (None, *PREFERRED_BY):
+            where.fail(f"{p}.preferred_by", f"{json.dumps(b['preferred_by'])} is not one of {', '.join(PREFERRED_BY)}, null")
+        if b.get("preferred_by") is not None and b.get("preferred_side") is None:
+            where.fail(f"{p}.preferred_by", "needs the preferred_side seen from the flight line")
         bname = b.get("name", f"box{i}")
         if not isinstance(bname, str):
             where.fail(f"{p}.name", "expected a string")
@@ -283,7 +295,7 @@ def parse_scenario(obj, *, source: str = "<dict>", base_dir=None, path=None) -> 
             preferred, free = _parse_sides(where, "", obj, SIDES)
         else:   # the default of format 2: the geometry says which sides are free
             preferred, free = _parse_sides(where, f"boxes[{i}].", obj["boxes"][i], passable_sides(world, i))
-        obstacles.append(Obstacle(i, preferred, free))
+        obstacles.append(Obstacle(i, preferred, free, obj["boxes"][i].get("preferred_by") if version == 2 else None))
     for key in ("description", "paper"):
         if not isinstance(obj.get(key, ""), str):
             where.fail(key, "expected a string")
@@ -345,6 +357,8 @@ def scenario_to_json(s: Scenario) -> dict:
         if i in by_index:
             b["preferred_side"] = by_index[i].preferred_side
             b["free_sides"] = list(by_index[i].free_sides)
+            if by_index[i].preferred_by:
+                b["preferred_by"] = by_index[i].preferred_by
         boxes.append(b)
     start = dataclasses.asdict(s.start)
     return {"format": FORMAT_VERSION, "name": s.name, "description": s.description, "paper": s.paper,
