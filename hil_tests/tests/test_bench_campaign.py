@@ -679,3 +679,13 @@ def test_a_flight_out_of_real_time_is_set_aside_until_flown_late_tries_times(tmp
     (fine / "result.json").write_text(json.dumps({"outcome": "goal reached", "rig_realtime": {"realtime": True}}))
     assert not campaign._set_aside_if_late(fine, 3)
     assert "3 flights fell out of real time" in campaign.late_summary(tmp_path, [late])
+
+
+def test_the_preferred_side_line_counts_the_obstacles_passed_that_have_one():
+    def ob(preferred, ok, passed=True):
+        return {"preferred_side": preferred, "side_preferred": ok if passed else None, "passed": passed}
+
+    results = [{"obstacles": [ob(None, True), ob("left", True), ob("right", False)]},
+               {"obstacles": [ob("left", True), ob("right", None, passed=False)]}]
+    assert campaign.preferred_line(results) == "2 of 3 obstacles passed on their preferred side"
+    assert campaign.preferred_line([{"obstacles": [ob(None, True)]}]) == "no preferred sides"

@@ -865,6 +865,12 @@ def table(results) -> str:
     return "\n".join(lines)
 
 
+def preferred_line(results) -> str:
+    """'P of N obstacles passed on their preferred side' over ``results`` (those passed that have one)."""
+    pref = [o["side_preferred"] for r in results for o in r["obstacles"] if o.get("preferred_side") and o["passed"]]
+    return f"{sum(pref)} of {len(pref)} obstacles passed on their preferred side" if pref else "no preferred sides"
+
+
 def _med(values, fmt="%.1f") -> str:
     return fmt % statistics.median(values) if values else "-"
 
@@ -1198,11 +1204,13 @@ def main(argv=None) -> int:
         "(300 to 500 ms), the simulators' noise seed, the room's light (x0.6 to x1.3), the image noise (0 to "
         "4 grey levels), the LIDAR's noise (0.5 to 2.5 cm), and on a share of the flights the degraded camera "
         f"(CameraFlaws, strengths drawn, one pose per row band in real time). {look_table(results)} 'as asked': the goal reached with no collision on a "
-        "free side of every obstacle, or, where no side is free, landed before it untouched. 'newest frame': "
+        "free side of every obstacle, or, where no side is free, landed before it untouched. 'preferred side': "
+        "the obstacles passed on their preferred side, of those passed that have one (a slalom box's is the "
+        "shorter way round from where the drone met it, none where both ways are within 0.1 m). 'newest frame': "
         "the true distance of the frame the paper's selection would have analysed (the newest at the "
         "trigger), from the same flights.", "",
         table(results), *by_speed, *faulted, "",
-        f"{flights_ok} of {len(_flown(results))} flights as asked; "
+        f"{flights_ok} of {len(_flown(results))} flights as asked; {preferred_line(_flown(results))}; "
         f"{sum(r['collisions'] for r in _flown(results))} collisions; "
         f"{sum(bool(r.get('left_room')) for r in _flown(results))} left the room; "
         f"{len(results) - len(_flown(results))} rig errors apart (the rig could not start, was stopped, or fell "
