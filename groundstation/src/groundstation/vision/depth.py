@@ -291,7 +291,11 @@ def motion_residuals(p1, p3, rho, step_m: float, valid=None, *, horizontal: bool
     scale = 1.0
     for _ in range(6):
         wr = weight if horizontal else np.concatenate([weight, weight])
-        sol, *_ = np.linalg.lstsq(design * wr[:, None], rhs * wr, rcond=None)
+        # The normal equations (9 x 9, coordinates in hundreds of pixels), solved by least squares so
+        # that a singular system (every point at one depth: focus and shift alike) takes the
+        # minimum-norm solution: a tenth of the time of lstsq on the 2 x 1500 rows.
+        wd = design * (wr * wr)[:, None]
+        sol, *_ = np.linalg.lstsq(design.T @ wd, wd.T @ rhs, rcond=1e-12)
         res = rhs - design @ sol
         res = np.abs(res) if horizontal else np.hypot(res[:m], res[m:])
         scale = max(1.4826 * float(np.median(res)), 0.1)
