@@ -10,7 +10,9 @@ and the noise is Gaussian in rho, not in Z. Each point gets three estimates of r
 * its keypoint scale change 1 -> 3 (noisy, weighted accordingly),
 
 combined by inverse variance. A point whose 15 and 30 cm estimates disagree beyond their
-uncertainty, or that contracts, or that would be nearer than 20 cm, is an outlier (a wrong match).
+uncertainty, or that contracts, or that would be nearer than 20 cm, is an outlier (a wrong match);
+so is a point whose own displacement does not fit its depth (:func:`motion_residuals`: a
+T-junction at a silhouette, whose neighbours lie at other depths).
 The neighbour ratios are invariant to the drone's small yaw, pitch and roll between frames (a
 shift and an in-plane rotation of the picture), which a per-point radial cue is not.
 
