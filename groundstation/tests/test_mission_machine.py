@@ -741,6 +741,57 @@ def test_blocked_lane_while_passing_sidesteps_more():
     assert s.m.odo.y < y_pass - (s.m.cfg.hull_radius_m + s.m.cfg.lateral_margin_m) + 0.05
 
 
+def test_the_beam_sweeps_the_hulls_outer_half_beyond_the_lane_before_passing():
+    # example-cluttered: the lane found 0.98 m to the left, a plain pole stood 0.1 m beyond it (out of the
+    # camera's view at the stop), the beam never on it: PASS flew the hull into it. The sidestep must slide
+    # on over the hull's outer half, read the pole there, and find the lane beyond it.
+    s = Script()
+    s.boot_and_fly()
+    s.approach_and_decide("left", 0.9, 10.0)
+    s.until_state(State.SIDESTEP, 5)
+    c = s.m.cfg
+    s.distance_cm = 605
+    s.run_until(lambda: s.m.manoeuvre.pass_y is not None, 10)
+    first_lane = s.m.manoeuvre.pass_y
+    assert s.m.state == State.SIDESTEP                   # the lane is found, but not yet passed
+    s.run_until(lambda: s.m.odo.y > first_lane + 0.12, 5)
+    s.distance_cm = 96                                   # the pole, beyond the lane found
+    pole_y = s.m.odo.y
+    s.run(0.3)
+    assert s.m.state == State.SIDESTEP and s.m.manoeuvre.pass_y is None
+    assert any(a.kind == "blocked" and "beyond the lane found" in a.text for a in s.actions if isinstance(a, LogEvent))
+    s.run_until(lambda: s.m.odo.y > pole_y + 0.12, 5)
+    s.distance_cm = 605                                  # past the pole
+    clear_y = s.m.odo.y
+    s.until_state(State.PASS, 20)
+    lane = s.m.manoeuvre.pass_y
+    assert lane >= clear_y + c.hull_radius_m + c.lateral_margin_m - 0.03
+    assert s.m.odo.y >= lane + c.hull_radius_m + c.lane_sweep_margin_m - 0.03   # its outer half swept too
+    s.until_state(State.RETURN_TO_LINE, 40)
+    assert s.m.odo.y == pytest.approx(lane, abs=0.05)    # PASS flew back over to the lane found
+    assert lane - c.hull_radius_m > pole_y + 0.1
+
+
+def test_what_the_beam_reads_short_of_the_pass_end_while_passing_sidesteps_more():
+    # in example-cluttered the pole read 96 cm ahead while passing, over pass_stop_m (0.9 m): PASS flew on.
+    s = Script()
+    s.boot_and_fly()
+    s.approach_and_decide("right", 0.9, -10.0)
+    s.until_state(State.SIDESTEP, 5)
+    s.distance_cm = 480
+    s.until_state(State.PASS, 10)
+    s.run(0.3)
+    s.distance_cm = 150                                  # short of the pass's end, over pass_stop_m
+    s.run(0.2)
+    assert s.m.state == State.SIDESTEP
+    s.distance_cm = 480
+    s.until_state(State.PASS, 10)
+    s.run_until(lambda: s.m.odo.x > s.m.manoeuvre.pass_target_x - 0.5, 20)
+    s.distance_cm = 200                                  # the next obstacle, well past the pass's end + the hull
+    s.run(0.3)
+    assert s.m.state == State.PASS
+
+
 def test_an_obstacle_that_blocks_the_lane_while_passing_is_passed_too():
     # side-1-left-d120 in the campaign: round the frontal box, the side box 1.2 m behind it blocks the
     # lane; after the second sidestep, PASS must go past that box, not end where the first one ended

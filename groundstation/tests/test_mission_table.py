@@ -107,7 +107,7 @@ REACH = {
     S.SIDESTEP: _sidestep,
     S.PASS: _pass,
     S.RETURN_TO_LINE: _return,
-    S.BACK_TO_LANE: lambda s: (_return(s), setattr(s, "distance_cm", 120), s.run(0.1)),
+    S.BACK_TO_LANE: lambda s: (_return(s), setattr(s, "distance_cm", 120), s.until_state(S.BACK_TO_LANE, 1)),
     S.BACKOFF_SIDESTEP: lambda s: (_sidestep(s), _safety(s)),
     S.BACKOFF_RETRY: _retry,
     S.BACKOFF_TO_LAND: lambda s: (_decide(s), s.feed(DecisionResult(s.t, "none", None, 0.0, "no", cycle=s.m.cycle)),
@@ -286,8 +286,8 @@ SCENARIOS = {
                         s.step()), "probe the left with the LIDAR"),
     ("tick", S.BACKOFF_TO_LAND, "no decision within decide_timeout_s of TRIGGER 3"):
         ({"decide_timeout_s": 2.0}, _until(S.BACKOFF_TO_LAND, 5), "no decision in time"),
-    ("tick", S.PASS, "LIDAR clear for hull_radius_m + lateral_margin_m, and the decided bearing (a probe: clear "
-                     "beyond where PASS ends)"):
+    ("tick", S.PASS, "the beam read the lane clear (nothing short of the pass's end) for hull_radius_m + "
+                     "lateral_margin_m, the decided bearing reached, then hull_radius_m + lane_sweep_margin_m beyond it"):
         ({}, lambda s: (setattr(s, "distance_cm", 480), s.until_state(S.PASS, 10)), "lane clear"),
     ("tick", S.LAND, "farther than max_sidestep_m"):
         ({"max_sidestep_m": 0.5}, _until(S.LAND, 10), "no clear lane within 0.5 m to the side"),
@@ -308,8 +308,9 @@ SCENARIOS = {
     ("SAFETY", S.BACK_TO_LANE, "SAFETY while returning"): ({}, _safety, "SAFETY at 55 cm"),
     ("tick", S.REARM, "back in the lane PASS flew (known free ahead): re-arm there"):
         ({}, _until(S.REARM, 20), "back in the lane"),
-    ("DISTANCE", S.SIDESTEP, "something under pass_stop_m ahead, before the goal line"):
-        ({}, lambda s: (setattr(s, "distance_cm", 80), s.run(0.2)), "lane ahead blocked at 80 cm"),
+    ("DISTANCE", S.SIDESTEP, "something under pass_stop_m ahead, or short of the pass's end with the beam within "
+                             "the hull's width of the lane, before the goal line"):
+        ({}, lambda s: (setattr(s, "distance_cm", 150), s.run(0.2)), "lane ahead blocked at 150 cm"),
     ("tick", S.SIDESTEP, "backoff_m flown back, no SAFETY for safety_clear_s"):
         ({}, _until(S.SIDESTEP, 10), "sidestep more"),
     ("tick", S.LAND, "backoff_m flown back, no SAFETY for safety_clear_s"):

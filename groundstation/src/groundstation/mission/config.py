@@ -97,7 +97,14 @@ class MissionConfig:
     lidar_offset_m: float = 0.15        # the LIDAR (and camera) ahead of the drone's centre
     hull_radius_m: float = 0.26         # AR.Drone 2.0 with the indoor hull: 0.52 x 0.45 m
     lateral_margin_m: float = 0.25      # beyond the hull, between it and the obstacle's edge
-    clear_jump_m: float = 0.5           # LIDAR "clear": reads this much beyond the obstacle
+    # The lane found, SIDESTEP slides on by the hull's half-width and this, the beam on what stands in the
+    # hull's outer half (the beam is a line: a pole there is never read from the lane), then PASS flies
+    # back to the lane while going forward.
+    lane_sweep_margin_m: float = 0.10
+    # The beam reads the lane "clear" when what it hits lies beyond where PASS will end plus the hull and
+    # the margin (states._in_the_lane); a reading in the lane deeper than the front passed so far by more
+    # than half this is something standing behind it, to be passed too.
+    clear_jump_m: float = 0.5
     max_sidestep_m: float = 2.5         # farther sideways than this: give up and land
     obstacle_depth_m: float = 0.8       # assumed depth of an obstacle to fly past (the LIDAR cannot see it)
     pass_stop_m: float = 0.9            # while passing, something this close ahead: stop, sidestep more
@@ -243,6 +250,7 @@ class MissionConfig:
         check_range(self.watch_confirmations, "watch_confirmations", 1, 10)
         check_range(self.watch_lidar_factor, "watch_lidar_factor", 1.0, 5.0)
         check_range(self.watch_margin_m, "watch_margin_m", 0.0, 1.0)
+        check_range(self.lane_sweep_margin_m, "lane_sweep_margin_m", 0.0, 1.0)
         check_range(self.watch_step_m, "watch_step_m", 0.08, 1.0)   # vision.watch needs 15 cm over three frames
         check_range(self.watch_steady_fraction, "watch_steady_fraction", 0.01, 1.0)
         if self.frame_selection not in FRAME_SELECTIONS:

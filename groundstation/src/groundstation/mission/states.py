@@ -30,6 +30,7 @@ class Manoeuvre:
     side_y0: float = 0.0             # y where the sidestep began
     min_offset: float = 0.0          # sideways at least this far (the decided bearing at the obstacle)
     clear_from_y: float | None = None   # y where the LIDAR first read clear in this sidestep
+    pass_y: float | None = None      # y of the lane found (None: not yet); the beam then sweeps beyond it
     pass_target_x: float | None = None  # PASS ends here
     blocked_front_x: float | None = None  # m, the front of what blocked the lane while passing (None: nothing)
     lane_y: float | None = None      # y of the lane PASS flew (known free ahead): BACK_TO_LANE's target
@@ -454,26 +455,43 @@ def _safety_while_avoiding(m, msg: Safety, out) -> None:
     m.go(target, f"SAFETY at {msg.distance_cm} cm: stop forward motion, back off", out)
 
 
-def _clear_beyond_m(m) -> float:
-    """The LIDAR reads the lane clear beyond this (m): the obstacle's range plus ``clear_jump_m``; for the
-    LIDAR's probe (no side from the camera) beyond where PASS ends, so that the lane is known free past the
-    obstacle (a side obstacle behind the frontal one reads nearer and keeps the probe sliding)."""
+def _pass_end_x(m) -> float:
+    """Where PASS ends (m along the path): past the front of everything the beam has read in the lane
+    (the obstacle of the stop, and what stood behind it or blocked the lane while passing), by an
+    obstacle's assumed depth, the hull and the margin."""
     c, mv = m.cfg, m.manoeuvre
-    obstacle = mv.obstacle_m or 0.0
-    if mv.probe:
-        return obstacle + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
-    return obstacle + c.clear_jump_m
+    front = mv.stop_x + c.lidar_offset_m + (mv.obstacle_m or c.default_obstacle_m)
+    if mv.blocked_front_x is not None:
+        front = max(front, mv.blocked_front_x)
+    return front + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
+
+
+def _hit_x(m, cm: int) -> float:
+    """Where (m along the path) the beam's reading ``cm`` puts what it hit."""
+    return m.odo.x + m.cfg.lidar_offset_m + cm / 100.0
+
+
+def _in_the_lane(m, cm: int) -> bool:
+    """Whether what the beam reads ``cm`` ahead stands in the lane the avoidance will fly: short of where
+    PASS ends plus the hull and the margin (the hull's front must stop clear of it), and before the goal.
+    The same rule for the camera's side and the LIDAR's probe: "clear" is judged by where the reading puts
+    the object, not by how far it is from the stop (after a pass blocked further on, the stop's range
+    says nothing)."""
+    c = m.cfg
+    if beyond_goal(m, cm / 100.0):
+        return False
+    return _hit_x(m, cm) < _pass_end_x(m) + c.hull_radius_m + c.lateral_margin_m
 
 
 def _behind_the_obstacle(m, cm: int, out) -> None:
-    """SIDESTEP: a reading deeper than the obstacle by more than ``clear_jump_m / 2`` that is not clear is
-    something standing behind it (a side box 1.2 m behind the frontal one, read while the probe slides
-    past it): PASS must go past its front too, as past a lane blocked while passing, or the return to
-    the line sweeps the hull into it (campaign flight side-4-left-d120 t01 of session 8)."""
+    """SIDESTEP: a reading in the lane that puts its object deeper than the obstacle's front by more than
+    ``clear_jump_m / 2`` is something standing behind it (a side box 1.2 m behind the frontal one, read
+    while sliding past it): PASS must go past its front too, or the return to the line sweeps the hull
+    into it (campaign flight side-4-left-d120 t01 of session 8)."""
     c, mv = m.cfg, m.manoeuvre
-    if cm / 100.0 <= (mv.obstacle_m or 0.0) + c.clear_jump_m / 2.0:
+    front = _hit_x(m, cm)
+    if front <= mv.stop_x + c.lidar_offset_m + (mv.obstacle_m or c.default_obstacle_m) + c.clear_jump_m / 2.0:
         return
-    front = m.odo.x + c.lidar_offset_m + cm / 100.0
     if mv.blocked_front_x is None or front > mv.blocked_front_x + 0.05:
         m.log(out, "behind", f"{cm} cm ahead at y = {m.odo.y:+.2f} m, behind the obstacle: pass it too",
               distance_cm=cm, y=m.odo.y, front_x=front)
@@ -481,6 +499,13 @@ def _behind_the_obstacle(m, cm: int, out) -> None:
 
 
 class Sidestep(Handler):
+    """Sideways with the beam on the obstacle until it reads the lane clear (:func:`_in_the_lane`) for the
+    hull's half-width and the margin (the lane found: ``pass_y``), then on past that lane by the hull's
+    half-width and ``lane_sweep_margin_m``: the beam is a line, the hull 52 cm wide, and what stands in
+    the hull's outer half is only read so (a plain pole 0.1 m beyond the beam, invisible to the camera
+    at the stop, was hit in example-cluttered). Anything read in the lane on the way starts the search
+    again from there. PASS then flies back to ``pass_y`` while going forward."""
+
     state = State.SIDESTEP
     acts_on_safety = True
 
@@ -494,82 +519,99 @@ class Sidestep(Handler):
             d = m.manoeuvre.obstacle_m or c.default_obstacle_m
             m.manoeuvre.min_offset = min(c.max_sidestep_m, abs(d * math.tan(math.radians(b)))) if b is not None else 0.0
         m.manoeuvre.clear_from_y = None
+        m.manoeuvre.pass_y = None
 
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
         if isinstance(msg, Safety):
             _safety_while_avoiding(m, msg, out)
         elif isinstance(msg, Distance):
-            cm = m.distance_cm
-            if cm / 100.0 > _clear_beyond_m(m) or beyond_goal(m, cm / 100.0):
-                if m.manoeuvre.clear_from_y is None:
-                    m.manoeuvre.clear_from_y = m.odo.y
+            mv, cm = m.manoeuvre, m.distance_cm
+            if not _in_the_lane(m, cm):
+                if mv.clear_from_y is None:
+                    mv.clear_from_y = m.odo.y
                     m.log(out, "clear", f"LIDAR clear ({cm} cm) at y = {m.odo.y:+.2f} m", y=m.odo.y,
                           distance_cm=cm)
             else:
-                if m.manoeuvre.clear_from_y is not None:
-                    m.log(out, "blocked", f"LIDAR blocked again ({cm} cm) at y = {m.odo.y:+.2f} m",
+                if mv.clear_from_y is not None:
+                    where = " beyond the lane found" if mv.pass_y is not None else ""
+                    m.log(out, "blocked", f"LIDAR blocked again ({cm} cm) at y = {m.odo.y:+.2f} m{where}",
                           y=m.odo.y, distance_cm=cm)
-                    m.manoeuvre.clear_from_y = None
+                    mv.clear_from_y = None
+                    mv.pass_y = None
                 _behind_the_obstacle(m, cm, out)
 
     def on_tick(self, m, out):
-        c = m.cfg
-        offset = m.manoeuvre.side * (m.odo.y - m.manoeuvre.side_y0)
-        if offset > c.max_sidestep_m:
+        c, mv = m.cfg, m.manoeuvre
+        offset = mv.side * (m.odo.y - mv.side_y0)
+        sweep = c.hull_radius_m + c.lane_sweep_margin_m
+        if offset > c.max_sidestep_m + (sweep if mv.pass_y is not None else 0.0):   # the lane: within it
             m.land_reason = f"no clear lane within {c.max_sidestep_m:.1f} m to the side"
             m.land(m.land_reason, out)
             return
-        if (m.manoeuvre.clear_from_y is not None and m.manoeuvre.side * (m.odo.y - m.manoeuvre.clear_from_y)
-                >= c.hull_radius_m + c.lateral_margin_m and offset >= m.manoeuvre.min_offset):
-            m.go(State.PASS, f"lane clear {offset:.2f} m to the {'left' if m.manoeuvre.side > 0 else 'right'}", out)
+        if (mv.pass_y is None and mv.clear_from_y is not None
+                and mv.side * (m.odo.y - mv.clear_from_y) >= c.hull_radius_m + c.lateral_margin_m
+                and offset >= mv.min_offset):
+            mv.pass_y = m.odo.y
+            m.log(out, "lane", f"lane clear at y = {m.odo.y:+.2f} m: the beam sweeps the hull's outer half "
+                  "beyond it", y=m.odo.y)
+        if mv.pass_y is not None and mv.side * (m.odo.y - mv.pass_y) >= sweep:
+            found = mv.side * (mv.pass_y - mv.side_y0)
+            m.go(State.PASS, f"lane clear {found:.2f} m to the {'left' if mv.side > 0 else 'right'}", out)
             return
-        m.move(0.0, m.manoeuvre.side * c.avoid_speed, out)
+        m.move(0.0, mv.side * c.avoid_speed, out)
 
 
 class Pass(Handler):
+    """Forward past the obstacle, back over to the lane found (``pass_y``). A reading in the lane
+    (:func:`_in_the_lane`) while the beam is within the hull's width of it: sidestep more."""
+
     state = State.PASS
     acts_on_safety = True
 
     def enter(self, m, out):
-        c = m.cfg
-        front = m.manoeuvre.stop_x + c.lidar_offset_m + (m.manoeuvre.obstacle_m or c.default_obstacle_m)
-        # A second obstacle that blocked the lane while passing (SIDESTEP again, then here) must be passed
-        # too: its front is where the LIDAR saw it, its depth is unknown like the first one's.
-        if m.manoeuvre.blocked_front_x is not None:
-            front = max(front, m.manoeuvre.blocked_front_x)
-        m.manoeuvre.pass_target_x = front + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
-        target = m.manoeuvre.pass_target_x
-        m.log(out, "pass", f"forward past the obstacle to x = {target:.2f} m", target_x=target)
+        mv = m.manoeuvre
+        if mv.pass_y is None:
+            mv.pass_y = m.odo.y
+        mv.pass_target_x = _pass_end_x(m)
+        target = mv.pass_target_x
+        m.log(out, "pass", f"forward past the obstacle to x = {target:.2f} m, in the lane y = {mv.pass_y:+.2f} m",
+              target_x=target, lane_y=mv.pass_y)
 
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
         if isinstance(msg, Safety):
             _safety_while_avoiding(m, msg, out)
-        elif (isinstance(msg, Distance) and m.distance_cm / 100.0 < m.cfg.pass_stop_m
-              and not beyond_goal(m, m.distance_cm / 100.0)):
-            m.log(out, "blocked", f"{m.distance_cm} cm ahead while passing: sidestep more", distance_cm=m.distance_cm)
-            front = m.odo.x + m.cfg.lidar_offset_m + m.distance_cm / 100.0
-            if m.manoeuvre.blocked_front_x is None or front > m.manoeuvre.blocked_front_x:
-                m.manoeuvre.blocked_front_x = front
-            m.manoeuvre.clear_from_y = None
-            m.go(State.SIDESTEP, f"lane ahead blocked at {m.distance_cm} cm", out)
+            return
+        if not isinstance(msg, Distance):
+            return
+        c, mv, cm = m.cfg, m.manoeuvre, m.distance_cm
+        near = cm / 100.0 < c.pass_stop_m and not beyond_goal(m, cm / 100.0)
+        in_lane = _in_the_lane(m, cm) and abs(m.odo.y - mv.pass_y) <= c.hull_radius_m + c.lane_sweep_margin_m
+        if near or in_lane:
+            m.log(out, "blocked", f"{cm} cm ahead at y = {m.odo.y:+.2f} m while passing: sidestep more",
+                  distance_cm=cm, y=m.odo.y)
+            front = _hit_x(m, cm)
+            if mv.blocked_front_x is None or front > mv.blocked_front_x:
+                mv.blocked_front_x = front
+            mv.clear_from_y = None
+            m.go(State.SIDESTEP, f"lane ahead blocked at {cm} cm", out)
 
     def on_tick(self, m, out):
-        c = m.cfg
+        c, mv = m.cfg, m.manoeuvre
         if at_goal(m):
             m.go(State.BRAKE_FOR_GOAL, f"goal reached while passing ({m.odo.x:.2f} m from the take-off point, "
                  f"{m.odo.y - m.line_y:+.2f} m beside the line)", out)
             return
-        if m.odo.x >= m.manoeuvre.pass_target_x:
-            m.manoeuvre.lane_y = m.odo.y
+        if m.odo.x >= mv.pass_target_x:
+            mv.lane_y = m.odo.y
             if c.return_to_line and abs(m.line_y - m.odo.y) > c.line_tolerance_m:
                 m.go(State.RETURN_TO_LINE, f"past the obstacle (x = {m.odo.x:.2f} m): back to the take-off line "
                      f"({m.line_y - m.odo.y:+.2f} m), sideways", out)
             else:
                 m.go(State.REARM, f"past the obstacle (x = {m.odo.x:.2f} m): re-arm the triggers", out)
             return
-        m.move(c.avoid_speed, 0.0, out)
+        m.move(c.avoid_speed, _toward(m, mv.pass_y, c.return_speed), out)
 
 
 class ReturnToLine(Handler):

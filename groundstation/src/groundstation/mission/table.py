@@ -149,8 +149,8 @@ TRANSITIONS = (
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "side none, or confidence under min_confidence; no probe side "
        "(or lidar_probe off)"),
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "no decision within decide_timeout_s of TRIGGER 3"),
-    _t(S.SIDESTEP, "tick", S.PASS, "LIDAR clear for hull_radius_m + lateral_margin_m, and the decided bearing "
-       "(a probe: clear beyond where PASS ends)"),
+    _t(S.SIDESTEP, "tick", S.PASS, "the beam read the lane clear (nothing short of the pass's end) for hull_radius_m + "
+       "lateral_margin_m, the decided bearing reached, then hull_radius_m + lane_sweep_margin_m beyond it"),
     _t(S.SIDESTEP, "tick", S.LAND, "farther than max_sidestep_m"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_SIDESTEP, "at most safety_limit SAFETY episodes"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_TO_LAND, "more than safety_limit SAFETY episodes"),
@@ -163,7 +163,7 @@ TRANSITIONS = (
        "the LIDAR reads under retry_clear_cm, before the goal: the next obstacle, too near for three triggers"),
     _t(S.RETURN_TO_LINE, "SAFETY", S.BACK_TO_LANE, "SAFETY while returning"),
     _t(S.BACK_TO_LANE, "tick", S.REARM, "back in the lane PASS flew (known free ahead): re-arm there"),
-    _t(S.PASS, "DISTANCE", S.SIDESTEP, "something under pass_stop_m ahead, before the goal line"),
+    _t(S.PASS, "DISTANCE", S.SIDESTEP, "something under pass_stop_m ahead, or short of the pass's end with the beam within the hull's width of the lane, before the goal line"),
     _t(S.BACKOFF_SIDESTEP, "tick", S.SIDESTEP, "backoff_m flown back, no SAFETY for safety_clear_s"),
     _t(S.BACKOFF_TO_LAND, "tick", S.LAND, "backoff_m flown back, no SAFETY for safety_clear_s"),
     _t((S.BACKOFF_SIDESTEP, S.BACKOFF_TO_LAND), "tick", S.LAND, "SAFETY still after backoff_limit_factor x backoff_m"),
