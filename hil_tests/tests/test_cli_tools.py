@@ -79,6 +79,19 @@ def test_demo_summary_does_not_repeat_the_outcome(tmp_path):
     assert "decision        right (confidence 0.81): free and preferred" in text
 
 
+def test_demo_summary_says_why_a_flight_fails(tmp_path):
+    from hilrig.demo import summary_lines
+
+    text = "\n".join(summary_lines(_result(tmp_path)))
+    assert "RESULT          FAIL: the goal was not reached (landed); not landed" in text
+    # example-cluttered: the goal reached round a side the scene's geometry calls blocked (a pole in its lane)
+    passage = {"box": "frontal", "passed": True, "side": "left", "free_sides": ["right"], "side_free": False}
+    (tmp_path / "cluttered").mkdir()
+    text = "\n".join(summary_lines(_result(tmp_path / "cluttered", outcome="goal reached", side="left",
+                                           obstacles=[passage], landed=True)))
+    assert "RESULT          FAIL: frontal passed on the left, not a free side of the scene (free: right)" in text
+
+
 def test_sim_summary_as_json(tmp_path):
     from hilrig.demo import summary_json
 

@@ -134,8 +134,26 @@ def summary_lines(result) -> list[str]:
     lines.append(f"flight folder   {result.folder} ({folder_contents(result.folder)})")
     lines.append(f"replay          .venv/bin/groundstation replay {result.folder}")
     lines.append("RESULT          " + ("PASS: goal reached without collision on a free side" if result.ok
-                                      else "FAIL"))
+                                      else "FAIL: " + "; ".join(_failures(c))))
     return lines
+
+
+def _failures(c: dict) -> list:
+    """Why a flight is not a PASS, from its checks: each unmet condition in a few words."""
+    out = []
+    if c.get("outcome") != "goal reached":
+        out.append(f"the goal was not reached ({c.get('outcome')})")
+    if c.get("collisions"):
+        out.append(f"{len(c['collisions'])} collision(s)")
+    for p in c.get("obstacles") or []:
+        if not p.get("passed"):
+            out.append(f"not past {p.get('box')}")
+        elif p.get("side_free") is False:
+            free = " or ".join(p.get("free_sides") or []) or "none"
+            out.append(f"{p.get('box')} passed on the {p.get('side')}, not a free side of the scene (free: {free})")
+    if not c.get("landed"):
+        out.append("not landed")
+    return out or ["see the checks in summary.json"]
 
 
 def main(argv=None) -> int:
