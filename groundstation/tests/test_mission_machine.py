@@ -772,6 +772,18 @@ def test_the_beam_sweeps_the_hulls_outer_half_beyond_the_lane_before_passing():
     assert lane - c.hull_radius_m > pole_y + 0.1
 
 
+def test_a_lane_found_within_max_sidestep_is_swept_beyond_it_and_passed():
+    s = Script(MissionConfig(max_sidestep_m=1.0))
+    s.boot_and_fly()
+    s.approach_and_decide("right", 0.9, -10.0)
+    s.until_state(State.SIDESTEP, 5)
+    y0 = s.m.manoeuvre.side_y0
+    s.run_until(lambda: y0 - s.m.odo.y > 0.4, 10)
+    s.distance_cm = 480                                  # clear from 0.4 m: the lane at 0.91 m, the sweep to 1.27 m
+    s.until_state(State.PASS, 10)
+    assert y0 - s.m.odo.y > 1.0 and "LAND" not in s.states()
+
+
 def test_what_the_beam_reads_short_of_the_pass_end_while_passing_sidesteps_more():
     # in example-cluttered the pole read 96 cm ahead while passing, over pass_stop_m (0.9 m): PASS flew on.
     s = Script()

@@ -289,7 +289,7 @@ SCENARIOS = {
     ("tick", S.PASS, "the beam read the lane clear (nothing short of the pass's end) for hull_radius_m + "
                      "lateral_margin_m, the decided bearing reached, then hull_radius_m + lane_sweep_margin_m beyond it"):
         ({}, lambda s: (setattr(s, "distance_cm", 480), s.until_state(S.PASS, 10)), "lane clear"),
-    ("tick", S.LAND, "farther than max_sidestep_m"):
+    ("tick", S.LAND, "farther than max_sidestep_m without a lane (its outer-half sweep may go beyond)"):
         ({"max_sidestep_m": 0.5}, _until(S.LAND, 10), "no clear lane within 0.5 m to the side"),
     ("SAFETY", S.BACKOFF_SIDESTEP, "at most safety_limit SAFETY episodes"): ({}, _safety, "SAFETY at 55 cm"),
     ("SAFETY", S.BACKOFF_TO_LAND, "more than safety_limit SAFETY episodes"):

@@ -151,7 +151,7 @@ TRANSITIONS = (
     _t(S.DECIDE, "tick", S.BACKOFF_TO_LAND, "no decision within decide_timeout_s of TRIGGER 3"),
     _t(S.SIDESTEP, "tick", S.PASS, "the beam read the lane clear (nothing short of the pass's end) for hull_radius_m + "
        "lateral_margin_m, the decided bearing reached, then hull_radius_m + lane_sweep_margin_m beyond it"),
-    _t(S.SIDESTEP, "tick", S.LAND, "farther than max_sidestep_m"),
+    _t(S.SIDESTEP, "tick", S.LAND, "farther than max_sidestep_m without a lane (its outer-half sweep may go beyond)"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_SIDESTEP, "at most safety_limit SAFETY episodes"),
     _t((S.SIDESTEP, S.PASS), "SAFETY", S.BACKOFF_TO_LAND, "more than safety_limit SAFETY episodes"),
     _t(S.PASS, "tick", S.BRAKE_FOR_GOAL, "the goal line within the stopping distance: the goal is reached wherever the drone is laterally"),
