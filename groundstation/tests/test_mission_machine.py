@@ -768,8 +768,12 @@ def test_the_beam_sweeps_the_hulls_outer_half_beyond_the_lane_before_passing():
     assert lane >= clear_y + c.hull_radius_m + c.lateral_margin_m - 0.03
     assert s.m.odo.y >= lane + c.hull_radius_m + c.lane_sweep_margin_m - 0.03   # its outer half swept too
     s.until_state(State.RETURN_TO_LINE, 40)
-    assert s.m.odo.y == pytest.approx(lane, abs=0.05)    # PASS flew back over to the lane found
-    assert lane - c.hull_radius_m > pole_y + 0.1
+    # PASS flew back inside what the beam swept: the hull's outer edge + lane_sweep_margin_m within it,
+    # never nearer the obstacle than the lane found
+    swept = s.m.manoeuvre.swept_y
+    assert s.m.odo.y >= lane - 0.03
+    assert s.m.odo.y + c.hull_radius_m + c.lane_sweep_margin_m <= swept + 0.05
+    assert s.m.odo.y - c.hull_radius_m > pole_y + 0.1
 
 
 def test_a_lane_found_within_max_sidestep_is_swept_beyond_it_and_passed():

@@ -31,6 +31,7 @@ class Manoeuvre:
     min_offset: float = 0.0          # sideways at least this far (the decided bearing at the obstacle)
     clear_from_y: float | None = None   # y where the LIDAR first read clear in this sidestep
     pass_y: float | None = None      # y of the lane found (None: not yet); the beam then sweeps beyond it
+    swept_y: float | None = None     # the farthest y toward the side reached since the lane was found
     pass_target_x: float | None = None  # PASS ends here
     blocked_front_x: float | None = None  # m, the front of what blocked the lane while passing (None: nothing)
     lane_y: float | None = None      # y of the lane PASS flew (known free ahead): BACK_TO_LANE's target
@@ -520,6 +521,7 @@ class Sidestep(Handler):
             m.manoeuvre.min_offset = min(c.max_sidestep_m, abs(d * math.tan(math.radians(b)))) if b is not None else 0.0
         m.manoeuvre.clear_from_y = None
         m.manoeuvre.pass_y = None
+        m.manoeuvre.swept_y = None
 
     def on_event(self, m, event, out):
         msg = getattr(event, "message", None)
@@ -538,7 +540,7 @@ class Sidestep(Handler):
                     m.log(out, "blocked", f"LIDAR blocked again ({cm} cm) at y = {m.odo.y:+.2f} m{where}",
                           y=m.odo.y, distance_cm=cm)
                     mv.clear_from_y = None
-                    mv.pass_y = None
+                    mv.pass_y = mv.swept_y = None
                 _behind_the_obstacle(m, cm, out)
 
     def on_tick(self, m, out):
@@ -552,9 +554,10 @@ class Sidestep(Handler):
         if (mv.pass_y is None and mv.clear_from_y is not None
                 and mv.side * (m.odo.y - mv.clear_from_y) >= c.hull_radius_m + c.lateral_margin_m
                 and offset >= mv.min_offset):
-            mv.pass_y = m.odo.y
+            mv.pass_y = mv.swept_y = m.odo.y
             m.log(out, "lane", f"lane clear at y = {m.odo.y:+.2f} m: the beam sweeps the hull's outer half "
                   "beyond it", y=m.odo.y)
+        _note_swept(m)
         if mv.pass_y is not None and mv.side * (m.odo.y - mv.pass_y) >= sweep:
             found = mv.side * (mv.pass_y - mv.side_y0)
             m.go(State.PASS, f"lane clear {found:.2f} m to the {'left' if mv.side > 0 else 'right'}", out)
@@ -562,9 +565,26 @@ class Sidestep(Handler):
         m.move(0.0, mv.side * c.avoid_speed, out)
 
 
+def _note_swept(m) -> None:
+    """Keep the farthest y toward the side reached since the lane was found: the beam has read the lane
+    clear all the way out to it (anything in the lane would have sent SIDESTEP on, or PASS back to it)."""
+    mv = m.manoeuvre
+    if mv.pass_y is not None and (mv.swept_y is None or mv.side * (m.odo.y - mv.swept_y) > 0):
+        mv.swept_y = m.odo.y
+
+
+def _pass_lane_y(m) -> float:
+    """The y PASS holds: the hull's half-width + ``lane_sweep_margin_m`` inside the farthest y the beam
+    swept (the drone drifts on ~0.15 m after the slide, and that strip is read too), never nearer the
+    obstacle than the lane found."""
+    c, mv = m.cfg, m.manoeuvre
+    inside = (mv.swept_y if mv.swept_y is not None else mv.pass_y) - mv.side * (c.hull_radius_m + c.lane_sweep_margin_m)
+    return inside if mv.side * (inside - mv.pass_y) > 0 else mv.pass_y
+
+
 class Pass(Handler):
-    """Forward past the obstacle, back over to the lane found (``pass_y``). A reading in the lane
-    (:func:`_in_the_lane`) while the beam is within the hull's width of it: sidestep more."""
+    """Forward past the obstacle, over to the lane the beam swept (:func:`_pass_lane_y`). A reading in the
+    lane (:func:`_in_the_lane`) while the beam is within the hull's width of it: sidestep more."""
 
     state = State.PASS
     acts_on_safety = True
@@ -575,7 +595,7 @@ class Pass(Handler):
             mv.pass_y = m.odo.y
         mv.pass_target_x = _pass_end_x(m)
         target = mv.pass_target_x
-        m.log(out, "pass", f"forward past the obstacle to x = {target:.2f} m, in the lane y = {mv.pass_y:+.2f} m",
+        m.log(out, "pass", f"forward past the obstacle to x = {target:.2f} m, the lane found at y = {mv.pass_y:+.2f} m",
               target_x=target, lane_y=mv.pass_y)
 
     def on_event(self, m, event, out):
@@ -587,7 +607,7 @@ class Pass(Handler):
             return
         c, mv, cm = m.cfg, m.manoeuvre, m.distance_cm
         near = cm / 100.0 < c.pass_stop_m and not beyond_goal(m, cm / 100.0)
-        in_lane = _in_the_lane(m, cm) and abs(m.odo.y - mv.pass_y) <= c.hull_radius_m + c.lane_sweep_margin_m
+        in_lane = _in_the_lane(m, cm) and abs(m.odo.y - _pass_lane_y(m)) <= c.hull_radius_m + c.lane_sweep_margin_m
         if near or in_lane:
             m.log(out, "blocked", f"{cm} cm ahead at y = {m.odo.y:+.2f} m while passing: sidestep more",
                   distance_cm=cm, y=m.odo.y)
@@ -599,6 +619,7 @@ class Pass(Handler):
 
     def on_tick(self, m, out):
         c, mv = m.cfg, m.manoeuvre
+        _note_swept(m)
         if at_goal(m):
             m.go(State.BRAKE_FOR_GOAL, f"goal reached while passing ({m.odo.x:.2f} m from the take-off point, "
                  f"{m.odo.y - m.line_y:+.2f} m beside the line)", out)
@@ -611,7 +632,7 @@ class Pass(Handler):
             else:
                 m.go(State.REARM, f"past the obstacle (x = {m.odo.x:.2f} m): re-arm the triggers", out)
             return
-        m.move(c.avoid_speed, _toward(m, mv.pass_y, c.return_speed), out)
+        m.move(c.avoid_speed, _toward(m, _pass_lane_y(m), c.return_speed), out)
 
 
 class ReturnToLine(Handler):
