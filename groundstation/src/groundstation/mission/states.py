@@ -456,12 +456,18 @@ def _safety_while_avoiding(m, msg: Safety, out) -> None:
     m.go(target, f"SAFETY at {msg.distance_cm} cm: stop forward motion, back off", out)
 
 
+def _stop_front_x(m) -> float:
+    """Where (m along the path) the obstacle of the stop stands: its range at the stop, or the default."""
+    c, mv = m.cfg, m.manoeuvre
+    return mv.stop_x + c.lidar_offset_m + (mv.obstacle_m or c.default_obstacle_m)
+
+
 def _pass_end_x(m) -> float:
     """Where PASS ends (m along the path): past the front of everything the beam has read in the lane
     (the obstacle of the stop, and what stood behind it or blocked the lane while passing), by an
     obstacle's assumed depth, the hull and the margin."""
     c, mv = m.cfg, m.manoeuvre
-    front = mv.stop_x + c.lidar_offset_m + (mv.obstacle_m or c.default_obstacle_m)
+    front = _stop_front_x(m)
     if mv.blocked_front_x is not None:
         front = max(front, mv.blocked_front_x)
     return front + c.obstacle_depth_m + c.hull_radius_m + c.lateral_margin_m
@@ -491,7 +497,7 @@ def _behind_the_obstacle(m, cm: int, out) -> None:
     into it (campaign flight side-4-left-d120 t01 of session 8)."""
     c, mv = m.cfg, m.manoeuvre
     front = _hit_x(m, cm)
-    if front <= mv.stop_x + c.lidar_offset_m + (mv.obstacle_m or c.default_obstacle_m) + c.clear_jump_m / 2.0:
+    if front <= _stop_front_x(m) + c.clear_jump_m / 2.0:
         return
     if mv.blocked_front_x is None or front > mv.blocked_front_x + 0.05:
         m.log(out, "behind", f"{cm} cm ahead at y = {m.odo.y:+.2f} m, behind the obstacle: pass it too",
